@@ -8,7 +8,9 @@ Two entry points that agree to 1e-12:
   informed (then also its own position and the goal), and whether collision
   avoidance is on.
 * :func:`control_batch` — all N robots at once, vectorized (no Python loop over
-  robots), from padded neighbour index arrays.
+  robots), from padded neighbour index arrays. ``compiled=True`` runs its compiled
+  twin (:func:`rendezvous.kernels.control_kernel`, agrees to about 1e-13); the
+  closed loop uses that, this numpy code is the reference.
 
 Heading modes (``heading_mode``):
 
@@ -37,6 +39,7 @@ grad(phi) as 0, which is the paper's own rule at p* widened to a small disk.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -45,7 +48,8 @@ import numpy as np
 from .kinematics import wrap_angle
 from .navigation import NavParams, dipolar, follower
 
-__all__ = ["ControlParams", "ControlOutput", "HEADING_MODES", "control_batch", "control_local"]
+__all__ = ["ControlParams", "ControlOutput", "HEADING_MODES", "control_batch", "control_local",
+           "batch_law"]
 
 HEADING_MODES = ("paper", "dipole_side")
 
@@ -144,6 +148,7 @@ def control_batch(
     k_v,
     k_w,
     params: ControlParams,
+    compiled: bool = False,
 ) -> ControlOutput:
     """The law for all N robots at once.
 
@@ -155,6 +160,8 @@ def control_batch(
       col_mask: (N, M) bool, entry enters B_ij (all False when avoidance is off).
       k_v: (N,) linear gains. k_w: (N,) angular gains.
       params: controller configuration.
+      compiled: run the compiled twin (:func:`rendezvous.kernels.control_kernel`)
+        instead of this numpy reference; same outputs to about 1e-13 relative.
 
     Returns:
       ControlOutput for the N robots; informed robots ignore their neighbours.
@@ -169,6 +176,8 @@ def control_batch(
         raise ValueError(f"nbr_idx must have shape ({n}, M), got {nbr_idx.shape}")
     k_v = np.broadcast_to(np.asarray(k_v, dtype=float), (n,))
     k_w = np.broadcast_to(np.asarray(k_w, dtype=float), (n,))
+    if compiled:
+        return _control_compiled(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, params)
     p = pose[:, :2]
     theta = pose[:, 2]
 
@@ -191,6 +200,88 @@ def control_batch(
         )
     cmd, theta_d, err, tdd = _law(theta, grad, hess, k_v, k_w, sign, params.step_dt_s)
     return ControlOutput(cmd, phi, grad, theta_d, err, tdd)
+
+
+@functools.lru_cache(maxsize=64)
+def _kernel_constants(params: ControlParams) -> tuple:
+    """The scalar arguments of rendezvous.kernels.control_kernel for ``params``."""
+    from .navigation import barrier_gains
+
+    nav = params.nav
+    k1, k2 = barrier_gains(nav)
+    return (float(params.goal_xy[0]), float(params.goal_xy[1]), float(params.goal_theta_rad),
+            float(nav.sensing_radius_m), float(nav.delta1_m), float(nav.delta2_m),
+            float(nav.alpha), float(nav.epsilon_nh), float(nav.workspace_radius_m), float(k1),
+            float(k2), params.heading_mode == "dipole_side",
+            -1.0 if params.step_dt_s is None else float(params.step_dt_s),
+            float(params.goal_deadband_m))
+
+
+def _control_compiled(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,
+                      params: ControlParams) -> ControlOutput:
+    from .kernels import control_kernel
+
+    n = pose.shape[0]
+    nbr_mask = np.ascontiguousarray(nbr_mask, dtype=bool)
+    col_mask = np.ascontiguousarray(col_mask, dtype=bool)
+    if nbr_mask.shape != nbr_idx.shape or col_mask.shape != nbr_idx.shape:
+        raise ValueError(f"nbr_mask and col_mask must have shape {nbr_idx.shape}, "
+                         f"got {nbr_mask.shape} and {col_mask.shape}")
+    if nbr_idx.size and (nbr_idx.min() < 0 or nbr_idx.max() >= n):
+        raise ValueError(f"nbr_idx must hold indices in [0, {n - 1}]")
+    out = np.empty((4, n))
+    cmd = np.empty((n, 2))
+    grad = np.empty((n, 2))
+    control_kernel(
+        np.ascontiguousarray(pose), np.ascontiguousarray(informed),
+        np.ascontiguousarray(nbr_idx), nbr_mask, col_mask, np.ascontiguousarray(k_v),
+        np.ascontiguousarray(k_w), *_kernel_constants(params), cmd, out[0], grad, out[1],
+        out[2], out[3])
+    return ControlOutput(cmd, out[0], grad, out[1], out[2], out[3])
+
+
+def batch_law(params: ControlParams, *, informed, k_v, k_w, compiled: bool = False):
+    """:func:`control_batch` with the team's fixed arguments bound, for a closed loop.
+
+    Args:
+      params: controller configuration.
+      informed: (N,) bool. k_v, k_w: (N,) gains.
+      compiled: bind the compiled twin (checked once here, not per call).
+
+    Returns:
+      ``law(pose, nbr_idx, nbr_mask, col_mask) -> ControlOutput`` (shapes as in
+      :func:`control_batch`).
+    """
+    informed = np.ascontiguousarray(informed, dtype=bool)
+    n = informed.shape[0]
+    k_v = np.ascontiguousarray(np.broadcast_to(np.asarray(k_v, dtype=float), (n,)))
+    k_w = np.ascontiguousarray(np.broadcast_to(np.asarray(k_w, dtype=float), (n,)))
+    if not compiled:
+        def law(pose, nbr_idx, nbr_mask, col_mask) -> ControlOutput:
+            return control_batch(pose, informed=informed, nbr_idx=nbr_idx, nbr_mask=nbr_mask,
+                                 col_mask=col_mask, k_v=k_v, k_w=k_w, params=params)
+
+        return law
+    from .kernels import control_kernel
+
+    consts = _kernel_constants(params)
+
+    def law(pose, nbr_idx, nbr_mask, col_mask) -> ControlOutput:
+        pose = np.ascontiguousarray(pose, dtype=float)
+        if pose.shape != (n, 3) or nbr_idx.shape[0] != n or nbr_mask.shape != nbr_idx.shape \
+                or col_mask.shape != nbr_idx.shape:
+            raise ValueError(f"pose must have shape ({n}, 3) and nbr_idx, nbr_mask, col_mask "
+                             f"({n}, M); got {pose.shape}, {nbr_idx.shape}, {nbr_mask.shape}, "
+                             f"{col_mask.shape}")
+        out = np.empty((4, n))
+        cmd = np.empty((n, 2))
+        grad = np.empty((n, 2))
+        control_kernel(pose, informed, np.ascontiguousarray(nbr_idx),
+                       np.ascontiguousarray(nbr_mask), np.ascontiguousarray(col_mask), k_v, k_w,
+                       *consts, cmd, out[0], grad, out[1], out[2], out[3])
+        return ControlOutput(cmd, out[0], grad, out[1], out[2], out[3])
+
+    return law
 
 
 def control_local(

@@ -107,6 +107,7 @@ from dm_env import specs
 
 from .errors import AssumptionError, ScenarioError, SimulationError, UnknownNameError
 from .graph import disk_pairs, padded_neighbours, unreachable_from
+from .kernels import chassis_poses
 from .kinematics import wrap_angle
 from .model import CAMERAS, BuiltModel, calibrate_rolling_radius
 from .motor import MotorDriver
@@ -332,6 +333,7 @@ class RendezvousPhysics(dm_mujoco.Physics):
         self.driver = MotorDriver(robots, dt_s=self.motor_dt_s, wheel_radius_m=rolling_radius_m,
                                   quantize=quantize)
         self._qpos_free = built.free_qpos_adr[:, None] + np.arange(7)
+        self._free_qpos = np.ascontiguousarray(built.free_qpos_adr, dtype=np.int64)
         self._qvel_free = built.free_qvel_adr[:, None] + np.arange(6)
         self._wheel_qpos = np.asarray(built.wheel_qpos_adr)
         self._wheel_qvel = np.asarray(built.wheel_qvel_adr)
@@ -410,11 +412,9 @@ class RendezvousPhysics(dm_mujoco.Physics):
 
     def poses(self) -> np.ndarray:
         """(N, 3) x (m), y (m), theta (rad, chassis yaw wrapped to (-pi, pi])."""
-        q = self.data.ptr.qpos[self._qpos_free]
-        w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        yaw = np.where(yaw <= -math.pi, yaw + 2.0 * math.pi, yaw)
-        return np.stack([q[:, 0], q[:, 1], yaw], axis=1)
+        pose = np.empty((len(self._free_qpos), 3))
+        chassis_poses(self.data.ptr.qpos, self._free_qpos, pose)  # as the MuJoCo plant
+        return pose
 
     def pair_distances(self) -> np.ndarray:
         """(N, N) centre distances between the robots, m (zero diagonal)."""

@@ -40,6 +40,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from . import kernels
 from .errors import ScenarioError
 from .kinematics import unicycle_to_wheels, wheels_to_unicycle
 from .robot import RobotPhysics
@@ -249,6 +250,21 @@ class MotorDriver:
             cap = _check_torque_limit(torque_limit_nm, n)
             self._tau_cap = cap[:, None]
         self._rows = np.arange(n)
+        # the parameter block of the compiled twin (rendezvous.kernels.driver_tick)
+        prm = np.zeros((n, len(kernels.DRIVER_PARAM_COLUMNS)))
+        cols = {name: k for k, name in enumerate(kernels.DRIVER_PARAM_COLUMNS)}
+        prm[:, cols["step_max"]] = self._step_max[:, 0]
+        prm[:, cols["quantized"]] = self._quantized[:, 0]
+        prm[:, cols["counts_per_rad"]] = self._counts_per_rad[:, 0]
+        prm[:, cols["rad_per_count"]] = self._rad_per_count[:, 0]
+        prm[:, cols["window"]] = self._window
+        prm[:, cols["speed_scale"]] = self._speed_scale[:, 0]
+        prm[:, cols["tau_s"]] = self._tau_s[:, 0]
+        prm[:, cols["inv_w_nl"]] = self._inv_w_nl[:, 0]
+        prm[:, cols["tau_cap"]] = np.inf if self._tau_cap is None else self._tau_cap[:, 0]
+        prm[:, cols["kp"]] = self._kp[:, 0]
+        prm[:, cols["ki"]] = self._ki[:, 0]
+        self._prm = prm
         self.reset()
 
     # -- state
@@ -256,17 +272,30 @@ class MotorDriver:
     def reset(self) -> None:
         """Zero the references, integrators, torques and encoder history."""
         n = self.n_robots
-        self._target = np.zeros((n, 2))
-        self._ref = np.zeros((n, 2))
-        self._integral = np.zeros((n, 2))  # rad (integral of the speed error)
-        self._torque = np.zeros((n, 2))
-        self._speed = np.zeros((n, 2))
-        self._lo = np.zeros((n, 2))
-        self._hi = np.zeros((n, 2))
+        # one state block, rows kernels.DRIVER_STATE_ROWS; the attributes are its rows
+        # and are only ever written in place (the compiled twin shares them)
+        self._state = np.zeros((len(kernels.DRIVER_STATE_ROWS), n, 2))
+        (self._target, self._ref, self._integral, self._torque, self._speed, self._lo,
+         self._hi) = self._state  # integral: rad (integral of the speed error)
         self._saturated = np.zeros((n, 2), dtype=bool)
         self._saturation = np.ones(n)
         self._counts = np.zeros((self._hist_len, n, 2))
-        self._ticks = 0
+        self._tick = np.zeros(1, dtype=np.int64)
+
+    def command_kernel_args(self) -> tuple:
+        """The arguments of :func:`rendezvous.kernels.driver_command` after ``cmd``."""
+        return (np.ascontiguousarray(self._r[:, 0]), np.ascontiguousarray(self._track[:, 0]),
+                np.ascontiguousarray(self._wmax[:, 0]), self._target, self._saturation)
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`rendezvous.kernels.driver_tick` after (angle, speed).
+
+        The arrays are the driver's own state (updated in place by the kernel);
+        the compiled plant loop (rendezvous.plants.mujoco) calls the kernel itself.
+        """
+        return (self._state, self._saturated, self._counts, self._tick, self._prm,
+                self._has_accel_limit, self._any_quantized, self._all_quantized,
+                self._tau_cap is not None, self.dt_s)
 
     @property
     def wheel_target(self) -> np.ndarray:
@@ -317,15 +346,16 @@ class MotorDriver:
             raise ScenarioError("cmd", f"must be finite; robot {i} has {cmd[i].tolist()}")
         wl, wr = _unicycle_to_wheels(cmd[:, :1], cmd[:, 1:], self._r, self._track)
         wl, wr, factor = _saturate_wheels(wl, wr, self._wmax)
-        self._target = np.concatenate([wl, wr], axis=1)
-        self._saturation = factor[:, 0]
+        self._target[:, 0] = wl[:, 0]
+        self._target[:, 1] = wr[:, 0]
+        self._saturation[:] = factor[:, 0]
 
     # -- inner loop
 
     def _measure(self, angle: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """Encoder speed: quantized angle differenced over the window (0 on the first tick)."""
         counts = np.floor(angle * self._counts_per_rad)
-        ticks = self._ticks
+        ticks = int(self._tick[0])
         self._counts[ticks % self._hist_len] = counts
         if ticks >= self._hist_len - 1:  # every window is full
             old = self._counts[(ticks - self._window) % self._hist_len, self._rows]
@@ -338,32 +368,47 @@ class MotorDriver:
             return est
         return np.where(self._quantized, est, speed)
 
-    def step(self, *, wheel_angle_rad: np.ndarray, wheel_speed_radps: np.ndarray) -> np.ndarray:
+    def step(self, *, wheel_angle_rad: np.ndarray, wheel_speed_radps: np.ndarray,
+             compiled: bool = False) -> np.ndarray:
         """One motor tick: the torque (N m) to apply until the next tick.
 
         Args:
           wheel_angle_rad: (N, 2) wheel joint angles, rad (the encoder's input).
           wheel_speed_radps: (N, 2) wheel joint speeds, rad/s (used for the
             torque-speed line, and as the measurement when there is no encoder).
+          compiled: run the tick in the compiled twin
+            (:func:`rendezvous.kernels.driver_tick`, bit-identical); False runs this
+            numpy reference.
 
         Returns:
           (N, 2) torque, N m, within the torque-speed envelope and +-stall torque.
         """
+        if compiled:
+            angle = np.ascontiguousarray(wheel_angle_rad, dtype=float)
+            speed = np.ascontiguousarray(wheel_speed_radps, dtype=float)
+            shape = (self.n_robots, 2)
+            if angle.shape != shape or speed.shape != shape:
+                raise ScenarioError("wheel_angle_rad, wheel_speed_radps",
+                                    f"must have shape {shape}, got {angle.shape} and "
+                                    f"{speed.shape}")
+            tau = np.empty(shape)
+            kernels.driver_tick(angle, speed, *self.kernel_args(), tau)
+            return tau
         speed = np.asarray(wheel_speed_radps, dtype=float)
         # 3. acceleration limit on the references (one common factor per robot)
         if self._has_accel_limit:
             delta = self._target - self._ref
             peak = np.abs(delta).max(axis=1, keepdims=True)
             f = np.minimum(1.0, self._step_max / np.maximum(peak, 1e-300))
-            self._ref = self._ref + f * delta
+            self._ref[...] = self._ref + f * delta
         else:
-            self._ref = self._target
+            self._ref[...] = self._target
         # 4. measurement
         if self._any_quantized:
             measured = self._measure(np.asarray(wheel_angle_rad, dtype=float), speed)
         else:
             measured = speed.copy()
-        self._ticks += 1
+        self._tick[0] += 1
         # 6. torque-speed line at the shaft speed, within +-stall torque
         tau_s = self._tau_s
         ratio = speed * self._inv_w_nl
@@ -381,9 +426,12 @@ class MotorDriver:
         freeze = ((raw > hi) & (err > 0.0)) | ((raw < lo) & (err < 0.0))
         if freeze.any():
             integral = np.where(freeze, self._integral, integral)
-        self._integral = integral
+        self._integral[...] = integral
         out = p_term + self._ki * integral
         tau = np.minimum(np.maximum(out, lo), hi)
-        self._saturated = (out > hi) | (out < lo)
-        self._speed, self._lo, self._hi, self._torque = measured, lo, hi, tau
+        self._saturated[...] = (out > hi) | (out < lo)
+        self._speed[...] = measured
+        self._lo[...] = lo
+        self._hi[...] = hi
+        self._torque[...] = tau
         return tau.copy()

@@ -47,10 +47,11 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .control import control_batch
+from .control import batch_law, control_batch
 from .diagnostics import compute_diagnostics, lambda2_series
 from .errors import SimulationError, UnknownNameError
 from .graph import algebraic_connectivity
+from .kernels import all_finite
 from .kinematics import limit_commands, wrap_angle
 from .metrics import compute_metrics
 from .perturb import plant_perturbation, substream
@@ -65,7 +66,7 @@ LAMBDA2_SAMPLES_LARGE_N = 50
 """For N > ADJACENCY_MAX_N, lambda2 is computed at about this many records per run."""
 
 
-def _kinematic(scenario: Scenario, rng: np.random.Generator):
+def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
     return KinematicPlant(initial_pose=scenario.poses(), control_dt_s=scenario.timing.control_dt_s)
 
 
@@ -95,7 +96,7 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
     )
 
 
-def _mujoco(scenario: Scenario, rng: np.random.Generator):
+def _mujoco(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
     from .model import calibrate_rolling_radius
     from .plants.mujoco import MujocoPlant
 
@@ -124,6 +125,7 @@ def _mujoco(scenario: Scenario, rng: np.random.Generator):
         motor_dt_s=scenario.timing.motor_dt_s,
         physics_dt_s=scenario.timing.physics_dt_s,
         record_torque_saturation=True,
+        fast_path=fast_path,
         **extra,
     )
 
@@ -131,13 +133,20 @@ def _mujoco(scenario: Scenario, rng: np.random.Generator):
 BACKENDS: dict[str, Callable] = {"kinematic": _kinematic, "mujoco": _mujoco}
 
 
-def make_plant(scenario: Scenario, backend: str, *, rng: np.random.Generator):
-    """The plant of ``backend`` for ``scenario`` (raises UnknownNameError)."""
+def make_plant(scenario: Scenario, backend: str, *, rng: np.random.Generator,
+               fast_path: bool = True):
+    """The plant of ``backend`` for ``scenario`` (raises UnknownNameError).
+
+    ``fast_path=False`` gives the MuJoCo plant's numpy reference loop instead of
+    its compiled one (bit-identical states; rendezvous.plants.mujoco).
+    """
     try:
         factory = BACKENDS[backend]
     except KeyError:
         raise UnknownNameError("backend", backend, BACKENDS) from None
-    return factory(scenario, rng)
+    if fast_path:  # factories registered with (scenario, rng) only keep working
+        return factory(scenario, rng)
+    return factory(scenario, rng, fast_path=False)
 
 
 @dataclass
@@ -147,6 +156,25 @@ class Trajectory:
     arrays: dict[str, np.ndarray]
     fault: SimulationError | None
     wall_time_s: float
+    fast_path: bool = True
+
+
+def _limiter(limits, n: int, *, compiled: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """``limit_commands(cmd, limits)`` for N robots, or its compiled twin (bit-identical)."""
+    if not compiled or limits is None:
+        return lambda cmd: limit_commands(cmd, limits)
+    from .kernels import limit_kernel
+
+    arrs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+                 for a in (limits.v_max_mps, limits.omega_max_radps,
+                           limits.wheel_speed_max_radps, limits.wheel_radius_m, limits.track_m))
+
+    def limit(cmd: np.ndarray) -> np.ndarray:
+        out = np.empty((n, 2))
+        limit_kernel(np.ascontiguousarray(cmd, dtype=float), *arrs, out)
+        return out
+
+    return limit
 
 
 def _augmented(pose, graph, informed, k_v, k_w, col):
@@ -191,8 +219,14 @@ def simulate(
     rng: np.random.Generator,
     log_every: int = 1,
     progress: bool = False,
+    fast_path: bool = True,
 ) -> Trajectory:
     """Run the closed loop for ``scenario.duration_s`` on ``plant``.
+
+    ``fast_path`` runs the control law's compiled twin
+    (:func:`rendezvous.control.control_batch` with ``compiled=True``, equal to the
+    numpy reference to about 1e-13); False runs the numpy reference. (The plant's
+    own fast path is chosen when it is made: :func:`make_plant`.)
 
     A SimulationError in the plant or the controller ends the loop; what was
     recorded is returned with the fault (never raised here).
@@ -210,6 +244,8 @@ def simulate(
     k_v, k_w = scenario.k_v(), scenario.k_w()
     params = scenario.control_params()
     limits = scenario.command_limits()
+    limit = _limiter(limits, n, compiled=fast_path)
+    law = batch_law(params, informed=informed, k_v=k_v, k_w=k_w, compiled=fast_path)
     sp = scenario.perturbations.sensing
     sensing = Sensing(
         n=n,
@@ -224,6 +260,7 @@ def simulate(
         dropout_mode=sp.dropout_mode,
         noise_rng=substream(rng, "sensing.position") if sp.position_noise_m > 0 else None,
         dropout_rng=substream(rng, "sensing.dropout") if sp.dropout_probability > 0 else None,
+        compiled=fast_path,
     )
     heading_rng = substream(rng, "sensing.heading") if sp.heading_noise_rad > 0 else None
     seen_hist: deque = deque(maxlen=sp.delay_steps + 1)
@@ -266,22 +303,13 @@ def simulate(
         graph = sensing.update(seen[:, :2])
         col = graph.col_mask if on else np.zeros_like(graph.col_mask)
         if graph.rel is None:
-            out = control_batch(
-                seen,
-                informed=informed,
-                nbr_idx=graph.nbr_idx,
-                nbr_mask=graph.nbr_mask,
-                col_mask=col,
-                k_v=k_v,
-                k_w=k_w,
-                params=params,
-            )
+            out = law(seen, graph.nbr_idx, graph.nbr_mask, col)
             cmd, phi = out.cmd, out.phi
         else:
             out = control_batch(**_augmented(seen, graph, informed, k_v, k_w, col),
-                                params=params)
+                                params=params, compiled=fast_path)
             cmd, phi = out.cmd[:n], out.phi[:n]
-        cmd_lim = limit_commands(cmd, limits)
+        cmd_lim = limit(cmd)
         act_queue.append(cmd_lim)
         applied = act_queue.popleft() if len(act_queue) > act_delay else zero_cmd
         if k % log_every == 0 or k == steps:
@@ -301,11 +329,11 @@ def simulate(
                 rec["lambda2"].append(algebraic_connectivity(n, graph.neighbour_pairs())
                                       if n_logged % lam_every == 0 or k == steps else np.nan)
                 n_logged += 1
-            for key, val in plant.record().items():
-                extra.setdefault(key, []).append(np.array(val))
+            for key, val in plant.record().items():  # fresh arrays (Plant.record)
+                extra.setdefault(key, []).append(val)
         if k == steps:
             break
-        if not np.all(np.isfinite(applied)):
+        if not all_finite(applied):
             bad = np.flatnonzero(~np.all(np.isfinite(applied), axis=1)).tolist()
             fault = SimulationError(f"non-finite command for robots {bad}", time_s=t)
             break
@@ -331,7 +359,7 @@ def simulate(
     arrays["edges"] = scenario.initial_edges().astype(np.int64)
     arrays["body_radius"] = scenario.body_radii()
     arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
-    return Trajectory(arrays=arrays, fault=fault, wall_time_s=wall)
+    return Trajectory(arrays=arrays, fault=fault, wall_time_s=wall, fast_path=fast_path)
 
 
 def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
@@ -434,6 +462,7 @@ def write_run_dir(
         "status": "ok" if traj.fault is None else "fault",
         "fault": None if traj.fault is None else str(traj.fault),
         "fault_time_s": None if traj.fault is None else traj.fault.time_s,
+        "fast_path": bool(traj.fast_path),
         "rendezvous_version": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
@@ -462,11 +491,14 @@ def run(
     out: Path | str,
     log_every: int = 1,
     progress: bool = False,
+    fast_path: bool = True,
 ) -> RunResult:
     """Run ``scenario`` on ``backend`` and write the run directory ``out``.
 
     The scenario's ``[backends.<backend>]`` adaptations are applied first
     (:meth:`Scenario.for_backend`); the run directory holds the result.
+    ``fast_path=False`` runs the numpy reference of the control law and of the
+    MuJoCo plant's loop instead of their compiled twins (run.json says which).
 
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
@@ -475,8 +507,9 @@ def run(
         raise UnknownNameError("backend", backend, BACKENDS)
     scenario = scenario.for_backend(backend)
     rng = np.random.default_rng(scenario.seed)
-    plant = make_plant(scenario, backend, rng=rng)
-    traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress)
+    plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
+    traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
+                    fast_path=fast_path)
     metrics = metrics_of(scenario, traj)
     built = getattr(plant, "built", None)
     xml = built.xml if built is not None else None

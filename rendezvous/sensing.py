@@ -87,6 +87,9 @@ class Sensing:
         Needs ``dropout_rng``.
       dropout_mode: ``"absent"`` or ``"hold"`` (module docstring).
       noise_rng, dropout_rng: numpy Generators the faults draw from.
+      compiled: without measurement faults, run the compiled twin
+        (:func:`rendezvous.kernels.sense_kernel`: a hashed cell grid; bit-identical
+        for N <= 64); with faults (and with False) this numpy code.
     """
 
     def __init__(
@@ -104,6 +107,7 @@ class Sensing:
         dropout_mode: str = "absent",
         noise_rng: np.random.Generator | None = None,
         dropout_rng: np.random.Generator | None = None,
+        compiled: bool = False,
     ):
         if topology not in TOPOLOGIES:
             raise ValueError(f"topology must be one of {TOPOLOGIES}, got {topology!r}")
@@ -134,6 +138,8 @@ class Sensing:
         self.dropout_mode = dropout_mode
         self._noise_rng = noise_rng
         self._drop_rng = dropout_rng
+        self._compiled = bool(compiled) and not self.faulty
+        self._tree_keys = np.ascontiguousarray(self._tree_keys, dtype=np.int64)
         self.reset()
 
     @property
@@ -149,6 +155,14 @@ class Sensing:
     def update(self, positions) -> SensedGraph:
         """Sense from positions (N, 2) and return the graph in use."""
         p = np.asarray(positions, dtype=float)
+        if self._compiled:
+            from .kernels import sense_kernel
+
+            *graph, self._active = sense_kernel(
+                np.ascontiguousarray(p), self.radius, self.hysteresis, self.informed,
+                self._active, self._tree_keys, self.topology == "tree",
+                self.collision_scope == "sensed")
+            return SensedGraph(*graph)
         if self.faulty:
             return self._update_faulty(p)
         cand = disk_pairs(p, self.radius + self.hysteresis)

@@ -41,5 +41,6 @@ class Plant(Protocol):
         """Plant-specific signals for this control step (e.g. wheel speeds).
 
         Keys and per-step shapes must not change during a run; the runner stacks
-        them into ``trajectory.npz`` with a leading time axis.
+        them into ``trajectory.npz`` with a leading time axis. The arrays must be
+        new on every call (the runner keeps them without copying).
         """

@@ -59,6 +59,15 @@ Perturbations (rendezvous.perturb) the plant applies itself, all off by default:
 - ``driver_wheel_radius_m`` / ``driver_track_m``: the geometry the driver maps
   (v, omega) with, when it differs from the plant's (mismatch).
 - ``torque_limit_nm``: the driver's torque clamp.
+
+Fast path (``fast_path=True``, the default): a control period runs in compiled
+code (:func:`rendezvous.plants._fastloop.run_period`: the command mapping, the
+driver's compiled twin, ``mj_step``, the checks, the floor patches and the contact
+forces in one call, no Python per physics step), with the same operations in the
+same order as the numpy loop: the two give bit-identical states and signals for
+the same commands (pose and slip to the last bit; rendezvous.plants._fastloop).
+A period in which a wheel jams runs the numpy loop. ``fast_path=False`` runs the
+numpy loop always (the reference).
 """
 
 from __future__ import annotations
@@ -71,6 +80,7 @@ import mujoco
 import numpy as np
 
 from ..errors import ScenarioError, SimulationError
+from ..kernels import all_finite, chassis_poses
 from ..model import BuiltModel, calibrate_rolling_radius
 from ..motor import MotorDriver
 from ..robot import RobotPhysics
@@ -196,6 +206,8 @@ class MujocoPlant:
       stuck_wheels: ((robot, wheel, time_s), ...): wheel (0 left, 1 right) of robot
         jams from time_s (s) on; () = none.
       record_torque_saturation: add ``torque_saturated`` to :meth:`record`.
+      fast_path: run control periods in compiled code (module docstring); False
+        runs the numpy reference loop.
 
     Attributes:
       n_robots, control_dt_s, motor_dt_s, physics_dt_s, rolling_radius_m (N,), robots,
@@ -217,8 +229,10 @@ class MujocoPlant:
         torque_limit_nm=None,
         stuck_wheels=(),
         record_torque_saturation: bool = False,
+        fast_path: bool = True,
     ):
         self.built = built
+        self.fast_path = bool(fast_path)
         self._record_sat = bool(record_torque_saturation)
         self.model = built.model
         self.data = mujoco.MjData(self.model)
@@ -284,7 +298,59 @@ class MujocoPlant:
         self._force6 = np.zeros(6)
         self._pair_sum = np.zeros((self.n_robots, self.n_robots))
         self._wall_sum = np.zeros(self.n_robots)
+        self._init_fast_path()
         self.reset()
+
+    def _init_fast_path(self) -> None:
+        d, model, built = self.data, self.model, self.built
+        if self.fast_path:
+            from . import _fastloop
+
+            self._run_period = _fastloop.run_period
+            self._fast_status = (_fastloop.OK, _fastloop.WARNING, _fastloop.NONFINITE)
+        self._good_buf = (np.zeros(self.model.nq), np.zeros(self.model.nv),
+                          np.zeros(self.model.na), np.zeros(self.model.nu))
+        self._pair_mean_buf = np.zeros((self.n_robots, self.n_robots))
+        self._wall_mean_buf = np.zeros(self.n_robots)
+        self._sat_mean_buf = np.zeros((self.n_robots, 2))
+        self._pose_buf = np.zeros((self.n_robots, 3))
+        self._slip_buf = np.zeros((self.n_robots, 2))
+        self._signals_valid = False
+        # views of the MjData / MjModel buffers (they never move)
+        self._qpos_v, self._qvel_v, self._ctrl_v = d.qpos, d.qvel, d.ctrl
+        self._warning_v = d.warning.number
+        self._xpos_v, self._friction_v = d.xpos, model.geom_friction
+        n = self.n_robots
+        self._free_qpos_c = np.ascontiguousarray(built.free_qpos_adr, dtype=np.int64)
+        self._wq = np.ascontiguousarray(self._wheel_qpos, dtype=np.int64)
+        self._wv = np.ascontiguousarray(self._wheel_qvel, dtype=np.int64)
+        self._wa = np.ascontiguousarray(self._act, dtype=np.int64)
+        self._wb = np.ascontiguousarray(self._wheel_bodies, dtype=np.int64)
+        self._wg = np.ascontiguousarray(self._wheel_geoms, dtype=np.int64)
+        self._nominal_mu_c = np.ascontiguousarray(self._nominal_wheel_mu, dtype=float)
+        self._patches_c = np.ascontiguousarray(self._patches, dtype=float)
+        self._scratch = np.zeros((3, n, 2))
+
+    def _fast_args(self) -> tuple:
+        """Arguments of _fastloop.run_period after the command (the driver's current
+        arrays: call again after the driver is reset)."""
+        from ._fastloop import LAYOUT
+
+        d, sc, built = self.data, self._scratch, self.built
+        r, track, wmax, _target, saturation = self.driver.command_kernel_args()
+        return (
+            self.model._address, d._address, self._k, self._m, self._qpos_v, self._qvel_v,
+            self._ctrl_v, self._warning_v, self._wq, self._wv, self._wa,
+            r, track, wmax, saturation, *self.driver.kernel_args(), self._record_sat,
+            self._sat_sum, self._patches_c, self._xpos_v, self._friction_v, self._wb, self._wg,
+            self._nominal_mu_c, sc[0], sc[1], sc[2], LAYOUT["ncon"], LAYOUT["contact"],
+            LAYOUT["contact_size"], LAYOUT["contact_geom"], self._robot_of_body_geom,
+            self._is_wall, self._force6, self._pair_sum, self._wall_sum,
+            np.ascontiguousarray(built.free_qpos_adr, dtype=np.int64),
+            np.ascontiguousarray(built.free_qvel_adr, dtype=np.int64),
+            np.ascontiguousarray(self._wheel_pos), np.ascontiguousarray(self.rolling_radius_m),
+            _SLIP_FLOOR_MPS, self._pose_buf, self._slip_buf, d.act, *self._good_buf,
+            self._pair_mean_buf, self._wall_mean_buf, self._sat_mean_buf)
 
     # -- state
 
@@ -295,6 +361,11 @@ class MujocoPlant:
     @property
     def last_good_state(self) -> PhysicsState:
         """State at the end of the last control step that passed every check."""
+        if self._good is None:  # the fast path keeps it in buffers
+            qpos, qvel, act, ctrl = (a.copy() for a in self._good_buf)
+            for a in (qpos, qvel, act, ctrl):
+                a.setflags(write=False)
+            self._good = PhysicsState(self._good_time, qpos, qvel, act, ctrl)
         return self._good
 
     def _snapshot(self) -> PhysicsState:
@@ -314,6 +385,9 @@ class MujocoPlant:
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
         self.driver.reset()
+        if self.fast_path:
+            self._fast_static = self._fast_args()
+        self._signals_valid = False
         self._good = self._snapshot()
         self._fault: str | None = None
         self._pair_mean: np.ndarray | None = None
@@ -321,16 +395,16 @@ class MujocoPlant:
 
     def pose(self) -> np.ndarray:
         """(N, 3) x (m), y (m), theta (rad, chassis yaw wrapped to (-pi, pi])."""
-        q = self.data.qpos[self._qpos_free]
-        w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
-        yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        yaw = np.where(yaw <= -math.pi, yaw + 2.0 * math.pi, yaw)
-        return np.stack([q[:, 0], q[:, 1], yaw], axis=1)
+        if self._signals_valid:
+            return self._pose_buf.copy()
+        pose = np.empty((self.n_robots, 3))
+        chassis_poses(self._qpos_v, self._free_qpos_c, pose)  # the package's one extraction
+        return pose
 
     # -- stepping
 
     def _fail(self, message: str, time_s: float) -> None:
-        good = self._good
+        good = self.last_good_state
         d = self.data
         d.qpos[:] = good.qpos
         d.qvel[:] = good.qvel
@@ -339,6 +413,7 @@ class MujocoPlant:
         d.time = good.time_s
         d.warning.number[:] = 0
         mujoco.mj_forward(self.model, d)
+        self._signals_valid = False
         self._fault = f"{message} (at t = {time_s:.6f} s)"
         raise SimulationError(
             f"{message}; the plant holds the last good state (t = {good.time_s:.6f} s)",
@@ -368,15 +443,19 @@ class MujocoPlant:
         if self._fault is not None:
             raise SimulationError(f"the plant stopped at a fault: {self._fault}; call reset()",
                                   time_s=self.data.time)
-        cmd = np.asarray(cmd, dtype=float)
+        cmd = np.ascontiguousarray(cmd, dtype=float)
         if cmd.shape != (self.n_robots, 2):
             raise ScenarioError("cmd", f"must have shape ({self.n_robots}, 2) (v m/s, omega "
                                        f"rad/s), got {cmd.shape}")
-        if not np.all(np.isfinite(cmd)):
+        if not all_finite(cmd):
             i = int(np.argwhere(~np.isfinite(cmd))[0, 0])
             raise SimulationError(f"non-finite command for robot {self.built.names[i]}: "
                                   f"{cmd[i].tolist()}", time_s=self.data.time)
         model, d, driver = self.model, self.data, self.driver
+        self._signals_valid = False
+        if self.fast_path and self._no_jam_in_period():
+            self._step_fast(cmd)
+            return
         driver.set_command(cmd)
         qa, va, act, m = self._wheel_qpos, self._wheel_qvel, self._act, self._m
         pair_sum, wall_sum = self._pair_sum, self._wall_sum
@@ -405,6 +484,35 @@ class MujocoPlant:
         self._sat_mean = sat_sum / self._k
         self._good = self._snapshot()
 
+    def _no_jam_in_period(self) -> bool:
+        period = self._k * self._m * self.physics_dt_s
+        return not (self._stuck_next < len(self._stuck)
+                    and self._stuck[self._stuck_next][2] - 1e-9 * self.physics_dt_s
+                    <= self.data.time + period)
+
+    def _step_fast(self, cmd: np.ndarray) -> None:
+        """The control period in compiled code (same work as the numpy loop)."""
+        d = self.data
+        t_start = d.time
+        sat_sum = self._sat_sum
+        sat_sum[:] = 0.0
+        self._pair_sum[:] = 0.0
+        self._wall_sum[:] = 0.0
+        status, step = self._run_period(cmd, *self._fast_static)
+        if status != self._fast_status[0]:
+            t_before = t_start
+            for _ in range(step):  # the time mj_step had reached (it adds the timestep)
+                t_before += self.model.opt.timestep
+            if status == self._fast_status[1]:
+                self._check(t_before)
+            self._fail(f"non-finite qpos/qvel after the physics step from t = {t_before:.6f} s",
+                       t_before)
+        self._pair_mean, self._wall_mean = self._pair_mean_buf, self._wall_mean_buf
+        self._sat_mean = self._sat_mean_buf
+        self._good = None
+        self._good_time = d.time
+        self._signals_valid = True
+
     def _apply_stuck(self, t: float) -> None:
         """Jam every stuck wheel whose time has come (before the physics step at t)."""
         while (self._stuck_next < len(self._stuck)
@@ -432,13 +540,17 @@ class MujocoPlant:
 
     def slip(self) -> np.ndarray:
         """(N, 2) longitudinal slip ratio of each wheel (definition in the module doc)."""
+        if self._signals_valid:
+            return self._slip_buf.copy()
         d = self.data
         q = d.qpos[self._qpos_free]
         w, x, y, z = q[:, 3], q[:, 4], q[:, 5], q[:, 6]
         heading = np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z),
                             2.0 * (x * z - w * y)], axis=1)  # chassis x axis, world frame
         qv = d.qvel[self._qvel_free]
-        v_along = np.einsum("ij,ij->i", heading, qv[:, :3])[:, None]  # origin velocity
+        # origin velocity along the heading (summed left to right, as the compiled path)
+        v_along = (heading[:, 0] * qv[:, 0] + heading[:, 1] * qv[:, 1]
+                   + heading[:, 2] * qv[:, 2])[:, None]
         wy, wz = qv[:, 4:5], qv[:, 5:6]  # angular velocity, chassis frame
         p = self._wheel_pos
         v_c = v_along + wy * p[:, :, 2] - wz * p[:, :, 1]  # (omega x p)_x

@@ -1,0 +1,301 @@
+"""The MuJoCo plant's control period, compiled: motor ticks and ``mj_step`` in one call.
+
+The numpy loop of :meth:`rendezvous.plants.mujoco.MujocoPlant.step` spends more
+time in Python (the driver tick, the index reads and writes, the checks) than
+MuJoCo spends in ``mj_step`` for a small team. :func:`run_period` does the same
+work in compiled code: it calls the driver's compiled twin
+(:func:`rendezvous.kernels.driver_tick`) and ``mj_step`` itself, from
+``libmujoco`` (the shared library the ``mujoco`` package loaded, called through
+its C symbol on the raw ``mjModel*`` / ``mjData*`` of the Python objects). Every
+operation is the one the numpy loop does, in the same order, so the two paths
+give bit-identical states and signals (tests/test_fast_path.py).
+
+Robot-robot and robot-wall contact forces are summed per physics step as in the
+numpy loop: the kernel reads ``ncon`` and each contact's geoms from the MjData
+struct (field offsets learnt once, at import, from a probe model and checked
+against the bindings' values: :func:`data_layout`) and calls ``mj_contactForce``.
+
+MuJoCo errors (``mju_error``: an arena overflow, say) raise a Python exception in
+the bindings; inside compiled code there is no Python frame to raise into, so
+such an error would end the process. The builder sizes the arena for the team
+(rendezvous.model), and ``fast_path=False`` on the plant runs the numpy loop.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+from pathlib import Path
+
+import llvmlite.binding as llvm
+import mujoco
+import numpy as np
+from numba import types
+from numba.extending import intrinsic
+
+from ..kernels import chassis_poses, driver_command, driver_tick, njit
+
+__all__ = ["run_period", "pose_and_slip", "data_layout", "libmujoco_path", "LAYOUT", "OK",
+           "WARNING", "NONFINITE"]
+
+OK, WARNING, NONFINITE = 0, 1, 2
+"""Status codes of :func:`run_period`."""
+
+
+def libmujoco_path() -> Path:
+    """The MuJoCo shared library the ``mujoco`` package loaded."""
+    pkg = Path(mujoco.__file__).parent
+    names = sorted(p for p in pkg.iterdir()
+                   if p.name.startswith(("libmujoco.so", "libmujoco.", "mujoco.dll")))
+    if not names:
+        raise ImportError(f"no MuJoCo shared library in {pkg} (looked for libmujoco.so*, "
+                          f"libmujoco.*.dylib, mujoco.dll)")
+    return names[-1]
+
+
+_LIB = str(libmujoco_path())
+ctypes.CDLL(_LIB, mode=getattr(os, "RTLD_GLOBAL", 0))  # same handle as the bindings
+llvm.load_library_permanently(_LIB)
+_mj_step = types.ExternalFunction("mj_step", types.void(types.uintp, types.uintp))
+_mj_contact_force = types.ExternalFunction(
+    "mj_contactForce", types.void(types.uintp, types.uintp, types.intc, types.uintp))
+
+
+def _load(ty):
+    @intrinsic
+    def load(typingctx, addr):
+        def codegen(context, builder, signature, args):
+            ptr = builder.inttoptr(args[0], context.get_value_type(types.CPointer(ty)))
+            return builder.load(ptr)
+
+        return ty(types.uintp), codegen
+
+    return load
+
+
+_load_i32 = _load(types.int32)
+_load_u64 = _load(types.uint64)
+
+_PROBE_XML = """<mujoco><worldbody>
+  <geom name="a" type="sphere" size="0.1" pos="0 0 0"/>
+  <body name="b" pos="0 0 0.15"><freejoint/><geom name="b" type="sphere" size="0.1"/></body>
+</worldbody></mujoco>"""
+
+
+def data_layout() -> dict[str, int]:
+    """Byte offsets the kernel reads, learnt from a probe model and checked.
+
+    ``ncon`` (int) follows ``timer[mjNTIMER]`` in mjData; the ``contact`` pointer
+    field is found by its value (the address of contact 0, which the bindings
+    expose); mjContact's size and the offset of ``geom`` come from the bindings'
+    strided views. Each is checked in two states with different contact counts.
+
+    Raises:
+      ImportError: the layout could not be learnt or checked (the plant then
+        needs ``fast_path=False``).
+    """
+    m = mujoco.MjModel.from_xml_string(_PROBE_XML)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    base = d._address
+    if d.ncon < 1:
+        raise ImportError("MuJoCo layout probe: no contact in the probe model")
+    timer = d.timer.duration
+    off_ncon = timer.ctypes.data - base + int(mujoco.mjtTimer.mjNTIMER) * timer.strides[0]
+    cstride = d.contact.geom.strides[0]
+    contact0 = d.contact.dist.ctypes.data
+    off_geom = d.contact.geom.ctypes.data - contact0
+    # scan no further than the struct surely reaches (8 bytes per pointer field after
+    # ncon, 4 per other field); two fields hold the address of contact 0: `arena`
+    # (contacts sit at the arena's start) and, after it, `contact`
+    from mujoco.introspect import structs
+
+    fields = structs.STRUCTS["mjData"].fields
+    names = [f.name for f in fields]
+    extent = sum(8 if type(f.type).__name__ == "PointerType" else 4
+                 for f in fields[names.index("ncon"):])
+    nwords = extent // 8 - 1
+    first = (-off_ncon) % 8  # first 8-byte aligned word after ncon
+    words = np.frombuffer(ctypes.string_at(base + off_ncon + first, 8 * nwords), dtype=np.uint64)
+    hits = np.flatnonzero(words == np.uint64(contact0))
+    if len(hits) == 0:
+        raise ImportError("MuJoCo layout probe: the contact pointer was not found in mjData")
+    off_contact = off_ncon + first + 8 * int(hits[-1])  # the field after `arena`
+    layout = {"ncon": off_ncon, "contact": off_contact, "contact_size": cstride,
+              "contact_geom": off_geom}
+    for pos in (0.15, 0.5, 0.12):  # contact, none, contact
+        d.qpos[2] = pos
+        mujoco.mj_forward(m, d)
+        n = ctypes.c_int.from_address(base + off_ncon).value
+        ptr = ctypes.c_uint64.from_address(base + off_contact).value
+        ok = n == d.ncon and (d.ncon == 0 or (
+            ptr == d.contact.dist.ctypes.data
+            and ctypes.c_int.from_address(ptr + off_geom).value == d.contact.geom[0, 0]
+            and ctypes.c_int.from_address(ptr + off_geom + 4).value == d.contact.geom[0, 1]))
+        if not ok:
+            raise ImportError(f"MuJoCo layout probe: mjData offsets {layout} do not read back "
+                              f"the bindings' values (mujoco {mujoco.__version__})")
+    return layout
+
+
+LAYOUT = data_layout()
+
+
+@njit
+def _apply_patches(xpos, friction, wheel_bodies, wheel_geoms, nominal_mu, patches):
+    n = wheel_bodies.shape[0]
+    for i in range(n):
+        for w in range(2):
+            b = wheel_bodies[i, w]
+            x = xpos[b, 0]
+            y = xpos[b, 1]
+            mu = math.inf
+            for k in range(patches.shape[0]):
+                dx = x - patches[k, 0]
+                dy = y - patches[k, 1]
+                if dx * dx + dy * dy < patches[k, 2] ** 2 and patches[k, 3] < mu:
+                    mu = patches[k, 3]
+            friction[wheel_geoms[i, w], 0] = mu if mu < math.inf else nominal_mu[i, w]
+
+
+@njit
+def _add_contact_forces(model_ptr, data_ptr, off_ncon, off_contact, csize, cgeom,
+                        robot_of_geom, is_wall, force6, pair, wall):
+    """``MujocoPlant._add_contact_forces``, compiled (same contacts, same order)."""
+    ncon = _load_i32(data_ptr + off_ncon)
+    if ncon <= 0:
+        return
+    cbase = _load_u64(data_ptr + off_contact)
+    fptr = force6.ctypes.data
+    for c in range(ncon):
+        a = cbase + np.uint64(c * csize + cgeom)
+        g1 = _load_i32(a)
+        g2 = _load_i32(a + np.uint64(4))
+        r1 = robot_of_geom[g1]
+        r2 = robot_of_geom[g2]
+        if max(r1, r2) < 0:
+            continue
+        if not ((r1 >= 0 and r2 >= 0) or is_wall[g1] or is_wall[g2]):
+            continue
+        _mj_contact_force(model_ptr, data_ptr, c, fptr)
+        fn = abs(force6[0])
+        if r1 >= 0 and r2 >= 0:
+            pair[r1, r2] += fn
+            pair[r2, r1] += fn
+        else:
+            wall[max(r1, r2)] += fn
+
+
+@njit
+def pose_and_slip(qpos, qvel, free_qpos, free_qvel, wheel_qvel, wheel_pos, rolling_radius,
+                  slip_floor, pose, slip):
+    """``MujocoPlant.pose()`` (N, 3) and ``slip()`` (N, 2), compiled (bit-identical)."""
+    chassis_poses(qpos, free_qpos, pose)
+    for i in range(free_qpos.shape[0]):
+        a = free_qpos[i]
+        w = qpos[a + 3]
+        x = qpos[a + 4]
+        y = qpos[a + 5]
+        z = qpos[a + 6]
+        h0 = 1.0 - 2.0 * (y * y + z * z)
+        h1 = 2.0 * (x * y + w * z)
+        h2 = 2.0 * (x * z - w * y)
+        b = free_qvel[i]
+        v_along = h0 * qvel[b] + h1 * qvel[b + 1] + h2 * qvel[b + 2]
+        wy = qvel[b + 4]
+        wz = qvel[b + 5]
+        for k in range(2):
+            v_c = v_along + wy * wheel_pos[i, k, 2] - wz * wheel_pos[i, k, 1]
+            v_w = qvel[wheel_qvel[i, k]] * rolling_radius[i]
+            scale = max(max(abs(v_w), abs(v_c)), slip_floor)
+            slip[i, k] = (v_w - v_c) / scale
+
+
+@njit
+def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ctrl, warning,
+               wheel_qpos, wheel_qvel, actuators, cmd_r, cmd_track, cmd_wmax, saturation,
+               state, saturated, hist, tick, prm, has_accel, any_quantized, all_quantized,
+               has_cap, dt, record_sat, sat_sum, patches, xpos, friction, wheel_bodies,
+               wheel_geoms, nominal_mu, angle, speed, torque, off_ncon, off_contact, csize,
+               cgeom, robot_of_geom, is_wall, force6, pair_sum, wall_sum, free_qpos, free_qvel,
+               wheel_pos, rolling_radius, slip_floor, pose, slip, act, good_qpos, good_qvel,
+               good_act, good_ctrl, pair_mean, wall_mean, sat_mean):
+    """One control period: the command, then ``n_ticks`` motor ticks of
+    ``steps_per_tick`` physics steps, then the pose and slip signals.
+
+    Args:
+      cmd: (N, 2) v (m/s), omega (rad/s), checked finite by the caller.
+      model_ptr, data_ptr: ``MjModel._address``, ``MjData._address``.
+      qpos, qvel, ctrl, warning: views of the MjData arrays (``warning`` = its
+        ``warning.number``), xpos / geom_xpos / geom_xmat of ``data``, friction of
+        ``model.geom_friction``.
+      wheel_qpos, wheel_qvel, actuators: (N, 2) addresses of the wheels.
+      cmd_r, cmd_track, cmd_wmax, saturation: :func:`rendezvous.kernels.driver_command`.
+      state .. dt: :meth:`rendezvous.motor.MotorDriver.kernel_args`.
+      record_sat, sat_sum: add the driver's saturation flags to sat_sum (N, 2) per tick.
+      patches: (P, 4) floor patches x, y, radius (m), mu; P = 0: none.
+      wheel_bodies, wheel_geoms, nominal_mu: (N, 2) for the patches.
+      angle, speed, torque: (N, 2) scratch arrays.
+      off_ncon, off_contact, csize, cgeom: :data:`LAYOUT`.
+      robot_of_geom: (ngeom,) robot whose body collider a geom is, -1 if none;
+        is_wall: (ngeom,) bool; force6: (6,) scratch; pair_sum (N, N), wall_sum (N,):
+        the normal contact forces summed over the physics steps (added to).
+      free_qpos .. slip: :func:`pose_and_slip`.
+      act: view of ``data.act``; good_qpos, good_qvel, good_act, good_ctrl: copies of
+        the state, written at the end of a period that passed every check.
+      pair_mean, wall_mean, sat_mean: pair_sum and wall_sum over the physics steps,
+        sat_sum over the ticks, written at the end (as the numpy loop divides them).
+
+    Returns:
+      (status, step): :data:`OK`, or :data:`WARNING` / :data:`NONFINITE` with the
+      index (from 0) of the physics step of this period after which it was seen.
+    """
+    driver_command(cmd, cmd_r, cmd_track, cmd_wmax, state[0], saturation)
+    n = wheel_qpos.shape[0]
+    use_patches = patches.shape[0] > 0
+    step = 0
+    for _ in range(n_ticks):
+        for i in range(n):
+            for w in range(2):
+                angle[i, w] = qpos[wheel_qpos[i, w]]
+                speed[i, w] = qvel[wheel_qvel[i, w]]
+        driver_tick(angle, speed, state, saturated, hist, tick, prm, has_accel, any_quantized,
+                    all_quantized, has_cap, dt, torque)
+        for i in range(n):
+            for w in range(2):
+                ctrl[actuators[i, w]] = torque[i, w]
+                if record_sat and saturated[i, w]:
+                    sat_sum[i, w] += 1.0
+        for _ in range(steps_per_tick):
+            if use_patches:
+                _apply_patches(xpos, friction, wheel_bodies, wheel_geoms, nominal_mu, patches)
+            _mj_step(model_ptr, data_ptr)
+            for k in range(warning.shape[0]):
+                if warning[k] != 0:
+                    return WARNING, step
+            total = 0.0
+            for k in range(qpos.shape[0]):
+                total += qpos[k]
+            vtotal = 0.0
+            for k in range(qvel.shape[0]):
+                vtotal += qvel[k]
+            if not (math.isfinite(total) and math.isfinite(vtotal)):
+                return NONFINITE, step
+            _add_contact_forces(model_ptr, data_ptr, off_ncon, off_contact, csize, cgeom,
+                                robot_of_geom, is_wall, force6, pair_sum, wall_sum)
+            step += 1
+    pose_and_slip(qpos, qvel, free_qpos, free_qvel, wheel_qvel, wheel_pos, rolling_radius,
+                  slip_floor, pose, slip)
+    good_qpos[:] = qpos
+    good_qvel[:] = qvel
+    good_act[:] = act
+    good_ctrl[:] = ctrl
+    n_sum = n_ticks * steps_per_tick
+    for i in range(n):
+        wall_mean[i] = wall_sum[i] / n_sum
+        for j in range(n):
+            pair_mean[i, j] = pair_sum[i, j] / n_sum
+        for w in range(2):
+            sat_mean[i, w] = sat_sum[i, w] / n_ticks
+    return OK, step

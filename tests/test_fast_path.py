@@ -1,0 +1,298 @@
+"""The compiled fast paths against their plain numpy references.
+
+Bit-identical where the kernels promise it (driver tick, command mapping, limits,
+sensing, the whole MuJoCo control period and its signals), to ~1e-13 for the
+control law.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from rendezvous import kernels
+from rendezvous.control import ControlParams, batch_law, control_batch
+from rendezvous.kinematics import CommandLimits, limit_commands
+from rendezvous.motor import MotorDriver
+from rendezvous.navigation import NavParams
+from rendezvous.robot import RobotPhysics
+from rendezvous.runner import make_plant, run, simulate
+from rendezvous.scenario import load_scenario
+from rendezvous.sensing import Sensing
+
+
+def test_all_finite():
+    assert kernels.all_finite(np.zeros((3, 2)))
+    for bad in (np.nan, np.inf, -np.inf):
+        a = np.zeros((3, 2))
+        a[2, 1] = bad
+        assert not kernels.all_finite(a)
+
+
+# ----------------------------------------------------------------------------- motor driver
+
+
+@pytest.mark.parametrize("cap", [None, 0.8])
+def test_driver_twin_is_bit_identical(cap):
+    robots = [RobotPhysics(), RobotPhysics().with_overrides(encoder_counts=0),
+              RobotPhysics().with_overrides(wheel_accel_max_radps2=20.0),
+              RobotPhysics().with_overrides(encoder_window_s=0.004)]
+    ref = MotorDriver(robots, dt_s=0.002, torque_limit_nm=cap)
+    fast = MotorDriver(robots, dt_s=0.002, torque_limit_nm=cap)
+    rng = np.random.default_rng(1)
+    angle = np.zeros((4, 2))
+    saturated = 0
+    for k in range(2000):
+        if k % 10 == 0:
+            cmd = rng.normal(0.0, [0.3, 2.0], (4, 2))
+            ref.set_command(cmd)
+            target, saturation = fast.wheel_target.copy(), fast.saturation.copy()
+            fast.set_command(cmd)
+            r, track, wmax, tgt, sat = fast.command_kernel_args()
+            tgt[:] = target
+            sat[:] = saturation
+            kernels.driver_command(cmd, r, track, wmax, tgt, sat)  # the command twin
+            np.testing.assert_array_equal(fast.wheel_target, ref.wheel_target)
+            np.testing.assert_array_equal(fast.saturation, ref.saturation)
+        speed = rng.normal(0.0, 5.0, (4, 2))
+        angle = angle + speed * 0.002
+        a = ref.step(wheel_angle_rad=angle, wheel_speed_radps=speed)
+        b = fast.step(wheel_angle_rad=angle, wheel_speed_radps=speed, compiled=True)
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(ref.saturated, fast.saturated)
+        saturated += int(ref.saturated.sum())
+    for name in ("wheel_ref", "measured_speed", "torque", "torque_low", "torque_high"):
+        np.testing.assert_array_equal(getattr(ref, name), getattr(fast, name))
+    assert saturated > 0  # the clamp and the anti-windup were exercised
+
+
+def test_driver_compiled_step_checks_shapes():
+    drv = MotorDriver([RobotPhysics()], dt_s=0.002)
+    with pytest.raises(Exception, match="wheel_angle_rad"):
+        drv.step(wheel_angle_rad=np.zeros((2, 2)), wheel_speed_radps=np.zeros((1, 2)),
+                 compiled=True)
+
+
+# ----------------------------------------------------------------------------- control law
+
+
+def _random_team(rng, n):
+    pose = np.column_stack([rng.uniform(-4, 4, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    informed = np.zeros(n, bool)
+    informed[: max(1, n // 8)] = True
+    return pose, informed
+
+
+@pytest.mark.parametrize("mode", ["paper", "dipole_side"])
+@pytest.mark.parametrize("cap", [None, 0.02])
+@pytest.mark.parametrize("deadband", [0.0, 0.5])
+def test_control_twin_matches_reference(mode, cap, deadband):
+    rng = np.random.default_rng(2)
+    params = ControlParams(nav=NavParams(), goal_xy=(1.0, -2.0), goal_theta_rad=0.7,
+                           heading_mode=mode, step_dt_s=cap, goal_deadband_m=deadband)
+    worst = 0.0
+    for trial in range(15):
+        n = int(rng.integers(2, 30))
+        pose, informed = _random_team(rng, n)
+        if trial == 0:
+            pose[0, :2] = params.goal_xy  # the informed robot exactly at p*
+        if trial == 1:
+            pose[n - 1, :2] = pose[n - 2, :2]  # two robots on top of each other
+        g = Sensing(n=n, informed=informed, topology="proximity", radius_m=2.0).update(
+            pose[:, :2])
+        col = g.col_mask & (rng.random(g.col_mask.shape) < 0.8)
+        kv, kw = rng.uniform(1, 60, n), rng.uniform(1, 3, n)
+        args = dict(informed=informed, nbr_idx=g.nbr_idx, nbr_mask=g.nbr_mask, col_mask=col,
+                    k_v=kv, k_w=kw, params=params)
+        a = control_batch(pose, **args)
+        b = control_batch(pose, **args, compiled=True)
+        c = batch_law(params, informed=informed, k_v=kv, k_w=kw, compiled=True)(
+            pose, g.nbr_idx, g.nbr_mask, col)
+        for field in ("cmd", "phi", "grad", "theta_d", "theta_err", "theta_d_dot"):
+            x, y = getattr(a, field), getattr(b, field)
+            np.testing.assert_array_equal(y, getattr(c, field))
+            np.testing.assert_array_equal(np.isfinite(x), np.isfinite(y))
+            ok = np.isfinite(x)
+            diff = np.abs(x[ok] - y[ok])
+            if field in ("theta_d", "theta_err"):
+                diff = np.abs(np.angle(np.exp(1j * (x[ok] - y[ok]))))
+            rel = diff / np.maximum(np.abs(x[ok]), 1.0)
+            worst = max(worst, float(rel.max(initial=0.0)))
+    assert worst < 1e-9
+
+
+def test_batch_law_numpy_is_control_batch():
+    rng = np.random.default_rng(4)
+    pose, informed = _random_team(rng, 12)
+    params = ControlParams(goal_xy=(0.5, 0.5))
+    g = Sensing(n=12, informed=informed, topology="proximity", radius_m=2.0).update(pose[:, :2])
+    a = control_batch(pose, informed=informed, nbr_idx=g.nbr_idx, nbr_mask=g.nbr_mask,
+                      col_mask=g.col_mask, k_v=3.0, k_w=2.0, params=params)
+    b = batch_law(params, informed=informed, k_v=3.0, k_w=2.0)(pose, g.nbr_idx, g.nbr_mask,
+                                                               g.col_mask)
+    np.testing.assert_array_equal(a.cmd, b.cmd)
+    with pytest.raises(ValueError, match="pose must have shape"):
+        batch_law(params, informed=informed, k_v=3.0, k_w=2.0, compiled=True)(
+            pose[:5], g.nbr_idx, g.nbr_mask, g.col_mask)
+
+
+# ----------------------------------------------------------------------------- limits, sensing
+
+
+def test_limit_twin_is_bit_identical():
+    rng = np.random.default_rng(5)
+    n = 50
+    limits = CommandLimits(v_max_mps=np.where(rng.random(n) < 0.2, np.inf, 0.22),
+                           omega_max_radps=2.84, wheel_speed_max_radps=6.0,
+                           wheel_radius_m=0.033, track_m=0.16)
+    cmd = rng.normal(0.0, [0.5, 4.0], (n, 2))
+    cmd[0] = 0.0
+    out = np.empty((n, 2))
+    arrs = [np.ascontiguousarray(np.broadcast_to(np.asarray(a, float), (n,)))
+            for a in (limits.v_max_mps, limits.omega_max_radps, limits.wheel_speed_max_radps,
+                      limits.wheel_radius_m, limits.track_m)]
+    kernels.limit_kernel(cmd, *arrs, out)
+    np.testing.assert_array_equal(out, limit_commands(cmd, limits))
+
+
+@pytest.mark.parametrize("n", [1, 2, 6, 50, 150])
+@pytest.mark.parametrize("topology", ["proximity", "tree"])
+@pytest.mark.parametrize("scope", ["neighbours", "sensed"])
+@pytest.mark.parametrize("hysteresis", [0.0, 0.05])
+def test_sensing_twin_is_bit_identical(n, topology, scope, hysteresis):
+    rng = np.random.default_rng(n)
+    informed = np.zeros(n, bool)
+    informed[0] = True
+    tree = (np.column_stack([np.arange(1, n), rng.integers(0, np.maximum(1, np.arange(1, n)))])
+            if n > 1 else None)
+    kw = dict(n=n, informed=informed, topology=topology, tree_pairs=tree, collision_scope=scope,
+              radius_m=2.0, hysteresis_m=hysteresis)
+    ref, fast = Sensing(**kw), Sensing(**kw, compiled=True)
+    p = rng.uniform(-1.0, 1.0, (n, 2)) * np.sqrt(n) * 1.5
+    sizes = set()
+    for _ in range(25):
+        p = p + rng.normal(0.0, 0.05, (n, 2))
+        a, b = ref.update(p), fast.update(p)
+        for field in ("pairs", "in_nbr", "in_col", "nbr_idx", "nbr_mask", "col_mask"):
+            x, y = getattr(a, field), getattr(b, field)
+            assert x.shape == y.shape and np.array_equal(x, y), field
+        np.testing.assert_array_equal(ref._active, fast._active)
+        sizes.add(len(a.pairs))
+    if n >= 6:
+        assert max(sizes) > 0
+
+
+def test_faulty_sensing_stays_on_the_reference():
+    s = Sensing(n=3, informed=[True, False, False], topology="proximity", radius_m=2.0,
+                position_noise_m=0.01, noise_rng=np.random.default_rng(0), compiled=True)
+    assert not s._compiled
+
+
+# ----------------------------------------------------------------------------- MuJoCo plant
+
+
+def _drive(sc, fast: bool, cmds):
+    plant = make_plant(sc, "mujoco", rng=np.random.default_rng(0), fast_path=fast)
+    plant.reset()
+    out = []
+    for c in cmds:
+        plant.step(c)
+        rec = plant.record()
+        rec["pose"] = plant.pose()
+        rec["qvel"] = plant.data.qvel.copy()
+        rec["time"] = np.array(plant.time_s)
+        out.append(rec)
+    return plant, out
+
+
+def _assert_same(a_recs, b_recs):
+    for a, b in zip(a_recs, b_recs, strict=True):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def _commands(rng, steps, n):
+    return np.stack([rng.uniform(-0.05, 0.25, (steps, n)), rng.normal(0.0, 1.5, (steps, n))],
+                    axis=-1)
+
+
+def test_plant_fast_path_is_bit_identical_with_contacts():
+    sc = load_scenario("swarm", overrides=["swarm.n=12"]).for_backend("mujoco")
+    cmds = _commands(np.random.default_rng(5), 150, sc.n)
+    fast_plant, fast = _drive(sc, True, cmds)
+    _, ref = _drive(sc, False, cmds)
+    _assert_same(fast, ref)
+    assert max(r["contact_force"].max() for r in fast) > 0.5  # robots did collide
+    np.testing.assert_array_equal(fast_plant.last_good_state.qpos, fast_plant.data.qpos)
+
+
+def test_plant_fast_path_is_bit_identical_with_perturbations():
+    sc = load_scenario("paper", overrides=[
+        "perturbations.friction.patches=[{x_m=-13.0, y_m=5.5, radius_m=1.0, mu=0.05}]",
+        'perturbations.stuck_wheel.robot="f2"', "perturbations.stuck_wheel.time_s=0.5",
+        "perturbations.motor.torque_limit_scale=0.3"]).for_backend("mujoco")
+    cmds = _commands(np.random.default_rng(6), 60, sc.n)
+    _, fast = _drive(sc, True, cmds)
+    _, ref = _drive(sc, False, cmds)
+    _assert_same(fast, ref)
+    assert min(r["wheel_mu"].min() for r in fast) == pytest.approx(0.05)
+    assert max(r["torque_saturated"].max() for r in fast) > 0.0
+
+
+def test_fast_path_fault_matches_the_reference(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
+    sc = load_scenario("paper").for_backend("mujoco")
+    cmds = _commands(np.random.default_rng(7), 10, sc.n)
+    errors, states = [], []
+    for fast in (True, False):
+        plant, _ = _drive(sc, fast, cmds)
+        plant.data.qvel[plant.built.wheel_qvel_adr[1, 0]] = np.nan
+        with pytest.raises(Exception, match="mjWARN_BADQVEL") as info:
+            plant.step(cmds[0])
+        errors.append((str(info.value), info.value.time_s))
+        states.append(plant.last_good_state)
+        assert np.all(np.isfinite(plant.data.qvel)) and plant.time_s == pytest.approx(0.2)
+    assert errors[0] == errors[1]
+    np.testing.assert_array_equal(states[0].qpos, states[1].qpos)
+    assert states[0].time_s == states[1].time_s
+
+
+def test_layout_reads_back_the_bindings():
+    from rendezvous.plants import _fastloop
+
+    sc = load_scenario("swarm", overrides=["swarm.n=6"]).for_backend("mujoco")
+    plant = make_plant(sc, "mujoco", rng=np.random.default_rng(0))
+    d = plant.data
+    import ctypes
+
+    lay = _fastloop.LAYOUT
+    assert ctypes.c_int.from_address(d._address + lay["ncon"]).value == d.ncon > 0
+    assert ctypes.c_uint64.from_address(d._address + lay["contact"]).value == \
+        d.contact.dist.ctypes.data
+    assert lay["contact_size"] == d.contact.geom.strides[0]
+    assert _fastloop.libmujoco_path().name.startswith(("libmujoco", "mujoco"))
+    assert mujoco.__version__.startswith("4.")
+
+
+def test_closed_loop_fast_and_reference_agree_over_a_short_run(tmp_path):
+    sc = load_scenario("paper", overrides=["duration_s=2.0"])
+    for backend in ("kinematic", "mujoco"):
+        a = run(sc, backend=backend, out=tmp_path / f"{backend}-fast")
+        b = run(sc, backend=backend, out=tmp_path / f"{backend}-ref", fast_path=False)
+        np.testing.assert_allclose(a.trajectory.arrays["pose"], b.trajectory.arrays["pose"],
+                                   rtol=0, atol=1e-9)
+        assert '"fast_path": true' in (tmp_path / f"{backend}-fast" / "run.json").read_text()
+        assert '"fast_path": false' in (tmp_path / f"{backend}-ref" / "run.json").read_text()
+
+
+def test_simulate_is_deterministic_on_the_fast_path():
+    sc = load_scenario("paper", overrides=["duration_s=1.0"]).for_backend("mujoco")
+    runs = []
+    for _ in range(2):
+        rng = np.random.default_rng(0)
+        plant = make_plant(sc, "mujoco", rng=rng)
+        runs.append(simulate(sc, plant, rng=rng).arrays)
+    for key in runs[0]:
+        np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
