@@ -75,7 +75,7 @@ def _cmd_run(args) -> int:
     out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
     try:
         res = run(sc, backend=args.backend, out=out, log_every=args.log_every,
-                  progress=not args.quiet)
+                  progress=not args.quiet, fast_path=not args.reference)
     except SimulationError as e:
         print(f"rendezvous: fault during the run: {e}", file=sys.stderr)
         print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
@@ -228,6 +228,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-every", type=int, default=1, metavar="K",
                    help="record every K-th control step (default 1)")
     p.add_argument("--figures", action="store_true", help="also write the paper's figures")
+    p.add_argument("--reference", action="store_true",
+                   help="run the plain numpy reference of the control law, sensing and MuJoCo "
+                        "loop instead of their compiled twins (3-4x slower for small teams; "
+                        "run.json records which ran)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
