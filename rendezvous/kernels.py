@@ -459,12 +459,6 @@ def limit_kernel(cmd, v_max, omega_max, wheel_max, r, track, out):
 
 
 @njit
-def _sorted_contains(keys, k):
-    pos = np.searchsorted(keys, k)
-    return pos < keys.shape[0] and keys[pos] == k
-
-
-@njit
 def sense_kernel(p, radius, hysteresis, informed, active_keys, tree_keys, use_tree, col_all):
     """The twin of ``Sensing.update`` without measurement faults.
 
@@ -526,14 +520,21 @@ def sense_kernel(p, radius, hysteresis, informed, active_keys, tree_keys, use_tr
                     if dx * dx + dy * dy < rc2:
                         cand[nc] = j
                         nc += 1
-        c = np.sort(cand[:nc])
+        cand[:nc].sort()
+        # this robot's keys form one sorted run of the memory: walk it alongside
+        a_lo = np.searchsorted(active_keys, i * n)
+        a_hi = np.searchsorted(active_keys, (i + 1) * n)
+        a = a_lo
         for q in range(nc):
-            j = c[q]
+            j = cand[q]
             dx = p[i, 0] - p[j, 0]
             dy = p[i, 1] - p[j, 1]
             keep = math.sqrt(dx * dx + dy * dy) < radius
-            if not keep and hysteresis > 0.0 and _sorted_contains(active_keys, i * n + j):
-                keep = True
+            if not keep and hysteresis > 0.0:
+                key = i * n + j
+                while a < a_hi and active_keys[a] < key:
+                    a += 1
+                keep = a < a_hi and active_keys[a] == key
             if keep:
                 if e == cap:
                     cap *= 2
@@ -561,14 +562,23 @@ def sense_kernel(p, radius, hysteresis, informed, active_keys, tree_keys, use_tr
             idx[i, s] = i
     slot = 0
     prev = -1
+    t = 0
+    t_hi = 0
     for q in range(e):
         i = pi[q]
         j = pj[q]
         if i != prev:
             slot = 0
             prev = i
+            if use_tree:
+                t = np.searchsorted(tree_keys, i * n)
+                t_hi = np.searchsorted(tree_keys, (i + 1) * n)
         key = i * n + j
-        nb = _sorted_contains(tree_keys, key) if use_tree else True
+        nb = True
+        if use_tree:
+            while t < t_hi and tree_keys[t] < key:
+                t += 1
+            nb = t < t_hi and tree_keys[t] == key
         cl = True if col_all else nb
         pairs[q, 0] = i
         pairs[q, 1] = j

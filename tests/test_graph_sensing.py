@@ -2,6 +2,7 @@
 cycles, hysteresis, the collision-avoidance switch."""
 
 import numpy as np
+import pytest
 
 from rendezvous.graph import (
     algebraic_connectivity,
@@ -81,3 +82,17 @@ def test_avoidance_switch_latches_off():
     assert not sw.update(np.array([[5.0, 0.0], [9.0, 9.0]]))  # stays off
     sw.reset()
     assert sw.on
+
+
+@pytest.mark.parametrize("spread", [9.0, 80.0])
+def test_sparse_lambda2_matches_dense(monkeypatch, spread):
+    import rendezvous.graph as graph
+
+    rng = np.random.default_rng(7)
+    n = 600
+    pairs = disk_pairs(rng.uniform(0.0, spread, (n, 2)), 2.0)
+    sparse = graph.algebraic_connectivity(n, pairs)
+    monkeypatch.setattr(graph, "_DENSE_LAMBDA2_MAX_N", 10**9)
+    dense = graph.algebraic_connectivity(n, pairs)
+    assert sparse == pytest.approx(dense, rel=1e-8, abs=1e-12)
+    assert (dense > 0.1) == (spread < 20.0)  # one connected blob, or many pieces
