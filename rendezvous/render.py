@@ -71,10 +71,13 @@ run renders to the same pixels every time.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import os
+import queue
 import sys
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -418,13 +421,15 @@ class RunReplay:
     def _model(self) -> tuple[mujoco.MjModel, str]:
         xml_path = self.run_dir / "model.xml"
         if xml_path.is_file():
+            self.model_xml = xml_path.read_text()
             try:
-                return mujoco.MjModel.from_xml_string(xml_path.read_text()), str(xml_path)
+                return mujoco.MjModel.from_xml_string(self.model_xml), str(xml_path)
             except ValueError as e:
                 raise RenderError(f"{xml_path}: MuJoCo cannot load it: {e}") from None
         from .runner import build_scenario_model
 
         built = build_scenario_model(self.scenario)
+        self.model_xml = built.xml
         return built.model, "rebuilt from scenario.toml"
 
     def _handles(self) -> None:
@@ -662,6 +667,15 @@ class _Geoms:
         self.view = view  # (x0, x1, y0, y1): triangles wholly outside are culled
         self.dropped = 0
         self._parts: list[tuple[np.ndarray, ...]] = []
+        self._meshes: list[tuple] = []
+
+    def meshes(self, dataid: int, pos: np.ndarray, rot: np.ndarray, rgba,
+               emission: float = 0.0) -> None:
+        """Copies of the model mesh ``dataid`` (2 x mesh id) at (M, 3) ``pos``, rotated by
+        ``rot`` (9,), coloured ``rgba`` (4,)."""
+        pos = np.asarray(pos, dtype=float).reshape(-1, 3)
+        self._meshes.append((int(dataid), pos, np.asarray(rot, dtype=float),
+                             np.asarray(rgba, dtype=np.float32), float(emission)))
 
     def triangles(self, p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, rgba,
                   emission: float = 0.0) -> None:
@@ -675,8 +689,18 @@ class _Geoms:
 
     def flush(self) -> None:
         """Append the collected triangles to the scene."""
+        self.commit(self.prepare())
+
+    def prepare(self) -> tuple:
+        """The collected triangles as geom records (sizes, pos, mats, rgba, emission),
+        culled to the view, and the meshes; numpy only (no scene access: may run on
+        another thread)."""
+        meshes, self._meshes = self._meshes, []
+        return self._prepare_triangles(), meshes
+
+    def _prepare_triangles(self) -> tuple[np.ndarray, ...] | None:
         if not self._parts:
-            return
+            return None
         p0, p1, p2, rgba, em = (np.concatenate(x) for x in zip(*self._parts, strict=True))
         self._parts = []
         if self.view is not None:
@@ -702,7 +726,26 @@ class _Geoms:
         mats = np.stack([e1 / l1[:, None], e2 / l2[:, None], n / ln[:, None]],
                         axis=2).reshape(-1, 9)
         sizes = np.column_stack([l1, l2, np.zeros(len(l1))])
+        return sizes, p0, mats, rgba, em
+
+    def commit(self, prepared: tuple) -> None:
+        """Append records from :meth:`prepare` to the scene (on the GL thread)."""
+        triangles, meshes = prepared
         s = self.scene
+        for dataid, pos, rot, rgba, emission in meshes:
+            for p in pos:
+                if s.ngeom >= s.maxgeom - 1:
+                    self.dropped += 1
+                    continue
+                g = s.geoms[s.ngeom]
+                s.ngeom += 1
+                mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_MESH, np.ones(3), p, rot, rgba)
+                g.dataid = dataid
+                _decor(g)
+                g.emission = emission
+        if triangles is None:
+            return
+        sizes, p0, mats, rgba, em = triangles
         free = s.maxgeom - 1 - s.ngeom  # the last record is the bulk writer's scratch slot
         m = len(sizes)
         if m > free:
@@ -776,6 +819,27 @@ class _Geoms:
         self.segments(a, base + u * head * 0.2, width_m, rgba, emission)
         self.triangles(b, base + side * head * 0.5, base - side * head * 0.5,
                        np.asarray(rgba, dtype=np.float32), emission)
+
+
+_RIM_PX = 1.5  # sensing-disk rim width, px
+_RIM_WIDTH_STEP = 1.25  # ratio of successive rim-mesh widths
+_RIM_MESH_SEGMENTS = 64
+
+
+def _ring_mesh(radius: float, width: float, segments: int,
+               dashed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """A flat ring (annulus of ``width`` around ``radius`` in the z = 0 plane, facing
+    +z; an open surface, compiled with shell inertia): vertices (2 S, 3) and
+    triangles (2 S, 3), or (S, 3) with ``dashed`` (every other segment)."""
+    a = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    vert = np.concatenate([np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros(segments)])
+                           for r in (radius - width / 2, radius + width / 2)])
+    k = np.arange(0, segments, 2 if dashed else 1)
+    k1 = (k + 1) % segments
+    inner, outer, inner1, outer1 = k, k + segments, k1, k1 + segments
+    face = np.concatenate([np.column_stack([inner, outer, outer1]),
+                           np.column_stack([inner, outer1, inner1])])
+    return vert, face
 
 
 _UNION_MAX_N = 64  # above this the fill is one disk per robot (overlaps blend twice)
@@ -942,8 +1006,12 @@ class SceneRenderer:
         cameras = [cameras] if isinstance(cameras, str) else list(cameras)
         if not cameras:
             raise RenderError("cameras: give at least one camera name")
-        # a copy: the lighting and buffer changes below stay with this renderer
-        self.model = copy.copy(replay.model)
+        # a copy: the lighting and buffer changes below stay with this renderer; with
+        # the rings (sensing-disk rims, rendezvous circle) as meshes: one draw each
+        self._ring_meshes: dict = {}
+        self.model = self._model_with_rings()
+        if self.model is None:
+            self.model = copy.copy(replay.model)
         self._valid_cameras = self.camera_names(self.model)
         for c in cameras:
             if c not in self._valid_cameras:
@@ -967,9 +1035,72 @@ class SceneRenderer:
         self._colours = replay.robot_colours()
         self._prepare_overlays()
         self.dropped_geoms = 0
+        self._prefetched: queue.Queue | None = None
         self._hud = _Hud(self) if self.style.hud else None
 
     # -- setup
+
+    def _model_with_rings(self) -> mujoco.MjModel | None:
+        """The replay's model plus flat ring meshes: the sensing-disk rim (radius R)
+        and the dashed rendezvous circle, each at a series of line widths.
+
+        Widths run in steps of :data:`_RIM_WIDTH_STEP` over every zoom a camera can
+        plausibly have (the ring from 5 to 4000 pixels across); a frame takes the
+        one nearest to the style's width in pixels (within 12 %). A ring is then one
+        draw per robot instead of about 70 triangles. None if the model cannot be
+        rebuilt (then rings are triangle strips).
+        """
+        xml = getattr(self.replay, "model_xml", None)
+        if xml is None:
+            return None
+        try:
+            spec = mujoco.MjSpec.from_string(xml)
+        except ValueError:
+            return None
+        s = self.style
+        rings = {"rim": (float(self.replay.nav.sensing_radius_m), _RIM_PX, _RIM_MESH_SEGMENTS,
+                         False)}
+        ring_r = float(self.replay.scenario.constants.rendezvous_radius_m)
+        if ring_r > 0 and s.ring_segments >= 2:
+            rings["ring"] = (ring_r, float(s.ring_px), 2 * (int(s.ring_segments) // 2), True)
+        names = {}
+        for key, (radius, px, segments, dashed) in rings.items():
+            lo, hi = px * radius / 4000.0, px * radius / 5.0
+            count = int(math.ceil(math.log(hi / lo) / math.log(_RIM_WIDTH_STEP))) + 1
+            widths = lo * _RIM_WIDTH_STEP ** np.arange(count)
+            names[key] = (widths, px, [])
+            for k, w in enumerate(widths):
+                vert, face = _ring_mesh(radius, float(min(w, 0.5 * radius)), segments, dashed)
+                name = f"rendezvous_{key}_{k:02d}"
+                mesh = spec.add_mesh(name=name, uservert=vert.ravel().tolist(),
+                                     userface=face.ravel().tolist())
+                mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+                names[key][2].append(name)
+        try:
+            model = spec.compile()
+        except ValueError:
+            return None
+        if model.nq != self.replay.model.nq or model.ngeom != self.replay.model.ngeom:
+            return None
+        self._ring_meshes = {}
+        for key, (widths, px, mesh_names) in names.items():
+            placed = []
+            for name in mesh_names:
+                mid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_MESH, name)
+                rot = np.zeros(9)
+                mujoco.mju_quat2Mat(rot, model.mesh_quat[mid])
+                # the compiler moved the mesh to its inertial frame: undo it when placing
+                placed.append((2 * mid, model.mesh_pos[mid].copy(), rot))
+            self._ring_meshes[key] = (widths, px, placed)
+        return model
+
+    def _ring_mesh_for(self, key: str, mpp: float):
+        """(dataid, offset (3,), rot (9,)) of the ``key`` ring mesh for ``mpp`` m/px, or None."""
+        entry = self._ring_meshes.get(key)
+        if entry is None:
+            return None
+        widths, px, placed = entry
+        return placed[int(np.argmin(np.abs(np.log(widths / (px * mpp)))))]
 
     @staticmethod
     def camera_names(model: mujoco.MjModel) -> tuple[str, ...]:
@@ -1101,11 +1232,90 @@ class SceneRenderer:
             cam.free.distance = half / tan * (1.0 if el >= math.radians(89.0) else
                                               1.0 / max(math.sin(el), 0.3))
             return cam.free, 2.0 * half / self.height
-        d = self.data
+        return cam.cam_id, self._model_camera_mpp(cam, k, self.data)
+
+    def _model_camera_mpp(self, cam: _Camera, k: int, d: mujoco.MjData) -> float:
+        """Metres per pixel at the team of a model camera (``d`` holds frame k's state)."""
         team = np.array([*self.replay.pose[self.plan.sample[k], :, :2].mean(axis=0), 0.0])
         dist = float(np.linalg.norm(d.cam_xpos[cam.cam_id] - team))
         fovy = float(self.model.cam_fovy[cam.cam_id])
-        return cam.cam_id, 2.0 * dist * math.tan(math.radians(fovy) / 2.0) / self.height
+        return 2.0 * dist * math.tan(math.radians(fovy) / 2.0) / self.height
+
+    def _overlay_records(self, k: int, data: mujoco.MjData, state_set: bool = False) -> list:
+        """Frame k's overlay geom records per camera (numpy only, no GL and no shared
+        state: the prefetch thread calls it with its own ``data``; ``state_set``:
+        ``data`` already holds frame k's state)."""
+        i = int(self.plan.sample[k])
+        out = []
+        for cam in self._cameras:
+            if cam.free is not None:
+                mpp = 2.0 * float(cam.half[k]) / self.height
+            else:
+                if not state_set:
+                    self.replay.set_state(data, i)
+                    state_set = True
+                mpp = self._model_camera_mpp(cam, k, data)
+            g = _Geoms(None, None, self._cull_rect(cam, k))
+            self._overlays(g, k, i, mpp)
+            out.append(g.prepare())
+        return out
+
+    @contextlib.contextmanager
+    def prefetch(self, n_frames: int, depth: int = 3):
+        """Compute the overlays of frames 0 .. n_frames - 1 ahead, on a helper thread.
+
+        The overlays' numpy work (about 2 ms a frame) then overlaps with rendering
+        (on llvmpipe, about a third of a 2-core machine is idle while a frame
+        renders); :meth:`render_panels` takes frame k's records from it while the
+        frames are asked in order, and computes them itself otherwise. The
+        interpreter's switch interval is lowered meanwhile so that the rendering
+        thread gets the GIL back promptly after each GL call.
+        """
+        q: queue.Queue = queue.Queue(maxsize=max(1, int(depth)))
+        stop = threading.Event()
+        data = mujoco.MjData(self.model)
+
+        def work() -> None:
+            from .video import lower_priority
+
+            lower_priority()
+            try:
+                for k in range(n_frames):
+                    item = (k, self._overlay_records(k, data), None)
+                    while not stop.is_set():
+                        try:
+                            q.put(item, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                    if stop.is_set():
+                        return
+            except BaseException as e:  # noqa: BLE001 - handed to the GL thread
+                q.put((-1, None, e))
+
+        interval = sys.getswitchinterval()
+        thread = threading.Thread(target=work, name="rendezvous-overlays", daemon=True)
+        self._prefetched = q
+        sys.setswitchinterval(min(interval, 0.0005))
+        thread.start()
+        try:
+            yield self
+        finally:
+            stop.set()
+            self._prefetched = None
+            thread.join()
+            sys.setswitchinterval(interval)
+
+    def _records(self, k: int) -> list:
+        q = self._prefetched
+        if q is not None:
+            kk, records, error = q.get()
+            if error is not None:
+                raise error
+            if kk == k:
+                return records
+            self._prefetched = None  # out of order: stop using it
+        return self._overlay_records(k, self.data, state_set=True)
 
     def _cull_rect(self, cam: _Camera, k: int) -> tuple[float, float, float, float] | None:
         """World rectangle seen by the top-down overview camera (None: no culling)."""
@@ -1123,12 +1333,12 @@ class SceneRenderer:
         images, labels = [], []
         r = self._renderer
         want_labels = self._hud is not None and self.style.labels and self.replay.n <= 8
-        for cam in self._cameras:
-            view, mpp = self._view(cam, k)
+        records = self._records(k)
+        for cam, rec in zip(self._cameras, records, strict=True):
+            view, _ = self._view(cam, k)
             r.update_scene(self.data, camera=view, scene_option=self._option)
-            g = _Geoms(r.scene, self._bulk, self._cull_rect(cam, k))
-            self._overlays(g, k, i, mpp)
-            g.flush()
+            g = _Geoms(r.scene, self._bulk)
+            g.commit(rec)
             self.dropped_geoms = max(self.dropped_geoms, g.dropped)
             images.append(r.render())
             if want_labels:
@@ -1200,17 +1410,29 @@ class SceneRenderer:
             else:
                 g.disks(xy, 0.0012, R, fill, circle)
         if s.rim_alpha > 0:
-            rim = xy[:, None, :] + R * circle[None]  # (N, S+1, 2)
-            rim = np.concatenate([rim, np.full((*rim.shape[:2], 1), 0.002)], axis=2)
             rim_rgb = (1 - s.rim_alpha) * _FLOOR_TONE + s.rim_alpha * np.array([0.15, 0.33, 0.66])
-            g.segments(rim[:, :-1].reshape(-1, 3), rim[:, 1:].reshape(-1, 3), 1.5 * mpp,
-                       (*rim_rgb, 1.0))
+            mesh = self._ring_mesh_for("rim", mpp)
+            if mesh is not None:
+                dataid, offset, rot = mesh
+                pos = np.column_stack([xy, np.full(n, 0.002)]) + offset
+                g.meshes(dataid, pos, rot, (*rim_rgb, 1.0))
+            else:
+                rim = xy[:, None, :] + R * circle[None]  # (N, S+1, 2)
+                rim = np.concatenate([rim, np.full((*rim.shape[:2], 1), 0.002)], axis=2)
+                g.segments(rim[:, :-1].reshape(-1, 3), rim[:, 1:].reshape(-1, 3),
+                           _RIM_PX * mpp, (*rim_rgb, 1.0))
         # rendezvous circle, dashed
         gx, gy, gth = r.goal
         ring = np.column_stack([np.array([gx, gy]) + self._ring_radius * self._ring,
                                 np.full(len(self._ring), 0.003)])
-        g.segments(ring[0:-1:2], ring[1::2], s.ring_px * mpp, (0.10, 0.60, 0.30, 1.0),
-                   emission=0.3)
+        mesh = self._ring_mesh_for("ring", mpp)
+        if mesh is not None:
+            dataid, offset, rot = mesh
+            g.meshes(dataid, np.array([[gx, gy, 0.003]]) + offset, rot, (0.10, 0.60, 0.30, 1.0),
+                     emission=0.3)
+        else:
+            g.segments(ring[0:-1:2], ring[1::2], s.ring_px * mpp, (0.10, 0.60, 0.30, 1.0),
+                       emission=0.3)
         # goal and theta* arrow
         g.disks(np.array([[gx, gy]]), 0.004, max(0.06, 7 * mpp), _hex("#c62828"),
                 self._disk24, emission=0.3)

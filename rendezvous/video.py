@@ -30,6 +30,7 @@ quarters, last) and the overlay colours, so frames still stream.
 from __future__ import annotations
 
 import math
+import os
 import queue
 import re
 import shutil
@@ -163,6 +164,32 @@ def _check_cameras(cameras) -> list[str]:
 # ----------------------------------------------------------------------------- encoder
 
 
+BACKGROUND_NICE = 10
+"""Niceness increment of the encoder (ffmpeg) and of the HUD and overlay threads:
+on a CPU renderer (llvmpipe) rendering is the bottleneck, and they run in its idle
+time instead of competing with its rasterizer threads."""
+
+
+def lower_priority(tid: int | None = None) -> None:
+    """Let process or thread ``tid`` (default: the calling thread) run only on CPU
+    time the renderer leaves idle: Linux's ``SCHED_IDLE`` policy (threads it starts
+    later inherit it), else niceness + :data:`BACKGROUND_NICE`; silently nothing
+    where the platform allows neither. The bounded queues keep it from starving:
+    when the encoder falls behind, rendering waits and the CPU goes idle."""
+    if tid is None:
+        tid = threading.get_native_id()
+    try:
+        os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        return
+    except (AttributeError, OSError):
+        pass
+    try:
+        now = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, now + BACKGROUND_NICE))
+    except (AttributeError, OSError):
+        pass
+
+
 class _Encoder:
     """An imageio-ffmpeg writer generator: ``write(frame)``, ``close()`` (idempotent)."""
 
@@ -201,6 +228,9 @@ class _Encoder:
             self.close()
             raise RenderError(f"cannot start ffmpeg (imageio-ffmpeg) for {path}: {e}") from e
         self._gen = gen
+        proc = (gen.gi_frame.f_locals.get("p") if gen.gi_frame is not None else None)
+        if proc is not None:
+            lower_priority(proc.pid)
 
     def write(self, frame: np.ndarray) -> None:
         w, h = self.size
@@ -272,6 +302,7 @@ class _Writer(threading.Thread):
         self.error: BaseException | None = None
 
     def run(self) -> None:
+        lower_priority()
         try:
             while True:
                 item = self.q.get()
@@ -391,10 +422,11 @@ def render_video(
         writer.start()
         t_loop, cpu_loop = time.perf_counter(), _cpu_s()
         try:
-            for k in range(n):
-                if on_frame is not None:
-                    on_frame(k, float(plan.times[k]))
-                writer.put(sr.render_panels(k))
+            with sr.prefetch(n):  # overlays of the next frames computed meanwhile
+                for k in range(n):
+                    if on_frame is not None:
+                        on_frame(k, float(plan.times[k]))
+                    writer.put(sr.render_panels(k))
         except BaseException as e:
             writer.finish()
             if bar is not None:

@@ -13,6 +13,7 @@ import shutil
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported (conftest does too)
 
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
@@ -116,9 +117,32 @@ def test_overlays_are_drawn(renderer):
         plain = bare.render(10)
         n_model = bare._renderer.scene.ngeom
     panels = renderer.render_panels(10)
-    assert renderer._renderer.scene.ngeom > n_model + 100  # disks, rims, trails, edges
+    scene = renderer._renderer.scene
+    assert scene.ngeom > n_model + 50  # disk fill, trails, edges, markers
+    decor_meshes = sum(1 for i in range(scene.ngeom)
+                       if scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_MESH
+                       and scene.geoms[i].category == mujoco.mjtCatBit.mjCAT_DECOR)
+    # the rims (one per robot) and the rendezvous circle are ring meshes
+    assert decor_meshes == renderer.replay.n + 1
     assert renderer.dropped_geoms == 0
     assert not np.array_equal(plain, panels.images[0])
+
+
+def test_ring_meshes_match_the_triangle_rims(replay):
+    """The rim meshes draw what the triangle strips drew (same place, same width)."""
+    plan = replay.plan(fps=FPS, speed=SPEED)
+    style = render.Style(hud=False, disk_alpha=0, trail_s=0)
+    with render.SceneRenderer(replay, plan, width=W, height=H, style=style) as sr:
+        meshes = sr.render(10)
+        sr._ring_meshes = {}  # the fallback: triangle strips
+        strips = sr.render(10)
+    def box(img):  # 3x3 box blur: sub-pixel shifts of a 1.5 px line average out
+        f = np.pad(img.astype(float), ((1, 1), (1, 1), (0, 0)), mode="edge")
+        return sum(f[i:i + img.shape[0], j:j + img.shape[1]] for i in range(3)
+                   for j in range(3)) / 9.0
+
+    assert np.abs(box(meshes) - box(strips)).max() < 40.0
+    assert np.abs(meshes.astype(int) - strips.astype(int)).mean() < 2.0
 
 
 def test_side_by_side_cameras(replay):
