@@ -171,19 +171,15 @@ time instead of competing with its rasterizer threads."""
 
 
 def lower_priority(tid: int | None = None) -> None:
-    """Let process or thread ``tid`` (default: the calling thread) run only on CPU
-    time the renderer leaves idle: Linux's ``SCHED_IDLE`` policy (threads it starts
-    later inherit it), else niceness + :data:`BACKGROUND_NICE`; silently nothing
-    where the platform allows neither. The bounded queues keep it from starving:
-    when the encoder falls behind, rendering waits and the CPU goes idle."""
-    if tid is None:
-        tid = threading.get_native_id()
+    """Raise the niceness of process or thread ``tid`` (default: the calling thread;
+    on Linux niceness is per thread, and threads started later inherit it) by
+    :data:`BACKGROUND_NICE`; silently nothing where the platform does not allow it.
+
+    Not ``SCHED_IDLE``: under other load (a sweep on the same cores) an idle-class
+    encoder would all but stop, and the bounded queues would stall the video."""
     try:
-        os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-        return
-    except (AttributeError, OSError):
-        pass
-    try:
+        if tid is None:
+            tid = threading.get_native_id()
         now = os.getpriority(os.PRIO_PROCESS, tid)
         os.setpriority(os.PRIO_PROCESS, tid, min(19, now + BACKGROUND_NICE))
     except (AttributeError, OSError):
