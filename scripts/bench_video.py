@@ -16,8 +16,8 @@ times (each ``--repeats`` times, interleaved; the median is reported):
   floor reflection on), for information;
 * ``pipeline``: :func:`rendezvous.video.render_video` to an MP4 (overlays, HUD,
   H.264 encoding; from the first frame to the encoder closed);
-* ``pipeline_no_fill``: the same without the translucent sensing-disk fill
-  (MuJoCo draws blended geoms twice, which llvmpipe pays per pixel);
+* ``pipeline_no_fill``: the same without the translucent sensing-disk fill (its
+  cost: the union geometry on the helper thread and the blended pixels);
 
 and prints the frames per second of each, the CPU milliseconds per frame
 (this process and ffmpeg), and the ratio pipeline / bare by wall clock and by
