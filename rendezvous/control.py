@@ -219,8 +219,6 @@ def _kernel_constants(params: ControlParams) -> tuple:
 
 def _control_compiled(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,
                       params: ControlParams) -> ControlOutput:
-    from .kernels import control_kernel
-
     n = pose.shape[0]
     nbr_mask = np.ascontiguousarray(nbr_mask, dtype=bool)
     col_mask = np.ascontiguousarray(col_mask, dtype=bool)
@@ -229,14 +227,23 @@ def _control_compiled(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,
                          f"got {nbr_mask.shape} and {col_mask.shape}")
     if nbr_idx.size and (nbr_idx.min() < 0 or nbr_idx.max() >= n):
         raise ValueError(f"nbr_idx must hold indices in [0, {n - 1}]")
+    return _run_kernel(np.ascontiguousarray(pose), np.ascontiguousarray(informed), nbr_idx,
+                       nbr_mask, col_mask, np.ascontiguousarray(k_v), np.ascontiguousarray(k_w),
+                       _kernel_constants(params))
+
+
+def _run_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,
+                consts: tuple) -> ControlOutput:
+    """Call rendezvous.kernels.control_kernel (inputs contiguous, shapes checked)."""
+    from .kernels import control_kernel
+
+    n = pose.shape[0]
     out = np.empty((4, n))
     cmd = np.empty((n, 2))
     grad = np.empty((n, 2))
-    control_kernel(
-        np.ascontiguousarray(pose), np.ascontiguousarray(informed),
-        np.ascontiguousarray(nbr_idx), nbr_mask, col_mask, np.ascontiguousarray(k_v),
-        np.ascontiguousarray(k_w), *_kernel_constants(params), cmd, out[0], grad, out[1],
-        out[2], out[3])
+    control_kernel(pose, informed, np.ascontiguousarray(nbr_idx),
+                   np.ascontiguousarray(nbr_mask), np.ascontiguousarray(col_mask), k_v, k_w,
+                   *consts, cmd, out[0], grad, out[1], out[2], out[3])
     return ControlOutput(cmd, out[0], grad, out[1], out[2], out[3])
 
 
@@ -262,8 +269,6 @@ def batch_law(params: ControlParams, *, informed, k_v, k_w, compiled: bool = Fal
                                  col_mask=col_mask, k_v=k_v, k_w=k_w, params=params)
 
         return law
-    from .kernels import control_kernel
-
     consts = _kernel_constants(params)
 
     def law(pose, nbr_idx, nbr_mask, col_mask) -> ControlOutput:
@@ -273,13 +278,7 @@ def batch_law(params: ControlParams, *, informed, k_v, k_w, compiled: bool = Fal
             raise ValueError(f"pose must have shape ({n}, 3) and nbr_idx, nbr_mask, col_mask "
                              f"({n}, M); got {pose.shape}, {nbr_idx.shape}, {nbr_mask.shape}, "
                              f"{col_mask.shape}")
-        out = np.empty((4, n))
-        cmd = np.empty((n, 2))
-        grad = np.empty((n, 2))
-        control_kernel(pose, informed, np.ascontiguousarray(nbr_idx),
-                       np.ascontiguousarray(nbr_mask), np.ascontiguousarray(col_mask), k_v, k_w,
-                       *consts, cmd, out[0], grad, out[1], out[2], out[3])
-        return ControlOutput(cmd, out[0], grad, out[1], out[2], out[3])
+        return _run_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, consts)
 
     return law
 

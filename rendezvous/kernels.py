@@ -42,6 +42,12 @@ def all_finite(a):
 
 
 @njit
+def free_quat(qpos, adr):
+    """(w, x, y, z) of the free joint whose qpos starts at ``adr``."""
+    return qpos[adr + 3], qpos[adr + 4], qpos[adr + 5], qpos[adr + 6]
+
+
+@njit
 def chassis_poses(qpos, free_qpos, pose):
     """(N, 3) x (m), y (m), yaw (rad, wrapped to (-pi, pi]) of free-joint bodies.
 
@@ -54,10 +60,7 @@ def chassis_poses(qpos, free_qpos, pose):
     """
     for i in range(free_qpos.shape[0]):
         a = free_qpos[i]
-        w = qpos[a + 3]
-        x = qpos[a + 4]
-        y = qpos[a + 5]
-        z = qpos[a + 6]
+        w, x, y, z = free_quat(qpos, a)
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         if yaw <= -math.pi:
             yaw += 2.0 * math.pi

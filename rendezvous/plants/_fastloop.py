@@ -34,7 +34,7 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
-from ..kernels import chassis_poses, driver_command, driver_tick, njit
+from ..kernels import chassis_poses, driver_command, driver_tick, free_quat, njit
 
 __all__ = ["run_period", "pose_and_slip", "data_layout", "libmujoco_path", "LAYOUT", "OK",
            "WARNING", "NONFINITE"]
@@ -193,11 +193,7 @@ def pose_and_slip(qpos, qvel, free_qpos, free_qvel, wheel_qvel, wheel_pos, rolli
     """``MujocoPlant.pose()`` (N, 3) and ``slip()`` (N, 2), compiled (bit-identical)."""
     chassis_poses(qpos, free_qpos, pose)
     for i in range(free_qpos.shape[0]):
-        a = free_qpos[i]
-        w = qpos[a + 3]
-        x = qpos[a + 4]
-        y = qpos[a + 5]
-        z = qpos[a + 6]
+        w, x, y, z = free_quat(qpos, free_qpos[i])
         h0 = 1.0 - 2.0 * (y * y + z * z)
         h1 = 2.0 * (x * y + w * z)
         h2 = 2.0 * (x * z - w * y)
