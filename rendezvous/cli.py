@@ -34,7 +34,7 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_scenarios(args) -> int:
-    from .scenario import load_scenario, shipped_scenarios
+    from .scenario.schema import load_scenario, shipped_scenarios
 
     for name, path in sorted(shipped_scenarios().items()):
         sc = load_scenario(path)
@@ -45,7 +45,7 @@ def _cmd_scenarios(args) -> int:
 def _cmd_sweep(args) -> int:
     from concurrent.futures.process import BrokenProcessPool
 
-    from .sweep import load_sweep, run_sweep, summarize
+    from .lab.sweep import load_sweep, run_sweep, summarize
 
     spec = load_sweep(args.spec)
     out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
@@ -68,8 +68,8 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .runner import run
-    from .scenario import load_scenario
+    from .run.loop import run
+    from .scenario.schema import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
     out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
@@ -81,7 +81,7 @@ def _cmd_run(args) -> int:
         print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
         return 1
     if args.figures:
-        from .figures import make_figures
+        from .viz.figures import make_figures
 
         make_figures(res.run_dir)
     print(json.dumps(res.metrics, indent=2))
@@ -90,7 +90,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_figures(args) -> int:
-    from .figures import make_figures
+    from .viz.figures import make_figures
 
     paths = make_figures(Path(args.run_dir), out_dir=Path(args.out) if args.out else None)
     for p in paths:
@@ -99,8 +99,8 @@ def _cmd_figures(args) -> int:
 
 
 def _cmd_compare_backends(args) -> int:
-    from .compare import compare_backends, format_report
-    from .scenario import load_scenario
+    from .lab.backends import compare_backends, format_report
+    from .scenario.schema import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
     out = Path(args.out) if args.out else _default_out("compare", sc.name)
@@ -111,8 +111,8 @@ def _cmd_compare_backends(args) -> int:
 
 
 def _cmd_compare(args) -> int:
-    from .harness import HarnessConfig, compare, format_markdown
-    from .policies import check_policy_names
+    from .env.policies import check_policy_names
+    from .lab.compare import HarnessConfig, compare, format_markdown
 
     names = check_policy_names([x.strip() for x in args.policies.split(",") if x.strip()])
     cfg = HarnessConfig(
@@ -134,8 +134,8 @@ def _cmd_video(args) -> int:
         # MuJoCo reads MUJOCO_GL once, at import: set it before anything imports mujoco
         os.environ["MUJOCO_GL"] = args.gl
     from .errors import RenderError
-    from .render import Style
-    from .video import parse_size, render_video
+    from .viz.render import Style
+    from .viz.video import parse_size, render_video
 
     target = Path(args.target)
     is_run = target.is_dir() and (target / "trajectory.npz").is_file()
@@ -152,8 +152,8 @@ def _cmd_video(args) -> int:
                               f"directory, rendered as recorded")
         run_dir = target
     else:
-        from .runner import run
-        from .scenario import load_scenario
+        from .run.loop import run
+        from .scenario.schema import load_scenario
 
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"
@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "sweep", help="run a perturbation sweep (grid or random x seeds) in parallel",
-        description="Run every run of SPEC (a shipped sweep, see rendezvous/sweeps/, or a TOML "
+        description="Run every run of SPEC (a shipped sweep, see rendezvous/lab/sweeps/, or a TOML "
                     "path) not yet in DIR/results.jsonl, in parallel worker processes, one row "
                     "per finished run (resumable: rerun to continue after an interruption), "
                     "then write DIR/summary.md with success-rate heatmaps and distributions.")
@@ -251,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "compare", help="compare policies in the dm_control environment over the same episodes",
-        description="Run each policy (rendezvous.policies) for K episodes of the dm_control "
+        description="Run each policy (rendezvous.env.policies) for K episodes of the dm_control "
                     "environment (rendezvous.env); episode e of every policy starts from the "
                     "same initial configuration. Writes episodes.csv, summary.csv, summary.md "
                     "and compare.png to --out.")

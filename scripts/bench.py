@@ -32,10 +32,10 @@ import time
 import mujoco
 import numpy as np
 
-from rendezvous.control import batch_law, control_local
-from rendezvous.runner import make_plant, simulate
+from rendezvous.core.control import batch_law, control_local
+from rendezvous.core.sensing import Sensing
+from rendezvous.run.loop import make_plant, simulate
 from rendezvous.scenario import load_scenario
-from rendezvous.sensing import Sensing
 
 
 def _scenario(n: int, sim_s: float):

@@ -14,7 +14,7 @@ times (each ``--repeats`` times, interleaved; the median is reported):
   overlays, no HUD, no encoding: the reference;
 * ``bare (model flags)``: the same with the model's own flags (shadows and
   floor reflection on), for information;
-* ``pipeline``: :func:`rendezvous.video.render_video` to an MP4 (overlays, HUD,
+* ``pipeline``: :func:`rendezvous.viz.video.render_video` to an MP4 (overlays, HUD,
   H.264 encoding; from the first frame to the encoder closed);
 * ``pipeline_no_fill``: the same without the translucent sensing-disk fill (its
   cost: the union geometry on the helper thread and the blended pixels);
@@ -42,8 +42,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
-from rendezvous.render import RunReplay, SceneRenderer, Style  # noqa: E402
-from rendezvous.video import parse_size, render_video  # noqa: E402
+from rendezvous.viz.render import RunReplay, SceneRenderer, Style  # noqa: E402
+from rendezvous.viz.video import parse_size, render_video  # noqa: E402
 
 
 def _cpu_s() -> float:
@@ -108,7 +108,7 @@ def main(argv=None) -> int:
         if args.run_dir:
             run_dir = Path(args.run_dir)
         else:
-            from rendezvous.runner import run
+            from rendezvous.run.loop import run
             from rendezvous.scenario import load_scenario
 
             run_dir = tmp / "run"

@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from rendezvous.runner import make_plant, metrics_of, simulate
+from rendezvous.run.loop import make_plant, metrics_of, simulate
 from rendezvous.scenario import apply_overrides, parse_scenario, read_document
 
 

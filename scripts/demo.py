@@ -26,9 +26,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from rendezvous.errors import RendezvousError, SimulationError
-    from rendezvous.figures import make_figures
-    from rendezvous.runner import run
+    from rendezvous.run.loop import run
     from rendezvous.scenario import load_scenario
+    from rendezvous.viz.figures import make_figures
 
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
         video = None
         if not args.no_video:
             try:
-                from rendezvous.video import render_video
+                from rendezvous.viz.video import render_video
             except ImportError:
                 print("[demo] video: not available in this build", flush=True)
             else:

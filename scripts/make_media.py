@@ -26,10 +26,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run-dir", help="an existing MuJoCo run of `paper` (default: run it)")
     args = ap.parse_args(argv)
-    from rendezvous.figures import make_figures
-    from rendezvous.runner import run
+    from rendezvous.run.loop import run
     from rendezvous.scenario import load_scenario
-    from rendezvous.video import render_video
+    from rendezvous.viz.figures import make_figures
+    from rendezvous.viz.video import render_video
 
     MEDIA.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:

@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
-from rendezvous.control import ControlParams, control_batch, control_local
-from rendezvous.errors import UnknownNameError
-from rendezvous.graph import disk_pairs, padded_neighbours
-from rendezvous.kinematics import (
+from rendezvous.core.control import ControlParams, control_batch, control_local
+from rendezvous.core.graph import disk_pairs, padded_neighbours
+from rendezvous.core.kinematics import (
     CommandLimits,
     limit_commands,
     saturate_wheels,
@@ -15,7 +14,8 @@ from rendezvous.kinematics import (
     wheels_to_unicycle,
     wrap_angle,
 )
-from rendezvous.navigation import NavParams, dipolar
+from rendezvous.core.navigation import NavParams, dipolar
+from rendezvous.errors import UnknownNameError
 
 PARAMS = ControlParams()
 

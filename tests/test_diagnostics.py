@@ -1,4 +1,4 @@
-"""Per-run diagnostics (rendezvous.diagnostics) and their place in the run contract."""
+"""Per-run diagnostics (rendezvous.core.diagnostics) and their place in the run contract."""
 
 from __future__ import annotations
 
@@ -7,16 +7,16 @@ import json
 import numpy as np
 import pytest
 
-from rendezvous.diagnostics import (
+from rendezvous.core.diagnostics import (
     DIAGNOSTIC_KEYS,
     compute_diagnostics,
     first_broken_guarantee,
     lambda2_series,
 )
-from rendezvous.graph import algebraic_connectivity
-from rendezvous.kinematics import unicycle_step
-from rendezvous.metrics import METRIC_KEYS
-from rendezvous.runner import run
+from rendezvous.core.graph import algebraic_connectivity
+from rendezvous.core.kinematics import unicycle_step
+from rendezvous.core.metrics import METRIC_KEYS
+from rendezvous.run.loop import run
 from rendezvous.scenario import load_scenario
 
 

@@ -13,11 +13,11 @@ from dm_control.rl import control
 from dm_env import test_utils
 
 from rendezvous import env as renv
+from rendezvous.core.graph import unreachable_from
+from rendezvous.env.policies import nf_policy, random_policy
 from rendezvous.errors import ScenarioError, SimulationError, UnknownNameError
-from rendezvous.graph import unreachable_from
-from rendezvous.harness import run_episode
-from rendezvous.policies import nf_policy, random_policy
-from rendezvous.runner import run
+from rendezvous.lab.compare import run_episode
+from rendezvous.run.loop import run
 from rendezvous.scenario import load_scenario
 
 SHORT = 0.2  # s: 10 control steps

@@ -11,15 +11,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from rendezvous import kernels
-from rendezvous.control import ControlParams, batch_law, control_batch
-from rendezvous.kinematics import CommandLimits, limit_commands
-from rendezvous.motor import MotorDriver
-from rendezvous.navigation import NavParams
-from rendezvous.robot import RobotPhysics
-from rendezvous.runner import make_plant, run, simulate
+from rendezvous.core import kernels
+from rendezvous.core.control import ControlParams, batch_law, control_batch
+from rendezvous.core.kinematics import CommandLimits, limit_commands
+from rendezvous.core.navigation import NavParams
+from rendezvous.core.sensing import Sensing
+from rendezvous.run.loop import make_plant, run, simulate
 from rendezvous.scenario import load_scenario
-from rendezvous.sensing import Sensing
+from rendezvous.scenario.robot import RobotPhysics
+from rendezvous.sim.motor import MotorDriver
 
 
 def test_all_finite():
@@ -260,7 +260,7 @@ def test_fast_path_fault_matches_the_reference(tmp_path, monkeypatch):
 
 
 def test_layout_reads_back_the_bindings():
-    from rendezvous.plants import _fastloop
+    from rendezvous.sim.plants import _fastloop
 
     sc = load_scenario("swarm", overrides=["swarm.n=6"]).for_backend("mujoco")
     plant = make_plant(sc, "mujoco", rng=np.random.default_rng(0))

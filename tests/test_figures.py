@@ -1,4 +1,4 @@
-"""Figures of a run directory (rendezvous.figures): files, content, errors."""
+"""Figures of a run directory (rendezvous.viz.figures): files, content, errors."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from matplotlib import image as mpimg
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch
 
-from rendezvous import figures
 from rendezvous.errors import RendezvousError
-from rendezvous.runner import run
+from rendezvous.run.loop import run
 from rendezvous.scenario import load_scenario, parse_scenario, read_document
+from rendezvous.viz import figures
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXPECTED = ["trajectories.png", "distances.png", "graph.png", "dipolar.png", "weights.png"]

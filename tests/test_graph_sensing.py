@@ -4,14 +4,14 @@ cycles, hysteresis, the collision-avoidance switch."""
 import numpy as np
 import pytest
 
-from rendezvous.graph import (
+from rendezvous.core.graph import (
     algebraic_connectivity,
     disk_pairs,
     find_cycle,
     padded_neighbours,
     unreachable_from,
 )
-from rendezvous.sensing import AvoidanceSwitch, Sensing
+from rendezvous.core.sensing import AvoidanceSwitch, Sensing
 
 
 def _brute(p, r):
@@ -86,7 +86,7 @@ def test_avoidance_switch_latches_off():
 
 @pytest.mark.parametrize("spread", [9.0, 80.0])
 def test_sparse_lambda2_matches_dense(monkeypatch, spread):
-    import rendezvous.graph as graph
+    import rendezvous.core.graph as graph
 
     rng = np.random.default_rng(7)
     n = 600

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from rendezvous import env as renv
-from rendezvous import policies as pol
 from rendezvous.cli import main
+from rendezvous.core.metrics import METRIC_KEYS
+from rendezvous.env import policies as pol
 from rendezvous.errors import UnknownNameError
-from rendezvous.harness import HarnessConfig, compare, episode_seeds, run_episode
-from rendezvous.metrics import METRIC_KEYS
+from rendezvous.lab.compare import HarnessConfig, compare, episode_seeds, run_episode
 
 
 def test_unknown_policy_lists_the_valid_names():

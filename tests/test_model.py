@@ -1,4 +1,4 @@
-"""The model builder (rendezvous.model) and the MJCF files in models/."""
+"""The model builder (rendezvous.sim.model) and the MJCF files in models/."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from rendezvous.errors import RendezvousError, ScenarioError, SimulationError
-from rendezvous.model import (
+from rendezvous.scenario.robot import RobotPhysics
+from rendezvous.sim.model import (
     ARENA_XML,
     CAMERAS,
     ROBOT_XML,
@@ -18,8 +19,7 @@ from rendezvous.model import (
     build_model,
     calibrate_rolling_radius,
 )
-from rendezvous.plants.mujoco import MujocoPlant
-from rendezvous.robot import RobotPhysics
+from rendezvous.sim.plants.mujoco import MujocoPlant
 
 O = mujoco.mjtObj
 

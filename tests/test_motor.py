@@ -1,4 +1,4 @@
-"""The motor driver (rendezvous.motor), against a simple numpy wheel: J dw/dt = tau + load - b w.
+"""The motor driver (rendezvous.sim.motor) against a simple numpy wheel: J dw/dt = tau + load - b w.
 
 The acceptance tests on the MuJoCo plant are in tests/test_mujoco_plant.py.
 """
@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 
 from rendezvous.errors import ScenarioError
-from rendezvous.motor import (
+from rendezvous.scenario.robot import RobotPhysics
+from rendezvous.sim.motor import (
     MotorDriver,
     _saturate_wheels,
     _unicycle_to_wheels,
     _wheels_to_unicycle,
     torque_limits,
 )
-from rendezvous.robot import RobotPhysics
 
 TB3 = RobotPhysics()
 J_WHEEL = TB3.armature_kgm2 + 2.07e-5 + TB3.mass_kg * TB3.wheel_radius_m**2 / 2  # kg m^2
@@ -300,6 +300,6 @@ def test_driver_validates_its_arguments():
 def test_motor_module_does_not_import_mujoco():
     import subprocess
 
-    code = "import rendezvous.motor, sys; print('mujoco' in sys.modules)"
+    code = "import rendezvous.sim.motor, sys; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

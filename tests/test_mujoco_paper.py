@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from rendezvous.cli import main
-from rendezvous.compare import rms_path_deviation
-from rendezvous.runner import run
+from rendezvous.lab.backends import rms_path_deviation
+from rendezvous.run.loop import run
 from rendezvous.scenario import load_scenario
 
 

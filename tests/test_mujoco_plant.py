@@ -1,4 +1,4 @@
-"""Acceptance tests of the MuJoCo plant (rendezvous.plants.mujoco): real physics, no mocks.
+"""Acceptance tests of the MuJoCo plant (rendezvous.sim.plants.mujoco): real physics, no mocks.
 
 Measured numbers (mujoco 4.0.1, default TurtleBot3 Burger preset, 4096-count encoders,
 physics = motor dt = 2 ms) are quoted next to each bound.
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from rendezvous.errors import ScenarioError, SimulationError
-from rendezvous.model import build_model
-from rendezvous.motor import torque_limits
-from rendezvous.plants.mujoco import MujocoPlant
-from rendezvous.robot import RobotPhysics
+from rendezvous.scenario.robot import RobotPhysics
+from rendezvous.sim.model import build_model
+from rendezvous.sim.motor import torque_limits
+from rendezvous.sim.plants.mujoco import MujocoPlant
 
 TB3 = RobotPhysics()
 

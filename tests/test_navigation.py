@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from rendezvous.navigation import (
+from rendezvous.core.navigation import (
     NavParams,
     collision_weight,
     connectivity_weight,

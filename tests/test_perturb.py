@@ -1,4 +1,4 @@
-"""Perturbations (rendezvous.perturb): each does what it says, measured on the plant."""
+"""Perturbations (rendezvous.scenario.perturb): each does what it says, measured on the plant."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from rendezvous.control import control_batch
+from rendezvous.core.control import control_batch
+from rendezvous.core.graph import padded_neighbours
+from rendezvous.core.sensing import Sensing
 from rendezvous.errors import ScenarioError
-from rendezvous.graph import padded_neighbours
-from rendezvous.perturb import Perturbations, substream
-from rendezvous.runner import make_plant, metrics_of, run, simulate
+from rendezvous.run.loop import make_plant, metrics_of, run, simulate
 from rendezvous.scenario import load_scenario, parse_scenario
-from rendezvous.sensing import Sensing
+from rendezvous.scenario.perturb import Perturbations, substream
 
 ONE_ROBOT = ("robots=[{name='leader', x_m=-2.0, y_m=1.0, theta_rad=0.3, informed=true, "
              "k_v=60.0}]")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from rendezvous.cli import main
+from rendezvous.core.navigation import dipolar
 from rendezvous.errors import SimulationError
-from rendezvous.navigation import dipolar
-from rendezvous.runner import make_plant, run, simulate
+from rendezvous.run.loop import make_plant, run, simulate
 from rendezvous.scenario import load_scenario
 
 
@@ -120,7 +120,7 @@ class _NaNPlant:
     """A plant that produces NaN after a few steps (a fault mid-run)."""
 
     def __init__(self, sc):
-        from rendezvous.plants.kinematic import KinematicPlant
+        from rendezvous.sim.plants.kinematic import KinematicPlant
 
         self.inner = KinematicPlant(initial_pose=sc.poses(), control_dt_s=sc.timing.control_dt_s)
         self.n_robots = self.inner.n_robots
@@ -147,7 +147,7 @@ class _NaNPlant:
 
 
 def test_fault_mid_run_raises_with_time_and_keeps_the_record(tmp_path, monkeypatch):
-    import rendezvous.runner as runner
+    import rendezvous.run.loop as runner
 
     monkeypatch.setitem(runner.BACKENDS, "kinematic", lambda sc, rng: _NaNPlant(sc))
     sc = load_scenario("paper", overrides=["duration_s=2.0"])

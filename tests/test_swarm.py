@@ -4,11 +4,11 @@ holds for large N."""
 import numpy as np
 import pytest
 
+from rendezvous.core.graph import unreachable_from
 from rendezvous.errors import ScenarioError
-from rendezvous.graph import unreachable_from
-from rendezvous.runner import run
+from rendezvous.run.loop import run
 from rendezvous.scenario import load_scenario
-from rendezvous.swarm import generate_swarm
+from rendezvous.scenario.swarm import generate_swarm
 
 
 @pytest.mark.parametrize("n", [1, 2, 50, 1000])

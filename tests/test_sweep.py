@@ -1,4 +1,4 @@
-"""Sweeps (rendezvous.sweep): specs, parallel runs, a resumable table, the summary."""
+"""Sweeps (rendezvous.lab.sweep): specs, parallel runs, a resumable table, the summary."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 
 from rendezvous.cli import main
-from rendezvous.diagnostics import DIAGNOSTIC_KEYS
+from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
+from rendezvous.core.metrics import METRIC_KEYS
 from rendezvous.errors import ScenarioError
-from rendezvous.metrics import METRIC_KEYS
-from rendezvous.sweep import (
+from rendezvous.lab.sweep import (
     RESULTS_CSV,
     RESULTS_JSONL,
     expand_runs,
@@ -137,7 +137,7 @@ def test_parallel_sweep_then_rerun_skips_everything(tmp_path):
 def test_interrupt_keeps_finished_rows_and_resume_completes(tmp_path, monkeypatch):
     spec = load_sweep(write_spec(tmp_path))
     out = tmp_path / "out"
-    import rendezvous.sweep as sw
+    import rendezvous.lab.sweep as sw
 
     calls = {"n": 0}
     real = sw.run_one

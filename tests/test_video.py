@@ -1,4 +1,4 @@
-"""Off-screen rendering and videos (rendezvous.render, rendezvous.video, `rendezvous video`).
+"""Off-screen rendering and videos (rendezvous.viz.render and .video, `rendezvous video`).
 
 Small sizes on the CPU (EGL through Mesa llvmpipe). Skipped, with the reason,
 only when EGL cannot create a GL context at all.
@@ -17,10 +17,10 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from rendezvous import render  # noqa: E402
 from rendezvous.errors import RenderError, UnknownNameError  # noqa: E402
-from rendezvous.runner import run  # noqa: E402
+from rendezvous.run.loop import run  # noqa: E402
 from rendezvous.scenario import load_scenario  # noqa: E402
+from rendezvous.viz import render  # noqa: E402
 
 W, H = 160, 90  # panel size of the tests
 FPS, SPEED = 10.0, 1.0  # 2 s run -> 20 frames
@@ -277,7 +277,7 @@ def test_not_a_run_directory(tmp_path):
 
 
 def test_mp4_decodes_with_planned_count_and_size(run_dir, gl, tmp_path):
-    from rendezvous.video import render_video
+    from rendezvous.viz.video import render_video
 
     out = tmp_path / "v.mp4"
     res = render_video(run_dir, out, size=(W, H), fps=FPS, speed=SPEED)
@@ -293,7 +293,7 @@ def test_mp4_decodes_with_planned_count_and_size(run_dir, gl, tmp_path):
 
 
 def test_two_videos_of_one_run_are_identical(run_dir, gl, tmp_path):
-    from rendezvous.video import render_video
+    from rendezvous.viz.video import render_video
 
     a, b = tmp_path / "a.mp4", tmp_path / "b.mp4"
     render_video(run_dir, a, size=(W, H), fps=FPS, speed=SPEED, max_frames=8)
@@ -302,7 +302,7 @@ def test_two_videos_of_one_run_are_identical(run_dir, gl, tmp_path):
 
 
 def test_error_mid_render_leaves_playable_partial_video_and_run_data(run_dir, gl, tmp_path):
-    from rendezvous.video import render_video
+    from rendezvous.viz.video import render_video
 
     before = {p.name: _sha(p) for p in run_dir.iterdir() if p.is_file()}
 
@@ -320,7 +320,7 @@ def test_error_mid_render_leaves_playable_partial_video_and_run_data(run_dir, gl
 
 
 def test_ctrl_c_mid_render_leaves_playable_partial_video(run_dir, gl, tmp_path):
-    from rendezvous.video import render_video
+    from rendezvous.viz.video import render_video
 
     def interrupt(k, t):
         if k == 4:
@@ -335,7 +335,7 @@ def test_ctrl_c_mid_render_leaves_playable_partial_video(run_dir, gl, tmp_path):
 def test_gif(run_dir, gl, tmp_path):
     import imageio.v3 as iio
 
-    from rendezvous.video import render_video
+    from rendezvous.viz.video import render_video
 
     out = tmp_path / "v.gif"
     res = render_video(run_dir, out, size=(W, H), fps=5.0, speed=1.0)
@@ -345,7 +345,7 @@ def test_gif(run_dir, gl, tmp_path):
 
 
 def test_video_option_errors(run_dir, gl, tmp_path):
-    from rendezvous.video import parse_size, render_video
+    from rendezvous.viz.video import parse_size, render_video
 
     with pytest.raises(RenderError, match=r"out: '.*v.avi' must end with one of .mp4, .gif"):
         render_video(run_dir, tmp_path / "v.avi")
@@ -382,7 +382,7 @@ def test_cli_video_of_a_run_dir_and_of_a_scenario(run_dir, gl, tmp_path, capsys)
 
 
 def test_mujoco_run_dir_renders(gl, tmp_path):
-    from rendezvous.video import render_video
+    from rendezvous.viz.video import render_video
 
     d = tmp_path / "mj"
     try:

@@ -5,7 +5,7 @@ dm_control environment) calls :func:`build_model`. It composes
 ``models/arena.xml`` and N copies of ``models/turtlebot3_burger.xml`` with
 :class:`mujoco.MjSpec` (one frame per robot, ``frame.attach_body`` with the
 prefix ``"<name>/"``), writes each robot's physical figures from its
-:class:`~rendezvous.robot.RobotPhysics`, adds the scenario-dependent parts
+:class:`~rendezvous.scenario.robot.RobotPhysics`, adds the scenario-dependent parts
 (wall ring, goal marker with its theta* arrow, rendezvous-region ring, camera
 framing), compiles, and returns a :class:`BuiltModel`: the ``MjModel``, the
 composed XML and integer id/address arrays looked up by name. Nothing
@@ -27,8 +27,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .errors import ScenarioError, SimulationError
-from .robot import RobotPhysics
+from ..errors import ScenarioError, SimulationError
+from ..scenario.robot import RobotPhysics
 
 __all__ = [
     "MODELS_DIR",
@@ -44,7 +44,7 @@ __all__ = [
 
 def _models_dir() -> Path:
     """models/ of the source tree, or its copy shipped in the wheel (rendezvous._models)."""
-    tree = Path(__file__).resolve().parent.parent / "models"
+    tree = Path(__file__).resolve().parents[2] / "models"
     if (tree / "arena.xml").is_file():
         return tree
     from importlib import resources

@@ -8,7 +8,7 @@ i, row i of the ``"local"`` observation only (vectorized over the rows).
 
 =============  ==================================================================
 ``nf``         the paper's navigation-function law (Kan et al.) through
-               :func:`rendezvous.control.control_batch` with the scenario's
+               :func:`rendezvous.core.control.control_batch` with the scenario's
                gains, sensing (hysteresis, topology, collision scope) and command
                limits, exactly as ``rendezvous run`` (decentralized).
 ``consensus``  plain baseline: the informed robots go to p* with a go-to-goal
@@ -32,10 +32,10 @@ from dataclasses import dataclass
 import dm_env
 import numpy as np
 
-from .control import control_batch
-from .errors import ScenarioError, UnknownNameError
-from .kinematics import limit_commands, wrap_angle
-from .sensing import AvoidanceSwitch, Sensing
+from ..core.control import control_batch
+from ..core.kinematics import limit_commands, wrap_angle
+from ..core.sensing import AvoidanceSwitch, Sensing
+from ..errors import ScenarioError, UnknownNameError
 
 __all__ = [
     "Policy",
@@ -83,13 +83,13 @@ def nf_policy(env) -> Policy:
     sensed robot by the scenario's ``collision_scope``, and only while the
     broadcast ``collision_avoidance`` bit is 1); each informed robot's from its
     position p* - ``goal_rel``. All robots go through one
-    :func:`~rendezvous.control.control_batch` call (own frames and neighbour
-    copies stacked as rows), then :func:`~rendezvous.kinematics.limit_commands`
+    :func:`~rendezvous.core.control.control_batch` call (own frames and neighbour
+    copies stacked as rows), then :func:`~rendezvous.core.kinematics.limit_commands`
     with the scenario's limits, then the normalization of the action mode.
 
     With the ``"global"`` observation: the policy runs its own
-    :class:`~rendezvous.sensing.Sensing` and
-    :class:`~rendezvous.sensing.AvoidanceSwitch` on ``poses``, exactly the
+    :class:`~rendezvous.core.sensing.Sensing` and
+    :class:`~rendezvous.core.sensing.AvoidanceSwitch` on ``poses``, exactly the
     runner's loop (a centralized simulation of the decentralized law).
     """
     task = _task(env)

@@ -13,7 +13,7 @@ Decisions (DESIGN.md):
   ``collision_scope = "sensed"``: B_ij over every sensed robot.
 * Informed robots sense too, but their function has no robot terms.
 
-Measurement faults (rendezvous.perturb, ``[perturbations.sensing]``), off by
+Measurement faults (rendezvous.scenario.perturb, ``[perturbations.sensing]``), off by
 default, drawn from generators the caller passes in (seeded per run):
 
 * ``position_noise_m``: each ordered pair's relative position p_j - p_i gets
@@ -88,7 +88,7 @@ class Sensing:
       dropout_mode: ``"absent"`` or ``"hold"`` (module docstring).
       noise_rng, dropout_rng: numpy Generators the faults draw from.
       compiled: without measurement faults, run the compiled twin
-        (:func:`rendezvous.kernels.sense_kernel`: a hashed cell grid; bit-identical
+        (:func:`rendezvous.core.kernels.sense_kernel`: a hashed cell grid; bit-identical
         for N <= 64); with faults (and with False) this numpy code.
     """
 

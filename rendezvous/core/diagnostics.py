@@ -1,7 +1,7 @@
 """Per-run diagnostics over a recorded trajectory: where the guarantees get thin.
 
 Pure numpy/scipy. The runner adds these keys to ``metrics.json`` next to the
-keys of :func:`rendezvous.metrics.compute_metrics` (which stay as they are);
+keys of :func:`rendezvous.core.metrics.compute_metrics` (which stay as they are);
 plant-only diagnostics are null on the kinematic backend.
 
 ==========================================  ================================================
@@ -31,7 +31,7 @@ Achieved (v, omega) come from the pose over each control period: omega =
 wrap(delta theta) / dt, v = (delta p . heading at mid-period) / dt (exact for an
 arc), compared with the command applied over that period (after the robot's
 limits and any actuation delay). Slip statistics use the plant's longitudinal
-slip ratio (rendezvous.plants.mujoco). lambda2 is that of the graph in use (the
+slip ratio (rendezvous.sim.plants.mujoco). lambda2 is that of the graph in use (the
 neighbour sets after measurement faults), symmetrized: > 0 iff it is connected.
 """
 
@@ -191,7 +191,7 @@ def compute_diagnostics(
       sensing_radius_m: R, m.
       control_dt_s: control period, s (tracking needs records one period apart).
       connectivity_lost_time_s, first_collision_time_s, converged: from
-        :func:`rendezvous.metrics.compute_metrics` (for the first broken guarantee).
+        :func:`rendezvous.core.metrics.compute_metrics` (for the first broken guarantee).
       lambda2: (T,) algebraic connectivity of the graph in use (NaN where not
         computed); None gives null.
       slip: (T, N, 2) slip ratios (plant only); None gives null.

@@ -20,10 +20,10 @@ Layout of a scenario file (every table but ``[[robots]]`` is optional; see
     [[robots]]    name, x_m, y_m, theta_rad, informed, parents, k_v, k_w, and
                   any RobotPhysics field (per robot)
     [swarm]       n, seed, spacing_min_m, spacing_max_m, gap_m, informed_k_v:
-                  generate the robots (instead of [[robots]]), see rendezvous.swarm
+                  generate the robots (instead of [[robots]]), see rendezvous.scenario.swarm
     [perturbations.*]  friction, motor, mismatch, body, stuck_wheel, sensing,
                   actuation: seeded transforms of the model, the plant and the
-                  sensing (see rendezvous.perturb); none by default
+                  sensing (see rendezvous.scenario.perturb); none by default
     [backends.mujoco]  set = ["key=value", ...]: adaptations that only the
                   physical backend applies (documented in the file), applied
                   before the user's --set overrides
@@ -46,14 +46,14 @@ from typing import Any
 
 import numpy as np
 
-from .control import HEADING_MODES, ControlParams
-from .errors import AssumptionError, ScenarioError, UnknownNameError
-from .graph import disk_pairs, find_cycle, unreachable_from
-from .kinematics import CommandLimits
-from .navigation import NavParams
+from ..core.control import HEADING_MODES, ControlParams
+from ..core.graph import disk_pairs, find_cycle, unreachable_from
+from ..core.kinematics import CommandLimits
+from ..core.navigation import NavParams
+from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
+from ..errors import AssumptionError, ScenarioError, UnknownNameError
 from .perturb import Perturbations, parse_perturbations
 from .robot import PRESETS, RobotPhysics
-from .sensing import COLLISION_SCOPES, TOPOLOGIES
 
 __all__ = [
     "Goal",
@@ -134,7 +134,7 @@ class Controller:
       limit_commands: apply the robot's (v, omega, wheel-speed) limits, one common
         factor per robot; the trajectory keeps the law's output before and after.
       sampled_gain_cap: cap k_v so that one control period never steps past the
-        minimum of phi along the heading (see rendezvous.control); false = the
+        minimum of phi along the heading (see rendezvous.core.control); false = the
         law exactly as printed.
       goal_deadband_m: informed robots stop within this distance of p*, m
         (theta_d := theta, the paper's rule at p*, on a small disk); 0 = off.
@@ -181,7 +181,7 @@ class Scenario:
     # the document before overrides, and the user's overrides (for for_backend)
     source: dict | None = dataclasses.field(default=None, compare=False, repr=False)
     overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
-    # [perturbations] (rendezvous.perturb); the default perturbs nothing
+    # [perturbations] (rendezvous.scenario.perturb); the default perturbs nothing
     perturbations: Perturbations = Perturbations()
 
     # -- views used by the runner and the plants -------------------------------
@@ -601,7 +601,7 @@ _SWARM = {
 
 
 def _expand_swarm(doc: dict) -> dict:
-    """Replace a ``[swarm]`` table by generated ``[[robots]]`` (see rendezvous.swarm).
+    """Replace a ``[swarm]`` table by generated ``[[robots]]`` (see rendezvous.scenario.swarm).
 
     The team is placed behind p* (x < 0 for theta* = 0) with ``gap_m`` between its
     rim and p*. Missing constants are derived from N: R_r = R (N - 1) + 1.5 m
@@ -649,7 +649,7 @@ def _expand_swarm(doc: dict) -> dict:
 
 
 def _backends(value) -> dict:
-    from .runner import BACKENDS
+    from ..run.loop import BACKENDS
 
     if not isinstance(value, dict):
         raise ScenarioError("backends", "must be a table of [backends.NAME] tables")
@@ -799,7 +799,7 @@ def _check_robots(robots: list[RobotConfig], topology: str, c: dict) -> None:
 
 def shipped_scenarios() -> dict[str, Path]:
     """Names and paths of the scenarios that ship with the package."""
-    root = resources.files("rendezvous") / "scenarios"
+    root = resources.files("rendezvous.scenario") / "presets"
     return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
 
 

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SimulationError
-from .runner import atomic_write_text, run
-from .scenario import Scenario
+from ..errors import SimulationError
+from ..run.loop import atomic_write_text, run
+from ..scenario.schema import Scenario
 
 __all__ = ["compare_backends", "format_report", "rms_path_deviation"]
 

@@ -9,7 +9,7 @@ Two entry points that agree to 1e-12:
   avoidance is on.
 * :func:`control_batch` — all N robots at once, vectorized (no Python loop over
   robots), from padded neighbour index arrays. ``compiled=True`` runs its compiled
-  twin (:func:`rendezvous.kernels.control_kernel`, agrees to about 1e-13); the
+  twin (:func:`rendezvous.core.kernels.control_kernel`, agrees to about 1e-13); the
   closed loop uses that, this numpy code is the reference.
 
 Heading modes (``heading_mode``):
@@ -76,7 +76,7 @@ class ControlParams:
 
     def __post_init__(self):
         if self.heading_mode not in HEADING_MODES:
-            from .errors import UnknownNameError
+            from ..errors import UnknownNameError
 
             raise UnknownNameError("heading_mode", self.heading_mode, HEADING_MODES)
 
@@ -160,7 +160,7 @@ def control_batch(
       col_mask: (N, M) bool, entry enters B_ij (all False when avoidance is off).
       k_v: (N,) linear gains. k_w: (N,) angular gains.
       params: controller configuration.
-      compiled: run the compiled twin (:func:`rendezvous.kernels.control_kernel`)
+      compiled: run the compiled twin (:func:`rendezvous.core.kernels.control_kernel`)
         instead of this numpy reference; same outputs to about 1e-13 relative.
 
     Returns:
@@ -204,7 +204,7 @@ def control_batch(
 
 @functools.lru_cache(maxsize=64)
 def _kernel_constants(params: ControlParams) -> tuple:
-    """The scalar arguments of rendezvous.kernels.control_kernel for ``params``."""
+    """The scalar arguments of rendezvous.core.kernels.control_kernel for ``params``."""
     from .navigation import barrier_gains
 
     nav = params.nav
@@ -234,7 +234,7 @@ def _control_compiled(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,
 
 def _run_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,
                 consts: tuple) -> ControlOutput:
-    """Call rendezvous.kernels.control_kernel (inputs contiguous, shapes checked)."""
+    """Call rendezvous.core.kernels.control_kernel (inputs contiguous, shapes checked)."""
     from .kernels import control_kernel
 
     n = pose.shape[0]

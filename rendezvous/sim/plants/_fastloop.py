@@ -1,10 +1,10 @@
 """The MuJoCo plant's control period, compiled: motor ticks and ``mj_step`` in one call.
 
-The numpy loop of :meth:`rendezvous.plants.mujoco.MujocoPlant.step` spends more
+The numpy loop of :meth:`rendezvous.sim.plants.mujoco.MujocoPlant.step` spends more
 time in Python (the driver tick, the index reads and writes, the checks) than
 MuJoCo spends in ``mj_step`` for a small team. :func:`run_period` does the same
 work in compiled code: it calls the driver's compiled twin
-(:func:`rendezvous.kernels.driver_tick`) and ``mj_step`` itself, from
+(:func:`rendezvous.core.kernels.driver_tick`) and ``mj_step`` itself, from
 ``libmujoco`` (the shared library the ``mujoco`` package loaded, called through
 its C symbol on the raw ``mjModel*`` / ``mjData*`` of the Python objects). Every
 operation is the one the numpy loop does, in the same order, so the two paths
@@ -18,7 +18,7 @@ against the bindings' values: :func:`data_layout`) and calls ``mj_contactForce``
 MuJoCo errors (``mju_error``: an arena overflow, say) raise a Python exception in
 the bindings; inside compiled code there is no Python frame to raise into, so
 such an error would end the process. The builder sizes the arena for the team
-(rendezvous.model), and ``fast_path=False`` on the plant runs the numpy loop.
+(rendezvous.sim.model), and ``fast_path=False`` on the plant runs the numpy loop.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
-from ..kernels import chassis_poses, driver_command, driver_tick, free_quat, njit
+from ...core.kernels import chassis_poses, driver_command, driver_tick, free_quat, njit
 
 __all__ = ["run_period", "pose_and_slip", "data_layout", "libmujoco_path", "LAYOUT", "OK",
            "WARNING", "NONFINITE"]
@@ -227,8 +227,8 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
         ``warning.number``), xpos / geom_xpos / geom_xmat of ``data``, friction of
         ``model.geom_friction``.
       wheel_qpos, wheel_qvel, actuators: (N, 2) addresses of the wheels.
-      cmd_r, cmd_track, cmd_wmax, saturation: :func:`rendezvous.kernels.driver_command`.
-      state .. dt: :meth:`rendezvous.motor.MotorDriver.kernel_args`.
+      cmd_r, cmd_track, cmd_wmax, saturation: :func:`rendezvous.core.kernels.driver_command`.
+      state .. dt: :meth:`rendezvous.sim.motor.MotorDriver.kernel_args`.
       record_sat, sat_sum: add the driver's saturation flags to sat_sum (N, 2) per tick.
       patches: (P, 4) floor patches x, y, radius (m), mu; P = 0: none.
       wheel_bodies, wheel_geoms, nominal_mu: (N, 2) for the patches.

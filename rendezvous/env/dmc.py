@@ -3,16 +3,16 @@
 :func:`load` returns a :class:`dm_control.rl.control.Environment` made of
 
 * :class:`RendezvousPhysics`, a :class:`dm_control.mujoco.Physics` built with
-  ``Physics.from_xml_string`` from the XML of :func:`rendezvous.model.build_model`
+  ``Physics.from_xml_string`` from the XML of :func:`rendezvous.sim.model.build_model`
   (the same model the ``mujoco`` backend runs), that owns the same
-  :class:`~rendezvous.motor.MotorDriver` as :class:`~rendezvous.plants.mujoco.MujocoPlant`:
+  :class:`~rendezvous.sim.motor.MotorDriver` as :class:`~rendezvous.sim.plants.mujoco.MujocoPlant`:
   :meth:`RendezvousPhysics.step` runs the driver's PI loop at every motor tick
   *inside* the physics sub-steps of one control step (the multi-rate loop of
   the plant: control period = k motor periods = k m physics steps), and checks
   MuJoCo's warning counters and the state after every ``mj_step``;
 * :class:`RendezvousTask`, which maps the action to (v, omega), senses with the
-  same :class:`~rendezvous.sensing.Sensing` (hysteresis) and
-  :class:`~rendezvous.sensing.AvoidanceSwitch` as ``rendezvous run``, and
+  same :class:`~rendezvous.core.sensing.Sensing` (hysteresis) and
+  :class:`~rendezvous.core.sensing.AvoidanceSwitch` as ``rendezvous run``, and
   computes the observation, the reward and the termination.
 
 The scenario is always the MuJoCo-adapted one (:meth:`Scenario.for_backend`
@@ -23,7 +23,7 @@ Actions (``action=``), a ``BoundedArray`` of shape (N, 2), float64, in [-1, 1]
 (values outside are clipped; non-finite values are refused):
 
 * ``"unicycle"``: row i = (v_i / v_max_i, omega_i / omega_max_i); the robot's
-  limits come from its :class:`~rendezvous.robot.RobotPhysics`. The box is wider
+  limits come from its :class:`~rendezvous.scenario.robot.RobotPhysics`. The box is wider
   than what the wheels can do: the driver scales both wheel references by one
   common factor when either exceeds the wheel-speed limit (keeps the curvature).
 * ``"wheels"``: row i = (w_left, w_right) / wheel_speed_max_i, wheel-speed
@@ -40,7 +40,7 @@ Observations (``observation=``), a dict of float64 arrays with fixed shapes
   ``wheel_speeds``              (N, 2)      own encoder wheel speeds [left, right], rad/s
   ``neighbour_rel``             (N, K, 2)   p_j - p_i of the sensed robots, world axes, m
                                             (robots closer than R, kept up to R + h:
-                                            :class:`~rendezvous.sensing.Sensing`);
+                                            :class:`~rendezvous.core.sensing.Sensing`);
                                             slots in increasing j, zero padding. More
                                             than K sensed: the K nearest.
   ``neighbour_mask``            (N, K)      1 for a sensed robot, 0 for padding
@@ -77,7 +77,7 @@ beyond), w_h = 0.5, rho the body radii, m_c = 0.2 m, m_s = 0.05 m.
 Termination: discount 0 (LAST) when an initial edge (the edges the paper
 guarantees to keep: :meth:`RendezvousTask.initial_edges`) reaches R, or, while
 collision avoidance is on, two bodies overlap (centre distance below the sum
-of the body radii; the vocabulary of :mod:`rendezvous.metrics`). The time limit
+of the body radii; the vocabulary of :mod:`rendezvous.core.metrics`). The time limit
 truncates with discount 1. A physics fault (MuJoCo warning, non-finite state)
 raises :class:`PhysicsFault`; call ``reset()`` after it.
 
@@ -85,7 +85,7 @@ Initial configurations: the scenario's poses (default), or with
 ``random_init=True`` seeded random ones (:func:`sample_initial_poses`,
 :class:`InitConfig`) that satisfy Assumption 1 (a directed spanning tree
 rooted at the informed robots within R, checked with
-:func:`rendezvous.graph.unreachable_from`), with no overlap, inside the arena.
+:func:`rendezvous.core.graph.unreachable_from`), with no overlap, inside the arena.
 ``seed`` seeds the task's ``numpy.random.RandomState``; :meth:`RendezvousTask.reseed`
 re-seeds it between episodes.
 """
@@ -105,15 +105,15 @@ from dm_control.rl import control
 from dm_control.utils import rewards
 from dm_env import specs
 
-from .errors import AssumptionError, ScenarioError, SimulationError, UnknownNameError
-from .graph import disk_pairs, padded_neighbours, unreachable_from
-from .kernels import chassis_poses
-from .kinematics import wrap_angle
-from .model import CAMERAS, BuiltModel, calibrate_rolling_radius
-from .motor import MotorDriver
-from .robot import RobotPhysics
-from .scenario import Scenario, load_scenario
-from .sensing import AvoidanceSwitch, SensedGraph, Sensing
+from ..core.graph import disk_pairs, padded_neighbours, unreachable_from
+from ..core.kernels import chassis_poses
+from ..core.kinematics import wrap_angle
+from ..core.sensing import AvoidanceSwitch, SensedGraph, Sensing
+from ..errors import AssumptionError, ScenarioError, SimulationError, UnknownNameError
+from ..scenario.robot import RobotPhysics
+from ..scenario.schema import Scenario, load_scenario
+from ..sim.model import CAMERAS, BuiltModel, calibrate_rolling_radius
+from ..sim.motor import MotorDriver
 
 __all__ = [
     "ACTIONS",
@@ -278,7 +278,7 @@ class RendezvousPhysics(dm_mujoco.Physics):
     (xpos, sensors) up to date for rendering; it does not change the state.
 
     Attributes:
-      built: the :class:`~rendezvous.model.BuiltModel` the XML came from.
+      built: the :class:`~rendezvous.sim.model.BuiltModel` the XML came from.
       driver: the :class:`MotorDriver` (N robots).
       rolling_radius_m: (N,) rolling radius the driver uses, m.
       motor_dt_s: motor period, s (a whole multiple of the timestep).
@@ -297,11 +297,11 @@ class RendezvousPhysics(dm_mujoco.Physics):
         """Physics of ``built`` with its motor drivers.
 
         Args:
-          built: the model (:func:`rendezvous.model.build_model`).
+          built: the model (:func:`rendezvous.sim.model.build_model`).
           robots: (N,) figures for the drivers; default ``built.robots``.
           motor_dt_s: motor period, s; default the physics timestep.
           rolling_radius_m: (N,) m; default measured with
-            :func:`rendezvous.model.calibrate_rolling_radius` (as the plant does).
+            :func:`rendezvous.sim.model.calibrate_rolling_radius` (as the plant does).
           quantize: False gives the drivers the true wheel speeds.
         """
         physics = cls.from_xml_string(built.xml)
@@ -460,7 +460,7 @@ class RendezvousPhysics(dm_mujoco.Physics):
 
 def build_scenario_model(scenario: Scenario) -> BuiltModel:
     """The model ``rendezvous run --backend mujoco`` builds for ``scenario`` (same builder)."""
-    from .runner import build_scenario_model as _build
+    from ..run.loop import build_scenario_model as _build
 
     return _build(scenario)
 
@@ -910,7 +910,7 @@ class RendezvousTask(control.Task):
 def _overview_position(physics, poses: np.ndarray, scenario: Scenario) -> np.ndarray:
     """Position of the top-down ``overview`` camera framing ``poses``, p* and the R_r ring.
 
-    The framing rule of :func:`rendezvous.model.build_model` (bounding box plus
+    The framing rule of :func:`rendezvous.sim.model.build_model` (bounding box plus
     body radius + 0.3 m, fovy of the camera, aspect of the offscreen buffer).
     """
     model = physics.model.ptr

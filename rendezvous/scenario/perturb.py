@@ -1,6 +1,6 @@
 """Perturbations: composable, seeded transforms of the scenario, the model and the sensing.
 
-The controller (``rendezvous.control``, ``rendezvous.navigation``) never sees a
+The controller (``rendezvous.core.control``, ``rendezvous.core.navigation``) never sees a
 perturbation flag. Each perturbation is a transform applied at one layer:
 
 - ``friction`` (model, plant): wheel mu x scale (some robots), a seeded per-robot
@@ -77,8 +77,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .errors import ScenarioError
-from .sensing import DROPOUT_MODES
+from ..core.sensing import DROPOUT_MODES
+from ..errors import ScenarioError
 
 __all__ = [
     "FloorPatch",

@@ -13,7 +13,7 @@ a run directory::
                           the robots got (after any actuation delay), lambda2 (T,)
                           algebraic connectivity of the graph in use (NaN between
                           samples for N > 64), plus the plant's signals
-    DIR/metrics.json      see rendezvous.metrics and rendezvous.diagnostics
+    DIR/metrics.json      see rendezvous.core.metrics and rendezvous.core.diagnostics
     DIR/run.json          backend, seed, versions, status (ok / fault), fault message,
                           active perturbations (and those the backend ignores)
     DIR/model.xml         the compiled MuJoCo model (MuJoCo backend)
@@ -23,7 +23,7 @@ last complete file, never a truncated one. A fault mid-run (NaN, physics
 warning) writes what was recorded up to it and raises SimulationError with the
 simulated time and the run directory.
 
-Perturbations (rendezvous.perturb) enter here and nowhere in the controller: the
+Perturbations (rendezvous.scenario.perturb) enter here and nowhere in the controller: the
 plant factory builds the model and the plant from the perturbed figures; the
 loop feeds the controller what the faulty sensors measure (delayed poses, noisy
 headings, the noisy / lost relative positions of ``Sensing``) and delays its
@@ -46,18 +46,18 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .control import batch_law, control_batch
-from .diagnostics import compute_diagnostics, lambda2_series
-from .errors import SimulationError, UnknownNameError
-from .graph import algebraic_connectivity
-from .kernels import all_finite
-from .kinematics import limit_commands, wrap_angle
-from .metrics import compute_metrics
-from .perturb import plant_perturbation, substream
-from .plants.kinematic import KinematicPlant
-from .scenario import Scenario
-from .sensing import AvoidanceSwitch, Sensing
+from .. import __version__
+from ..core.control import batch_law, control_batch
+from ..core.diagnostics import compute_diagnostics, lambda2_series
+from ..core.graph import algebraic_connectivity
+from ..core.kernels import all_finite
+from ..core.kinematics import limit_commands, wrap_angle
+from ..core.metrics import compute_metrics
+from ..core.sensing import AvoidanceSwitch, Sensing
+from ..errors import SimulationError, UnknownNameError
+from ..scenario.perturb import plant_perturbation, substream
+from ..scenario.schema import Scenario
+from ..sim.plants.kinematic import KinematicPlant
 
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory", "RunResult"]
 
@@ -77,9 +77,9 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
     Args:
       scenario: the scenario (already adapted with ``for_backend`` if wanted).
       robots: physical figures per robot; default ``scenario.physics()``.
-      patches, chassis_inertia_scale: passed to :func:`rendezvous.model.build_model`.
+      patches, chassis_inertia_scale: passed to :func:`rendezvous.sim.model.build_model`.
     """
-    from .model import build_model
+    from ..sim.model import build_model
 
     return build_model(
         poses=scenario.poses(),
@@ -97,8 +97,8 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
 
 
 def _mujoco(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
-    from .model import calibrate_rolling_radius
-    from .plants.mujoco import MujocoPlant
+    from ..sim.model import calibrate_rolling_radius
+    from ..sim.plants.mujoco import MujocoPlant
 
     pp = plant_perturbation(scenario.physics(), scenario.perturbations, rng=rng)
     built = build_scenario_model(
@@ -138,7 +138,7 @@ def make_plant(scenario: Scenario, backend: str, *, rng: np.random.Generator,
     """The plant of ``backend`` for ``scenario`` (raises UnknownNameError).
 
     ``fast_path=False`` gives the MuJoCo plant's numpy reference loop instead of
-    its compiled one (bit-identical states; rendezvous.plants.mujoco).
+    its compiled one (bit-identical states; rendezvous.sim.plants.mujoco).
     """
     try:
         factory = BACKENDS[backend]
@@ -163,7 +163,7 @@ def _limiter(limits, n: int, *, compiled: bool) -> Callable[[np.ndarray], np.nda
     """``limit_commands(cmd, limits)`` for N robots, or its compiled twin (bit-identical)."""
     if not compiled or limits is None:
         return lambda cmd: limit_commands(cmd, limits)
-    from .kernels import limit_kernel
+    from ..core.kernels import limit_kernel
 
     arrs = tuple(np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
                  for a in (limits.v_max_mps, limits.omega_max_radps,
@@ -224,7 +224,7 @@ def simulate(
     """Run the closed loop for ``scenario.duration_s`` on ``plant``.
 
     ``fast_path`` runs the control law's compiled twin
-    (:func:`rendezvous.control.control_batch` with ``compiled=True``, equal to the
+    (:func:`rendezvous.core.control.control_batch` with ``compiled=True``, equal to the
     numpy reference to about 1e-13); False runs the numpy reference. (The plant's
     own fast path is chosen when it is made: :func:`make_plant`.)
 
@@ -233,7 +233,7 @@ def simulate(
 
     The scenario's sensing and actuation perturbations are applied here
     (module docstring); their random draws come from named sub-streams of
-    ``rng`` (:func:`rendezvous.perturb.substream`), so one seed gives one run.
+    ``rng`` (:func:`rendezvous.scenario.perturb.substream`), so one seed gives one run.
     """
     if log_every < 1:
         raise ValueError(f"log_every must be >= 1, got {log_every}")

@@ -12,7 +12,7 @@ with the backend and what to install or set.
 What a frame shows
 ------------------
 The MuJoCo scene of the run's state (the robots as built by
-:mod:`rendezvous.model`), plus overlays added to ``renderer.scene.geoms`` after
+:mod:`rendezvous.sim.model`), plus overlays added to ``renderer.scene.geoms`` after
 ``update_scene`` (user geoms, never more than ``scene.maxgeom``):
 
 * the sensing disks of radius R: their union as one translucent fill, and the
@@ -25,7 +25,7 @@ The MuJoCo scene of the run's state (the robots as built by
 * the goal p* with an arrow along theta*, and the rendezvous-region circle of
   radius R_r (dashed green);
 * a fading trail of each robot's last ``Style.trail_s`` seconds, in the colours
-  of :mod:`rendezvous.figures` (informed robot dark, followers Okabe-Ito).
+  of :mod:`rendezvous.viz.figures` (informed robot dark, followers Okabe-Ito).
 
 Overlay widths are given in pixels and converted to metres at the team's
 distance from the camera, so the arena-wide views stay readable.
@@ -59,13 +59,13 @@ top-down view are culled. ``scripts/bench_video.py`` measures the result.
 
 Replay
 ------
-:class:`RunReplay` reads a run directory (see :mod:`rendezvous.runner`). When
+:class:`RunReplay` reads a run directory (see :mod:`rendezvous.run.loop`). When
 ``trajectory.npz`` holds ``qpos`` (T, nq) and ``nq`` matches the model, each
 sample's full MuJoCo state is used. Otherwise (kinematic-backend runs) each
 robot's free joint is set from ``pose`` (x, y, yaw; z from the model's initial
 qpos) and its wheel angles are integrated from the path (no slip). The model is
 ``DIR/model.xml`` when present, else rebuilt from ``DIR/scenario.toml`` with
-:func:`rendezvous.model.build_model`. Rendering never simulates, so the same
+:func:`rendezvous.sim.model.build_model`. Rendering never simulates, so the same
 run renders to the same pixels every time.
 """
 
@@ -82,7 +82,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import RenderError, UnknownNameError
+from ..errors import RenderError, UnknownNameError
 
 GL_BACKENDS = ("egl", "osmesa", "glfw")
 """Values of MUJOCO_GL this module knows how to use headless (glfw needs a display)."""
@@ -101,7 +101,7 @@ def _gl_hint(backend: str) -> str:
                 "PYOPENGL_PLATFORM unset or 'osmesa'")
     hint = "glfw needs a display; headless machines need MUJOCO_GL=egl or MUJOCO_GL=osmesa"
     if _MUJOCO_WAS_IMPORTED:
-        hint += (" (mujoco was imported before rendezvous.render could set MUJOCO_GL: set it "
+        hint += (" (mujoco was imported before rendezvous.viz.render could set MUJOCO_GL: set it "
                  "in the environment)")
     return hint
 
@@ -114,8 +114,8 @@ except Exception as _e:  # e.g. MUJOCO_GL=osmesa without libOSMesa: PyOpenGL fai
                       f"{_e}). {_gl_hint(_gl)}") from _e
 import numpy as np  # noqa: E402
 
-from .navigation import connectivity_weight  # noqa: E402
-from .scenario import Scenario, load_scenario  # noqa: E402
+from ..core.navigation import connectivity_weight  # noqa: E402
+from ..scenario.schema import Scenario, load_scenario  # noqa: E402
 
 __all__ = [
     "GL_BACKENDS",
@@ -206,7 +206,7 @@ def _hex(colour: str, alpha: float = 1.0) -> tuple[float, float, float, float]:
     return (int(c[0:2], 16) / 255, int(c[2:4], 16) / 255, int(c[4:6], 16) / 255, float(alpha))
 
 
-# Okabe-Ito, as rendezvous.figures.PALETTE (copied: figures imports matplotlib).
+# Okabe-Ito, as rendezvous.viz.figures.PALETTE (copied: figures imports matplotlib).
 _OKABE_ITO = {
     "black": "#000000", "blue": "#0072B2", "vermillion": "#D55E00", "green": "#009E73",
     "purple": "#CC79A7", "orange": "#E69F00", "sky": "#56B4E9", "yellow": "#F0E442",
@@ -350,7 +350,7 @@ class RunReplay:
     """The recorded states of a run directory, ready to be rendered.
 
     Args:
-      run_dir: a directory written by :func:`rendezvous.runner.run`.
+      run_dir: a directory written by :func:`rendezvous.run.loop.run`.
 
     Attributes:
       run_dir: the directory.
@@ -426,7 +426,7 @@ class RunReplay:
                 return mujoco.MjModel.from_xml_string(self.model_xml), str(xml_path)
             except ValueError as e:
                 raise RenderError(f"{xml_path}: MuJoCo cannot load it: {e}") from None
-        from .runner import build_scenario_model
+        from ..run.loop import build_scenario_model
 
         built = build_scenario_model(self.scenario)
         self.model_xml = built.xml
@@ -541,7 +541,7 @@ class RunReplay:
                 "min_pair_m": min_pair, "longest_edge_m": longest}
 
     def robot_colours(self) -> np.ndarray:
-        """(N, 4) RGBA of each robot's trail: as rendezvous.figures."""
+        """(N, 4) RGBA of each robot's trail: as rendezvous.viz.figures."""
         out, k = [], 0
         many = int(np.sum(~self.informed)) > _NAMED_FOLLOWERS
         for i in range(self.n):

@@ -2,12 +2,12 @@
 
 :func:`render_video` replays the recorded states of ``RUN_DIR`` (it never
 simulates: two videos of one run are identical) with
-:class:`rendezvous.render.SceneRenderer` and streams the frames to ffmpeg.
+:class:`rendezvous.viz.render.SceneRenderer` and streams the frames to ffmpeg.
 
 Frames: frame k shows simulated time t_k = t0 + k * speed / fps for
 k = 0 .. n - 1, n = max(1, floor(duration * fps / speed)), duration = the
 recorded span t[-1] - t[0]; the state shown is the last recorded sample at or
-before t_k (:func:`rendezvous.render.plan_frames`). A 120 s run at 30 fps and
+before t_k (:func:`rendezvous.viz.render.plan_frames`). A 120 s run at 30 fps and
 speed 4 gives 900 frames, a 30 s video.
 
 Pipeline: the calling thread owns the GL context and renders the MuJoCo scene
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import RenderError
+from ..errors import RenderError
 from .render import (
     FramePlan,
     RunReplay,
@@ -359,16 +359,16 @@ def render_video(
     """Render the video of the run directory ``run_dir`` into ``out`` (.mp4 or .gif).
 
     Args:
-      run_dir: a directory written by :func:`rendezvous.runner.run`.
+      run_dir: a directory written by :func:`rendezvous.run.loop.run`.
       out: the video file; its suffix picks the format (``.mp4``: H.264, ``.gif``).
       cameras: one name or several (panels side by side, e.g. ``"overview,tracking"``);
-        see :mod:`rendezvous.render` for what each shows. Unknown names raise
+        see :mod:`rendezvous.viz.render` for what each shows. Unknown names raise
         :class:`~rendezvous.errors.UnknownNameError` listing the valid ones.
       size: (width, height) of each panel, px; default 640x360 (GIF: 400x224).
         Even for MP4. The video is ``len(cameras) * width`` wide.
       fps: frames per second; default 30 (GIF: 10).
       speed: simulated seconds per video second; default 4 (GIF: 12).
-      style: overlay and HUD look (:class:`rendezvous.render.Style`).
+      style: overlay and HUD look (:class:`rendezvous.viz.render.Style`).
       gl: required OpenGL backend ("egl", "osmesa"); None: the active one.
       progress: show a tqdm progress bar (frames written).
       on_frame: called as ``on_frame(k, t_k)`` on the rendering thread before

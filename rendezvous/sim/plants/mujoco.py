@@ -44,7 +44,7 @@ Signals of :meth:`MujocoPlant.record` (per control step, at its end):
 - ``wheel_mu`` (N, 2): the sliding friction of each wheel's contact during the
   last physics step (only with floor patches).
 
-Perturbations (rendezvous.perturb) the plant applies itself, all off by default:
+Perturbations (rendezvous.scenario.perturb) the plant applies itself, all off by default:
 
 - floor patches (``built.patches``): before every physics step, a wheel whose
   centre lies over a patch gets the patch's mu in ``model.geom_friction`` (the
@@ -61,11 +61,11 @@ Perturbations (rendezvous.perturb) the plant applies itself, all off by default:
 - ``torque_limit_nm``: the driver's torque clamp.
 
 Fast path (``fast_path=True``, the default): a control period runs in compiled
-code (:func:`rendezvous.plants._fastloop.run_period`: the command mapping, the
+code (:func:`rendezvous.sim.plants._fastloop.run_period`: the command mapping, the
 driver's compiled twin, ``mj_step``, the checks, the floor patches and the contact
 forces in one call, no Python per physics step), with the same operations in the
 same order as the numpy loop: the two give bit-identical states and signals for
-the same commands (pose and slip to the last bit; rendezvous.plants._fastloop).
+the same commands (pose and slip to the last bit; rendezvous.sim.plants._fastloop).
 A period in which a wheel jams runs the numpy loop. ``fast_path=False`` runs the
 numpy loop always (the reference).
 """
@@ -79,11 +79,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..errors import ScenarioError, SimulationError
-from ..kernels import all_finite, chassis_poses
+from ...core.kernels import all_finite, chassis_poses
+from ...errors import ScenarioError, SimulationError
+from ...scenario.robot import RobotPhysics
 from ..model import BuiltModel, calibrate_rolling_radius
 from ..motor import MotorDriver
-from ..robot import RobotPhysics
 
 __all__ = ["MujocoPlant", "PhysicsState", "RATE_TOLERANCE", "MODEL_FIELDS",
            "STUCK_ARMATURE_KGM2"]
@@ -181,10 +181,10 @@ def _check_multiple(field: str, value: float, base_field: str, base: float) -> i
 class MujocoPlant:
     """N robots simulated by MuJoCo, each wheel driven by a PI motor driver.
 
-    Implements :class:`rendezvous.plants.base.Plant`.
+    Implements :class:`rendezvous.sim.plants.base.Plant`.
 
     Args:
-      built: the model (from :func:`rendezvous.model.build_model`); its timestep
+      built: the model (from :func:`rendezvous.sim.model.build_model`); its timestep
         is the physics rate.
       robots: (N,) the figures the motor drivers use (gains, limits, encoder);
         default ``built.robots``. The figures the builder wrote into the model
@@ -196,7 +196,7 @@ class MujocoPlant:
         tolerance :data:`RATE_TOLERANCE`).
       rolling_radius_m: (N,) rolling radius the drivers use to map (v, omega) to
         wheel speeds and the slip signal uses, m; default measured at rest with
-        :func:`rendezvous.model.calibrate_rolling_radius`.
+        :func:`rendezvous.sim.model.calibrate_rolling_radius`.
       quantize: False gives the drivers the true wheel speeds (no encoder model).
       driver_wheel_radius_m: (N,) wheel radius the drivers believe (map (v, omega)
         with), m; default ``rolling_radius_m`` (the slip signal always uses the

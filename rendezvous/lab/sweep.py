@@ -1,7 +1,7 @@
 """Parameter sweeps: a grid or a seeded random sample of overrides x seeds, run in
 parallel processes, one row per run in a resumable results table, then a summary.
 
-A sweep SPEC is a TOML file (shipped ones in ``rendezvous/sweeps/``)::
+A sweep SPEC is a TOML file (shipped ones in ``rendezvous/lab/sweeps/``)::
 
     name = "slip_vs_torque"
     description = "..."
@@ -74,9 +74,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .diagnostics import DIAGNOSTIC_KEYS
-from .errors import RendezvousError, ScenarioError, UnknownNameError
-from .metrics import METRIC_KEYS
+from ..core.diagnostics import DIAGNOSTIC_KEYS
+from ..core.metrics import METRIC_KEYS
+from ..errors import RendezvousError, ScenarioError, UnknownNameError
 
 __all__ = [
     "SweepSpec",
@@ -160,7 +160,7 @@ class SweepRun:
 
 def shipped_sweeps() -> dict[str, Path]:
     """Names and paths of the sweep specs that ship with the package."""
-    root = resources.files("rendezvous") / "sweeps"
+    root = resources.files("rendezvous.lab") / "sweeps"
     return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
 
 
@@ -272,8 +272,8 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     for k in ("name", "scenario"):
         if not isinstance(doc.get(k), str) or not doc.get(k):
             raise ScenarioError(_where(k), "missing required field (a non-empty string)")
-    from .runner import BACKENDS
-    from .scenario import shipped_scenarios
+    from ..run.loop import BACKENDS
+    from ..scenario.schema import shipped_scenarios
 
     backend = doc.get("backend", "mujoco")
     if backend not in BACKENDS:
@@ -422,9 +422,9 @@ def run_one(task: dict) -> dict:
       task: ``scenario``, ``backend``, ``overrides`` (list), ``seed``, ``run_id``,
         ``values`` (list of [key, value]), ``run_dir`` (str or None).
     """
-    from .errors import SimulationError
-    from .runner import make_plant, metrics_of, simulate, write_run_dir
-    from .scenario import load_scenario
+    from ..errors import SimulationError
+    from ..run.loop import make_plant, metrics_of, simulate, write_run_dir
+    from ..scenario.schema import load_scenario
 
     row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
     row.update({k: v for k, v in task["values"]})

@@ -46,9 +46,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch
 
-from .errors import RendezvousError
-from .navigation import NavParams, collision_weight, connectivity_weight, dipolar
-from .scenario import Scenario, load_scenario
+from ..core.navigation import NavParams, collision_weight, connectivity_weight, dipolar
+from ..errors import RendezvousError
+from ..scenario.schema import Scenario, load_scenario
 
 __all__ = [
     "FIGURE_FILES",
@@ -168,7 +168,7 @@ def _load(run_dir: Path | str) -> _Run:
         hint = "" if path.is_dir() else " (the directory does not exist)"
         raise RendezvousError(
             f"{path}: missing {what}{hint}; a run directory holds trajectory.npz and "
-            "scenario.toml (see rendezvous.runner)"
+            "scenario.toml (see rendezvous.run.loop)"
         )
     scenario = load_scenario(path / "scenario.toml")
     with np.load(path / "trajectory.npz") as z:
@@ -241,7 +241,7 @@ def trajectories(run_dir, ax: Axes | None = None, *, inset: bool | None = None) 
     informed robot's path at which collision avoidance switched off.
 
     Args:
-      run_dir: a run directory (see :mod:`rendezvous.runner`).
+      run_dir: a run directory (see :mod:`rendezvous.run.loop`).
       ax: Axes to draw on; a new figure when None.
       inset: add a zoomed inset around p* showing the final poses. Default:
         when the group is small (at most MANY_ROBOTS robots) and the robots end
@@ -673,12 +673,12 @@ def dipolar_field(
 
     Filled contours of phi_d (dimensionless, in [0, 1]) over the disk of radius
     ``workspace_radius_m`` centred at the origin, masked outside it, with the
-    streamlines of -grad phi_d (from :func:`rendezvous.navigation.dipolar`,
+    streamlines of -grad phi_d (from :func:`rendezvous.core.navigation.dipolar`,
     evaluated in one batch), p* with theta*, and the dipole line (the line
     through p* perpendicular to theta*, where H_d is smallest).
 
     The paper's example gives R_w = 5 m, p* = 0, theta* = 0 only; the other
-    constants are the :class:`~rendezvous.navigation.NavParams` defaults (the
+    constants are the :class:`~rendezvous.core.navigation.NavParams` defaults (the
     paper's simulation values R = 2 m, delta1 = 0.4 m, alpha = 1.2, with
     epsilon = 0.01 and epsilon_nh = 0.1), stated in the title.
 

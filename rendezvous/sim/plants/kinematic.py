@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SimulationError
-from ..kinematics import unicycle_step, wrap_angle
+from ...core.kinematics import unicycle_step, wrap_angle
+from ...errors import SimulationError
 
 __all__ = ["KinematicPlant"]
 

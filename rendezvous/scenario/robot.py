@@ -86,7 +86,7 @@ PRESETS: dict[str, RobotPhysics] = {
 
 def preset(name: str) -> RobotPhysics:
     """The preset called ``name``; raises UnknownNameError listing the valid ones."""
-    from .errors import UnknownNameError
+    from ..errors import UnknownNameError
 
     try:
         return PRESETS[name]

@@ -3,10 +3,10 @@
 Each kernel here is a scalar-loop twin of a plain numpy reference that stays the
 specification; tests hold the two together:
 
-* :func:`driver_tick`: one motor tick of :class:`rendezvous.motor.MotorDriver`
+* :func:`driver_tick`: one motor tick of :class:`rendezvous.sim.motor.MotorDriver`
   (``MotorDriver.step``). Bit-identical to the reference: the same IEEE
   operations on the same operands, in the same order.
-* :func:`control_kernel`: the law of :func:`rendezvous.control.control_batch`
+* :func:`control_kernel`: the law of :func:`rendezvous.core.control.control_batch`
   (navigation functions, gradients, Hessians, eqs ``theta_d`` .. ``thetad_dot``).
   Agrees with the reference to about 1e-13 relative (sums run in another order,
   and libm's ``exp`` / ``pow`` / ``atan2`` may differ from numpy's in the last bit).
@@ -437,7 +437,7 @@ def _nan_to_num(x):
 
 @njit
 def limit_kernel(cmd, v_max, omega_max, wheel_max, r, track, out):
-    """The twin of :func:`rendezvous.kinematics.limit_commands` (bit-identical).
+    """The twin of :func:`rendezvous.core.kinematics.limit_commands` (bit-identical).
 
     Args:
       cmd: (N, 2) v (m/s), omega (rad/s).

@@ -40,10 +40,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import kernels
-from .errors import ScenarioError
-from .kinematics import unicycle_to_wheels, wheels_to_unicycle
-from .robot import RobotPhysics
+from ..core import kernels
+from ..core.kinematics import unicycle_to_wheels, wheels_to_unicycle
+from ..errors import ScenarioError
+from ..scenario.robot import RobotPhysics
 
 __all__ = ["MotorDriver", "torque_limits", "STEP_RESPONSE_NOTE"]
 
@@ -64,7 +64,7 @@ See tests/test_mujoco_plant.py for the asserted bounds."""
 # ----------------------------------------------------------------------------- kinematics
 
 
-# one mapping for the whole package (rendezvous.kinematics); private names kept for callers
+# one mapping for the whole package (rendezvous.core.kinematics); private names kept for callers
 _unicycle_to_wheels = unicycle_to_wheels
 _wheels_to_unicycle = wheels_to_unicycle
 
@@ -192,7 +192,7 @@ class MotorDriver:
         calibrated rolling radius).
       quantize: False ignores encoder_counts (the PI sees the true shaft speed).
       torque_limit_nm: (N,) or scalar extra clamp |tau| <= limit, N m, inside the
-        torque-speed line (a current limit; rendezvous.perturb's
+        torque-speed line (a current limit; rendezvous.scenario.perturb's
         ``motor.torque_limit_scale``); None = none (the default).
 
     Attributes (read-only views, (N, 2) [left, right] unless stated):
@@ -250,7 +250,7 @@ class MotorDriver:
             cap = _check_torque_limit(torque_limit_nm, n)
             self._tau_cap = cap[:, None]
         self._rows = np.arange(n)
-        # the parameter block of the compiled twin (rendezvous.kernels.driver_tick)
+        # the parameter block of the compiled twin (rendezvous.core.kernels.driver_tick)
         prm = np.zeros((n, len(kernels.DRIVER_PARAM_COLUMNS)))
         cols = {name: k for k, name in enumerate(kernels.DRIVER_PARAM_COLUMNS)}
         prm[:, cols["step_max"]] = self._step_max[:, 0]
@@ -283,15 +283,15 @@ class MotorDriver:
         self._tick = np.zeros(1, dtype=np.int64)
 
     def command_kernel_args(self) -> tuple:
-        """The arguments of :func:`rendezvous.kernels.driver_command` after ``cmd``."""
+        """The arguments of :func:`rendezvous.core.kernels.driver_command` after ``cmd``."""
         return (np.ascontiguousarray(self._r[:, 0]), np.ascontiguousarray(self._track[:, 0]),
                 np.ascontiguousarray(self._wmax[:, 0]), self._target, self._saturation)
 
     def kernel_args(self) -> tuple:
-        """The arguments of :func:`rendezvous.kernels.driver_tick` after (angle, speed).
+        """The arguments of :func:`rendezvous.core.kernels.driver_tick` after (angle, speed).
 
         The arrays are the driver's own state (updated in place by the kernel);
-        the compiled plant loop (rendezvous.plants.mujoco) calls the kernel itself.
+        the compiled plant loop (rendezvous.sim.plants.mujoco) calls the kernel itself.
         """
         return (self._state, self._saturated, self._counts, self._tick, self._prm,
                 self._has_accel_limit, self._any_quantized, self._all_quantized,
@@ -377,7 +377,7 @@ class MotorDriver:
           wheel_speed_radps: (N, 2) wheel joint speeds, rad/s (used for the
             torque-speed line, and as the measurement when there is no encoder).
           compiled: run the tick in the compiled twin
-            (:func:`rendezvous.kernels.driver_tick`, bit-identical); False runs this
+            (:func:`rendezvous.core.kernels.driver_tick`, bit-identical); False runs this
             numpy reference.
 
         Returns:

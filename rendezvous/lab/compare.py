@@ -1,7 +1,7 @@
 """Comparison harness: several policies, the same K initial configurations each.
 
 ``rendezvous compare --policies nf,consensus --episodes K --seed S`` runs every
-policy of :mod:`rendezvous.policies` for K episodes of the environment of
+policy of :mod:`rendezvous.env.policies` for K episodes of the environment of
 :mod:`rendezvous.env`. Episode e of every policy starts from the same initial
 configuration: the task is re-seeded with the e-th seed spawned from S
 (``numpy.random.SeedSequence(S).spawn(K)``) before its reset, so with
@@ -9,7 +9,7 @@ configuration: the task is re-seeded with the e-th seed spawned from S
 and without it the scenario's poses. The ``random`` policy draws its actions
 from the same episode seed.
 
-Per episode the metrics of :func:`rendezvous.metrics.compute_metrics` (one
+Per episode the metrics of :func:`rendezvous.core.metrics.compute_metrics` (one
 vocabulary with ``rendezvous run``), plus:
 
 * ``success``: rendezvous within the scenario's tolerance at the end
@@ -42,11 +42,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError, SimulationError
-from .metrics import compute_metrics, pair_distances_min
-from .policies import check_policy_names, make_policy
-from .runner import atomic_write_text
-from .scenario import Scenario, load_scenario
+from ..core.metrics import compute_metrics, pair_distances_min
+from ..env.policies import check_policy_names, make_policy
+from ..errors import ScenarioError, SimulationError
+from ..run.loop import atomic_write_text
+from ..scenario.schema import Scenario, load_scenario
 
 __all__ = [
     "HarnessConfig",
@@ -66,7 +66,7 @@ class HarnessConfig:
     """What :func:`compare` runs.
 
     Attributes:
-      policies: policy names (:data:`rendezvous.policies.POLICIES`).
+      policies: policy names (:data:`rendezvous.env.policies.POLICIES`).
       episodes: K >= 1 episodes per policy.
       seed: base seed S >= 0 (episode seeds are spawned from it).
       scenario: shipped scenario name or .toml path.
@@ -91,7 +91,7 @@ class HarnessConfig:
 
 @dataclass(frozen=True)
 class EpisodeResult:
-    """One episode of one policy (keys of ``metrics``: :mod:`rendezvous.metrics`)."""
+    """One episode of one policy (keys of ``metrics``: :mod:`rendezvous.core.metrics`)."""
 
     policy: str
     episode: int
@@ -229,7 +229,7 @@ _ENV_CACHE: dict = {}
 
 
 def _env_for(scenario: Scenario, time_limit_s, random_init: bool, behind: bool):
-    from .env import InitConfig, load
+    from ..env.dmc import InitConfig, load
 
     key = (scenario.to_toml(), time_limit_s, random_init, behind)
     env = _ENV_CACHE.get(key)
@@ -456,7 +456,7 @@ def _figure(res: CompareResult, path: Path) -> None:
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
-    from .runner import atomic_write_bytes
+    from ..run.loop import atomic_write_bytes
 
     atomic_write_bytes(path, data)
 
@@ -467,7 +467,7 @@ def write_outputs(res: CompareResult, out: Path) -> list[Path]:
 
     import mujoco
 
-    from . import __version__
+    from .. import __version__
 
     out = Path(out)
     paths = [out / "episodes.csv", out / "summary.csv", out / "summary.md", out / "compare.png",
