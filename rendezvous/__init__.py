@@ -34,7 +34,7 @@ MOVED = {
     "model": "sim.model", "motor": "sim.motor", "plants": "sim.plants",
     "plants.base": "sim.plants.base", "plants.kinematic": "sim.plants.kinematic",
     "plants.mujoco": "sim.plants.mujoco",
-    "runner": "run.loop", "policies": "env.policies",
+    "runner": "run.loop",
     "harness": "lab.compare", "compare": "lab.backends", "sweep": "lab.sweep",
     "render": "viz.render", "video": "viz.video", "figures": "viz.figures",
 }

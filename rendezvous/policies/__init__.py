@@ -1,0 +1,85 @@
+"""Policies: what maps the sensed state of the team to (v, omega) per robot.
+
+Numpy only (no MuJoCo, no dm_control). Every policy runs in the one closed loop
+(:class:`rendezvous.run.pipeline.Pipeline`: sense -> switch -> policy -> limits
+-> delay), so ``rendezvous run SCENARIO --policy NAME`` writes a full run
+directory for each; the dm_control environment's adapters
+(:mod:`rendezvous.env.policies`) drive the same objects from its observations.
+
+=============  ==================================================================
+``nf``         the paper's navigation-function law (Kan et al.), the default
+               (:class:`~.nf.NavigationFunction`).
+``consensus``  informed robots go to p*; followers to the centroid of what they
+               sense; no connectivity or collision terms (:class:`~.baselines.Consensus`).
+``barrier``    consensus with safety and connectivity barrier certificates
+               (Wang, Ames, Egerstedt 2017) on a near-identity offset point
+               (:class:`~.baselines.Barrier`).
+``random``     seeded uniform commands within the robots' limits.
+=============  ==================================================================
+"""
+
+from __future__ import annotations
+
+from ..errors import UnknownNameError
+from .base import LocalView, Observation, PolicyOutput, Team, local_view, neighbour_rows
+from .baselines import Barrier, BarrierConfig, Consensus, ConsensusConfig, UniformRandom
+from .nf import NavigationFunction
+
+__all__ = ["POLICIES", "DEFAULT_POLICY", "make", "check_policy_names", "Observation",
+           "PolicyOutput", "LocalView", "Team", "local_view", "neighbour_rows",
+           "NavigationFunction", "Consensus", "ConsensusConfig", "Barrier", "BarrierConfig",
+           "UniformRandom"]
+
+POLICIES = {"nf": NavigationFunction, "consensus": Consensus, "barrier": Barrier,
+            "random": UniformRandom}
+"""Policy classes by name (``--policy``, ``--policies``, a sweep's ``policy`` parameter)."""
+
+DEFAULT_POLICY = "nf"
+
+_ENV_ADAPTERS = ("make_policy", "nf_policy", "consensus_policy", "barrier_policy",
+                 "random_policy", "Policy")
+
+
+def check_policy_names(names) -> list[str]:
+    """The names, each checked against :data:`POLICIES` (raises UnknownNameError)."""
+    names = list(names)
+    for name in names:
+        if name not in POLICIES:
+            raise UnknownNameError("policy", name, POLICIES)
+    return names
+
+
+def make(name: str, scenario, *, rng=None, compiled: bool = True):
+    """The policy ``name`` for ``scenario``.
+
+    Args:
+      name: one of :data:`POLICIES`.
+      scenario: the (backend-adapted) scenario.
+      rng: ``numpy.random.Generator`` for ``random`` (the run's ``policy.random`` stream).
+      compiled: ``nf`` evaluates the law's compiled twin.
+
+    Raises:
+      UnknownNameError: ``name`` is not a policy (the message lists them).
+    """
+    check_policy_names([name])
+    if name == "nf":
+        return NavigationFunction(scenario, compiled=compiled)
+    team = Team.of(scenario)
+    if name == "random":
+        if rng is None:
+            raise ValueError("the random policy needs rng (a numpy Generator)")
+        return UniformRandom(team, rng=rng)
+    return POLICIES[name](team)
+
+
+def __getattr__(name: str):
+    # rendezvous.policies used to hold the dm_control adapters: they moved to
+    # rendezvous.env.policies (imported on demand: env is a higher layer).
+    if name in _ENV_ADAPTERS:
+        import importlib
+        import warnings
+
+        warnings.warn(f"rendezvous.policies.{name} moved to rendezvous.env.policies.{name}",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module("rendezvous.env.policies"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

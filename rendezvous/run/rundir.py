@@ -1,0 +1,266 @@
+"""The run directory: the one module that writes and reads the run contract.
+
+A run writes::
+
+    DIR/scenario.toml     the fully resolved scenario (reloading it reproduces the run)
+    DIR/trajectory.npz    the recorded arrays (rendezvous.run.loop)
+    DIR/metrics.json      rendezvous.core.metrics and rendezvous.core.diagnostics
+    DIR/run.json          backend, policy, seed, versions, status, fault and its time,
+                          perturbations (active, and those the backend ignores)
+    DIR/model.xml         the compiled MuJoCo model (MuJoCo backend)
+
+:func:`write_run_dir` writes it; :func:`read_run` reads it back (figures, video
+replay, the lab). Every file is written atomically (a temporary file in the same
+folder, then a rename): a crash leaves the last complete file, never a
+truncated one. :func:`atomic_write_bytes` / :func:`atomic_write_text` /
+:func:`atomic_savez` are the package's one atomic writer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import RendezvousError
+from ..scenario.schema import Scenario, load_scenario
+
+__all__ = ["RUN_FILES", "RunData", "read_run", "write_run_dir", "atomic_write",
+           "atomic_write_bytes", "atomic_write_text", "atomic_savez"]
+
+RUN_FILES = ("scenario.toml", "trajectory.npz", "metrics.json", "run.json", "model.xml")
+"""The files of the run contract (model.xml for the MuJoCo backend only)."""
+
+
+# ----------------------------------------------------------------------------- atomic files
+
+
+def atomic_write(path: Path | str, write: Callable, *, fsync: bool = False) -> None:
+    """Write ``path`` atomically: ``write(f)`` fills a temporary binary file beside it,
+    which is then renamed over ``path`` (with ``fsync``, flushed to disk first)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_bytes(path: Path | str, data: bytes, *, fsync: bool = False) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    atomic_write(path, lambda f: f.write(data), fsync=fsync)
+
+
+def atomic_write_text(path: Path | str, text: str, *, fsync: bool = False) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"), fsync=fsync)
+
+
+def atomic_savez(path: Path | str, arrays: dict[str, np.ndarray]) -> None:
+    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically."""
+    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+
+
+# ----------------------------------------------------------------------------- write
+
+
+def write_run_dir(
+    out: Path,
+    scenario: Scenario,
+    traj,
+    metrics: dict,
+    *,
+    backend: str,
+    model_xml: str | None = None,
+    policy: str = "nf",
+) -> None:
+    """Write the run directory ``out`` (every file atomically).
+
+    Args:
+      out: the directory (created).
+      scenario: the resolved scenario of the run.
+      traj: the :class:`rendezvous.run.loop.Trajectory` (arrays, fault, fast_path).
+      metrics: the metrics (``metrics.json``).
+      backend: the backend name.
+      model_xml: the compiled MuJoCo model (MuJoCo backend).
+      policy: the policy's name (``run.json``).
+    """
+    out = Path(out)
+    atomic_write_text(out / "scenario.toml", scenario.to_toml())
+    if model_xml is not None:
+        atomic_write_text(out / "model.xml", model_xml)
+    atomic_savez(out / "trajectory.npz", traj.arrays)
+    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    info = {
+        "scenario": scenario.name,
+        "backend": backend,
+        "policy": policy,
+        "seed": scenario.seed,
+        "n_robots": scenario.n,
+        "status": "ok" if traj.fault is None else "fault",
+        "fault": None if traj.fault is None else str(traj.fault),
+        "fault_time_s": None if traj.fault is None else traj.fault.time_s,
+        "fast_path": bool(traj.fast_path),
+        "rendezvous_version": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "perturbations": list(scenario.perturbations.active()),
+        "ignored_perturbations": (list(scenario.perturbations.plant_only())
+                                  if backend == "kinematic" else []),
+    }
+    if backend == "mujoco":
+        import mujoco
+
+        info["mujoco"] = mujoco.__version__
+    atomic_write_text(out / "run.json", json.dumps(info, indent=2) + "\n")
+
+
+# ----------------------------------------------------------------------------- read
+
+
+class RunDirError(RendezvousError):
+    """A run directory that cannot be read (the message names the file and what is wrong)."""
+
+
+@dataclass(frozen=True)
+class RunData:
+    """A run directory, read back (units: s, m, rad).
+
+    Attributes:
+      path: the directory.
+      scenario: the resolved :class:`~rendezvous.scenario.Scenario` (scenario.toml).
+      arrays: every array of trajectory.npz, loaded.
+      info: run.json ({} when absent or unreadable).
+      metrics: metrics.json (None when absent or unreadable).
+      model_xml: model.xml (None when absent).
+    """
+
+    path: Path
+    scenario: Scenario
+    arrays: dict = field(repr=False)
+    info: dict = field(default_factory=dict)
+    metrics: dict | None = None
+    model_xml: str | None = field(default=None, repr=False)
+
+    @property
+    def backend(self) -> str:
+        """The run's backend (run.json), or ``"unknown"``."""
+        return str(self.info.get("backend", "unknown"))
+
+    @property
+    def t(self) -> np.ndarray:
+        """(T,) s."""
+        return np.asarray(self.arrays["t"], dtype=float)
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(T, N, 3) x (m), y (m), theta (rad)."""
+        return np.asarray(self.arrays["pose"], dtype=float)
+
+    @property
+    def n(self) -> int:
+        return int(self.arrays["pose"].shape[1])
+
+    def _get(self, key: str, default, dtype):
+        a = self.arrays.get(key)
+        return np.asarray(default if a is None else a, dtype=dtype)
+
+    @property
+    def informed(self) -> np.ndarray:
+        """(N,) bool."""
+        return self._get("informed", self.scenario.informed(), bool)
+
+    @property
+    def body_radius(self) -> np.ndarray:
+        """(N,) m."""
+        return self._get("body_radius", self.scenario.body_radii(), float)
+
+    @property
+    def goal(self) -> np.ndarray:
+        """(3,) x* (m), y* (m), theta* (rad)."""
+        g = self.scenario.goal
+        return self._get("goal", [g.x_m, g.y_m, g.theta_rad], float)
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(E, 2) initial edges (child, parent)."""
+        return self._get("edges", self.scenario.initial_edges(), np.intp).reshape(-1, 2)
+
+    @property
+    def collision_avoidance(self) -> np.ndarray:
+        """(T,) bool (all True for runs that did not record it)."""
+        a = self.arrays.get("collision_avoidance")
+        return np.ones(len(self.t), dtype=bool) if a is None else np.asarray(a, dtype=bool)
+
+    @property
+    def adjacency(self) -> np.ndarray | None:
+        """(T, N, N) bool, j in N_i, or None (runs with N > 64)."""
+        a = self.arrays.get("adjacency")
+        return None if a is None else np.asarray(a, dtype=bool)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """(N,) robot names (r0, r1, ... when scenario.toml has another team size)."""
+        if self.scenario.n == self.n:
+            return tuple(r.name for r in self.scenario.robots)
+        return tuple(f"r{i}" for i in range(self.n))
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def read_run(run_dir: Path | str, *, need: tuple[str, ...] = ("t", "pose")) -> RunData:
+    """Read the run directory ``run_dir``.
+
+    Args:
+      run_dir: a directory written by :func:`write_run_dir`.
+      need: arrays trajectory.npz must hold.
+
+    Raises:
+      RunDirError: a missing file (named, with a hint when the directory itself
+        does not exist), an unreadable trajectory.npz, or a missing array.
+    """
+    path = Path(run_dir)
+    missing = [f for f in ("trajectory.npz", "scenario.toml") if not (path / f).is_file()]
+    if missing:
+        what = " and ".join(missing)
+        hint = "" if path.is_dir() else " (the directory does not exist)"
+        raise RunDirError(f"{path}: missing {what}{hint}; a run directory holds trajectory.npz "
+                          "and scenario.toml (written by `rendezvous run`)")
+    scenario = load_scenario(path / "scenario.toml")
+    traj = path / "trajectory.npz"
+    try:
+        with np.load(traj) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # truncated, not an npz
+        raise RunDirError(f"{traj}: cannot be read ({type(e).__name__}: {e})") from None
+    absent = [k for k in need if k not in arrays]
+    if absent:
+        raise RunDirError(f"{traj}: missing array(s) {', '.join(absent)}")
+    xml = path / "model.xml"
+    info = _read_json(path / "run.json")
+    metrics = _read_json(path / "metrics.json")
+    return RunData(path=path, scenario=scenario, arrays=arrays,
+                   info=info if isinstance(info, dict) else {},
+                   metrics=metrics if isinstance(metrics, dict) else None,
+                   model_xml=xml.read_text() if xml.is_file() else None)
