@@ -14,6 +14,7 @@ from rendezvous.core.metrics import METRIC_KEYS
 from rendezvous.env import policies as pol
 from rendezvous.errors import UnknownNameError
 from rendezvous.lab.compare import HarnessConfig, compare, episode_seeds, run_episode
+from rendezvous.policies.baselines import _qp_plane
 
 
 def test_unknown_policy_lists_the_valid_names():
@@ -71,7 +72,7 @@ def test_qp_plane_is_the_exact_projection():
         b = rng.uniform(0.0, 1.0, size=(1, c))
         active = rng.random((1, c)) < 0.8
         u0 = rng.normal(size=(1, 2)) * 2.0
-        u = pol._qp_plane(u0, a, b, active)[0]
+        u = _qp_plane(u0, a, b, active)[0]
         assert np.all(a[0][active[0]] @ u <= b[0][active[0]] + 1e-9)
         feas = np.all(grid @ a[0][active[0]].T <= b[0][active[0]], axis=1)
         best = np.min(np.sum((grid[feas] - u0[0]) ** 2, axis=1))

@@ -102,18 +102,20 @@ import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
-from dm_control.utils import rewards
 from dm_env import specs
 
-from ..core.graph import disk_pairs, padded_neighbours, unreachable_from
-from ..core.kernels import chassis_poses
+from ..core.graph import disk_pairs, unreachable_from
 from ..core.kinematics import wrap_angle
-from ..core.sensing import AvoidanceSwitch, SensedGraph, Sensing
+from ..core.sensing import SensedGraph
 from ..errors import AssumptionError, ScenarioError, SimulationError, UnknownNameError
-from ..scenario.robot import RobotPhysics
+from ..policies.base import LocalView, Observation
+from ..run.backends import build_scenario_model as _build_scenario_model
+from ..run.backends import mujoco_plant_parts
+from ..run.pipeline import Pipeline
 from ..scenario.schema import Scenario, load_scenario
-from ..sim.model import CAMERAS, BuiltModel, calibrate_rolling_radius
-from ..sim.motor import MotorDriver
+from ..sim.model import CAMERAS, BuiltModel
+from ..sim.plants.mujoco import MujocoPlant
+from .reward import RewardConfig, longest_edge, reward_terms, termination
 
 __all__ = [
     "ACTIONS",
@@ -178,26 +180,6 @@ class InitConfig:
     max_edge_fraction: float = 0.8
     max_tries: int = 1000
     followers_behind: bool = False
-
-
-@dataclass(frozen=True)
-class RewardConfig:
-    """Shape of the reward (formula in the module docstring).
-
-    Attributes:
-      goal_margin_m: distance beyond the rendezvous tolerance at which the goal
-        term is ``value_at_margin``, m; None = the scenario's R_r.
-      value_at_margin: goal term at ``goal_margin_m``, in (0, 1).
-      heading_weight: w_h in [0, 1]: how much a wrong informed heading removes.
-      connectivity_margin_m: m_c > 0, m.
-      collision_margin_m: m_s > 0, m.
-    """
-
-    goal_margin_m: float | None = None
-    value_at_margin: float = 0.1
-    heading_weight: float = 0.5
-    connectivity_margin_m: float = 0.2
-    collision_margin_m: float = 0.05
 
 
 def _check_finite_positive(field: str, value: float) -> float:
@@ -266,155 +248,137 @@ class PhysicsFault(SimulationError, control.PhysicsError):
 
 
 class RendezvousPhysics(dm_mujoco.Physics):
-    """dm_control Physics of N robots whose wheels are driven by a :class:`MotorDriver`.
+    """dm_control Physics of N robots, advanced by the same plant as ``rendezvous run``.
 
-    Build with :meth:`from_built` (``Physics.from_xml_string`` of the builder's
-    XML, then the driver and the named handles). Per :meth:`step` sub-step
-    (one physics timestep): at every motor tick (every m physics steps, counted
-    from the last reset) the driver reads the wheel angles and speeds and writes
-    the wheel torques to ``ctrl``; then ``mj_step``; then the warning counters
-    and the state are checked. With ``legacy_step`` (dm_control's default) an
-    ``mj_step1`` after the last sub-step brings the position-dependent fields
-    (xpos, sensors) up to date for rendering; it does not change the state.
+    Build with :meth:`from_scenario` (``Physics.from_xml_string`` of the builder's
+    XML for the scenario with its plant perturbations applied, then a
+    :class:`~rendezvous.sim.plants.mujoco.MujocoPlant` bound to this Physics' own
+    ``MjModel`` / ``MjData``). :meth:`step` advances whole control periods through
+    :meth:`MujocoPlant.step <rendezvous.sim.plants.mujoco.MujocoPlant.step>`: the
+    motor driver at the motor rate, floor patches, stuck wheels, the torque
+    limit, the warning and finiteness checks, on the compiled fast path or the
+    numpy reference, exactly as in a run. With ``legacy_step`` (dm_control's
+    default) an ``mj_step1`` after the period brings the position-dependent
+    fields up to date for rendering; it does not change the state.
 
     Attributes:
+      plant: the :class:`~rendezvous.sim.plants.mujoco.MujocoPlant`.
       built: the :class:`~rendezvous.sim.model.BuiltModel` the XML came from.
-      driver: the :class:`MotorDriver` (N robots).
-      rolling_radius_m: (N,) rolling radius the driver uses, m.
-      motor_dt_s: motor period, s (a whole multiple of the timestep).
+      driver: the plant's :class:`~rendezvous.sim.motor.MotorDriver` (N robots).
+      rolling_radius_m: (N,) rolling radius the driver maps (v, omega) with, m.
+      motor_dt_s, control_dt_s: the plant's periods, s.
     """
 
     @classmethod
-    def from_built(
-        cls,
-        built: BuiltModel,
-        *,
-        robots: tuple[RobotPhysics, ...] | None = None,
-        motor_dt_s: float | None = None,
-        rolling_radius_m=None,
-        quantize: bool = True,
-    ) -> RendezvousPhysics:
-        """Physics of ``built`` with its motor drivers.
+    def from_scenario(cls, scenario: Scenario, *, rng: np.random.Generator,
+                      fast_path: bool = True) -> RendezvousPhysics:
+        """The Physics of the (MuJoCo-adapted) ``scenario``, perturbations drawn from ``rng``.
+
+        The same model and plant arguments as ``rendezvous run`` builds
+        (:func:`rendezvous.run.backends.mujoco_plant_parts`).
+        """
+        built, kwargs = mujoco_plant_parts(scenario, rng)
+        return cls.from_built(built, fast_path=fast_path, **kwargs)
+
+    @classmethod
+    def from_built(cls, built: BuiltModel, *, control_dt_s: float | None = None,
+                   fast_path: bool = True, **plant_kwargs) -> RendezvousPhysics:
+        """Physics of ``built`` with its plant.
 
         Args:
           built: the model (:func:`rendezvous.sim.model.build_model`).
-          robots: (N,) figures for the drivers; default ``built.robots``.
-          motor_dt_s: motor period, s; default the physics timestep.
-          rolling_radius_m: (N,) m; default measured with
-            :func:`rendezvous.sim.model.calibrate_rolling_radius` (as the plant does).
-          quantize: False gives the drivers the true wheel speeds.
+          control_dt_s: the control period, s (:meth:`step` advances whole ones);
+            default the motor period (``motor_dt_s``, else the physics timestep).
+          fast_path: the plant's compiled control period.
+          plant_kwargs: more keyword arguments of
+            :class:`~rendezvous.sim.plants.mujoco.MujocoPlant` (``robots``,
+            ``motor_dt_s``, ``rolling_radius_m``, ``quantize``, ``torque_limit_nm``, ...).
         """
         physics = cls.from_xml_string(built.xml)
         if physics.model.nq != built.model.nq or physics.model.nu != built.model.nu:
             raise RuntimeError("dm_control compiled a different model from the builder's XML")
-        robots = built.robots if robots is None else tuple(robots)
-        dt = float(physics.model.opt.timestep)
-        motor_dt = dt if motor_dt_s is None else float(motor_dt_s)
-        m = round(motor_dt / dt)
-        if m < 1 or abs(m * dt - motor_dt) > 1e-9 * motor_dt:
-            raise ScenarioError("motor_dt_s", f"= {motor_dt!r} s must be a whole multiple (>= 1) "
-                                              f"of the physics timestep {dt!r} s")
-        if rolling_radius_m is None:
-            rolling_radius_m = calibrate_rolling_radius(built)
-        r_eff = np.asarray(rolling_radius_m, dtype=float).copy()
-        r_eff.setflags(write=False)
-        physics._configure(built=built, robots=robots, motor_every=m, rolling_radius_m=r_eff,
-                           quantize=quantize)
+        if control_dt_s is None:
+            control_dt_s = plant_kwargs.get("motor_dt_s") or float(physics.model.opt.timestep)
+        plant = MujocoPlant(built=built, control_dt_s=control_dt_s, fast_path=fast_path,
+                            model=physics.model.ptr, data=physics.data.ptr, **plant_kwargs)
+        physics._configure(plant, plant_kwargs)
         return physics
 
-    def _configure(self, *, built, robots, motor_every, rolling_radius_m, quantize) -> None:
-        self.built = built
-        self.robots = robots
-        self.n_robots = built.n_robots
-        self._motor_every = int(motor_every)
-        self.motor_dt_s = self._motor_every * float(self.model.opt.timestep)
-        self.rolling_radius_m = rolling_radius_m
-        self._quantize = quantize
-        self.driver = MotorDriver(robots, dt_s=self.motor_dt_s, wheel_radius_m=rolling_radius_m,
-                                  quantize=quantize)
-        self._qpos_free = built.free_qpos_adr[:, None] + np.arange(7)
-        self._free_qpos = np.ascontiguousarray(built.free_qpos_adr, dtype=np.int64)
-        self._qvel_free = built.free_qvel_adr[:, None] + np.arange(6)
-        self._wheel_qpos = np.asarray(built.wheel_qpos_adr)
-        self._wheel_qvel = np.asarray(built.wheel_qvel_adr)
-        self._act = np.asarray(built.actuator_ids)
-        self._clear()
-
-    def _clear(self) -> None:
-        self._substep = 0
-        self._effort = np.zeros(self.n_robots)
-        self._fault: str | None = None
+    def _configure(self, plant: MujocoPlant, plant_kwargs: dict) -> None:
+        self.plant = plant
+        self._plant_kwargs = dict(plant_kwargs)
+        self.built = plant.built
+        self.robots = plant.robots
+        self.n_robots = plant.n_robots
+        self.driver = plant.driver
+        self.rolling_radius_m = self.driver.wheel_radius_m
+        self.motor_dt_s = plant.motor_dt_s
+        self.control_dt_s = plant.control_dt_s
+        self._period_steps = int(round(plant.control_dt_s / plant.physics_dt_s))
+        self._wheel_qvel = np.asarray(plant.built.wheel_qvel_adr)
+        self._act = np.asarray(plant.built.actuator_ids)
+        self._cmd = np.zeros((plant.n_robots, 2))
 
     # -- dm_control hooks
 
     def reset(self, keyframe_id=None):
-        """MuJoCo reset (dm_control), then the drivers, the effort and the fault."""
+        """MuJoCo reset (dm_control), then the plant (drivers, effort, fault, patches)."""
         super().reset(keyframe_id)
-        if hasattr(self, "driver"):
-            self.driver.reset()
-            self._clear()
+        if hasattr(self, "plant"):
+            self.plant.reset()
+            self._cmd = np.zeros((self.n_robots, 2))
 
     def copy(self, share_model=False):
-        """A copy with its own data and a copy of the drivers' state."""
+        """A copy with its own data and plant, the drivers' state copied."""
         new = super().copy(share_model=share_model)
-        new._configure(built=self.built, robots=self.robots, motor_every=self._motor_every,
-                       rolling_radius_m=self.rolling_radius_m, quantize=self._quantize)
-        new.driver = copy.deepcopy(self.driver)
-        new._substep, new._effort, new._fault = self._substep, self._effort.copy(), self._fault
+        p = self.plant
+        twin = MujocoPlant(built=p.built, control_dt_s=p.control_dt_s, fast_path=p.fast_path,
+                           model=new.model.ptr, data=new.data.ptr, **self._plant_kwargs)
+        new._configure(twin, self._plant_kwargs)  # (the new plant reset the data)
+        mujoco.mj_copyData(new.data.ptr, new.model.ptr, self.data.ptr)
+        twin.driver.__dict__.update(copy.deepcopy(p.driver.__dict__))
+        for key in ("_effort", "_stuck_next", "_sat_mean", "_pair_mean", "_wall_mean",
+                    "_fault"):
+            setattr(twin, key, copy.deepcopy(getattr(p, key)))
+        twin._good = twin._snapshot()
+        if twin.fast_path:
+            twin._fast_static = twin._fast_args()
+        new._cmd = self._cmd.copy()
         return new
 
     def set_command(self, cmd) -> None:
-        """Command (N, 2) v (m/s), omega (rad/s), held until the next call."""
-        self.driver.set_command(cmd)
+        """Command (N, 2) v (m/s), omega (rad/s), held from the next :meth:`step` on."""
+        self._cmd = np.array(cmd, dtype=float)
 
     def step(self, nstep: int = 1) -> None:
-        """Advance ``nstep`` physics timesteps, running the drivers at the motor rate.
+        """Advance ``nstep`` physics timesteps: whole control periods of the plant.
 
         Raises:
-          PhysicsFault: a MuJoCo warning or a non-finite qpos/qvel after an
-            ``mj_step`` (the message names it and the time); every later step
+          PhysicsFault: a MuJoCo warning or a non-finite state (the message names it
+            and the time; the plant holds its last good state); every later step
             raises until :meth:`reset`.
+          ScenarioError: ``nstep`` is not a whole number of control periods.
         """
-        if self._fault is not None:
-            raise PhysicsFault(f"the physics stopped at a fault: {self._fault}; call reset()",
-                               time_s=self.data.time)
-        m, d = self.model.ptr, self.data.ptr
-        driver, every, act = self.driver, self._motor_every, self._act
-        qa, va = self._wheel_qpos, self._wheel_qvel
-        for _ in range(int(nstep)):
-            if self._substep % every == 0:
-                tau = driver.step(wheel_angle_rad=d.qpos[qa], wheel_speed_radps=d.qvel[va])
-                d.ctrl[act] = tau
-                self._effort += np.einsum("ij,ij->i", tau, tau) * driver.dt_s
-            t_before = d.time
-            mujoco.mj_step(m, d)
-            self._substep += 1
-            self._check(t_before)
+        if self.plant._fault is not None:
+            raise PhysicsFault(f"the physics stopped at a fault: {self.plant._fault}; "
+                               "call reset()", time_s=self.data.time)
+        periods, rest = divmod(int(nstep), self._period_steps)
+        if rest or periods < 1:
+            raise ScenarioError("nstep", f"= {nstep} must be a whole number (>= 1) of control "
+                                         f"periods of {self._period_steps} physics steps")
+        for _ in range(periods):
+            try:
+                self.plant.step(self._cmd)
+            except SimulationError as e:
+                raise PhysicsFault(str(e), time_s=e.time_s) from None
         if self.legacy_step:
-            mujoco.mj_step1(m, d)
-            self._check(d.time)
-
-    def _check(self, t_before: float) -> None:
-        d = self.data.ptr
-        message = None
-        if d.warning.number.any():
-            hits = [f"{name} (count {d.warning.number[i]}, info {d.warning.lastinfo[i]})"
-                    for i, name in enumerate(_WARNING_NAMES) if d.warning.number[i]]
-            message = (f"MuJoCo warning {', '.join(hits)} in the physics step from "
-                       f"t = {t_before:.6f} s")
-        elif not (math.isfinite(d.qpos.sum()) and math.isfinite(d.qvel.sum())):
-            message = f"non-finite qpos/qvel after the physics step from t = {t_before:.6f} s"
-        if message is not None:
-            self._fault = f"{message} (at t = {t_before:.6f} s)"
-            raise PhysicsFault(message, time_s=t_before)
+            mujoco.mj_step1(self.model.ptr, self.data.ptr)
 
     # -- domain getters
 
     def poses(self) -> np.ndarray:
         """(N, 3) x (m), y (m), theta (rad, chassis yaw wrapped to (-pi, pi])."""
-        pose = np.empty((len(self._free_qpos), 3))
-        chassis_poses(self.data.ptr.qpos, self._free_qpos, pose)  # as the MuJoCo plant
-        return pose
+        return self.plant.pose()
 
     def pair_distances(self) -> np.ndarray:
         """(N, N) centre distances between the robots, m (zero diagonal)."""
@@ -435,24 +399,11 @@ class RendezvousPhysics(dm_mujoco.Physics):
 
     def effort(self) -> np.ndarray:
         """(N,) integral of tau_L^2 + tau_R^2 over time since the last reset, N^2 m^2 s."""
-        return self._effort.copy()
+        return self.plant.effort()
 
     def set_poses(self, poses) -> None:
         """Place the robots at ``poses`` (N, 3) x, y, theta, at rest (z as in the model)."""
-        poses = np.asarray(poses, dtype=float)
-        if poses.shape != (self.n_robots, 3) or not np.all(np.isfinite(poses)):
-            raise ScenarioError("poses", f"must be finite with shape ({self.n_robots}, 3), "
-                                         f"got {poses.shape}")
-        d = self.data.ptr
-        qpos = d.qpos
-        z0 = self.model.ptr.qpos0[self._qpos_free[:, 2]]
-        half = poses[:, 2] / 2.0
-        quat = np.stack([np.cos(half), np.zeros_like(half), np.zeros_like(half), np.sin(half)], 1)
-        qpos[self._qpos_free[:, 0]] = poses[:, 0]
-        qpos[self._qpos_free[:, 1]] = poses[:, 1]
-        qpos[self._qpos_free[:, 2]] = z0
-        qpos[self._qpos_free[:, 3:]] = quat
-        d.qvel[self._qvel_free] = 0.0
+        self.plant.set_poses(poses)
 
 
 # ----------------------------------------------------------------------------- model
@@ -460,9 +411,7 @@ class RendezvousPhysics(dm_mujoco.Physics):
 
 def build_scenario_model(scenario: Scenario) -> BuiltModel:
     """The model ``rendezvous run --backend mujoco`` builds for ``scenario`` (same builder)."""
-    from ..run.loop import build_scenario_model as _build
-
-    return _build(scenario)
+    return _build_scenario_model(scenario)
 
 
 # ----------------------------------------------------------------------------- initial poses
@@ -576,9 +525,10 @@ def sample_initial_poses(scenario: Scenario, *, rng: np.random.RandomState,
 class _Sensed:
     """The task's view of one instant (cached after each step)."""
 
-    pose: np.ndarray  # (N, 3)
+    pose: np.ndarray  # (N, 3) true poses (reward, termination)
     graph: SensedGraph
     avoidance_on: bool
+    obs: Observation  # what the sensors measured (the observation)
 
 
 class RendezvousTask(control.Task):
@@ -642,15 +592,11 @@ class RendezvousTask(control.Task):
         c = scenario.constants
         self.sensing_radius_m = c.sensing_radius_m
         self.goal = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
-        # Everyone senses (informed rows too); the rows of followers are exactly
-        # those of the runner's Sensing (hysteresis is kept per ordered pair).
-        self._sensing = Sensing(
-            n=n, informed=np.zeros(n, dtype=bool), topology=scenario.topology,
-            tree_pairs=scenario.tree_pairs(), collision_scope=scenario.collision_scope,
-            radius_m=c.sensing_radius_m, hysteresis_m=c.hysteresis_m,
-        )
-        self._switch = AvoidanceSwitch(goal_xy=self.goal[:2], switch_radius_m=c.switch_radius_m,
-                                       informed=self.informed)
+        # Everyone senses (informed rows too), through the run's own sensing stage
+        # (rendezvous.run.pipeline): hysteresis, sensing noise, dropout and delay, the
+        # avoidance switch; the actuation delay acts on the agent's commands.
+        self._pipeline_seed = 0
+        self._pipeline = self._make_pipeline()
         self._edges = scenario.initial_edges().astype(np.intp)
         self._state: _Sensed | None = None
         self._overview_pos0 = None
@@ -658,6 +604,10 @@ class RendezvousTask(control.Task):
         self.termination_reason: str | None = None
         self.n_steps: int | None = None  # control steps per episode (set by load)
         self.flat_observation = False  # set by load from environment_kwargs
+
+    def _make_pipeline(self) -> Pipeline:
+        return Pipeline(self.scenario, rng=np.random.default_rng(self._pipeline_seed),
+                        policy=None, sense_informed=True, limits=False)
 
     # -- randomness
 
@@ -773,23 +723,27 @@ class RendezvousTask(control.Task):
         else:
             self._edges = self.scenario.initial_edges().astype(np.intp)
             physics.model.ptr.cam_pos[cam] = self._overview_pos0
-        self._sensing.reset()
-        self._switch.reset()
+        if "sensing" in self.scenario.perturbations.active():
+            # the sensing faults' streams of this episode (drawn after the layout)
+            self._pipeline_seed = int(self._random.randint(0, 2**31 - 1))
+            self._pipeline = self._make_pipeline()
+        else:
+            self._pipeline.reset()
         self._update(physics)
 
     def before_step(self, action, physics):
         cmd = self.action_to_command(action, physics)
-        physics.set_command(cmd)
-        self.last_command = cmd
+        applied = self._pipeline.act(cmd)  # the scenario's actuation delay
+        physics.set_command(applied)
+        self.last_command = applied
 
     def after_step(self, physics):
         self._update(physics)
 
     def _update(self, physics) -> None:
         pose = physics.poses()
-        on = self._switch.update(pose[:, :2])
-        graph = self._sensing.update(pose[:, :2])
-        self._state = _Sensed(pose, graph, bool(on))
+        obs = self._pipeline.sense(pose, float(physics.data.time))
+        self._state = _Sensed(pose, obs.graph, bool(obs.avoidance_on), obs)
 
     @property
     def avoidance_on(self) -> bool:
@@ -802,109 +756,57 @@ class RendezvousTask(control.Task):
 
     # -- observation
 
-    def _slots(self, graph: SensedGraph, pose: np.ndarray):
-        """Padded (N, K) slots of the sensed pairs: idx, mask, in-set."""
-        n, k = self.n_robots, self.max_neighbours
-        pairs, in_nbr = graph.pairs, graph.in_nbr.copy()
-        in_nbr &= ~self.informed[pairs[:, 0]]
-        counts = np.bincount(pairs[:, 0], minlength=n)
-        if counts.max(initial=0) > k:  # keep the K nearest of each row, in increasing j
-            d = np.linalg.norm(pose[pairs[:, 1], :2] - pose[pairs[:, 0], :2], axis=1)
-            order = np.lexsort((d, pairs[:, 0]))
-            starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-            rank = np.empty(len(pairs), dtype=np.intp)
-            rank[order] = np.arange(len(pairs)) - starts[pairs[order, 0]]
-            keep = rank < k
-            pairs, in_nbr = pairs[keep], in_nbr[keep]
-        idx, mask, slot = padded_neighbours(n, pairs, min_width=k)
-        in_set = np.zeros_like(mask)
-        in_set[pairs[:, 0], slot] = in_nbr
-        return idx[:, :k], mask[:, :k], in_set[:, :k]
+    def local_view(self) -> LocalView:
+        """The padded view of what each robot sensed at the last step (K slots)."""
+        return self._state.obs.local(self.max_neighbours)
 
     def get_observation(self, physics):
         st = self._state
-        pose = st.pose
         n = self.n_robots
         speeds = physics.wheel_speed_estimates()
         inf = self.informed.astype(np.float64)
         on = 1.0 if st.avoidance_on else 0.0
         if self.observation_mode == "global":
             return {
-                "poses": pose.copy(),
+                "poses": st.obs.pose.copy(),
                 "wheel_speeds": speeds,
                 "informed": inf,
                 "goal": self.goal.copy(),
                 "collision_avoidance": np.array([on]),
             }
-        idx, mask, in_set = self._slots(st.graph, pose)
-        rel = pose[idx, :2] - pose[:, None, :2]
-        rel = np.where(mask[..., None], rel, 0.0)
-        goal_rel = np.zeros((n, 3))
-        li = self.informed
-        goal_rel[li, :2] = self.goal[None, :2] - pose[li, :2]
-        goal_rel[li, 2] = wrap_angle(self.goal[2] - pose[li, 2])
+        v = self.local_view()
         return {
-            "heading": pose[:, 2].copy(),
+            "heading": v.heading,
             "wheel_speeds": speeds,
-            "neighbour_rel": rel,
-            "neighbour_mask": mask.astype(np.float64),
-            "neighbour_in_set": in_set.astype(np.float64),
+            "neighbour_rel": v.rel,
+            "neighbour_mask": v.mask.astype(np.float64),
+            "neighbour_in_set": v.in_set.astype(np.float64),
             "informed": inf,
-            "goal_rel": goal_rel,
+            "goal_rel": v.goal_rel,
             "collision_avoidance": np.full(n, on),
         }
 
     # -- reward and termination
 
     def _longest_edge(self, pose: np.ndarray) -> float:
-        e = self._edges
-        if not len(e):
-            return 0.0
-        return float(np.max(np.linalg.norm(pose[e[:, 0], :2] - pose[e[:, 1], :2], axis=1)))
-
-    def _min_clearance(self, pose: np.ndarray) -> float:
-        n = self.n_robots
-        if n < 2:
-            return math.inf
-        p = pose[:, :2]
-        d = np.sqrt(np.sum((p[:, None] - p[None]) ** 2, axis=-1))
-        gap = d - (self.body_radii[:, None] + self.body_radii[None, :])
-        gap[np.diag_indices(n)] = np.inf
-        return float(gap.min())
+        return longest_edge(pose, self._edges)
 
     def reward_terms(self, physics) -> dict[str, float]:
         """The four terms of the reward at the last step (module docstring), each in [0, 1]."""
-        cfg = self.reward_config
-        sc = self.scenario
-        pose = self._state.pose
-        dist = np.linalg.norm(pose[:, :2] - self.goal[None, :2], axis=1)
-        margin = sc.constants.rendezvous_radius_m if cfg.goal_margin_m is None \
-            else cfg.goal_margin_m
-        goal = float(np.mean(rewards.tolerance(
-            dist, bounds=(0.0, sc.rendezvous_tolerance_m), margin=margin, sigmoid="reciprocal",
-            value_at_margin=cfg.value_at_margin)))
-        align = np.mean((1.0 + np.cos(pose[self.informed, 2] - self.goal[2])) / 2.0)
-        heading = float(1.0 - cfg.heading_weight * (1.0 - align))
-        connect = float(np.clip((self.sensing_radius_m - self._longest_edge(pose))
-                                / cfg.connectivity_margin_m, 0.0, 1.0))
-        safe = 1.0
-        if self._state.avoidance_on:
-            safe = float(np.clip(self._min_clearance(pose) / cfg.collision_margin_m, 0.0, 1.0))
-        return {"goal": goal, "heading": heading, "connectivity": connect, "safety": safe}
+        return reward_terms(self._state.pose, self._state.avoidance_on, edges=self._edges,
+                            scenario=self.scenario, config=self.reward_config)
 
     def get_reward(self, physics) -> float:
         t = self.reward_terms(physics)
         return float(t["goal"] * t["heading"] * t["connectivity"] * t["safety"])
 
     def get_termination(self, physics):
-        pose = self._state.pose
-        if self._longest_edge(pose) >= self.sensing_radius_m:
-            self.termination_reason = "edge"
-            return 0.0
-        if self._state.avoidance_on and self._min_clearance(pose) < 0.0:
-            self.termination_reason = "collision"
-            return 0.0
-        return None
+        reason = termination(self._state.pose, self._state.avoidance_on, edges=self._edges,
+                             scenario=self.scenario)
+        if reason is None:
+            return None
+        self.termination_reason = reason
+        return 0.0
 
 
 def _overview_position(physics, poses: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -944,6 +846,7 @@ def load(
     init: InitConfig | None = None,
     reward: RewardConfig | None = None,
     max_neighbours: int | None = None,
+    fast_path: bool = True,
 ) -> control.Environment:
     """The rendezvous environment of ``scenario`` on the MuJoCo robots.
 
@@ -965,6 +868,7 @@ def load(
       init: :class:`InitConfig` for ``random_init``.
       reward: :class:`RewardConfig`.
       max_neighbours: K slots of the local observation; default N - 1.
+      fast_path: the plant's compiled control period (False: its numpy reference).
 
     Returns:
       A ``dm_control.rl.control.Environment``.
@@ -992,9 +896,8 @@ def load(
         if key in kwargs:
             raise ScenarioError(f"environment_kwargs.{key}",
                                 "is set by load() from the scenario (use time_limit=)")
-    built = build_scenario_model(sc)
-    physics = RendezvousPhysics.from_built(built, robots=sc.physics(),
-                                           motor_dt_s=sc.timing.motor_dt_s)
+    physics = RendezvousPhysics.from_scenario(sc, rng=np.random.default_rng(sc.seed),
+                                              fast_path=fast_path)
     task = RendezvousTask(
         sc, random=sc.seed if seed is None else int(seed), action=action,
         observation=observation, random_init=random_init, init=init, reward=reward,

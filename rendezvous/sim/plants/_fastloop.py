@@ -216,7 +216,7 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
                wheel_geoms, nominal_mu, angle, speed, torque, off_ncon, off_contact, csize,
                cgeom, robot_of_geom, is_wall, force6, pair_sum, wall_sum, free_qpos, free_qvel,
                wheel_pos, rolling_radius, slip_floor, pose, slip, act, good_qpos, good_qvel,
-               good_act, good_ctrl, pair_mean, wall_mean, sat_mean):
+               good_act, good_ctrl, pair_mean, wall_mean, sat_mean, effort):
     """One control period: the command, then ``n_ticks`` motor ticks of
     ``steps_per_tick`` physics steps, then the pose and slip signals.
 
@@ -242,6 +242,7 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
         the state, written at the end of a period that passed every check.
       pair_mean, wall_mean, sat_mean: pair_sum and wall_sum over the physics steps,
         sat_sum over the ticks, written at the end (as the numpy loop divides them).
+      effort: (N,) adds sum over the ticks of (tau_L^2 + tau_R^2) dt, N^2 m^2 s.
 
     Returns:
       (status, step): :data:`OK`, or :data:`WARNING` / :data:`NONFINITE` with the
@@ -263,6 +264,7 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
                 ctrl[actuators[i, w]] = torque[i, w]
                 if record_sat and saturated[i, w]:
                     sat_sum[i, w] += 1.0
+            effort[i] += (torque[i, 0] * torque[i, 0] + torque[i, 1] * torque[i, 1]) * dt
         for _ in range(steps_per_tick):
             if use_patches:
                 _apply_patches(xpos, friction, wheel_bodies, wheel_geoms, nominal_mu, patches)

@@ -208,6 +208,9 @@ class MujocoPlant:
       record_torque_saturation: add ``torque_saturated`` to :meth:`record`.
       fast_path: run control periods in compiled code (module docstring); False
         runs the numpy reference loop.
+      model, data: the ``MjModel`` / ``MjData`` to drive (the dm_control environment
+        passes its Physics' own, compiled from ``built.xml``); default ``built.model``
+        and a new ``MjData``.
 
     Attributes:
       n_robots, control_dt_s, motor_dt_s, physics_dt_s, rolling_radius_m (N,), robots,
@@ -230,12 +233,17 @@ class MujocoPlant:
         stuck_wheels=(),
         record_torque_saturation: bool = False,
         fast_path: bool = True,
+        model: mujoco.MjModel | None = None,
+        data: mujoco.MjData | None = None,
     ):
         self.built = built
         self.fast_path = bool(fast_path)
         self._record_sat = bool(record_torque_saturation)
-        self.model = built.model
-        self.data = mujoco.MjData(self.model)
+        self.model = built.model if model is None else model
+        if model is not None and (model.nq, model.nv, model.nu) != (
+                built.model.nq, built.model.nv, built.model.nu):
+            raise ScenarioError("model", "must be compiled from built.xml (sizes differ)")
+        self.data = mujoco.MjData(self.model) if data is None else data
         self.n_robots = built.n_robots
         self.physics_dt_s = float(self.model.opt.timestep)
         if physics_dt_s is not None and not (
@@ -283,6 +291,7 @@ class MujocoPlant:
         self._nominal_friction = self.model.geom_friction.copy()
         self._nominal_wheel_mu = self._nominal_friction[self._wheel_geoms, 0].copy()
         self._sat_sum = np.zeros((self.n_robots, 2))
+        self._effort = np.zeros(self.n_robots)
         # index arrays
         self._qpos_free = built.free_qpos_adr[:, None] + np.arange(7)
         self._qvel_free = built.free_qvel_adr[:, None] + np.arange(6)
@@ -350,7 +359,7 @@ class MujocoPlant:
             np.ascontiguousarray(built.free_qvel_adr, dtype=np.int64),
             np.ascontiguousarray(self._wheel_pos), np.ascontiguousarray(self.rolling_radius_m),
             _SLIP_FLOOR_MPS, self._pose_buf, self._slip_buf, d.act, *self._good_buf,
-            self._pair_mean_buf, self._wall_mean_buf, self._sat_mean_buf)
+            self._pair_mean_buf, self._wall_mean_buf, self._sat_mean_buf, self._effort)
 
     # -- state
 
@@ -382,6 +391,7 @@ class MujocoPlant:
         self.model.geom_friction[:] = self._nominal_friction
         self._stuck_next = 0  # index of the next stuck wheel to apply (sorted by time)
         self._sat_mean = np.zeros((self.n_robots, 2))
+        self._effort[:] = 0.0
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
         self.driver.reset()
@@ -392,6 +402,30 @@ class MujocoPlant:
         self._fault: str | None = None
         self._pair_mean: np.ndarray | None = None
         self._wall_mean: np.ndarray | None = None
+
+    def set_poses(self, poses) -> None:
+        """Place the robots at ``poses`` (N, 3) x (m), y (m), theta (rad), at rest.
+
+        Heights stay as in the model; the new state becomes the last good state.
+        """
+        poses = np.asarray(poses, dtype=float)
+        if poses.shape != (self.n_robots, 3) or not np.all(np.isfinite(poses)):
+            raise ScenarioError("poses", f"must be finite with shape ({self.n_robots}, 3), "
+                                         f"got {poses.shape}")
+        qf, d = self._qpos_free, self.data
+        half = poses[:, 2] / 2.0
+        z0 = self.model.qpos0[qf[:, 2]]
+        d.qpos[qf[:, 0]] = poses[:, 0]
+        d.qpos[qf[:, 1]] = poses[:, 1]
+        d.qpos[qf[:, 2]] = z0
+        d.qpos[qf[:, 3]] = np.cos(half)
+        d.qpos[qf[:, 4]] = 0.0
+        d.qpos[qf[:, 5]] = 0.0
+        d.qpos[qf[:, 6]] = np.sin(half)
+        d.qvel[self._qvel_free] = 0.0
+        mujoco.mj_forward(self.model, d)
+        self._signals_valid = False
+        self._good = self._snapshot()
 
     def pose(self) -> np.ndarray:
         """(N, 3) x (m), y (m), theta (rad, chassis yaw wrapped to (-pi, pi])."""
@@ -465,8 +499,11 @@ class MujocoPlant:
         sat_sum[:] = 0.0
         patches = len(self._patches) > 0
         record_sat = self._record_sat
+        effort = self._effort
         for _ in range(self._k):
-            d.ctrl[act] = driver.step(wheel_angle_rad=d.qpos[qa], wheel_speed_radps=d.qvel[va])
+            tau = driver.step(wheel_angle_rad=d.qpos[qa], wheel_speed_radps=d.qvel[va])
+            d.ctrl[act] = tau
+            effort += (tau[:, 0] * tau[:, 0] + tau[:, 1] * tau[:, 1]) * driver.dt_s
             if record_sat:
                 sat_sum += driver.saturated
             for _ in range(m):
@@ -531,6 +568,10 @@ class MujocoPlant:
         mu = np.where(inside, pat[:, 3], np.inf).min(axis=-1)
         mu = np.where(np.isfinite(mu), mu, self._nominal_wheel_mu)
         self.model.geom_friction[self._wheel_geoms, 0] = mu
+
+    def effort(self) -> np.ndarray:
+        """(N,) integral of tau_L^2 + tau_R^2 over time since the last reset, N^2 m^2 s."""
+        return self._effort.copy()
 
     def wheel_mu(self) -> np.ndarray:
         """(N, 2) sliding friction mu of each wheel geom now (the contact's mu)."""
