@@ -16,6 +16,7 @@ from . import __version__
 from .errors import RendezvousError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
+POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
@@ -75,7 +76,7 @@ def _cmd_run(args) -> int:
     out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
     try:
         res = run(sc, backend=args.backend, out=out, log_every=args.log_every,
-                  progress=not args.quiet, fast_path=not args.reference)
+                  progress=not args.quiet, fast_path=not args.reference, policy=args.policy)
     except SimulationError as e:
         print(f"rendezvous: fault during the run: {e}", file=sys.stderr)
         print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
@@ -121,7 +122,7 @@ def _cmd_compare(args) -> int:
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
     out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet)
+    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs)
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -224,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKEND_CHOICES, default="mujoco",
                    help="plant: 'mujoco' (wheeled robots, default) or 'kinematic' (the paper's "
                         "ideal unicycles)")
+    p.add_argument("--policy", choices=POLICY_CHOICES, default="nf",
+                   help="the controller: 'nf' (the paper's navigation-function law, default), "
+                        "'consensus', 'barrier' or 'random' (rendezvous.policies)")
     p.add_argument("--out", help="run directory (default: runs/run/NAME-BACKEND-TIMESTAMP)")
     p.add_argument("--log-every", type=int, default=1, metavar="K",
                    help="record every K-th control step (default 1)")
@@ -250,11 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_compare_backends)
 
     p = sub.add_parser(
-        "compare", help="compare policies in the dm_control environment over the same episodes",
-        description="Run each policy (rendezvous.env.policies) for K episodes of the dm_control "
-                    "environment (rendezvous.env); episode e of every policy starts from the "
-                    "same initial configuration. Writes episodes.csv, summary.csv, summary.md "
-                    "and compare.png to --out.")
+        "compare", help="compare policies on the MuJoCo robots over the same episodes",
+        description="Run each policy (rendezvous.policies) for K episodes on the MuJoCo robots; "
+                    "an episode is a run of the closed loop with every perturbation of the "
+                    "scenario, and episode e of every policy starts from the same initial "
+                    "configuration (seed e spawned from --seed). Writes episodes.csv, "
+                    "summary.csv, summary.md and compare.png to --out.")
     p.add_argument("--policies", default="nf,consensus,barrier,random", metavar="A,B",
                    help="comma-separated policy names (default nf,consensus,barrier,random)")
     p.add_argument("--episodes", type=int, default=20, metavar="K",
@@ -273,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
+                        "(figures and videos work on them)")
     p.add_argument("--out", help="output folder (default runs/compare-policies/NAME-TIMESTAMP)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_compare)

@@ -1,27 +1,36 @@
 """Comparison harness: several policies, the same K initial configurations each.
 
 ``rendezvous compare --policies nf,consensus --episodes K --seed S`` runs every
-policy of :mod:`rendezvous.env.policies` for K episodes of the environment of
-:mod:`rendezvous.env`. Episode e of every policy starts from the same initial
-configuration: the task is re-seeded with the e-th seed spawned from S
-(``numpy.random.SeedSequence(S).spawn(K)``) before its reset, so with
-``random_init`` (the default here) all policies see the same K random starts,
-and without it the scenario's poses. The ``random`` policy draws its actions
-from the same episode seed.
+policy of :mod:`rendezvous.policies` for K episodes on the MuJoCo robots. An
+episode is a run: the one closed loop (:func:`rendezvous.run.loop.simulate`, the
+pipeline of :mod:`rendezvous.run.pipeline`) with the policy, on the MuJoCo plant
+with every perturbation of the scenario, executed by the lab's executor
+(:mod:`rendezvous.lab.executor`). Episode e of every policy uses the e-th seed
+spawned from S (``numpy.random.SeedSequence(S).spawn(K)``) as the scenario's
+seed, and with ``random_init`` (the default here) the random start drawn from
+it (:func:`episode_scenario`, the layouts of :func:`rendezvous.env.sample_initial_poses`),
+so all policies see the same K starts; without it the scenario's poses. Each
+episode is reproduced by ``rendezvous run SCENARIO --policy P --seed SEED`` with
+the episode's overrides (``--keep-runs`` keeps its run directory).
 
-Per episode the metrics of :func:`rendezvous.core.metrics.compute_metrics` (one
-vocabulary with ``rendezvous run``), plus:
+Per episode the metrics of ``rendezvous run`` (:mod:`rendezvous.core.metrics` and
+:mod:`rendezvous.core.diagnostics`, one vocabulary), plus:
 
-* ``success``: rendezvous within the scenario's tolerance at the end
-  (``converged``), every initial edge kept below R, no collision while
-  avoidance is on, no NaN and no physics fault;
+* ``success``: no guarantee broken (``first_broken_guarantee`` empty: rendezvous
+  within the tolerance, every initial edge below R, no collision while avoidance
+  is on), no NaN and no physics fault;
 * ``min_separation_m``: smallest centre distance between two robots over the
-  whole episode, m;
+  whole run, m;
 * ``effort_torque_sq``: mean over robots of the integral of
-  tau_L^2 + tau_R^2 over the episode, N^2 m^2 s;
-* ``mean_sq_action``: mean over steps and robots of |a|^2 (normalized action);
-* ``return``: sum of the rewards; ``steps``; ``termination``: ``"edge"``,
-  ``"collision"``, ``"fault"`` or empty (time limit).
+  tau_L^2 + tau_R^2 over the run (every motor tick), N^2 m^2 s;
+* ``mean_sq_action``: mean over steps and robots of |a|^2 for the normalized
+  command a = (v / v_max, omega / omega_max), clipped to [-1, 1];
+* ``termination``, ``steps``, ``return``: how the dm_control environment would
+  have scored it: ``"edge"`` or ``"collision"`` at the first step where it would
+  have ended the episode (``"fault"`` for a physics fault, empty: the time
+  limit), the steps up to there, and the sum of the environment's rewards
+  (:mod:`rendezvous.env.reward`) up to there. The run itself goes on to the time
+  limit, so the metrics cover the whole run.
 
 Written to DIR (atomically): ``episodes.csv`` (one row per policy and episode,
 with the initial poses), ``summary.csv`` and ``summary.md`` (per policy, means
@@ -43,8 +52,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core.metrics import compute_metrics, pair_distances_min
-from ..env.policies import check_policy_names, make_policy
+from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
+from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
 from ..scenario.schema import Scenario, load_scenario
 
@@ -225,42 +235,123 @@ def run_episode(env, policy, *, seed: int, policy_name: str = "", episode: int =
 
 # ----------------------------------------------------------------------------- many episodes
 
-_ENV_CACHE: dict = {}
+
+def episode_scenario(config: HarnessConfig, seed: int) -> Scenario:
+    """The scenario of the episode with ``seed``: what ``rendezvous run`` reproduces.
+
+    The scenario with the config's overrides, ``duration_s`` = the time limit and
+    ``seed``; with random starts, the robots' poses drawn by
+    :func:`rendezvous.env.sample_initial_poses` from ``RandomState(seed)`` (as the
+    environment does after ``task.reseed(seed)``) written in as overrides. So
+    ``rendezvous run SCENARIO --seed SEED --set ...`` with the same values (the
+    episode's ``scenario.toml`` with ``--keep-runs``) gives the same trajectory.
+    """
+    from ..env import InitConfig, sample_initial_poses
+
+    overrides = list(config.overrides)
+    if config.time_limit_s is not None:
+        overrides.append(f"duration_s={float(config.time_limit_s)!r}")
+    sc = load_scenario(config.scenario, overrides=overrides, seed=seed)
+    if not config.random_init:
+        return sc
+    poses = sample_initial_poses(sc.for_backend("mujoco"), rng=np.random.RandomState(seed),
+                                 config=InitConfig(followers_behind=config.followers_behind))
+    for i, (x, y, th) in enumerate(poses):
+        overrides += [f"robots[{i}].x_m={float(x)!r}", f"robots[{i}].y_m={float(y)!r}",
+                      f"robots[{i}].theta_rad={float(th)!r}"]
+    return load_scenario(config.scenario, overrides=overrides, seed=seed)
 
 
-def _env_for(scenario: Scenario, time_limit_s, random_init: bool, behind: bool):
-    from ..env.dmc import InitConfig, load
+def score_run(scenario: Scenario, arrays: dict, *, reward: RewardConfig | None = None
+              ) -> tuple[str, int, float]:
+    """(termination, steps, return) of a recorded run, as the environment would score it.
 
-    key = (scenario.to_toml(), time_limit_s, random_init, behind)
-    env = _ENV_CACHE.get(key)
-    if env is None:
-        _ENV_CACHE.clear()
-        env = load(scenario, time_limit=time_limit_s, random_init=random_init,
-                   init=InitConfig(followers_behind=behind))
-        _ENV_CACHE[key] = env
-    return env
+    The episode would end at the first sample where an initial edge reaches R
+    (``"edge"``) or two bodies overlap while avoidance is on (``"collision"``);
+    the return sums the reward (:mod:`rendezvous.env.reward`) of every step up
+    to there.
+    """
+    from ..env.reward import RewardConfig as _Cfg
+    from ..env.reward import reward_terms, termination
+
+    cfg = _Cfg() if reward is None else reward
+    pose, on, edges = arrays["pose"], arrays["collision_avoidance"], arrays["edges"]
+    total, reason, k = 0.0, "", len(pose) - 1
+    for i in range(1, len(pose)):
+        r = reward_terms(pose[i], bool(on[i]), edges=edges, scenario=scenario, config=cfg)
+        total += r["goal"] * r["heading"] * r["connectivity"] * r["safety"]
+        why = termination(pose[i], bool(on[i]), edges=edges, scenario=scenario)
+        if why is not None:
+            reason, k = why, i
+            break
+    return reason, k, float(total)
 
 
-def _one(job) -> EpisodeResult:
-    scenario, time_limit_s, random_init, behind, name, episode, seed = job
-    env = _env_for(scenario, time_limit_s, random_init, behind)
-    policy = make_policy(name, env, seed=seed)
-    return run_episode(env, policy, seed=seed, policy_name=name, episode=episode)
+def _episode(job) -> EpisodeResult:
+    """One episode (a run of the pipeline on the MuJoCo plant) -> its result."""
+    from ..run.loop import make_plant, metrics_of, simulate
+    from ..run.rundir import write_run_dir
+
+    config, name, episode, seed, run_dir = job
+    sc = episode_scenario(config, seed).for_backend("mujoco")
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, "mujoco", rng=rng)
+    traj = simulate(sc, plant, rng=rng, policy=name)
+    metrics = metrics_of(sc, traj)
+    if run_dir is not None:
+        write_run_dir(Path(run_dir), sc, traj, metrics, backend="mujoco",
+                      model_xml=plant.built.xml, policy=name)
+    a = traj.arrays
+    termination, steps, ret = score_run(sc, a)
+    fault = None if traj.fault is None else str(traj.fault)
+    if fault is not None:
+        termination = "fault"
+    lim = np.stack([[p.v_max_mps, p.omega_max_radps] for p in sc.physics()])
+    act = np.clip(a["cmd_applied"][1:] / lim[None], -1.0, 1.0)
+    success = bool(metrics["first_broken_guarantee"] is None and not metrics["nan_detected"]
+                   and fault is None)
+    min_sep = min(pair_distances_min(p[:, :2]) for p in a["pose"])
+    return EpisodeResult(
+        policy=name, episode=episode, seed=int(seed), success=success, steps=steps,
+        termination=termination, fault=fault, metrics=metrics, min_separation_m=float(min_sep),
+        effort_torque_sq=float(np.mean(plant.effort())),
+        mean_sq_action=float(np.mean(np.sum(act ** 2, axis=-1))) if len(act) else 0.0,
+        episode_return=ret, initial_poses=a["pose"][0].copy(),
+    )
 
 
 def compare(config: HarnessConfig, *, out: Path | str | None = None,
-            progress: bool = True) -> CompareResult:
+            progress: bool = True, keep_runs: bool = False) -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
+
+    Each episode is a run (:func:`rendezvous.run.loop.simulate` with the policy,
+    on the MuJoCo plant, every perturbation of the scenario applied), executed by
+    the lab's executor (:func:`rendezvous.lab.executor.make_executor`, ``jobs``
+    workers), so episode e of policy P is reproduced by ``rendezvous run`` with
+    the episode's scenario (:func:`episode_scenario`) and ``--policy P``.
+
+    Args:
+      config: what to run.
+      out: where the tables go (and, with ``keep_runs``, ``runs/POLICY-EPISODE``).
+      progress: a tqdm bar.
+      keep_runs: write each episode's run directory.
 
     Raises:
       UnknownNameError: a policy name is not known (the message lists them).
       ScenarioError: a bad argument.
     """
+    from .executor import make_executor
+
     cfg = _check_config(config)
     scenario = load_scenario(cfg.scenario, overrides=list(cfg.overrides))
     seeds = episode_seeds(cfg.seed, cfg.episodes)
-    jobs = [(scenario, cfg.time_limit_s, cfg.random_init, cfg.followers_behind, name, e, s)
+    if keep_runs and out is None:
+        raise ScenarioError("keep_runs", "needs out (where the run directories go)")
+    jobs = [(cfg, name, e, s,
+             str(Path(out) / "runs" / f"{name}-{e:03d}") if keep_runs else None)
             for name in cfg.policies for e, s in enumerate(seeds)]
+    for s in seeds[:1]:  # a bad override or layout is found before anything runs
+        episode_scenario(cfg, s)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -268,24 +359,15 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
         bar = tqdm(total=len(jobs), unit="episode", desc="compare")
     t0 = time.perf_counter()
     results: list[EpisodeResult] = []
-    if cfg.jobs == 1:
-        for job in jobs:
-            results.append(_one(job))
+    try:
+        for res in make_executor("process", workers=cfg.jobs,
+                                 jobs=len(jobs)).map_unordered(_episode, jobs):
+            results.append(res)
             if bar is not None:
                 bar.update(1)
-    else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=cfg.jobs, mp_context=ctx) as pool:
-            futures = [pool.submit(_one, job) for job in jobs]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                if bar is not None:
-                    bar.update(1)
-    if bar is not None:
-        bar.close()
+    finally:
+        if bar is not None:
+            bar.close()
     order = {name: i for i, name in enumerate(cfg.policies)}
     results.sort(key=lambda r: (order[r.policy], r.episode))
     summary = summarize(results, cfg.policies)

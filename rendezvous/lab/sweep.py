@@ -56,7 +56,6 @@ limited to one per worker. ``--workers 1`` runs in the calling process.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -65,7 +64,6 @@ import itertools
 import json
 import math
 import os
-import tempfile
 import time
 import tomllib
 from dataclasses import dataclass
@@ -77,6 +75,8 @@ import numpy as np
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
 from ..errors import RendezvousError, ScenarioError, UnknownNameError
+from ..run.rundir import atomic_write_text
+from .executor import make_executor
 
 __all__ = [
     "SweepSpec",
@@ -102,6 +102,8 @@ _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
                     "slip_p95_abs", "torque_saturation_fraction", "tracking_v_rms_mps")
 _MAX_RUNS = 100_000
+POLICY_KEY = "policy"
+"""The parameter that names the policy (rendezvous.policies) instead of a scenario field."""
 _SIG_DIGITS = 6
 
 
@@ -156,6 +158,7 @@ class SweepRun:
     seed: int
     values: tuple[tuple[str, object], ...]
     overrides: tuple[str, ...]
+    policy: str = "nf"
 
 
 def shipped_sweeps() -> dict[str, Path]:
@@ -197,6 +200,15 @@ def _check_bounds(field: str, value, *, positive: bool) -> tuple[float, float]:
 
 def _check_parameter(key: str, value, mode: str):
     field = _where(f"parameters.{key}")
+    if key == POLICY_KEY:
+        from ..policies import POLICIES
+
+        if not isinstance(value, list) or not value or any(v not in POLICIES for v in value):
+            raise ScenarioError(field, f"must list policy names (valid: {', '.join(POLICIES)}), "
+                                       f"got {value!r}")
+        if len(set(value)) != len(value):
+            raise ScenarioError(field, f"lists a value twice: {value!r}")
+        return tuple(value)
     if isinstance(value, list):
         if not value:
             raise ScenarioError(field, "must list at least one value")
@@ -387,10 +399,15 @@ def _points(spec: SweepSpec) -> list[tuple[tuple[str, object], ...]]:
     return pts
 
 
-def run_id(*, scenario: str, backend: str, overrides, seed: int) -> str:
-    """Stable id of one run: sha256 of scenario, backend, overrides (in order) and seed."""
-    key = json.dumps({"scenario": scenario, "backend": backend, "overrides": list(overrides),
-                      "seed": int(seed)}, sort_keys=True)
+def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | None = None
+           ) -> str:
+    """Stable id of one run: sha256 of scenario, backend, overrides (in order), seed and,
+    when the sweep names it, the policy (ids of sweeps without a policy are unchanged)."""
+    doc = {"scenario": scenario, "backend": backend, "overrides": list(overrides),
+           "seed": int(seed)}
+    if policy is not None:
+        doc["policy"] = policy
+    key = json.dumps(doc, sort_keys=True)
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -399,13 +416,16 @@ def expand_runs(spec: SweepSpec) -> list[SweepRun]:
     out, seen = [], set()
     scen = Path(spec.scenario).name if Path(spec.scenario).is_absolute() else spec.scenario
     for pt in _points(spec):
-        overrides = tuple(spec.fixed) + tuple(f"{k}={_literal(v)}" for k, v in pt)
+        overrides = tuple(spec.fixed) + tuple(f"{k}={_literal(v)}" for k, v in pt
+                                              if k != POLICY_KEY)
+        policy = dict(pt).get(POLICY_KEY)
         for seed in spec.seeds:
-            rid = run_id(scenario=scen, backend=spec.backend, overrides=overrides, seed=seed)
+            rid = run_id(scenario=scen, backend=spec.backend, overrides=overrides, seed=seed,
+                         policy=policy)
             if rid in seen:  # a random sample may draw one point twice
                 continue
             seen.add(rid)
-            out.append(SweepRun(rid, int(seed), pt, overrides))
+            out.append(SweepRun(rid, int(seed), pt, overrides, policy or "nf"))
     return out
 
 
@@ -423,7 +443,8 @@ def run_one(task: dict) -> dict:
         ``values`` (list of [key, value]), ``run_dir`` (str or None).
     """
     from ..errors import SimulationError
-    from ..run.loop import make_plant, metrics_of, simulate, write_run_dir
+    from ..run.loop import make_plant, metrics_of, simulate
+    from ..run.rundir import write_run_dir
     from ..scenario.schema import load_scenario
 
     row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
@@ -438,12 +459,13 @@ def run_one(task: dict) -> dict:
     try:
         rng = np.random.default_rng(sc.seed)
         plant = make_plant(sc, task["backend"], rng=rng)
-        traj = simulate(sc, plant, rng=rng)
+        policy = task.get("policy", "nf")
+        traj = simulate(sc, plant, rng=rng, policy=policy)
         metrics = metrics_of(sc, traj)
         if task.get("run_dir"):
             built = getattr(plant, "built", None)
             write_run_dir(Path(task["run_dir"]), sc, traj, metrics, backend=task["backend"],
-                          model_xml=built.xml if built is not None else None)
+                          model_xml=built.xml if built is not None else None, policy=policy)
     except (RendezvousError, SimulationError) as e:
         row.update(status="invalid" if isinstance(e, ScenarioError) else "fault",
                    message=str(e))
@@ -475,18 +497,7 @@ def _fsync_append(path: Path, text: str) -> None:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_text(path, text, fsync=True)
 
 
 def read_results(out: Path | str, *, repair: bool = False) -> list[dict]:
@@ -539,23 +550,6 @@ def _write_csv(out: Path, rows: list[dict], cols: list[str]) -> None:
 
 
 # ----------------------------------------------------------------------------- driver
-
-
-@contextlib.contextmanager
-def _worker_env():
-    """One BLAS thread per worker; MUJOCO_GL set before any worker imports mujoco."""
-    keys = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    old = {k: os.environ.get(k) for k in keys}
-    os.environ.update(keys)
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _check_table_spec(out: Path, spec: SweepSpec) -> None:
@@ -623,6 +617,7 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
     tasks = [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
                   seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
+                  policy=r.policy,
                   run_dir=str(out / "runs" / r.run_id) if keep_runs else None)
              for r in todo]
     bar = None
@@ -641,43 +636,15 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
             bar.update(1)
 
     t0 = time.perf_counter()
-    n_workers = workers if workers is not None else (os.cpu_count() or 1)
-    n_workers = max(1, min(int(n_workers), len(tasks) or 1))
+    executor = make_executor("process", workers=workers, jobs=len(tasks) or 1)
     try:
-        if n_workers == 1:
-            for task in tasks:
-                finish(_sanitize(run_one(task)))
-        else:
-            _run_pool(tasks, n_workers, finish)
+        for row in executor.map_unordered(run_one, tasks):
+            finish(_sanitize(row))
     finally:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
     return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows)
-
-
-def _run_pool(tasks: list[dict], n_workers: int, finish) -> None:
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    with _worker_env():
-        pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=mp.get_context("spawn"))
-    try:
-        pending = set()
-        it = iter(tasks)
-        for task in itertools.islice(it, 2 * n_workers):  # a short queue: cancel is quick
-            pending.add(pool.submit(run_one, task))
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                finish(_sanitize(fut.result()))
-                nxt = next(it, None)
-                if nxt is not None:
-                    pending.add(pool.submit(run_one, nxt))
-    except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
 
 
 def _sanitize(row: dict) -> dict:
@@ -874,6 +841,25 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                   f"- simulation wall time per run: median {np.median(walls):.2f} s"
                   if walls else "", ""]
         summary.update(success_rate=succ, status=status, first_broken=broke)
+        if POLICY_KEY in spec.keys:
+            lines += ["### Success by policy", "", "| policy | runs | success | first broken "
+                      "guarantee |", "|---|---|---|---|"]
+            summary["by_policy"] = {}
+            for name in _values_of(rows, POLICY_KEY):
+                rs = [r for r in rows if r.get(POLICY_KEY) == name]
+                ok = sum(bool(r.get("success")) for r in rs)
+                why: dict = {}
+                for r in rs:
+                    b = r.get("first_broken_guarantee") or (
+                        "fault" if r["status"] != "ok" else None)
+                    if b:
+                        why[b] = why.get(b, 0) + 1
+                lines.append(f"| {name} | {len(rs)} | {ok}/{len(rs)} ({ok / len(rs):.0%}) | "
+                             + (", ".join(f"{k} {v}" for k, v in sorted(why.items())) or "none")
+                             + " |")
+                summary["by_policy"][name] = {"runs": len(rs), "success": ok,
+                                              "success_rate": ok / len(rs), "first_broken": why}
+            lines.append("")
         if len(spec.heatmap) == 2:
             xk, yk = spec.heatmap
             facets = _values_of(rows, spec.facet) if spec.facet else [None]
