@@ -2,12 +2,12 @@
 
 :func:`render_video` replays the recorded states of ``RUN_DIR`` (it never
 simulates: two videos of one run are identical) with
-:class:`rendezvous.viz.render.SceneRenderer` and streams the frames to ffmpeg.
+:class:`rendezvous.viz.renderer.SceneRenderer` and streams the frames to ffmpeg.
 
 Frames: frame k shows simulated time t_k = t0 + k * speed / fps for
 k = 0 .. n - 1, n = max(1, floor(duration * fps / speed)), duration = the
 recorded span t[-1] - t[0]; the state shown is the last recorded sample at or
-before t_k (:func:`rendezvous.viz.render.plan_frames`). A 120 s run at 30 fps and
+before t_k (:func:`rendezvous.viz.plan.plan_frames`). A 120 s run at 30 fps and
 speed 4 gives 900 frames, a 30 s video.
 
 Pipeline: the calling thread owns the GL context and renders the MuJoCo scene
@@ -30,7 +30,6 @@ quarters, last) and the overlay colours, so frames still stream.
 from __future__ import annotations
 
 import math
-import os
 import queue
 import re
 import shutil
@@ -44,13 +43,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RenderError
-from .render import (
-    FramePlan,
-    RunReplay,
-    SceneRenderer,
-    Style,
-    edge_colour,
-)
+from .plan import FramePlan
+from .priority import BACKGROUND_NICE, lower_priority  # noqa: F401 - re-exported
+from .renderer import SceneRenderer
+from .replay import RunReplay
+from .style import Style, edge_colour
 
 __all__ = [
     "VIDEO_SUFFIXES",
@@ -162,28 +159,6 @@ def _check_cameras(cameras) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- encoder
-
-
-BACKGROUND_NICE = 10
-"""Niceness increment of the encoder (ffmpeg) and of the HUD and overlay threads:
-on a CPU renderer (llvmpipe) rendering is the bottleneck, and they run in its idle
-time instead of competing with its rasterizer threads."""
-
-
-def lower_priority(tid: int | None = None) -> None:
-    """Raise the niceness of process or thread ``tid`` (default: the calling thread;
-    on Linux niceness is per thread, and threads started later inherit it) by
-    :data:`BACKGROUND_NICE`; silently nothing where the platform does not allow it.
-
-    Not ``SCHED_IDLE``: under other load (a sweep on the same cores) an idle-class
-    encoder would all but stop, and the bounded queues would stall the video."""
-    try:
-        if tid is None:
-            tid = threading.get_native_id()
-        now = os.getpriority(os.PRIO_PROCESS, tid)
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, now + BACKGROUND_NICE))
-    except (AttributeError, OSError):
-        pass
 
 
 class _Encoder:
@@ -362,13 +337,13 @@ def render_video(
       run_dir: a directory written by :func:`rendezvous.run.loop.run`.
       out: the video file; its suffix picks the format (``.mp4``: H.264, ``.gif``).
       cameras: one name or several (panels side by side, e.g. ``"overview,tracking"``);
-        see :mod:`rendezvous.viz.render` for what each shows. Unknown names raise
+        see :mod:`rendezvous.viz.renderer` for what each shows. Unknown names raise
         :class:`~rendezvous.errors.UnknownNameError` listing the valid ones.
       size: (width, height) of each panel, px; default 640x360 (GIF: 400x224).
         Even for MP4. The video is ``len(cameras) * width`` wide.
       fps: frames per second; default 30 (GIF: 10).
       speed: simulated seconds per video second; default 4 (GIF: 12).
-      style: overlay and HUD look (:class:`rendezvous.viz.render.Style`).
+      style: overlay and HUD look (:class:`rendezvous.viz.style.Style`).
       gl: required OpenGL backend ("egl", "osmesa"); None: the active one.
       progress: show a tqdm progress bar (frames written).
       on_frame: called as ``on_frame(k, t_k)`` on the rendering thread before

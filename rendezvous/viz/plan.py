@@ -1,0 +1,72 @@
+"""The frame plan: which recorded sample each video frame shows (:func:`plan_frames`).
+
+numpy only (no GL).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import RenderError
+
+__all__ = ["FramePlan", "plan_frames"]
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    """Which recorded sample each video frame shows.
+
+    Frame k shows simulated time ``times[k] = t0 + k * speed / fps`` for
+    k = 0 .. n - 1 with ``n = max(1, floor(duration * fps / speed + 1e-6))``,
+    ``duration = t[-1] - t[0]`` (the recorded span); the state is the last
+    recorded sample at or before that time (``sample[k]``). The video then lasts
+    ``n / fps`` s = duration / speed (to within one frame).
+
+    Attributes:
+      fps: frames per second of the video.
+      speed: simulated seconds per video second.
+      times: (n,) simulated time of each frame, s.
+      sample: (n,) index into the run's arrays.
+    """
+
+    fps: float
+    speed: float
+    times: np.ndarray
+    sample: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.times)
+
+    @property
+    def dt_s(self) -> float:
+        """Simulated time between two frames, s."""
+        return self.speed / self.fps
+
+
+def _check_positive(field: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise RenderError(f"{field}: must be a number > 0, got {value!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise RenderError(f"{field}: must be a finite number > 0, got {value!r}")
+    return v
+
+
+def plan_frames(t: np.ndarray, *, fps: float, speed: float) -> FramePlan:
+    """The :class:`FramePlan` of recorded times ``t`` (T,) s at ``fps`` and ``speed``."""
+    fps = _check_positive("fps", fps)
+    speed = _check_positive("speed", speed)
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) == 0:
+        raise RenderError(f"t: must be a non-empty 1-D array of times, got shape {t.shape}")
+    duration = float(t[-1] - t[0])
+    n = max(1, math.floor(duration * fps / speed + 1e-6))
+    times = t[0] + np.arange(n) * (speed / fps)
+    tol = 1e-9 * max(1.0, abs(float(t[-1])))
+    sample = np.clip(np.searchsorted(t, times + tol, side="right") - 1, 0, len(t) - 1)
+    return FramePlan(fps=fps, speed=speed, times=times, sample=sample.astype(np.int64))
