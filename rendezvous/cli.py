@@ -34,7 +34,7 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_scenarios(args) -> int:
-    from .scenario.schema import load_scenario, shipped_scenarios
+    from .scenario.files import load_scenario, shipped_scenarios
 
     for name, path in sorted(shipped_scenarios().items()):
         sc = load_scenario(path)
@@ -69,7 +69,7 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_run(args) -> int:
     from .run.loop import run
-    from .scenario.schema import load_scenario
+    from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
     out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
@@ -100,7 +100,7 @@ def _cmd_figures(args) -> int:
 
 def _cmd_compare_backends(args) -> int:
     from .lab.backends import compare_backends, format_report
-    from .scenario.schema import load_scenario
+    from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
     out = Path(args.out) if args.out else _default_out("compare", sc.name)
@@ -153,7 +153,7 @@ def _cmd_video(args) -> int:
         run_dir = target
     else:
         from .run.loop import run
-        from .scenario.schema import load_scenario
+        from .scenario.files import load_scenario
 
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"

@@ -233,3 +233,10 @@ def test_bad_backend_table(doc):
     _refused(doc, "backends.gazebo", "valid: kinematic, mujoco")
     doc["backends"] = {"mujoco": {"set": ["novalue"]}}
     _refused(doc, "backends.mujoco.set", "key=value")
+
+
+def test_backend_names_match_the_run_registry():
+    from rendezvous.run.loop import BACKENDS
+    from rendezvous.scenario import BACKEND_NAMES
+
+    assert set(BACKENDS) == set(BACKEND_NAMES)

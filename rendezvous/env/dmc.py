@@ -110,8 +110,9 @@ from ..core.kernels import chassis_poses
 from ..core.kinematics import wrap_angle
 from ..core.sensing import AvoidanceSwitch, SensedGraph, Sensing
 from ..errors import AssumptionError, ScenarioError, SimulationError, UnknownNameError
+from ..scenario.files import load_scenario
 from ..scenario.robot import RobotPhysics
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario.spec import Scenario
 from ..sim.model import CAMERAS, BuiltModel, calibrate_rolling_radius
 from ..sim.motor import MotorDriver
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import SimulationError
 from ..run.loop import atomic_write_text, run
-from ..scenario.schema import Scenario
+from ..scenario.spec import Scenario
 
 __all__ = ["compare_backends", "format_report", "rms_path_deviation"]
 

@@ -46,7 +46,8 @@ from ..core.metrics import compute_metrics, pair_distances_min
 from ..env.policies import check_policy_names, make_policy
 from ..errors import ScenarioError, SimulationError
 from ..run.loop import atomic_write_text
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario.files import load_scenario
+from ..scenario.spec import Scenario
 
 __all__ = [
     "HarnessConfig",

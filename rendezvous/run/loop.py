@@ -56,7 +56,7 @@ from ..core.metrics import compute_metrics
 from ..core.sensing import AvoidanceSwitch, Sensing
 from ..errors import SimulationError, UnknownNameError
 from ..scenario.perturb import plant_perturbation, substream
-from ..scenario.schema import Scenario
+from ..scenario.spec import Scenario
 from ..sim.plants.kinematic import KinematicPlant
 
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory", "RunResult"]

@@ -1,6 +1,11 @@
 """Scenarios: TOML files validated into frozen dataclasses (units in the field names).
 
-- :mod:`.schema`: the dataclasses, parsing and validation, overrides, TOML out.
+- :mod:`.spec`: the dataclasses (:class:`Scenario` and its parts), the backend names.
+- :mod:`.tables`: the typed-table helpers and the schema of each table.
+- :mod:`.parse`: validation (:func:`parse_scenario`), swarm expansion.
+- :mod:`.document`: ``--set`` overrides on raw documents, TOML out.
+- :mod:`.files`: the shipped scenarios, reading and loading a file.
+- :mod:`.schema`: the old path of the above (a facade for old imports).
 - :mod:`.perturb`: the perturbations a scenario may carry (friction, motor, sensing, ...).
 - :mod:`.robot`: physical figures of a robot (presets, with sources).
 - :mod:`.swarm`: seeded large teams (the ``swarm`` scenario).
@@ -9,21 +14,19 @@
 This layer imports only :mod:`rendezvous.core` and :mod:`rendezvous.errors`.
 """
 
-from .schema import (  # noqa: F401
+from .document import apply_overrides, to_toml  # noqa: F401
+from .files import load_scenario, read_document, shipped_scenarios  # noqa: F401
+from .parse import parse_scenario  # noqa: F401
+from .spec import (  # noqa: F401
+    BACKEND_NAMES,
     Constants,
     Controller,
     Goal,
     RobotConfig,
     Scenario,
     Timing,
-    apply_overrides,
-    load_scenario,
-    parse_scenario,
-    read_document,
-    shipped_scenarios,
-    to_toml,
 )
 
-__all__ = ["Goal", "Constants", "Timing", "Controller", "RobotConfig", "Scenario",
-           "load_scenario", "parse_scenario", "read_document", "shipped_scenarios",
+__all__ = ["BACKEND_NAMES", "Goal", "Constants", "Timing", "Controller", "RobotConfig",
+           "Scenario", "load_scenario", "parse_scenario", "read_document", "shipped_scenarios",
            "apply_overrides", "to_toml"]

@@ -48,7 +48,8 @@ from matplotlib.patches import Circle, FancyArrowPatch
 
 from ..core.navigation import NavParams, collision_weight, connectivity_weight, dipolar
 from ..errors import RendezvousError
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario.files import load_scenario
+from ..scenario.spec import Scenario
 
 __all__ = [
     "FIGURE_FILES",

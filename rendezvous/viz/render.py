@@ -115,7 +115,8 @@ except Exception as _e:  # e.g. MUJOCO_GL=osmesa without libOSMesa: PyOpenGL fai
 import numpy as np  # noqa: E402
 
 from ..core.navigation import connectivity_weight  # noqa: E402
-from ..scenario.schema import Scenario, load_scenario  # noqa: E402
+from ..scenario.files import load_scenario  # noqa: E402
+from ..scenario.spec import Scenario  # noqa: E402
 
 __all__ = [
     "GL_BACKENDS",

@@ -1,0 +1,249 @@
+"""Scenarios: the frozen dataclasses with units (:class:`Scenario` and its parts).
+
+Field names carry their units (``_m``, ``_s``, ``_rad``, ``_mps``, ...). A
+:class:`Scenario` is built by :func:`rendezvous.scenario.parse.parse_scenario`
+(validation) or :func:`rendezvous.scenario.files.load_scenario` (a shipped name
+or a file); this module holds only the data and its views.
+
+A run writes the scenario resolved for its backend (adaptations applied, the
+``[backends]`` table dropped), so reloading it reproduces the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.control import ControlParams
+from ..core.graph import disk_pairs
+from ..core.kinematics import CommandLimits
+from ..core.navigation import NavParams
+from .document import apply_overrides, to_toml
+from .perturb import Perturbations
+from .robot import RobotPhysics
+
+__all__ = [
+    "BACKEND_NAMES",
+    "Goal",
+    "Constants",
+    "Timing",
+    "Controller",
+    "RobotConfig",
+    "Scenario",
+]
+
+BACKEND_NAMES = ("kinematic", "mujoco")
+"""The backends a scenario may name in ``[backends.NAME]`` (the run layer's ``BACKENDS``
+registry must hold exactly these; tests/test_scenario.py checks it)."""
+
+
+# ----------------------------------------------------------------------------
+# dataclasses
+
+
+@dataclass(frozen=True)
+class Goal:
+    """p* = (x_m, y_m) in m and theta* = theta_rad in rad."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    theta_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class Constants:
+    """The paper's constants (symbols in brackets).
+
+    Attributes:
+      sensing_radius_m: [R] m.
+      delta1_m: [delta1] collision-region radius, m.
+      delta2_m: [delta2] escape-ring width, m.
+      alpha: [alpha] >= 1.
+      epsilon: [epsilon] sigmoid level at the constraint.
+      epsilon_nh: [epsilon_nh] dipole regularizer.
+      workspace_radius_m: [R_w] m.
+      rendezvous_radius_m: [R_r] m, > R (N - 1).
+      switch_radius_m: collision avoidance is switched off once every informed
+        robot is this close to p*; default R_r - R (N - 1) (the footnote); 0 keeps
+        it on for the whole run.
+      hysteresis_m: a sensed robot is dropped above R + h, m.
+    """
+
+    sensing_radius_m: float = 2.0
+    delta1_m: float = 0.4
+    delta2_m: float = 0.4
+    alpha: float = 1.2
+    epsilon: float = 0.01
+    epsilon_nh: float = 0.1
+    workspace_radius_m: float = 50.0
+    rendezvous_radius_m: float = 11.5
+    switch_radius_m: float = 1.5
+    hysteresis_m: float = 0.05
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Rates: control period = k x motor period = m x physics step, all in s."""
+
+    control_dt_s: float = 0.02
+    motor_dt_s: float = 0.002
+    physics_dt_s: float = 0.002
+
+
+@dataclass(frozen=True)
+class Controller:
+    """Controller options.
+
+    Attributes:
+      heading_mode: ``"paper"`` (as printed) or ``"dipole_side"`` (variant).
+      limit_commands: apply the robot's (v, omega, wheel-speed) limits, one common
+        factor per robot; the trajectory keeps the law's output before and after.
+      sampled_gain_cap: cap k_v so that one control period never steps past the
+        minimum of phi along the heading (see rendezvous.core.control); false = the
+        law exactly as printed.
+      goal_deadband_m: informed robots stop within this distance of p*, m
+        (theta_d := theta, the paper's rule at p*, on a small disk); 0 = off.
+    """
+
+    heading_mode: str = "paper"
+    limit_commands: bool = True
+    sampled_gain_cap: bool = False
+    goal_deadband_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """One robot: initial pose, role, gains, physics."""
+
+    name: str
+    x_m: float
+    y_m: float
+    theta_rad: float
+    informed: bool
+    parents: tuple[int, ...]
+    k_v: float
+    k_w: float
+    physics: RobotPhysics
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Build with :func:`load_scenario` or :func:`parse_scenario`."""
+
+    name: str
+    description: str
+    seed: int
+    duration_s: float
+    topology: str
+    collision_scope: str
+    rendezvous_tolerance_m: float
+    goal: Goal
+    constants: Constants
+    controller: Controller
+    timing: Timing
+    robots: tuple[RobotConfig, ...]
+    raw: dict  # the fully resolved document (every default filled in)
+    # the document before overrides, and the user's overrides (for for_backend)
+    source: dict | None = dataclasses.field(default=None, compare=False, repr=False)
+    overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
+    # [perturbations] (rendezvous.scenario.perturb); the default perturbs nothing
+    perturbations: Perturbations = Perturbations()
+
+    # -- views used by the runner and the plants -------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.robots)
+
+    def poses(self) -> np.ndarray:
+        """(N, 3) initial x (m), y (m), theta (rad)."""
+        return np.array([[r.x_m, r.y_m, r.theta_rad] for r in self.robots], dtype=float)
+
+    def informed(self) -> np.ndarray:
+        """(N,) bool."""
+        return np.array([r.informed for r in self.robots], dtype=bool)
+
+    def k_v(self) -> np.ndarray:
+        return np.array([r.k_v for r in self.robots], dtype=float)
+
+    def k_w(self) -> np.ndarray:
+        return np.array([r.k_w for r in self.robots], dtype=float)
+
+    def body_radii(self) -> np.ndarray:
+        return np.array([r.physics.body_radius_m for r in self.robots], dtype=float)
+
+    def physics(self) -> tuple[RobotPhysics, ...]:
+        return tuple(r.physics for r in self.robots)
+
+    def tree_pairs(self) -> np.ndarray:
+        """(E, 2) (child, parent) pairs of the scenario's tree (tree topology)."""
+        pairs = [(i, p) for i, r in enumerate(self.robots) for p in r.parents]
+        return np.array(pairs, dtype=np.intp).reshape(-1, 2)
+
+    def initial_edges(self) -> np.ndarray:
+        """(E, 2) the initial edges whose preservation the paper guarantees.
+
+        Tree topology: the tree. Proximity topology: every (follower, robot)
+        pair closer than R at t = 0.
+        """
+        if self.topology == "tree":
+            return self.tree_pairs()
+        pairs = disk_pairs(self.poses()[:, :2], self.constants.sensing_radius_m)
+        return pairs[~self.informed()[pairs[:, 0]]]
+
+    def nav_params(self) -> NavParams:
+        c = self.constants
+        return NavParams(
+            sensing_radius_m=c.sensing_radius_m,
+            delta1_m=c.delta1_m,
+            delta2_m=c.delta2_m,
+            alpha=c.alpha,
+            epsilon=c.epsilon,
+            epsilon_nh=c.epsilon_nh,
+            workspace_radius_m=c.workspace_radius_m,
+        )
+
+    def control_params(self) -> ControlParams:
+        return ControlParams(
+            nav=self.nav_params(),
+            goal_xy=(self.goal.x_m, self.goal.y_m),
+            goal_theta_rad=self.goal.theta_rad,
+            heading_mode=self.controller.heading_mode,
+            step_dt_s=self.timing.control_dt_s if self.controller.sampled_gain_cap else None,
+            goal_deadband_m=self.controller.goal_deadband_m,
+        )
+
+    def command_limits(self) -> CommandLimits | None:
+        if not self.controller.limit_commands:
+            return None
+        ph = self.physics()
+        return CommandLimits(
+            v_max_mps=np.array([p.v_max_mps for p in ph]),
+            omega_max_radps=np.array([p.omega_max_radps for p in ph]),
+            wheel_speed_max_radps=np.array([p.wheel_speed_max_radps for p in ph]),
+            wheel_radius_m=np.array([p.wheel_radius_m for p in ph]),
+            track_m=np.array([p.track_m for p in ph]),
+        )
+
+    def backend_overrides(self, backend: str) -> tuple[str, ...]:
+        """The ``[backends.<backend>] set`` adaptations of this scenario."""
+        return tuple(self.raw.get("backends", {}).get(backend, {}).get("set", []))
+
+    def for_backend(self, backend: str) -> Scenario:
+        """This scenario as run on ``backend``: its adaptations, then the user's overrides.
+
+        The result has no ``[backends]`` table (everything is applied).
+        """
+        from .parse import parse_scenario  # at call time: parse imports this module
+
+        src = self.source if self.source is not None else self.raw
+        doc = apply_overrides(src, list(self.backend_overrides(backend)))
+        doc = apply_overrides(doc, list(self.overrides))
+        doc.pop("backends", None)
+        return parse_scenario(doc)
+
+    def to_toml(self) -> str:
+        """The fully resolved scenario as TOML (loads back to an equal scenario)."""
+        return to_toml(self.raw)
+
