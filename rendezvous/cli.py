@@ -35,7 +35,7 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_scenarios(args) -> int:
-    from .scenario.schema import load_scenario, shipped_scenarios
+    from .scenario.files import load_scenario, shipped_scenarios
 
     for name, path in sorted(shipped_scenarios().items()):
         sc = load_scenario(path)
@@ -70,7 +70,7 @@ def _cmd_sweep(args) -> int:
 
 def _cmd_run(args) -> int:
     from .run.loop import run
-    from .scenario.schema import load_scenario
+    from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
     out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
@@ -101,7 +101,7 @@ def _cmd_figures(args) -> int:
 
 def _cmd_compare_backends(args) -> int:
     from .lab.backends import compare_backends, format_report
-    from .scenario.schema import load_scenario
+    from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
     out = Path(args.out) if args.out else _default_out("compare", sc.name)
@@ -154,7 +154,7 @@ def _cmd_video(args) -> int:
         run_dir = target
     else:
         from .run.loop import run
-        from .scenario.schema import load_scenario
+        from .scenario.files import load_scenario
 
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"

@@ -112,7 +112,7 @@ from ..policies.base import LocalView, Observation
 from ..run.backends import build_scenario_model as _build_scenario_model
 from ..run.backends import mujoco_plant_parts
 from ..run.pipeline import Pipeline
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario import Scenario, load_scenario
 from ..sim.model import CAMERAS, BuiltModel
 from ..sim.plants.mujoco import MujocoPlant
 from .reward import RewardConfig, longest_edge, reward_terms, termination

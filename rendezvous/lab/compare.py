@@ -56,7 +56,8 @@ from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
 from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario.files import load_scenario
+from ..scenario.spec import Scenario
 
 __all__ = [
     "HarnessConfig",

@@ -285,7 +285,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         if not isinstance(doc.get(k), str) or not doc.get(k):
             raise ScenarioError(_where(k), "missing required field (a non-empty string)")
     from ..run.loop import BACKENDS
-    from ..scenario.schema import shipped_scenarios
+    from ..scenario import shipped_scenarios
 
     backend = doc.get("backend", "mujoco")
     if backend not in BACKENDS:
@@ -445,7 +445,7 @@ def run_one(task: dict) -> dict:
     from ..errors import SimulationError
     from ..run.loop import make_plant, metrics_of, simulate
     from ..run.rundir import write_run_dir
-    from ..scenario.schema import load_scenario
+    from ..scenario import load_scenario
 
     row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
     row.update({k: v for k, v in task["values"]})

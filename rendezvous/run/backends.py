@@ -14,8 +14,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import UnknownNameError
+from ..scenario import BACKEND_NAMES, Scenario
 from ..scenario.perturb import plant_perturbation
-from ..scenario.schema import Scenario
 from ..sim.plants.kinematic import KinematicPlant
 
 __all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts"]
@@ -99,7 +99,8 @@ def _mujoco(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True
 
 
 BACKENDS: dict[str, Callable] = {"kinematic": _kinematic, "mujoco": _mujoco}
-"""Plant factories by name."""
+"""Plant factories by name; the names are the scenario layer's ``BACKEND_NAMES``."""
+assert tuple(sorted(BACKENDS)) == tuple(sorted(BACKEND_NAMES)), "backend names disagree"
 
 
 def make_plant(scenario: Scenario, backend: str, *, rng: np.random.Generator,

@@ -40,7 +40,7 @@ from ..core.kernels import all_finite
 from ..core.metrics import compute_metrics
 from ..errors import SimulationError, UnknownNameError
 from ..policies import DEFAULT_POLICY, check_policy_names
-from ..scenario.schema import Scenario
+from ..scenario import Scenario
 from .backends import BACKENDS, build_scenario_model, make_plant
 from .pipeline import Pipeline
 from .rundir import atomic_savez, atomic_write_bytes, atomic_write_text, write_run_dir

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RendezvousError
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario import Scenario, load_scenario
 
 __all__ = ["RUN_FILES", "RunData", "read_run", "write_run_dir", "atomic_write",
            "atomic_write_bytes", "atomic_write_text", "atomic_savez"]

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from ..errors import RenderError
-from ..scenario.schema import Scenario, load_scenario
+from ..scenario import Scenario, load_scenario
 from .plan import FramePlan, plan_frames
 from .style import _FOLLOWER_CYCLE, _NAMED_FOLLOWERS, _OKABE_ITO, _hex
 

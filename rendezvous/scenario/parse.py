@@ -1,11 +1,11 @@
-"""Scenarios: TOML files validated into frozen dataclasses with units.
+"""Scenario documents (dicts of TOML) validated into :class:`~.spec.Scenario`.
 
 A scenario is refused before anything runs, with a message that names the
 field and the valid range (:class:`~rendezvous.errors.ScenarioError`). Field
 names carry their units (``_m``, ``_s``, ``_rad``, ``_mps``, ...).
 
 Layout of a scenario file (every table but ``[[robots]]`` is optional; see
-``rendezvous/scenarios/paper.toml`` for a commented example)::
+``rendezvous/scenario/presets/paper.toml`` for a commented example)::
 
     name, description, seed, duration_s, topology, collision_scope,
     rendezvous_tolerance_m
@@ -27,371 +27,40 @@ Layout of a scenario file (every table but ``[[robots]]`` is optional; see
     [backends.mujoco]  set = ["key=value", ...]: adaptations that only the
                   physical backend applies (documented in the file), applied
                   before the user's --set overrides
-
-A run writes the scenario resolved for its backend (adaptations applied, the
-``[backends]`` table dropped), so reloading it reproduces the run.
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import re
-import tomllib
-from dataclasses import dataclass, fields
-from importlib import resources
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from ..core.control import HEADING_MODES, ControlParams
+from ..core.control import HEADING_MODES
 from ..core.graph import disk_pairs, find_cycle, unreachable_from
-from ..core.kinematics import CommandLimits
-from ..core.navigation import NavParams
 from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
-from ..errors import AssumptionError, ScenarioError, UnknownNameError
-from .perturb import Perturbations, parse_perturbations
+from ..errors import AssumptionError, ScenarioError
+from .perturb import parse_perturbations
 from .robot import PRESETS, RobotPhysics
+from .spec import BACKEND_NAMES, Constants, Controller, Goal, RobotConfig, Scenario, Timing
+from .tables import (
+    _FLOAT,
+    _GAINS,
+    _INT,
+    _PHYS,
+    _REQUIRED,
+    _ROBOT,
+    _TABLES,
+    _TOP,
+    _check_choice,
+    _check_range,
+    _dataclass_schema,
+    _table,
+    _typed,
+)
 
-__all__ = [
-    "Goal",
-    "Constants",
-    "Timing",
-    "Controller",
-    "RobotConfig",
-    "Scenario",
-    "load_scenario",
-    "parse_scenario",
-    "shipped_scenarios",
-    "apply_overrides",
-    "to_toml",
-]
-
-_REQUIRED = object()
-
-
-# ----------------------------------------------------------------------------
-# dataclasses
-
-
-@dataclass(frozen=True)
-class Goal:
-    """p* = (x_m, y_m) in m and theta* = theta_rad in rad."""
-
-    x_m: float = 0.0
-    y_m: float = 0.0
-    theta_rad: float = 0.0
-
-
-@dataclass(frozen=True)
-class Constants:
-    """The paper's constants (symbols in brackets).
-
-    Attributes:
-      sensing_radius_m: [R] m.
-      delta1_m: [delta1] collision-region radius, m.
-      delta2_m: [delta2] escape-ring width, m.
-      alpha: [alpha] >= 1.
-      epsilon: [epsilon] sigmoid level at the constraint.
-      epsilon_nh: [epsilon_nh] dipole regularizer.
-      workspace_radius_m: [R_w] m.
-      rendezvous_radius_m: [R_r] m, > R (N - 1).
-      switch_radius_m: collision avoidance is switched off once every informed
-        robot is this close to p*; default R_r - R (N - 1) (the footnote); 0 keeps
-        it on for the whole run.
-      hysteresis_m: a sensed robot is dropped above R + h, m.
-    """
-
-    sensing_radius_m: float = 2.0
-    delta1_m: float = 0.4
-    delta2_m: float = 0.4
-    alpha: float = 1.2
-    epsilon: float = 0.01
-    epsilon_nh: float = 0.1
-    workspace_radius_m: float = 50.0
-    rendezvous_radius_m: float = 11.5
-    switch_radius_m: float = 1.5
-    hysteresis_m: float = 0.05
-
-
-@dataclass(frozen=True)
-class Timing:
-    """Rates: control period = k x motor period = m x physics step, all in s."""
-
-    control_dt_s: float = 0.02
-    motor_dt_s: float = 0.002
-    physics_dt_s: float = 0.002
-
-
-@dataclass(frozen=True)
-class Controller:
-    """Controller options.
-
-    Attributes:
-      heading_mode: ``"paper"`` (as printed) or ``"dipole_side"`` (variant).
-      limit_commands: apply the robot's (v, omega, wheel-speed) limits, one common
-        factor per robot; the trajectory keeps the law's output before and after.
-      sampled_gain_cap: cap k_v so that one control period never steps past the
-        minimum of phi along the heading (see rendezvous.core.control); false = the
-        law exactly as printed.
-      goal_deadband_m: informed robots stop within this distance of p*, m
-        (theta_d := theta, the paper's rule at p*, on a small disk); 0 = off.
-    """
-
-    heading_mode: str = "paper"
-    limit_commands: bool = True
-    sampled_gain_cap: bool = False
-    goal_deadband_m: float = 0.0
-
-
-@dataclass(frozen=True)
-class RobotConfig:
-    """One robot: initial pose, role, gains, physics."""
-
-    name: str
-    x_m: float
-    y_m: float
-    theta_rad: float
-    informed: bool
-    parents: tuple[int, ...]
-    k_v: float
-    k_w: float
-    physics: RobotPhysics
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A validated scenario. Build with :func:`load_scenario` or :func:`parse_scenario`."""
-
-    name: str
-    description: str
-    seed: int
-    duration_s: float
-    topology: str
-    collision_scope: str
-    rendezvous_tolerance_m: float
-    goal: Goal
-    constants: Constants
-    controller: Controller
-    timing: Timing
-    robots: tuple[RobotConfig, ...]
-    raw: dict  # the fully resolved document (every default filled in)
-    # the document before overrides, and the user's overrides (for for_backend)
-    source: dict | None = dataclasses.field(default=None, compare=False, repr=False)
-    overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
-    # [perturbations] (rendezvous.scenario.perturb); the default perturbs nothing
-    perturbations: Perturbations = Perturbations()
-
-    # -- views used by the runner and the plants -------------------------------
-    @property
-    def n(self) -> int:
-        return len(self.robots)
-
-    def poses(self) -> np.ndarray:
-        """(N, 3) initial x (m), y (m), theta (rad)."""
-        return np.array([[r.x_m, r.y_m, r.theta_rad] for r in self.robots], dtype=float)
-
-    def informed(self) -> np.ndarray:
-        """(N,) bool."""
-        return np.array([r.informed for r in self.robots], dtype=bool)
-
-    def k_v(self) -> np.ndarray:
-        return np.array([r.k_v for r in self.robots], dtype=float)
-
-    def k_w(self) -> np.ndarray:
-        return np.array([r.k_w for r in self.robots], dtype=float)
-
-    def body_radii(self) -> np.ndarray:
-        return np.array([r.physics.body_radius_m for r in self.robots], dtype=float)
-
-    def physics(self) -> tuple[RobotPhysics, ...]:
-        return tuple(r.physics for r in self.robots)
-
-    def tree_pairs(self) -> np.ndarray:
-        """(E, 2) (child, parent) pairs of the scenario's tree (tree topology)."""
-        pairs = [(i, p) for i, r in enumerate(self.robots) for p in r.parents]
-        return np.array(pairs, dtype=np.intp).reshape(-1, 2)
-
-    def initial_edges(self) -> np.ndarray:
-        """(E, 2) the initial edges whose preservation the paper guarantees.
-
-        Tree topology: the tree. Proximity topology: every (follower, robot)
-        pair closer than R at t = 0.
-        """
-        if self.topology == "tree":
-            return self.tree_pairs()
-        pairs = disk_pairs(self.poses()[:, :2], self.constants.sensing_radius_m)
-        return pairs[~self.informed()[pairs[:, 0]]]
-
-    def nav_params(self) -> NavParams:
-        c = self.constants
-        return NavParams(
-            sensing_radius_m=c.sensing_radius_m,
-            delta1_m=c.delta1_m,
-            delta2_m=c.delta2_m,
-            alpha=c.alpha,
-            epsilon=c.epsilon,
-            epsilon_nh=c.epsilon_nh,
-            workspace_radius_m=c.workspace_radius_m,
-        )
-
-    def control_params(self) -> ControlParams:
-        return ControlParams(
-            nav=self.nav_params(),
-            goal_xy=(self.goal.x_m, self.goal.y_m),
-            goal_theta_rad=self.goal.theta_rad,
-            heading_mode=self.controller.heading_mode,
-            step_dt_s=self.timing.control_dt_s if self.controller.sampled_gain_cap else None,
-            goal_deadband_m=self.controller.goal_deadband_m,
-        )
-
-    def command_limits(self) -> CommandLimits | None:
-        if not self.controller.limit_commands:
-            return None
-        ph = self.physics()
-        return CommandLimits(
-            v_max_mps=np.array([p.v_max_mps for p in ph]),
-            omega_max_radps=np.array([p.omega_max_radps for p in ph]),
-            wheel_speed_max_radps=np.array([p.wheel_speed_max_radps for p in ph]),
-            wheel_radius_m=np.array([p.wheel_radius_m for p in ph]),
-            track_m=np.array([p.track_m for p in ph]),
-        )
-
-    def backend_overrides(self, backend: str) -> tuple[str, ...]:
-        """The ``[backends.<backend>] set`` adaptations of this scenario."""
-        return tuple(self.raw.get("backends", {}).get(backend, {}).get("set", []))
-
-    def for_backend(self, backend: str) -> Scenario:
-        """This scenario as run on ``backend``: its adaptations, then the user's overrides.
-
-        The result has no ``[backends]`` table (everything is applied).
-        """
-        src = self.source if self.source is not None else self.raw
-        doc = apply_overrides(src, list(self.backend_overrides(backend)))
-        doc = apply_overrides(doc, list(self.overrides))
-        doc.pop("backends", None)
-        return parse_scenario(doc)
-
-    def to_toml(self) -> str:
-        """The fully resolved scenario as TOML (loads back to an equal scenario)."""
-        return to_toml(self.raw)
-
-
-# ----------------------------------------------------------------------------
-# schema
-
-_FLOAT = "a number"
-_INT = "an integer"
-_BOOL = "true or false"
-_STR = "a string"
-
-_TOP = {
-    "name": (_STR, _REQUIRED),
-    "description": (_STR, ""),
-    "seed": (_INT, 0),
-    "duration_s": (_FLOAT, _REQUIRED),
-    "topology": (_STR, "proximity"),
-    "collision_scope": (_STR, "neighbours"),
-    "rendezvous_tolerance_m": (_FLOAT, 0.05),
-}
-_TABLES = {
-    "goal": Goal,
-    "constants": Constants,
-    "timing": Timing,
-    "controller": Controller,
-}
-_GAINS = {"k_v": (_FLOAT, 1.0), "k_w": (_FLOAT, 1.0)}
-_PHYS = {f.name: (_INT if f.type in ("int", int) else _FLOAT) for f in fields(RobotPhysics)}
-_ROBOT = {
-    "name": (_STR, None),
-    "x_m": (_FLOAT, _REQUIRED),
-    "y_m": (_FLOAT, _REQUIRED),
-    "theta_rad": (_FLOAT, 0.0),
-    "informed": (_BOOL, False),
-    "parents": ("a list of robot names or indices", None),
-}
-
-
-def _kind(default) -> str:
-    if isinstance(default, bool):
-        return _BOOL
-    if isinstance(default, int):
-        return _INT
-    if isinstance(default, float):
-        return _FLOAT
-    return _STR
-
-
-def _typed(field: str, value, kind: str):
-    """Check the TOML type of ``value`` and return it converted."""
-    if kind == _FLOAT:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ScenarioError(field, f"must be {kind}, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value) and not field.endswith("wheel_accel_max_radps2"):
-            raise ScenarioError(field, f"must be finite, got {value!r}")
-        if math.isnan(value):
-            raise ScenarioError(field, f"must not be NaN, got {value!r}")
-        return value
-    if kind == _INT:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(field, f"must be {kind}, got {value!r}")
-        return value
-    if kind == _BOOL:
-        if not isinstance(value, bool):
-            raise ScenarioError(field, f"must be {kind}, got {value!r}")
-        return value
-    if kind == _STR:
-        if not isinstance(value, str):
-            raise ScenarioError(field, f"must be {kind}, got {value!r}")
-        return value
-    return value
-
-
-def _table(doc: dict, key: str, schema: dict[str, tuple[str, Any]], where: str) -> dict:
-    """Validate one table against ``schema`` (field -> (kind, default))."""
-    src = doc.get(key, {}) if key else {k: v for k, v in doc.items() if k in schema}
-    if not isinstance(src, dict):
-        raise ScenarioError(where, f"must be a table, got {type(src).__name__}")
-    unknown = sorted(set(src) - set(schema))
-    if unknown:
-        raise ScenarioError(
-            f"{where}.{unknown[0]}" if where else unknown[0],
-            f"unknown field; valid fields: {', '.join(sorted(schema))}",
-        )
-    out = {}
-    for name, (kind, default) in schema.items():
-        field = f"{where}.{name}" if where else name
-        if name in src:
-            out[name] = _typed(field, src[name], kind)
-        elif default is _REQUIRED:
-            raise ScenarioError(field, "missing required field")
-        else:
-            out[name] = default
-    return out
-
-
-def _dataclass_schema(cls) -> dict:
-    return {f.name: (_kind(f.default), f.default) for f in fields(cls)}
-
-
-def _check_range(field: str, value: float, *, lo=None, hi=None, lo_open=True, hi_open=True):
-    bad = (lo is not None and (value <= lo if lo_open else value < lo)) or (
-        hi is not None and (value >= hi if hi_open else value > hi)
-    )
-    if bad:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ScenarioError(field, f"must be in {left}{lo_s}, {hi_s}{right}, got {value:g}")
-
-
-def _check_choice(field: str, value: str, valid):
-    if value not in valid:
-        raise ScenarioError(field, f"must be one of {', '.join(valid)}; got {value!r}")
+__all__ = ["parse_scenario"]
 
 
 # ----------------------------------------------------------------------------
@@ -587,6 +256,7 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
         robots=tuple(robots),
         raw=raw,
         perturbations=perturbations,
+        parser=parse_scenario,
     )
 
 
@@ -649,15 +319,14 @@ def _expand_swarm(doc: dict) -> dict:
 
 
 def _backends(value) -> dict:
-    from ..run.loop import BACKENDS
-
     if not isinstance(value, dict):
         raise ScenarioError("backends", "must be a table of [backends.NAME] tables")
     out = {}
     for name, table in value.items():
         where = f"backends.{name}"
-        if name not in BACKENDS:
-            raise ScenarioError(where, f"unknown backend; valid: {', '.join(sorted(BACKENDS))}")
+        if name not in BACKEND_NAMES:
+            raise ScenarioError(where,
+                                f"unknown backend; valid: {', '.join(sorted(BACKEND_NAMES))}")
         if not isinstance(table, dict) or set(table) - {"set"}:
             raise ScenarioError(where, "must be a table with one field, set = [\"key=value\", ...]")
         items = table.get("set", [])
@@ -791,138 +460,3 @@ def _check_robots(robots: list[RobotConfig], topology: str, c: dict) -> None:
             "Assumption 1 fails: the initial graph has no directed spanning tree rooted at an "
             "informed robot; not reachable: " + ", ".join(names[k] for k in lost),
         )
-
-
-# ----------------------------------------------------------------------------
-# files, shipped scenarios, overrides
-
-
-def shipped_scenarios() -> dict[str, Path]:
-    """Names and paths of the scenarios that ship with the package."""
-    root = resources.files("rendezvous.scenario") / "presets"
-    return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
-
-
-def read_document(name_or_path: str | Path) -> tuple[dict, str]:
-    """The raw TOML document of a shipped scenario name or a file path."""
-    shipped = shipped_scenarios()
-    path = Path(name_or_path)
-    if str(name_or_path) in shipped:
-        path = shipped[str(name_or_path)]
-    elif not path.exists():
-        raise UnknownNameError("scenario (shipped name or existing .toml path)",
-                               str(name_or_path), shipped)
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f), str(path)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(str(path), f"not valid TOML: {e}") from None
-
-
-def load_scenario(name_or_path: str | Path, *, overrides: list[str] | None = None,
-                  seed: int | None = None) -> Scenario:
-    """Load, override (``key=value`` strings) and validate a scenario."""
-    doc, source = read_document(name_or_path)
-    user = list(overrides or [])
-    if seed is not None:
-        user.append(f"seed={int(seed)}")
-    sc = parse_scenario(apply_overrides(doc, user), source=source)
-    return dataclasses.replace(sc, source=doc, overrides=tuple(user))
-
-
-_INDEX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
-
-
-def apply_overrides(doc: dict, overrides: list[str]) -> dict:
-    """Apply ``--set key=value`` overrides to a raw document (returns a copy).
-
-    Keys are dotted paths: ``constants.sensing_radius_m``, ``robots[0].x_m`` (or
-    ``robots.0.x_m``), ``robot.wheel_friction``. Values are TOML literals
-    (``1.5``, ``true``, ``"tree"``, ``[0, 1]``); a bare word is taken as a string.
-    Unknown keys are reported when the document is validated.
-    """
-    doc = copy.deepcopy(doc)
-    for item in overrides:
-        if "=" not in item:
-            raise ScenarioError(item, "an override must look like key=value")
-        key, text = item.split("=", 1)
-        key = key.strip()
-        try:
-            value = tomllib.loads(f"v = {text.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()
-        parts = []
-        for part in key.split("."):
-            m = _INDEX.match(part)
-            if m:
-                parts.append(m.group(1))
-                if m.group(2) is not None:
-                    parts.append(int(m.group(2)))
-            elif part.isdigit():
-                parts.append(int(part))
-            else:
-                raise ScenarioError(key, "not a valid key path")
-        node = doc
-        for j, part in enumerate(parts[:-1]):
-            nxt = parts[j + 1]
-            if isinstance(part, int):
-                if not isinstance(node, list) or not 0 <= part < len(node):
-                    raise ScenarioError(key, f"index {part} out of range")
-                node = node[part]
-            else:
-                if part not in node:
-                    node[part] = [] if isinstance(nxt, int) else {}
-                node = node[part]
-        last = parts[-1]
-        if isinstance(last, int):
-            if not isinstance(node, list) or not 0 <= last < len(node):
-                raise ScenarioError(key, f"index {last} out of range")
-            node[last] = value
-        else:
-            if not isinstance(node, dict):
-                raise ScenarioError(key, "not a table")
-            node[last] = value
-    return doc
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, dict):  # an inline table (e.g. perturbations.friction.patches)
-        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def to_toml(doc: dict) -> str:
-    """Write a scenario document (scalars, tables, arrays of tables) as TOML."""
-    lines = []
-    for k, v in doc.items():
-        if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict)):
-            lines.append(f"{k} = {_toml_value(v)}")
-    def table(name, t):
-        lines.append(f"\n[{name}]")
-        lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in t.items()
-                     if vv is not None and not isinstance(vv, dict))
-        for kk, vv in t.items():
-            if isinstance(vv, dict):
-                table(f"{name}.{kk}", vv)
-
-    for k, v in doc.items():
-        if isinstance(v, dict):
-            table(k, v)
-    for k, v in doc.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines.append(f"\n[[{k}]]")
-                lines.extend(f"{kk} = {_toml_value(vv)}" for kk, vv in item.items())
-    return "\n".join(lines) + "\n"
