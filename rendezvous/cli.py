@@ -46,7 +46,8 @@ def _cmd_scenarios(args) -> int:
 def _cmd_sweep(args) -> int:
     from concurrent.futures.process import BrokenProcessPool
 
-    from .lab.sweep import load_sweep, run_sweep, summarize
+    from .lab.summary import summarize
+    from .lab.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.spec)
     out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name

@@ -16,6 +16,7 @@ from rendezvous.cli import main
 from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
 from rendezvous.core.metrics import METRIC_KEYS
 from rendezvous.errors import ScenarioError
+from rendezvous.lab.summary import summarize
 from rendezvous.lab.sweep import (
     RESULTS_CSV,
     RESULTS_JSONL,
@@ -24,7 +25,6 @@ from rendezvous.lab.sweep import (
     read_results,
     run_one,
     run_sweep,
-    summarize,
 )
 
 SPEC = """

@@ -13,11 +13,11 @@ from .dmc import (  # noqa: F401
     RendezvousPhysics,
     RendezvousTask,
     RewardConfig,
-    _initial_edges,
     build_scenario_model,
     load,
     sample_initial_poses,
 )
+from .init import initial_edges as _initial_edges  # noqa: F401
 
 __all__ = ["ACTIONS", "OBSERVATIONS", "InitConfig", "RewardConfig", "PhysicsFault",
            "RendezvousPhysics", "RendezvousTask", "load", "build_scenario_model",

@@ -208,6 +208,13 @@ class RunData:
         a = self.arrays.get("collision_avoidance")
         return np.ones(len(self.t), dtype=bool) if a is None else np.asarray(a, dtype=bool)
 
+    def avoidance_off_time(self) -> float | None:
+        """First time collision avoidance is off after being on (s); None if it never is."""
+        on = self.collision_avoidance
+        if not len(on) or np.all(on):
+            return None
+        return float(self.t[int(np.argmax(~on))])
+
     @property
     def adjacency(self) -> np.ndarray | None:
         """(T, N, N) bool, j in N_i, or None (runs with N > 64)."""

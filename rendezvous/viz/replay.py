@@ -22,8 +22,9 @@ from . import gl as _gl  # noqa: F401 - sets MUJOCO_GL: must run before mujoco i
 import mujoco
 import numpy as np
 
-from ..errors import RenderError
-from ..scenario import Scenario, load_scenario
+from ..errors import RenderError, RendezvousError
+from ..run.rundir import read_run
+from ..scenario import Scenario
 from .plan import FramePlan, plan_frames
 from .style import _FOLLOWER_CYCLE, _NAMED_FOLLOWERS, _OKABE_ITO, _hex
 
@@ -62,30 +63,23 @@ class RunReplay:
         if not run_dir.is_dir() or not traj_path.is_file():
             raise RenderError(f"{run_dir}: not a run directory (no trajectory.npz); write one "
                               f"with `rendezvous run`")
-        self.scenario: Scenario = load_scenario(run_dir / "scenario.toml")
-        with np.load(traj_path) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-        for key in ("t", "pose"):
-            if key not in arrays:
-                raise RenderError(f"{traj_path}: has no array {key!r}")
-        self.t = np.asarray(arrays["t"], dtype=float)
-        self.pose = np.asarray(arrays["pose"], dtype=float)
-        n = self.pose.shape[1]
+        try:
+            data = read_run(run_dir)  # the one reader of the run contract
+        except RendezvousError as e:
+            raise RenderError(str(e)) from None
+        self.data = data
+        self.scenario: Scenario = data.scenario
+        arrays = data.arrays
+        self.t, self.pose = data.t, data.pose
+        n = data.n
         sc = self.scenario
         if sc.n != n:
             raise RenderError(f"{run_dir}: scenario.toml has {sc.n} robots, trajectory.npz {n}")
-        self.names = tuple(r.name for r in sc.robots)
-        self.informed = np.asarray(arrays.get("informed", sc.informed()), dtype=bool)
-        self.body_radius = np.asarray(arrays.get("body_radius", sc.body_radii()), dtype=float)
-        self.goal = np.asarray(arrays.get("goal", [sc.goal.x_m, sc.goal.y_m, sc.goal.theta_rad]),
-                               dtype=float)
-        ca = arrays.get("collision_avoidance")
-        self.collision_avoidance = (np.ones(len(self.t), dtype=bool) if ca is None
-                                    else np.asarray(ca, dtype=bool))
-        adj = arrays.get("adjacency")
-        self.adjacency = None if adj is None else np.asarray(adj, dtype=bool)
-        self.edges = np.asarray(arrays.get("edges", sc.initial_edges()),
-                                dtype=np.int64).reshape(-1, 2)
+        self.names = data.names
+        self.informed, self.body_radius, self.goal = data.informed, data.body_radius, data.goal
+        self.collision_avoidance = data.collision_avoidance
+        self.adjacency = data.adjacency
+        self.edges = data.edges.astype(np.int64)
         self.nav = sc.nav_params()
         self.backend = self._backend()
         self.model, self.model_source = self._model()
@@ -99,22 +93,17 @@ class RunReplay:
     # -- loading
 
     def _backend(self) -> str:
-        import json
-
-        try:
-            return str(json.loads((self.run_dir / "run.json").read_text())["backend"])
-        except (OSError, ValueError, KeyError, TypeError):
-            return "unknown"
+        return self.data.backend
 
     def _model(self) -> tuple[mujoco.MjModel, str]:
         xml_path = self.run_dir / "model.xml"
-        if xml_path.is_file():
-            self.model_xml = xml_path.read_text()
+        if self.data.model_xml is not None:
+            self.model_xml = self.data.model_xml
             try:
                 return mujoco.MjModel.from_xml_string(self.model_xml), str(xml_path)
             except ValueError as e:
                 raise RenderError(f"{xml_path}: MuJoCo cannot load it: {e}") from None
-        from ..run.loop import build_scenario_model
+        from ..run.backends import build_scenario_model
 
         built = build_scenario_model(self.scenario)
         self.model_xml = built.xml

@@ -1,0 +1,287 @@
+"""The summary of a sweep's table: the report, success-rate heatmaps, distributions.
+
+:func:`summarize` (run at the end of ``rendezvous sweep`` or with
+``--summary-only``) writes into the results folder: ``summary.md`` (the report:
+status counts, first broken guarantees, success by policy when the sweep names
+policies, the success-rate table over the two heatmap parameters, metric
+distributions), ``summary.json``, ``heatmap_success.png`` (one panel per facet
+value, cells annotated with the guarantee that broke first most often) and
+``distributions.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..run.rundir import atomic_write_text
+from .sweep import POLICY_KEY, STATUSES, SweepReport, SweepSpec, expand_runs, read_results
+
+__all__ = ["summarize"]
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    atomic_write_text(path, text, fsync=True)
+
+
+def _values_of(rows, key):
+    vals = sorted({r[key] for r in rows if key in r}, key=lambda v: (isinstance(v, str), v))
+    return vals
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def _stats(xs):
+    xs = np.asarray([x for x in xs if x is not None], dtype=float)
+    if not xs.size:
+        return None
+    return {"n": int(xs.size), "median": float(np.median(xs)), "p10": float(np.percentile(xs, 10)),
+            "p90": float(np.percentile(xs, 90)), "min": float(xs.min()), "max": float(xs.max())}
+
+
+def _cell_table(rows, xk, yk):
+    """{(x, y): (success rate, n, most frequent first broken guarantee)}."""
+    cells: dict = {}
+    for r in rows:
+        cells.setdefault((r[xk], r[yk]), []).append(r)
+    out = {}
+    for key, rs in cells.items():
+        rate = float(np.mean([bool(r.get("success")) for r in rs]))
+        broke = [r.get("first_broken_guarantee") or ("fault" if r["status"] != "ok" else None)
+                 for r in rs]
+        broke = [b for b in broke if b]
+        order = ("connectivity", "collision", "convergence", "fault")
+        common = (min(set(broke), key=lambda b: (-broke.count(b), order.index(b)))
+                  if broke else None)  # ties: in the order of `order`
+        out[key] = (rate, len(rs), common)
+    return out
+
+
+_ABBREV = {"connectivity": "conn", "collision": "coll", "convergence": "conv", "fault": "fault"}
+
+
+def _short(key: str) -> str:
+    return key.split(".")[-1]
+
+
+def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if len(spec.heatmap) != 2:
+        return False
+    xk, yk = spec.heatmap
+    facets = _values_of(rows, spec.facet) if spec.facet else [None]
+    xs, ys = _values_of(rows, xk), _values_of(rows, yk)
+    if spec.mode == "random" and (len(xs) > 12 or len(ys) > 12):
+        fig = Figure(figsize=(4.2 * len(facets), 3.6), dpi=100)
+        FigureCanvasAgg(fig)
+        for k, fv in enumerate(facets):
+            ax = fig.add_subplot(1, len(facets), k + 1)
+            rs = [r for r in rows if fv is None or r[spec.facet] == fv]
+            ok = np.array([bool(r.get("success")) for r in rs])
+            x = np.array([r[xk] for r in rs], float)
+            y = np.array([r[yk] for r in rs], float)
+            ax.scatter(x[ok], y[ok], s=14, c="#009E73", label="success")
+            ax.scatter(x[~ok], y[~ok], s=14, c="#D55E00", marker="x", label="broken")
+            ax.set_xlabel(_short(xk))
+            ax.set_ylabel(_short(yk))
+            if fv is not None:
+                ax.set_title(f"{_short(spec.facet)} = {_fmt(fv)}", fontsize=9)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(path)
+        return True
+    fig = Figure(figsize=(1.6 + 0.62 * len(xs) * len(facets) + 0.5 * len(facets),
+                          1.3 + 0.45 * len(ys)), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(facets), squeeze=False)[0]
+    im = None
+    for ax, fv in zip(axes, facets, strict=True):
+        rs = [r for r in rows if fv is None or r[spec.facet] == fv]
+        cells = _cell_table(rs, xk, yk)
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for (x, y), (rate, _, common) in cells.items():
+            i, j = ys.index(y), xs.index(x)
+            grid[i, j] = rate
+            label = f"{100 * rate:.0f}" + ("" if common is None else f"\n{_ABBREV[common]}")
+            ax.text(j, i, label, ha="center", va="center", fontsize=6.5, linespacing=0.9,
+                    color="white" if rate < 0.25 else "black")
+        im = ax.imshow(grid, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+        ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs], fontsize=7, rotation=45)
+        ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys], fontsize=7)
+        ax.set_xlabel(_short(xk), fontsize=8)
+        if ax is axes[0]:
+            ax.set_ylabel(_short(yk), fontsize=8)
+        if fv is not None:
+            ax.set_title(f"{_short(spec.facet)} = {_fmt(fv)}", fontsize=8)
+    cb = fig.colorbar(im, ax=list(axes), fraction=0.05, pad=0.02)
+    cb.set_label("success rate", fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    fig.suptitle(f"{spec.name}: success rate % over {len(spec.seeds)} seed(s)\n(below: the "
+                 "guarantee that broke first most often)", fontsize=8)
+    fig.savefig(path)
+    return True
+
+
+def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    metrics = [m for m in spec.metrics if any(r.get(m) is not None for r in rows)]
+    if not metrics:
+        return False
+    group = spec.heatmap[0] if spec.heatmap else spec.keys[0]
+    gvals = _values_of(rows, group)
+    cols = min(3, len(metrics))
+    nrow = math.ceil(len(metrics) / cols)
+    fig = Figure(figsize=(3.4 * cols, 2.5 * nrow), dpi=90)
+    FigureCanvasAgg(fig)
+    for k, m in enumerate(metrics):
+        ax = fig.add_subplot(nrow, cols, k + 1)
+        data = [[float(r[m]) for r in rows if r.get(group) == g and r.get(m) is not None]
+                for g in gvals]
+        pos = [i for i, d in enumerate(data) if d]
+        if pos:
+            ax.boxplot([data[i] for i in pos], positions=pos, widths=0.6, showfliers=True,
+                       flierprops={"markersize": 2})
+        ax.set_xticks(range(len(gvals)), [_fmt(v) for v in gvals], fontsize=7, rotation=45)
+        ax.tick_params(axis="y", labelsize=7)
+        ax.set_title(m, fontsize=8)
+        ax.set_xlabel(_short(group), fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    return True
+
+
+def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = None,
+              media_prefix: Path | None = None) -> Path:
+    """Write the summary of ``out``'s table (report, heatmaps, distributions).
+
+    Args:
+      spec: the sweep.
+      out: its results directory.
+      report: timings of the call that just ran (added to the report).
+      media_prefix: also copy the figures to ``<prefix>_heatmap.png`` and
+        ``<prefix>_distributions.png`` (e.g. ``media/slip_vs_torque``).
+
+    Returns:
+      the path of ``summary.md``.
+    """
+    out = Path(out)
+    runs = expand_runs(spec)
+    ids = {r.run_id for r in runs}
+    rows = [r for r in read_results(out) if r["run_id"] in ids]
+    n = len(rows)
+    lines = [f"# Sweep `{spec.name}`", "", spec.description, "",
+             f"- scenario: `{Path(spec.scenario).name}`, backend: `{spec.backend}`",
+             f"- fixed overrides: {', '.join(f'`{s}`' for s in spec.fixed) or 'none'}",
+             f"- parameters ({spec.mode}): " + "; ".join(
+                 f"`{k}` in {[_fmt(v) for v in _values_of(rows, k)]}" for k in spec.keys),
+             f"- seeds: {list(spec.seeds)}",
+             f"- runs in the table: {n} of {len(runs)}"]
+    if report is not None and report.ran:
+        lines.append(f"- this call: {report.ran} runs in {report.wall_s:.1f} s wall "
+                     f"({report.wall_s / report.ran:.2f} s per run)")
+    summary: dict = {"name": spec.name, "runs": n, "total": len(runs)}
+    if n:
+        status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+        succ = float(np.mean([bool(r.get("success")) for r in rows]))
+        broke: dict = {}
+        for r in rows:
+            b = r.get("first_broken_guarantee") or ("fault" if r["status"] != "ok" else "none")
+            broke[b] = broke.get(b, 0) + 1
+        walls = [r.get("wall_time_s") for r in rows if r.get("wall_time_s") is not None]
+        lines += [f"- success rate (no guarantee broken): {succ:.1%}",
+                  "- status: " + ", ".join(f"{k} {v}" for k, v in status.items() if v),
+                  "- first broken guarantee: " + ", ".join(
+                      f"{k} {v}" for k, v in sorted(broke.items())),
+                  f"- simulation wall time per run: median {np.median(walls):.2f} s"
+                  if walls else "", ""]
+        summary.update(success_rate=succ, status=status, first_broken=broke)
+        if POLICY_KEY in spec.keys:
+            lines += ["### Success by policy", "", "| policy | runs | success | first broken "
+                      "guarantee |", "|---|---|---|---|"]
+            summary["by_policy"] = {}
+            for name in _values_of(rows, POLICY_KEY):
+                rs = [r for r in rows if r.get(POLICY_KEY) == name]
+                ok = sum(bool(r.get("success")) for r in rs)
+                why: dict = {}
+                for r in rs:
+                    b = r.get("first_broken_guarantee") or (
+                        "fault" if r["status"] != "ok" else None)
+                    if b:
+                        why[b] = why.get(b, 0) + 1
+                lines.append(f"| {name} | {len(rs)} | {ok}/{len(rs)} ({ok / len(rs):.0%}) | "
+                             + (", ".join(f"{k} {v}" for k, v in sorted(why.items())) or "none")
+                             + " |")
+                summary["by_policy"][name] = {"runs": len(rs), "success": ok,
+                                              "success_rate": ok / len(rs), "first_broken": why}
+            lines.append("")
+        if len(spec.heatmap) == 2:
+            xk, yk = spec.heatmap
+            facets = _values_of(rows, spec.facet) if spec.facet else [None]
+            xs, ys = _values_of(rows, xk), _values_of(rows, yk)
+            summary["cells"] = []
+            for fv in facets:
+                rs = [r for r in rows if fv is None or r[spec.facet] == fv]
+                cells = _cell_table(rs, xk, yk)
+                title = f"Success rate, `{_short(yk)}` (rows) x `{_short(xk)}` (columns)"
+                if fv is not None:
+                    title += f", `{_short(spec.facet)}` = {_fmt(fv)}"
+                lines += [f"### {title}", "",
+                          "| " + _short(yk) + " \\ " + _short(xk) + " | "
+                          + " | ".join(_fmt(x) for x in xs) + " |",
+                          "|---" * (len(xs) + 1) + "|"]
+                for y in reversed(ys):
+                    cells_txt = []
+                    for x in xs:
+                        c = cells.get((x, y))
+                        if c is None:
+                            cells_txt.append("")
+                            continue
+                        rate, cnt, common = c
+                        cells_txt.append(f"{rate:.0%}" + (f" ({common})" if common else ""))
+                        summary["cells"].append({"facet": fv, "x": x, "y": y, "success_rate": rate,
+                                                 "n": cnt, "first_broken": common})
+                    lines.append(f"| {_fmt(y)} | " + " | ".join(cells_txt) + " |")
+                lines.append("")
+            lines += ["Cells: success rate over seeds, and in brackets the guarantee that broke "
+                      "first most often.", ""]
+        lines += ["### Metric distributions", "", "| metric | n | median | p10 | p90 | min | max |",
+                  "|---|---|---|---|---|---|---|"]
+        summary["metrics"] = {}
+        for m in spec.metrics:
+            st = _stats(r.get(m) for r in rows)
+            summary["metrics"][m] = st
+            if st is None:
+                lines.append(f"| {m} | 0 | | | | | |")
+            else:
+                lines.append(f"| {m} | {st['n']} | {st['median']:.4g} | {st['p10']:.4g} | "
+                             f"{st['p90']:.4g} | {st['min']:.4g} | {st['max']:.4g} |")
+        lines.append("")
+        figs = []
+        if _heatmaps(spec, rows, out / "heatmap_success.png"):
+            figs.append("heatmap_success.png")
+        if _distributions(spec, rows, out / "distributions.png"):
+            figs.append("distributions.png")
+        lines += [f"![{f}]({f})" for f in figs] + [""]
+        if media_prefix is not None:
+            import shutil
+
+            media_prefix = Path(media_prefix)
+            media_prefix.parent.mkdir(parents=True, exist_ok=True)
+            for f in figs:
+                shutil.copyfile(out / f, f"{media_prefix}_{f.split('_')[0]}.png"
+                                if f.startswith("heatmap") else f"{media_prefix}_{f}")
+    _atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
+    path = out / "summary.md"
+    _atomic_write(path, "\n".join(lines) + "\n")
+    return path
