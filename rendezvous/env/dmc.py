@@ -60,17 +60,9 @@ Observations (``observation=``), a dict of float64 arrays with fixed shapes
   (N, 2) rad/s (encoder); ``informed`` (N,); ``goal`` (3,) x*, y* (m), theta*
   (rad); ``collision_avoidance`` (1,).
 
-Reward, in [0, 1], the product of four shaped terms (:class:`RewardConfig`)::
-
-    r = r_goal * r_heading * r_connect * r_safe
-    r_goal    = mean_i tolerance(|p_i - p*|, bounds=(0, tol), margin=goal_margin,
-                                 sigmoid="reciprocal", value_at_margin=0.1)
-    r_heading = 1 - w_h (1 - mean_{i informed} (1 + cos(theta_i - theta*)) / 2)
-    r_connect = clip((R - l_max) / m_c, 0, 1)    l_max: longest initial edge
-    r_safe    = clip(min_{i<j} (d_ij - rho_i - rho_j) / m_s, 0, 1)   while
-                                                  avoidance is on, else 1
-
-with tol the scenario's rendezvous tolerance, goal_margin = R_r by default
+Reward, in [0, 1]: the product of four shaped terms (goal, heading of the informed
+robots, connectivity margin, safety margin; formula in :mod:`rendezvous.env.reward`,
+:class:`RewardConfig`), with tol the scenario's rendezvous tolerance, goal_margin = R_r by default
 (``dm_control.utils.rewards.tolerance``: 1 within tol of p*, 0.1 at R_r
 beyond), w_h = 0.5, rho the body radii, m_c = 0.2 m, m_s = 0.05 m.
 

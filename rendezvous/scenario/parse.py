@@ -39,6 +39,7 @@ import numpy as np
 
 from ..core.control import HEADING_MODES
 from ..core.graph import disk_pairs, find_cycle, unreachable_from
+from ..core.rates import whole_multiple
 from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
 from ..errors import AssumptionError, ScenarioError
 from .perturb import parse_perturbations
@@ -337,8 +338,7 @@ def _backends(value) -> dict:
 
 
 def _check_multiple(field: str, big: float, small_field: str, small: float):
-    k = big / small
-    if abs(k - round(k)) > 1e-9 * max(1.0, k) or round(k) < 1:
+    if whole_multiple(big, small) is None:
         raise ScenarioError(
             field, f"must be a whole multiple (>= 1) of {small_field} = {small:g}, got {big:g}"
         )

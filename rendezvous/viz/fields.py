@@ -15,21 +15,7 @@ from matplotlib.axes import Axes
 from matplotlib.patches import Circle, FancyArrowPatch
 
 from ..core.navigation import NavParams, collision_weight, connectivity_weight, dipolar
-from .plotting import (  # noqa: F401
-    _CYCLE,
-    _FR_STYLE,
-    _GREY,
-    _IR_COLOUR,
-    _LIGHT,
-    _NAMED,
-    _RC,
-    DPI,
-    FIGURE_FILES,
-    MANY_ROBOTS,
-    PALETTE,
-    _new_axes,
-    _style,
-)
+from .plotting import _GREY, PALETTE, _new_axes, _style
 
 __all__ = ["dipolar_field", "weights", "WEIGHT_FIGURE_PARAMS"]
 

@@ -44,14 +44,13 @@ from matplotlib.patches import Circle, FancyArrowPatch
 from ..errors import RendezvousError
 from ..run.rundir import RunData, atomic_write, read_run
 from .fields import WEIGHT_FIGURE_PARAMS, dipolar_field, weights  # noqa: E402
-from .plotting import (  # noqa: E402,F401
+from .plotting import (  # noqa: E402
     _CYCLE,
     _FR_STYLE,
     _GREY,
     _IR_COLOUR,
     _LIGHT,
     _NAMED,
-    _RC,
     DPI,
     FIGURE_FILES,
     MANY_ROBOTS,

@@ -80,6 +80,7 @@ import mujoco
 import numpy as np
 
 from ...core.kernels import all_finite, chassis_poses
+from ...core.rates import RATE_TOLERANCE, whole_multiple
 from ...errors import ScenarioError, SimulationError
 from ...scenario.robot import RobotPhysics
 from ..model import BuiltModel, calibrate_rolling_radius
@@ -92,8 +93,6 @@ STUCK_ARMATURE_KGM2 = 1e6
 """Armature of a jammed wheel, kg m^2: the stall torque (1.5 N m) accelerates it at
 1.5e-6 rad/s^2."""
 
-RATE_TOLERANCE = 1e-9
-"""Relative tolerance of the whole-multiple checks between the loop periods."""
 
 _SLIP_FLOOR_MPS = 1e-3
 _WARNING_NAMES = tuple(
@@ -169,13 +168,13 @@ def _check_multiple(field: str, value: float, base_field: str, base: float) -> i
     if not (math.isfinite(value) and value > 0.0):
         raise ScenarioError(field, f"must be a finite number > 0 (s), got {value!r}")
     ratio = value / base
-    k = round(ratio)
-    if k < 1 or abs(k * base - value) > RATE_TOLERANCE * value:
+    k = whole_multiple(value, base)
+    if k is None:
         raise ScenarioError(
             field, f"= {value!r} s must be a whole multiple (>= 1) of {base_field} = {base!r} s "
             f"(ratio {ratio:.12g}, relative tolerance {RATE_TOLERANCE:g})"
         )
-    return int(k)
+    return k
 
 
 class MujocoPlant:
