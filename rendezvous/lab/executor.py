@@ -84,26 +84,26 @@ class ProcessExecutor:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        with worker_env():
+        with worker_env():  # held while workers start (the pool spawns them on demand)
             pool = ProcessPoolExecutor(max_workers=self.workers,
                                        mp_context=mp.get_context("spawn"))
-        try:
-            pending = set()
-            it = iter(tasks)
-            for task in itertools.islice(it, 2 * self.workers):
-                pending.add(pool.submit(fn, task))
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    result = fut.result()
-                    nxt = next(it, None)
-                    if nxt is not None:
-                        pending.add(pool.submit(fn, nxt))
-                    yield result
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
+            try:
+                pending = set()
+                it = iter(tasks)
+                for task in itertools.islice(it, 2 * self.workers):
+                    pending.add(pool.submit(fn, task))
+                while pending:
+                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        result = fut.result()
+                        nxt = next(it, None)
+                        if nxt is not None:
+                            pending.add(pool.submit(fn, nxt))
+                        yield result
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown(wait=True)
 
 
 ENGINES = ("process",)
