@@ -50,6 +50,16 @@ def _cmd_sweep(args) -> int:
     from .lab.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.spec)
+    if args.target_ci is not None or args.max_seeds is not None:
+        import dataclasses
+
+        from .lab.sweep import check_adaptive
+
+        target, most = check_adaptive(args.target_ci if args.target_ci is not None
+                                      else spec.target_ci,
+                                      args.max_seeds if args.max_seeds is not None
+                                      else spec.max_seeds)
+        spec = dataclasses.replace(spec, target_ci=target, max_seeds=most)
     out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
     report = None
     if not args.summary_only:
@@ -208,6 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes (default: the CPU count; 1 = in this process)")
+    p.add_argument("--target-ci", type=float, default=None, metavar="W",
+                   help="adaptive seeding: add seeds to each cell until its 95 %% Wilson "
+                        "interval is at most W wide (e.g. 0.15), widest cells first")
+    p.add_argument("--max-seeds", type=int, default=None, metavar="M",
+                   help="with --target-ci: at most M seeds per cell (default 64)")
     p.add_argument("--summary-only", action="store_true",
                    help="only (re)write the summary of DIR's table")
     p.add_argument("--no-summary", action="store_true", help="skip the summary step")

@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.metrics import compute_metrics, pair_distances_min
+from ..core.stats import format_rate, median_interval, wilson_interval
 from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
 from ..policies import check_policy_names
@@ -405,14 +406,22 @@ def summarize(results: Sequence[EpisodeResult], policies: Sequence[str]) -> list
         eff = _stats(r.effort_torque_sq for r in rs)
         act = _stats(r.mean_sq_action for r in rs)
         ret = _stats(r.episode_return for r in rs)
-        rows.append({
-            "policy": name,
-            "episodes": len(rs),
-            "success_rate": float(np.mean([r.success for r in rs])),
-            "rendezvous_rate": float(np.mean([x["converged"] for x in m])),
-            "connectivity_kept_rate": float(np.mean([x["connectivity_preserved"] for x in m])),
-            "collision_free_rate": float(np.mean([x["collisions"] == 0 for x in m])),
+        row = {"policy": name, "episodes": len(rs)}
+        n = len(rs)
+        for key, hits in (("success", [r.success for r in rs]),
+                          ("rendezvous", [x["converged"] for x in m]),
+                          ("connectivity_kept", [x["connectivity_preserved"] for x in m]),
+                          ("collision_free", [x["collisions"] == 0 for x in m])):
+            k = int(sum(bool(h) for h in hits))
+            lo, hi = wilson_interval(k, n)
+            row |= {f"{key}_rate": k / n, f"{key}_count": k, f"{key}_ci95_lo": lo,
+                    f"{key}_ci95_hi": hi}
+        med = median_interval(x["time_to_rendezvous_s"] for x in m)
+        rows.append(row | {
             "fault_count": sum(r.fault is not None for r in rs),
+            "time_to_rendezvous_s_median": None if med is None else med[0],
+            "time_to_rendezvous_s_median_ci95_lo": None if med is None else med[1],
+            "time_to_rendezvous_s_median_ci95_hi": None if med is None else med[2],
             "time_to_rendezvous_s_mean": ttr[0],
             "time_to_rendezvous_s_std": ttr[1],
             "time_to_rendezvous_n": ttr[2],
@@ -441,25 +450,32 @@ def _pm(mean, std, fmt: str) -> str:
 
 
 def format_markdown(summary: Sequence[dict]) -> str:
-    """The summary as a markdown table (rates in %, means ± sample std over episodes).
+    """The summary as a markdown table (rates: k/n = % [95 % Wilson interval]; means ±
+    sample std over episodes).
 
-    Time to rendezvous: over the episodes that reached it (n); min separation:
+    Time to rendezvous: median [95 % order-statistics interval] over the episodes
+    that reached it (n); min separation:
     over the whole episode; longest edge: of the initial edges; "worst" is the
     extreme over the episodes.
     """
     head = ("| policy | episodes | success | rendezvous | connectivity kept | collision-free "
-            "| time to rendezvous (s) | final max distance to p* (m) "
+            "| time to rendezvous (s), median | final max distance to p* (m) "
             "| min separation (m), worst | longest edge (m), worst "
             "| effort ∫\\|τ\\|² dt (N² m² s) | return |")
     lines = [head, "|" + "---|" * 12]
     for r in summary:
-        ttr = _pm(r["time_to_rendezvous_s_mean"], r["time_to_rendezvous_s_std"], ".1f")
+        ttr = "–"
         if r["time_to_rendezvous_n"]:
-            ttr += f" (n={r['time_to_rendezvous_n']})"
+            ttr = (f"{r['time_to_rendezvous_s_median']:.1f} "
+                   f"[{r['time_to_rendezvous_s_median_ci95_lo']:.1f}, "
+                   f"{r['time_to_rendezvous_s_median_ci95_hi']:.1f}] "
+                   f"(n={r['time_to_rendezvous_n']})")
+        rate = {k: format_rate(r[f"{k}_count"], r["episodes"])
+                for k in ("success", "rendezvous", "connectivity_kept", "collision_free")}
         lines.append(
-            f"| {r['policy']} | {r['episodes']} | {100 * r['success_rate']:.0f} % "
-            f"| {100 * r['rendezvous_rate']:.0f} % | {100 * r['connectivity_kept_rate']:.0f} % "
-            f"| {100 * r['collision_free_rate']:.0f} % | {ttr} "
+            f"| {r['policy']} | {r['episodes']} | {rate['success']} "
+            f"| {rate['rendezvous']} | {rate['connectivity_kept']} "
+            f"| {rate['collision_free']} | {ttr} "
             f"| {_pm(r['final_max_distance_m_mean'], r['final_max_distance_m_std'], '.2f')} "
             f"| {_pm(r['min_separation_m_mean'], r['min_separation_m_std'], '.3f')}, "
             f"{r['min_separation_m_worst']:.3f} "
@@ -505,10 +521,16 @@ def _figure(res: CompareResult, path: Path) -> None:
     by = {n: [r for r in res.episodes if r.policy == n] for n in names}
     fig, axes = plt.subplots(1, 5, figsize=(18, 3.8), constrained_layout=True)
     x = np.arange(len(names))
-    rates = [np.mean([r.success for r in by[n]]) for n in names]
-    axes[0].bar(x, rates, color="tab:green")
+    ks = [sum(r.success for r in by[n]) for n in names]
+    ns = [len(by[n]) for n in names]
+    rates = [k / max(m, 1) for k, m in zip(ks, ns, strict=True)]
+    ci = np.array([wilson_interval(k, m) for k, m in zip(ks, ns, strict=True)])
+    axes[0].bar(x, rates, color="tab:green",
+                yerr=[np.subtract(rates, ci[:, 0]), ci[:, 1] - rates], capsize=3)
+    for xi, k, m in zip(x, ks, ns, strict=True):
+        axes[0].text(xi, 1.02, f"{k}/{m}", ha="center", fontsize=7)
     axes[0].set_ylim(0, 1)
-    axes[0].set_title("success rate")
+    axes[0].set_title("success rate, 95 % Wilson interval")
     panels = [
         ("time to rendezvous (s)", lambda r: r.metrics["time_to_rendezvous_s"], None),
         ("min separation (m)", lambda r: r.min_separation_m, res.contact_distance_m),

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.stats import format_rate, median_interval, wilson_interval
 from ..run.rundir import atomic_write_text
 from .sweep import POLICY_KEY, STATUSES, SweepReport, SweepSpec, expand_runs, read_results
 
@@ -42,8 +43,10 @@ def _stats(xs):
     xs = np.asarray([x for x in xs if x is not None], dtype=float)
     if not xs.size:
         return None
-    return {"n": int(xs.size), "median": float(np.median(xs)), "p10": float(np.percentile(xs, 10)),
-            "p90": float(np.percentile(xs, 90)), "min": float(xs.min()), "max": float(xs.max())}
+    _, mlo, mhi = median_interval(xs)
+    return {"n": int(xs.size), "median": float(np.median(xs)), "median_ci95": [mlo, mhi],
+            "p10": float(np.percentile(xs, 10)), "p90": float(np.percentile(xs, 90)),
+            "min": float(xs.min()), "max": float(xs.max())}
 
 
 def _cell_table(rows, xk, yk):
@@ -53,7 +56,8 @@ def _cell_table(rows, xk, yk):
         cells.setdefault((r[xk], r[yk]), []).append(r)
     out = {}
     for key, rs in cells.items():
-        rate = float(np.mean([bool(r.get("success")) for r in rs]))
+        k = sum(bool(r.get("success")) for r in rs)
+        rate = k / len(rs)
         broke = [r.get("first_broken_guarantee") or ("fault" if r["status"] != "ok" else None)
                  for r in rs]
         broke = [b for b in broke if b]
@@ -111,7 +115,10 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
         for (x, y), (rate, _, common) in cells.items():
             i, j = ys.index(y), xs.index(x)
             grid[i, j] = rate
-            label = f"{100 * rate:.0f}" + ("" if common is None else f"\n{_ABBREV[common]}")
+            n_cell = cells[(x, y)][1]
+            lo, hi = wilson_interval(round(rate * n_cell), n_cell)
+            label = (f"{100 * rate:.0f}\n[{100 * lo:.0f},{100 * hi:.0f}]\nn={n_cell}"
+                     + ("" if common is None else f"\n{_ABBREV[common]}"))
             ax.text(j, i, label, ha="center", va="center", fontsize=6.5, linespacing=0.9,
                     color="white" if rate < 0.25 else "black")
         im = ax.imshow(grid, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
@@ -125,7 +132,7 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
     cb = fig.colorbar(im, ax=list(axes), fraction=0.05, pad=0.02)
     cb.set_label("success rate", fontsize=8)
     cb.ax.tick_params(labelsize=7)
-    fig.suptitle(f"{spec.name}: success rate % over {len(spec.seeds)} seed(s)\n(below: the "
+    fig.suptitle(f"{spec.name}: success rate % with its 95 % Wilson interval and n\n(below: the "
                  "guarantee that broke first most often)", fontsize=8)
     fig.savefig(path)
     return True
@@ -161,6 +168,33 @@ def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
     return True
 
 
+def _flip_section(spec: SweepSpec, rows: list[dict], summary: dict) -> list[str]:
+    """How often each cell's outcome flips under a 1e-9 m shift or the reference loop."""
+    checked = [r for r in rows if r.get("outcome_flipped") is not None]
+    k_all = sum(bool(r["outcome_flipped"]) for r in checked)
+    lines = ["### How chaotic each outcome is", "",
+             f"The first {spec.flip_seeds} seed(s) of each cell were run twice more: every "
+             f"initial x moved by {spec.flip_shift_m:g} m, and on the numpy reference loop. "
+             f"An outcome flips when either twin's success differs. Overall: "
+             f"{format_rate(k_all, len(checked))} of the checked runs flip "
+             "(95 % Wilson interval). A cell whose outcome flips is a rate, not a verdict.",
+             "", "| cell | flips | shifted differs | reference differs |", "|---|---|---|---|"]
+    cells: dict = {}
+    for r in checked:
+        cells.setdefault(tuple((k, r.get(k)) for k in spec.keys), []).append(r)
+    summary["flips"] = []
+    for key, rs in cells.items():
+        k = sum(bool(r["outcome_flipped"]) for r in rs)
+        ks = sum(bool(r["success_shifted"] != r["success"]) for r in rs)
+        kr = sum(bool(r["success_reference"] != r["success"]) for r in rs)
+        name = ", ".join(f"{_short(a)} = {_fmt(b)}" for a, b in key)
+        lines.append(f"| {name} | {format_rate(k, len(rs))} | {ks}/{len(rs)} | {kr}/{len(rs)} |")
+        summary["flips"].append({"cell": dict(key), "checked": len(rs), "flipped": k,
+                                 "flip_ci95": list(wilson_interval(k, len(rs)))})
+    summary["flip_rate"] = k_all / len(checked) if checked else None
+    return lines + [""]
+
+
 def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = None,
               media_prefix: Path | None = None) -> Path:
     """Write the summary of ``out``'s table (report, heatmaps, distributions).
@@ -176,16 +210,22 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
       the path of ``summary.md``.
     """
     out = Path(out)
-    runs = expand_runs(spec)
+    table = read_results(out)
+    # the spec's points with its seeds and any seed the table holds (adaptive seeding)
+    seeds = sorted(set(spec.seed_universe) | {int(r["seed"]) for r in table if "seed" in r})
+    runs = expand_runs(spec, seeds=seeds)
     ids = {r.run_id for r in runs}
-    rows = [r for r in read_results(out) if r["run_id"] in ids]
+    rows = [r for r in table if r["run_id"] in ids]
+    runs = expand_runs(spec, seeds=spec.seed_universe)
     n = len(rows)
     lines = [f"# Sweep `{spec.name}`", "", spec.description, "",
              f"- scenario: `{Path(spec.scenario).name}`, backend: `{spec.backend}`",
              f"- fixed overrides: {', '.join(f'`{s}`' for s in spec.fixed) or 'none'}",
              f"- parameters ({spec.mode}): " + "; ".join(
                  f"`{k}` in {[_fmt(v) for v in _values_of(rows, k)]}" for k in spec.keys),
-             f"- seeds: {list(spec.seeds)}",
+             f"- seeds: {list(spec.seeds)}" + (
+                 f", then more per cell until its 95 % interval is at most {spec.target_ci:g} "
+                 f"wide, at most {spec.max_seeds} (adaptive)" if spec.target_ci else ""),
              f"- runs in the table: {n} of {len(runs)}"]
     if report is not None and report.ran:
         lines.append(f"- this call: {report.ran} runs in {report.wall_s:.1f} s wall "
@@ -193,19 +233,23 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
     summary: dict = {"name": spec.name, "runs": n, "total": len(runs)}
     if n:
         status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
-        succ = float(np.mean([bool(r.get("success")) for r in rows]))
+        n_ok = sum(bool(r.get("success")) for r in rows)
+        succ = n_ok / n
         broke: dict = {}
         for r in rows:
             b = r.get("first_broken_guarantee") or ("fault" if r["status"] != "ok" else "none")
             broke[b] = broke.get(b, 0) + 1
         walls = [r.get("wall_time_s") for r in rows if r.get("wall_time_s") is not None]
-        lines += [f"- success rate (no guarantee broken): {succ:.1%}",
+        lines += [f"- success rate (no guarantee broken): {format_rate(n_ok, n)} "
+                  "(95 % Wilson interval)",
                   "- status: " + ", ".join(f"{k} {v}" for k, v in status.items() if v),
                   "- first broken guarantee: " + ", ".join(
                       f"{k} {v}" for k, v in sorted(broke.items())),
                   f"- simulation wall time per run: median {np.median(walls):.2f} s"
                   if walls else "", ""]
-        summary.update(success_rate=succ, status=status, first_broken=broke)
+        summary.update(success_rate=succ, successes=n_ok,
+                       success_ci95=list(wilson_interval(n_ok, n)), status=status,
+                       first_broken=broke)
         if POLICY_KEY in spec.keys:
             lines += ["### Success by policy", "", "| policy | runs | success | first broken "
                       "guarantee |", "|---|---|---|---|"]
@@ -219,11 +263,13 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                         "fault" if r["status"] != "ok" else None)
                     if b:
                         why[b] = why.get(b, 0) + 1
-                lines.append(f"| {name} | {len(rs)} | {ok}/{len(rs)} ({ok / len(rs):.0%}) | "
+                lines.append(f"| {name} | {len(rs)} | {format_rate(ok, len(rs))} | "
                              + (", ".join(f"{k} {v}" for k, v in sorted(why.items())) or "none")
                              + " |")
                 summary["by_policy"][name] = {"runs": len(rs), "success": ok,
-                                              "success_rate": ok / len(rs), "first_broken": why}
+                                              "success_rate": ok / len(rs),
+                                              "success_ci95": list(wilson_interval(ok, len(rs))),
+                                              "first_broken": why}
             lines.append("")
         if len(spec.heatmap) == 2:
             xk, yk = spec.heatmap
@@ -248,14 +294,22 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                             cells_txt.append("")
                             continue
                         rate, cnt, common = c
-                        cells_txt.append(f"{rate:.0%}" + (f" ({common})" if common else ""))
+                        k_ok = round(rate * cnt)
+                        cells_txt.append(format_rate(k_ok, cnt)
+                                         + (f" ({common})" if common else ""))
                         summary["cells"].append({"facet": fv, "x": x, "y": y, "success_rate": rate,
+                                                 "successes": k_ok,
+                                                 "success_ci95": list(wilson_interval(k_ok, cnt)),
                                                  "n": cnt, "first_broken": common})
                     lines.append(f"| {_fmt(y)} | " + " | ".join(cells_txt) + " |")
                 lines.append("")
-            lines += ["Cells: success rate over seeds, and in brackets the guarantee that broke "
+            lines += ["Cells: successes/runs = rate % [95 % Wilson interval in %], and in "
+                      "brackets the guarantee that broke "
                       "first most often.", ""]
-        lines += ["### Metric distributions", "", "| metric | n | median | p10 | p90 | min | max |",
+        if spec.flip_seeds:
+            lines += _flip_section(spec, rows, summary)
+        lines += ["### Metric distributions", "",
+                  "| metric | n | median [95 % CI] | p10 | p90 | min | max |",
                   "|---|---|---|---|---|---|---|"]
         summary["metrics"] = {}
         for m in spec.metrics:
@@ -264,7 +318,9 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
             if st is None:
                 lines.append(f"| {m} | 0 | | | | | |")
             else:
-                lines.append(f"| {m} | {st['n']} | {st['median']:.4g} | {st['p10']:.4g} | "
+                lo, hi = st["median_ci95"]
+                lines.append(f"| {m} | {st['n']} | {st['median']:.4g} [{lo:.4g}, {hi:.4g}] | "
+                             f"{st['p10']:.4g} | "
                              f"{st['p90']:.4g} | {st['min']:.4g} | {st['max']:.4g} |")
         lines.append("")
         figs = []

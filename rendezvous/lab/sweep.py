@@ -76,6 +76,7 @@ from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
 from ..errors import RendezvousError, ScenarioError, UnknownNameError
 from ..run.rundir import atomic_write_text
+from .adaptive import plan_round
 from .executor import make_executor
 
 __all__ = [
@@ -95,7 +96,8 @@ RESULTS_JSONL = "results.jsonl"
 RESULTS_CSV = "results.csv"
 MODES = ("grid", "random")
 STATUSES = ("ok", "fault", "invalid", "error")
-_SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "mode", "samples",
+_SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "target_ci",
+              "max_seeds", "flip_seeds", "flip_shift_m", "mode", "samples",
               "sample_seed", "parameters", "summary")
 _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
@@ -127,6 +129,13 @@ class SweepSpec:
       facet: key of the facet parameter or None.
       metrics: metric names for the distribution plot.
       source: the spec file.
+      target_ci: adaptive seeding (:mod:`rendezvous.lab.adaptive`): add seeds to a
+        cell until its 95 % Wilson interval is at most this wide, in (0, 1]; None = off.
+      max_seeds: the most seeds per cell with ``target_ci`` (``seeds`` are the first).
+      flip_seeds: how chaotic each outcome is: the first ``flip_seeds`` seeds of each
+        cell are run twice more, with every initial x moved by ``flip_shift_m`` and on
+        the numpy reference loop, and the row says whether the outcome flipped; 0 = off.
+      flip_shift_m: the shift of the initial poses, m (default 1e-9).
     """
 
     name: str
@@ -143,10 +152,23 @@ class SweepSpec:
     facet: str | None
     metrics: tuple[str, ...]
     source: str
+    target_ci: float | None = None
+    max_seeds: int | None = None
+    flip_seeds: int = 0
+    flip_shift_m: float = 1e-9
 
     @property
     def keys(self) -> tuple[str, ...]:
         return tuple(k for k, _ in self.parameters)
+
+    @property
+    def seed_universe(self) -> tuple[int, ...]:
+        """Every seed a cell may use: ``seeds``, then (adaptive seeding) the integers
+        after the largest of them, up to ``max_seeds`` in all."""
+        if self.target_ci is None or self.max_seeds is None:
+            return self.seeds
+        extra = range(max(self.seeds) + 1, max(self.seeds) + 1 + self.max_seeds)
+        return (self.seeds + tuple(extra))[: max(self.max_seeds, len(self.seeds))]
 
 
 @dataclass(frozen=True)
@@ -346,15 +368,40 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         bad = [m for m in metrics if m not in valid_metrics] if isinstance(metrics, list) else []
         raise ScenarioError(_where("summary.metrics"), f"unknown metric {bad[:1]!r}; valid: "
                                                        f"{', '.join(sorted(valid_metrics))}")
+    target_ci, max_seeds = check_adaptive(doc.get("target_ci"), doc.get("max_seeds"))
+    flip_seeds = _check_int(_where("flip_seeds"), doc.get("flip_seeds", 0), 0, _MAX_RUNS)
+    flip_shift = doc.get("flip_shift_m", 1e-9)
+    if isinstance(flip_shift, bool) or not isinstance(flip_shift, int | float) or not (
+            0.0 < float(flip_shift) <= 0.01):
+        raise ScenarioError(_where("flip_shift_m"), f"must be a number in (0, 0.01] (m), "
+                                                    f"got {flip_shift!r}")
     spec = SweepSpec(
         name=doc["name"], description=str(doc.get("description", "")), scenario=scenario,
         backend=backend, fixed=tuple(fixed), seeds=tuple(seeds), mode=mode, samples=samples,
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
-        metrics=tuple(metrics), source=str(path))
+        metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
+        flip_seeds=flip_seeds, flip_shift_m=float(flip_shift))
     n = len(expand_runs(spec))
     if n > _MAX_RUNS:
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
+
+
+def check_adaptive(target_ci, max_seeds) -> tuple[float | None, int | None]:
+    """Validated (target_ci, max_seeds) of adaptive seeding (both None: off)."""
+    if target_ci is None:
+        if max_seeds is not None:
+            raise ScenarioError(_where("max_seeds"), "needs target_ci (the interval width "
+                                                     "that stops adding seeds)")
+        return None, None
+    if isinstance(target_ci, bool) or not isinstance(target_ci, int | float) or not (
+            0.0 < float(target_ci) <= 1.0):
+        raise ScenarioError(_where("target_ci"), f"must be a number in (0, 1] (the width of a "
+                                                 f"cell's 95 % interval), got {target_ci!r}")
+    if max_seeds is None:
+        max_seeds = 64
+    max_seeds = _check_int(_where("max_seeds"), max_seeds, 1, 100_000)
+    return float(target_ci), max_seeds
 
 
 # ----------------------------------------------------------------------------- runs
@@ -410,15 +457,17 @@ def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | N
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
-def expand_runs(spec: SweepSpec) -> list[SweepRun]:
-    """Every run of the sweep (parameter points x seeds), without duplicate ids."""
+def expand_runs(spec: SweepSpec, *, seeds=None) -> list[SweepRun]:
+    """Every run of the sweep (parameter points x ``seeds``, default the spec's), without
+    duplicate ids. ``seeds=spec.seed_universe`` gives every run adaptive seeding may add."""
+    seeds = spec.seeds if seeds is None else tuple(seeds)
     out, seen = [], set()
     scen = Path(spec.scenario).name if Path(spec.scenario).is_absolute() else spec.scenario
     for pt in _points(spec):
         overrides = tuple(spec.fixed) + tuple(f"{k}={_literal(v)}" for k, v in pt
                                               if k != POLICY_KEY)
         policy = dict(pt).get(POLICY_KEY)
-        for seed in spec.seeds:
+        for seed in seeds:
             rid = run_id(scenario=scen, backend=spec.backend, overrides=overrides, seed=seed,
                          policy=policy)
             if rid in seen:  # a random sample may draw one point twice
@@ -428,10 +477,16 @@ def expand_runs(spec: SweepSpec) -> list[SweepRun]:
     return out
 
 
+FLIP_COLUMNS = ("success_shifted", "success_reference", "outcome_flipped")
+"""Row fields of the flip check (``flip_seeds``): the outcome with the initial poses
+shifted, on the numpy reference loop, and whether either differs from ``success``."""
+
+
 def columns(spec: SweepSpec) -> list[str]:
     """The CSV columns of the results table."""
     return (["run_id", "seed", *spec.keys, "status", "message", "success"]
-            + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS))
+            + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS)
+            + (list(FLIP_COLUMNS) if spec.flip_seeds else []))
 
 
 def run_one(task: dict) -> dict:
@@ -476,7 +531,33 @@ def run_one(task: dict) -> dict:
         row.update(status="fault", message=str(traj.fault))
     row.update(metrics)
     row["success"] = bool(row["status"] == "ok" and metrics["first_broken_guarantee"] is None)
+    if task.get("flip_shift_m"):
+        row.update(_flip_check(task, sc, row["success"]))
     return row
+
+
+def _outcome(task: dict, sc, *, fast_path: bool) -> bool:
+    """Whether a run of ``sc`` breaks no guarantee (the rule of ``success``)."""
+    from ..run.loop import make_plant, metrics_of, simulate
+
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, task["backend"], rng=rng, fast_path=fast_path)
+    traj = simulate(sc, plant, rng=rng, policy=task.get("policy", "nf"), fast_path=fast_path)
+    return bool(traj.fault is None and metrics_of(sc, traj)["first_broken_guarantee"] is None)
+
+
+def _flip_check(task: dict, sc, success: bool) -> dict:
+    """The outcome with every initial x moved by ``flip_shift_m`` and on the reference loop."""
+    from ..scenario import load_scenario
+
+    shift = float(task["flip_shift_m"])
+    moved = [f"robots[{i}].x_m={float(x) + shift!r}" for i, x in enumerate(sc.poses()[:, 0])]
+    shifted = load_scenario(task["scenario"], overrides=list(task["overrides"]) + moved,
+                            seed=task["seed"]).for_backend(task["backend"])
+    a = _outcome(task, shifted, fast_path=True)
+    b = _outcome(task, sc, fast_path=False)
+    return {"success_shifted": a, "success_reference": b,
+            "outcome_flipped": bool(a != success or b != success)}
 
 
 # ----------------------------------------------------------------------------- table
@@ -583,7 +664,7 @@ class SweepReport:
 
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
-              max_runs: int | None = None) -> SweepReport:
+              max_runs: int | None = None, runs: list[SweepRun] | None = None) -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
 
     Args:
@@ -594,6 +675,8 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
       keep_runs: also write each run directory to ``out/runs/<run_id>``.
       progress: a tqdm progress bar with ETA.
       max_runs: stop after this many new runs (None = all).
+      runs: the runs to do (default every run of the spec; with ``spec.target_ci``
+        the rounds of adaptive seeding, :func:`rendezvous.lab.adaptive.run_adaptive`).
 
     Raises:
       KeyboardInterrupt: after cancelling what had not started; every finished
@@ -609,7 +692,10 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
     done_rows = read_results(out, repair=True)
     _write_csv(out, done_rows, cols)
     done = {r["run_id"] for r in done_rows}
-    runs = expand_runs(spec)
+    if runs is None and spec.target_ci is not None:
+        return _run_adaptive(spec, out=out, workers=workers, keep_runs=keep_runs,
+                             progress=progress, max_runs=max_runs)
+    runs = expand_runs(spec) if runs is None else list(runs)
     todo = [r for r in runs if r.run_id not in done]
     if max_runs is not None:
         todo = todo[:max_runs]
@@ -617,6 +703,9 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
     tasks = [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
                   seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
                   policy=r.policy,
+                  flip_shift_m=(spec.flip_shift_m if spec.flip_seeds
+                                and spec.seed_universe.index(r.seed) < spec.flip_seeds
+                                else None),
                   run_dir=str(out / "runs" / r.run_id) if keep_runs else None)
              for r in todo]
     bar = None
@@ -644,6 +733,24 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
             bar.close()
     wall = time.perf_counter() - t0
     return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows)
+
+
+def _run_adaptive(spec: SweepSpec, *, out: Path, max_runs: int | None, **kw) -> SweepReport:
+    """Rounds of :func:`rendezvous.lab.adaptive.plan_round` until every cell is done."""
+    universe = expand_runs(spec, seeds=spec.seed_universe)
+    skipped = len({r["run_id"] for r in read_results(out)} & {r.run_id for r in universe})
+    ran, wall, rows = 0, 0.0, []
+    while max_runs is None or ran < max_runs:
+        todo = plan_round(universe, read_results(out), target_ci=spec.target_ci,
+                          max_seeds=spec.max_seeds, initial=len(spec.seeds))
+        if max_runs is not None:
+            todo = todo[: max_runs - ran]
+        if not todo:
+            break
+        rep = run_sweep(spec, out=out, runs=todo, **kw)
+        ran, wall, rows = ran + rep.ran, wall + rep.wall_s, rep.rows
+    return SweepReport(total=skipped + ran, skipped=skipped, ran=ran, wall_s=wall,
+                       rows=rows or read_results(out))
 
 
 def _sanitize(row: dict) -> dict:
