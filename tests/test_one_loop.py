@@ -107,6 +107,10 @@ def test_every_policy_writes_a_full_run_directory(tmp_path, policy):
     assert res.metrics["final_time_s"] == pytest.approx(3.0)
     assert main(["figures", str(out)]) == 0
     assert (out / "figures" / "trajectories.png").is_file()
+    video = tmp_path / f"{policy}.mp4"
+    assert main(["video", str(out), "--size", "96x64", "--fps", "2", "--speed", "3",
+                 "--out", str(video), "--quiet"]) == 0
+    assert video.stat().st_size > 1000
 
 
 def test_policies_differ_and_random_is_seeded(tmp_path):
