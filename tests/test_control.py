@@ -1,5 +1,7 @@
 """Control law: batched equals per-robot, the law's properties, limits, kinematics."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -164,3 +166,258 @@ def test_limit_commands_keeps_curvature_and_respects_every_limit(rng):
     small = np.array([[0.01, 0.02]])
     assert np.array_equal(limit_commands(small, lim), small)
     assert np.array_equal(limit_commands(cmd, None), cmd)
+
+
+# ----------------------------------------------------------------------------- the law, pinned
+#
+# Each equation of the law against an independent computation: the navigation functions
+# as printed (scalar math, eqs phi_d, dipolar, eq:B_i0, phi_f, goal fcn, beta, eq:b_ij,
+# eq:B_ik), their gradient by central differences, theta_d = atan2(-dphi/dy, -dphi/dx),
+# and theta_d_dot as the finite difference of theta_d along the robot's own motion
+# p_dot = v (cos theta, sin theta). Nothing below reads the package's gradients.
+
+FD_H = 1e-5  # m, central differences of phi
+FD_S = 1e-4  # m, central differences of theta_d along the motion
+
+
+def _printed_phi_d(p, goal, theta_star, nav: NavParams) -> float:
+    ex, ey = p[0] - goal[0], p[1] - goal[1]
+    gamma = ex * ex + ey * ey
+    big_h = nav.epsilon_nh + (ex * math.cos(theta_star) + ey * math.sin(theta_star)) ** 2
+    d_i0 = nav.workspace_radius_m - math.hypot(p[0], p[1])
+    k1 = 2.0 / nav.delta1_m * math.log((1.0 - nav.epsilon) / nav.epsilon)
+    beta = 1.0 / (1.0 + math.exp(-k1 * (d_i0 - 0.5 * nav.delta1_m)))
+    return gamma / (gamma ** nav.alpha + big_h * beta) ** (1.0 / nav.alpha)
+
+
+def _printed_phi_f(p, nbrs, in_set, in_col, nav: NavParams) -> float:
+    lg = math.log((1.0 - nav.epsilon) / nav.epsilon)
+    k1, k2 = 2.0 / nav.delta1_m * lg, 2.0 / nav.delta2_m * lg
+    gamma, beta = 0.0, 1.0
+    for q, n_, c_ in zip(nbrs, in_set, in_col, strict=True):
+        d = math.hypot(p[0] - q[0], p[1] - q[1])
+        if n_:
+            gamma += d * d
+            beta *= 1.0 / (1.0 + math.exp(-k2 * (nav.sensing_radius_m - 0.5 * nav.delta2_m - d)))
+        if c_:
+            beta *= 1.0 / (1.0 + math.exp(-k1 * (d - 0.5 * nav.delta1_m)))
+    return gamma / (gamma ** nav.alpha + beta) ** (1.0 / nav.alpha)
+
+
+def _fd_gradient(phi, p):
+    p = np.asarray(p, dtype=float)
+    ex, ey = np.array([FD_H, 0.0]), np.array([0.0, FD_H])
+    return np.array([(phi(p + ex) - phi(p - ex)) / (2 * FD_H),
+                     (phi(p + ey) - phi(p - ey)) / (2 * FD_H)])
+
+
+def _expected_law(phi, p, theta, k_v, k_w, *, sign=1.0, dt_cap=None):
+    """(v, omega, theta_d, theta_err, theta_d_dot) of eqs theta_d .. v_angular, by hand."""
+    def theta_d_at(q):
+        g = _fd_gradient(phi, q)
+        return math.atan2(-sign * g[1], -sign * g[0])
+
+    g = _fd_gradient(phi, p)
+    h = np.array([math.cos(theta), math.sin(theta)])
+    if dt_cap is not None:  # curvature along the heading, second difference of phi
+        s = 1e-4
+        c = (phi(p + s * h) - 2 * phi(p) + phi(p - s * h)) / (s * s)
+        k_v = k_v / max(1.0, k_v * max(c, 0.0) * dt_cap)
+    th_d = theta_d_at(p)
+    err = math.remainder(theta - th_d, 2 * math.pi)
+    v = sign * k_v * math.hypot(*g) * math.cos(err)
+    # d theta_d / dt along p_dot = v h: v times the derivative along h (step FD_S in m)
+    th_dot = v * math.remainder(theta_d_at(p + FD_S * h) - theta_d_at(p - FD_S * h),
+                                2 * math.pi) / (2 * FD_S)
+    return v, -k_w * err + th_dot, th_d, err, th_dot
+
+
+def _assert_law(out, want, *, rtol=2e-5):
+    v, w, th_d, err, th_dot = want
+    assert out.theta_d[0] == pytest.approx(th_d, abs=1e-7)
+    assert out.theta_err[0] == pytest.approx(err, abs=1e-7)
+    assert out.theta_d_dot[0] == pytest.approx(th_dot, rel=rtol, abs=1e-6)
+    assert out.cmd[0, 0] == pytest.approx(v, rel=1e-6, abs=1e-12)
+    # eq. v_angular: omega = -k_w theta_err + theta_d_dot
+    assert out.cmd[0, 1] == pytest.approx(w, rel=rtol, abs=1e-6)
+
+
+# hand-made states of the informed robot: (x, y, heading offset from theta_d, k_v, k_w);
+# offsets beyond +-pi/2 drive backwards, beyond pi test the wrap of theta_err
+INFORMED_STATES = [(-1.5, 0.8, 0.3, 3.0, 2.0), (-0.7, -1.1, -1.2, 5.0, 1.0),
+                   (-2.0, 1.5, 2.9, 2.0, 3.0), (-1.0, 0.4, -3.0, 4.0, 0.5),
+                   (-6.0, 2.0, 0.8, 60.0, 2.0)]
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("state", INFORMED_STATES)
+def test_informed_law_against_the_printed_equations(state, compiled):
+    x, y, off, k_v, k_w = state
+    goal, theta_star = (0.2, -0.1), 0.4
+    nav = NavParams()
+    params = ControlParams(nav=nav, goal_xy=goal, goal_theta_rad=theta_star)
+
+    def phi(q):
+        return _printed_phi_d(q, goal, theta_star, nav)
+
+    p = np.array([x, y])
+    g = _fd_gradient(phi, p)
+    theta = math.remainder(math.atan2(-g[1], -g[0]) + off, 2 * math.pi)
+    want = _expected_law(phi, p, theta, k_v, k_w)
+    assert abs(want[4]) > 1e-3 * abs(want[1]) + 1e-4  # theta_d_dot matters in omega here
+    out = control_batch(np.array([[x, y, theta]]), informed=[True],
+                        nbr_idx=np.zeros((1, 1), int), nbr_mask=np.zeros((1, 1), bool),
+                        col_mask=np.zeros((1, 1), bool), k_v=k_v, k_w=k_w, params=params,
+                        compiled=compiled)
+    _assert_law(out, want)
+    assert out.phi[0] == pytest.approx(phi(p), rel=1e-12)
+    np.testing.assert_allclose(out.grad[0], g, rtol=1e-7)
+
+
+FOLLOWER_CASES = [
+    # neighbours (relative positions, m), in N_i, in the collision set, heading offset
+    ([(1.2, 0.3)], [True], [False], 0.4),
+    ([(1.2, 0.3), (-0.4, 0.9)], [True, True], [False, True], -0.9),
+    ([(0.3, 0.1), (1.7, -0.4), (-1.0, -1.0)], [True, True, False], [True, True, True], 2.5),
+    ([(0.8, 0.0), (0.0, 1.85)], [True, True], [True, False], -2.8),
+]
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("case", FOLLOWER_CASES)
+def test_follower_law_against_the_printed_equations(case, compiled):
+    rel, in_set, in_col, off = case
+    nav = NavParams()
+    own = np.array([0.7, -0.4])
+    nbrs = [own + np.array(r) for r in rel]
+
+    def phi(q):
+        return _printed_phi_f(q, nbrs, in_set, in_col, nav)
+
+    g = _fd_gradient(phi, own)
+    theta = math.remainder(math.atan2(-g[1], -g[0]) + off, 2 * math.pi)
+    k_v, k_w = 3.0, 2.0
+    want = _expected_law(phi, own, theta, k_v, k_w)
+    m = len(rel)
+    pose = np.zeros((m + 1, 3))
+    pose[0] = [own[0], own[1], theta]
+    pose[1:, :2] = nbrs
+    out = control_batch(pose, informed=[False] + [True] * m,
+                        nbr_idx=np.array([list(range(1, m + 1))] + [[0] * m] * m),
+                        nbr_mask=np.array([in_set] + [[False] * m] * m),
+                        col_mask=np.array([in_col] + [[False] * m] * m),
+                        k_v=k_v, k_w=k_w, params=ControlParams(nav=nav), compiled=compiled)
+    _assert_law(out, want)
+    assert out.phi[0] == pytest.approx(phi(own), rel=1e-12)
+    loc = control_local(heading=theta, informed=False, rel_positions=np.array(rel),
+                        in_neighbour_set=in_set, in_collision_set=in_col, k_v=k_v, k_w=k_w,
+                        params=ControlParams(nav=nav))
+    _assert_law(loc, want)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_dipole_side_law_against_the_printed_equations(compiled):
+    """Far side of the dipole line: theta_d along +grad phi, v = -k_v |grad phi| cos err,
+    and theta_d_dot is still the derivative of theta_d along the (backward) motion."""
+    goal, theta_star = (0.0, 0.0), 0.3
+    nav = NavParams()
+    params = ControlParams(nav=nav, goal_xy=goal, goal_theta_rad=theta_star,
+                           heading_mode="dipole_side")
+
+    def phi(q):
+        return _printed_phi_d(q, goal, theta_star, nav)
+
+    for (x, y), off in (((1.5, 0.5), 0.4), ((0.8, -1.2), -2.0), ((-1.2, 0.6), 0.7)):
+        p = np.array([x, y])
+        ahead = (x * math.cos(theta_star) + y * math.sin(theta_star)) > 0.0
+        sign = -1.0 if ahead else 1.0
+        g = _fd_gradient(phi, p)
+        theta = math.remainder(math.atan2(-sign * g[1], -sign * g[0]) + off, 2 * math.pi)
+        want = _expected_law(phi, p, theta, 3.0, 2.0, sign=sign)
+        out = control_batch(np.array([[x, y, theta]]), informed=[True],
+                            nbr_idx=np.zeros((1, 1), int), nbr_mask=np.zeros((1, 1), bool),
+                            col_mask=np.zeros((1, 1), bool), k_v=3.0, k_w=2.0, params=params,
+                            compiled=compiled)
+        _assert_law(out, want)
+        if ahead and abs(off) < math.pi / 2:
+            assert out.cmd[0, 0] < 0.0  # facing its theta_d, it backs towards p*
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_sampled_gain_cap_against_the_curvature_along_the_heading(compiled):
+    """step_dt_s: k_v / max(1, k_v c dt) in v and theta_d_dot alike, c = d2 phi / ds2
+    along the heading (second difference of the printed phi_d)."""
+    goal, theta_star, dt = (0.0, 0.0), 0.0, 0.02
+    nav = NavParams()
+
+    def phi(q):
+        return _printed_phi_d(q, goal, theta_star, nav)
+
+    capped = 0
+    for x, y, off, k_v in ((-0.05, 0.02, 0.1, 60.0), (-0.1, 0.0, 0.3, 60.0),
+                           (-0.3, 0.05, 0.2, 60.0), (-0.1, 0.0, 0.3, 0.5)):
+        p = np.array([x, y])
+        g = _fd_gradient(phi, p)
+        theta = math.atan2(-g[1], -g[0]) + off
+        want = _expected_law(phi, p, theta, k_v, 2.0, dt_cap=dt)
+        plain = _expected_law(phi, p, theta, k_v, 2.0)
+        capped += abs(want[0]) < 0.9 * abs(plain[0])
+        out = control_batch(np.array([[x, y, theta]]), informed=[True],
+                            nbr_idx=np.zeros((1, 1), int), nbr_mask=np.zeros((1, 1), bool),
+                            col_mask=np.zeros((1, 1), bool), k_v=k_v, k_w=2.0,
+                            params=ControlParams(nav=nav, step_dt_s=dt), compiled=compiled)
+        _assert_law(out, want, rtol=1e-4)
+    assert capped == 2  # where phi_d curves up along the heading; not where it curves down,
+    # nor at a small gain
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_goal_deadband_stops_the_informed_robot_inside_only(compiled):
+    band = 0.02
+    params = ControlParams(goal_xy=(1.0, -2.0), goal_deadband_m=band)
+    nav = params.nav
+    for r, inside in ((0.5 * band, True), (1.5 * band, False)):
+        p = np.array([1.0 + r * math.cos(0.7), -2.0 + r * math.sin(0.7)])
+        theta = 2.0
+        out = control_batch(np.array([[p[0], p[1], theta]]), informed=[True],
+                            nbr_idx=np.zeros((1, 1), int), nbr_mask=np.zeros((1, 1), bool),
+                            col_mask=np.zeros((1, 1), bool), k_v=60.0, k_w=2.0, params=params,
+                            compiled=compiled)
+        if inside:  # the paper's rule at p* (theta_d := theta) widened to the disk
+            assert out.theta_d[0] == theta and out.cmd[0].tolist() == [0.0, 0.0]
+        else:
+            def phi(q):
+                return _printed_phi_d(q, params.goal_xy, 0.0, nav)
+
+            _assert_law(out, _expected_law(phi, p, theta, 60.0, 2.0), rtol=1e-4)
+
+
+def _lone_informed_robot(x_m, heading_mode, duration_s=70.0):
+    """The kinematic closed loop of one informed robot (the paper's constants and limits)."""
+    from rendezvous.run.loop import make_plant, simulate
+    from rendezvous.scenario import load_scenario
+
+    sc = load_scenario("paper", overrides=[
+        f"duration_s={duration_s!r}", f"controller.heading_mode='{heading_mode}'",
+        f"robots=[{{name='leader', x_m={x_m!r}, y_m=3.0, theta_rad=0.0, informed=true, "
+        "k_v=60.0}]", "constants.rendezvous_radius_m=11.5"])
+    rng = np.random.default_rng(0)
+    tr = simulate(sc, make_plant(sc, "kinematic", rng=rng), rng=rng)
+    return tr.arrays["pose"]
+
+
+@pytest.mark.parametrize("x_m, mode, heading", [
+    (-8.0, "paper", 0.0), (-8.0, "dipole_side", 0.0),
+    (8.0, "paper", math.pi), (8.0, "dipole_side", 0.0)])
+def test_heading_modes_in_closed_loop(x_m, mode, heading):
+    """README claim: from behind p* (x < 0) both modes arrive facing theta* = 0; from
+    ahead the paper's law arrives facing theta* + pi and dipole_side facing theta*
+    (measured: 0.009, 0.008, 3.133, 0.008 rad; within 1 mm of p* after 70 s, the
+    limit cycle of the held law at 50 Hz)."""
+    pose = _lone_informed_robot(x_m, mode)
+    assert np.linalg.norm(pose[-1, 0, :2]) < 2e-3
+    assert abs(wrap_angle(pose[-1, 0, 2] - heading)) < 0.05
+    if mode == "dipole_side" and x_m > 0:  # it got there backwards: heading opposes motion
+        step = np.diff(pose[:, 0, :2], axis=0)
+        fwd = step[:, 0] * np.cos(pose[:-1, 0, 2]) + step[:, 1] * np.sin(pose[:-1, 0, 2])
+        assert np.sum(fwd[fwd < 0]) < -1.0
