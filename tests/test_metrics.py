@@ -1,0 +1,290 @@
+"""compute_metrics (rendezvous.core.metrics) and the diagnostics on synthetic trajectories
+whose answers are known by construction: a pair that crosses R at a known time, a
+collision at a known time, a rendezvous at a known time, NaN samples."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rendezvous.core.diagnostics import compute_diagnostics
+from rendezvous.core.metrics import METRIC_KEYS, compute_metrics, pair_distances_min
+
+DT = 0.5  # s between samples: the times below are exact in binary
+
+
+def _metrics(t, pose, **kw):
+    args = dict(t=t, pose=pose, cmd=np.zeros(pose.shape[:2] + (2,)),
+                collision_avoidance=np.ones(len(t), bool), informed=[True] + [False] * (
+                    pose.shape[1] - 1), edges=np.zeros((0, 2), int),
+                body_radii=np.full(pose.shape[1], 0.1), goal_xy=(0.0, 0.0), goal_theta_rad=0.0,
+                sensing_radius_m=2.0, rendezvous_tolerance_m=0.5, wall_time_s=1.25)
+    args.update(kw)
+    return compute_metrics(**args)
+
+
+def _line(x_of_t):
+    """(T, N, 3) poses on the x axis, heading 0: x_of_t (T, N)."""
+    x = np.asarray(x_of_t, dtype=float)
+    pose = np.zeros(x.shape + (3,))
+    pose[..., 0] = x
+    return pose
+
+
+def test_an_edge_that_reaches_R_at_a_known_time():
+    """Robot 1 recedes from robot 0 at 0.25 m per sample: d = 1.0, 1.25, ... reaches
+    R = 2 exactly at sample 4 (t = 2.0 s): reaching R counts as lost."""
+    t = np.arange(8) * DT
+    d = 1.0 + 0.25 * np.arange(8)
+    pose = _line(np.stack([np.zeros(8), d], axis=1))
+    m = _metrics(t, pose, edges=[[1, 0]])
+    assert m["connectivity_preserved"] is False
+    assert m["connectivity_lost_time_s"] == 2.0
+    assert m["max_edge_length_m"] == d.max() == 2.75
+    # the same pair without the edge: nothing to preserve
+    m = _metrics(t, pose)
+    assert m["connectivity_preserved"] is True and m["connectivity_lost_time_s"] is None
+    assert m["max_edge_length_m"] == 0.0
+    # just below R all the way: preserved
+    m = _metrics(t[:4], pose[:4], edges=[[1, 0]])
+    assert m["connectivity_preserved"] is True and m["connectivity_lost_time_s"] is None
+    assert m["max_edge_length_m"] == 1.75
+
+
+def test_the_longest_of_several_edges_and_the_first_to_break():
+    t = np.arange(5) * DT
+    x = np.array([[0.0, 1.0, -1.0],
+                  [0.0, 1.5, -1.9],
+                  [0.0, 1.9, -2.5],  # edge (2, 0) breaks at t = 1.0
+                  [0.0, 2.2, -1.0],  # edge (1, 0) at t = 1.5
+                  [0.0, 1.0, -1.0]])
+    m = _metrics(t, _line(x), edges=[[1, 0], [2, 0]])
+    assert m["connectivity_lost_time_s"] == 1.0
+    assert m["max_edge_length_m"] == 2.5
+
+
+def test_a_collision_at_a_known_time_counts_pairs_while_avoidance_is_on():
+    """Robots 0 and 1 (radii 0.1, 0.15) close in; their bodies overlap from t = 1.5 s
+    (d = 0.2 < 0.25). A third pair overlaps only after avoidance is switched off."""
+    t = np.arange(6) * DT
+    x = np.array([[0.0, 1.0, 5.0, 6.0],
+                  [0.0, 0.6, 5.0, 6.0],
+                  [0.0, 0.3, 5.0, 6.0],
+                  [0.0, 0.2, 5.0, 6.0],
+                  [0.0, 0.25, 5.0, 5.2],  # 2-3 overlap (0.2 < 0.25) but avoidance is off
+                  [0.0, 0.26, 5.0, 5.1]])
+    radii = [0.1, 0.15, 0.1, 0.15]
+    on = np.array([True, True, True, True, False, False])
+    m = _metrics(t, _line(x), body_radii=radii, collision_avoidance=on)
+    assert m["collisions"] == 1 and m["first_collision_time_s"] == 1.5
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.2)
+    assert m["collision_avoidance_off_time_s"] == 2.0
+    # touching is not overlapping: d = r_i + r_j exactly at t = 2.0 (avoidance on throughout)
+    m = _metrics(t, _line(x), body_radii=radii, collision_avoidance=np.ones(6, bool))
+    assert m["collisions"] == 2 and m["first_collision_time_s"] == 1.5
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.1)
+    assert m["collision_avoidance_off_time_s"] is None
+    # never on: no collision phase at all
+    m = _metrics(t, _line(x), body_radii=radii, collision_avoidance=np.zeros(6, bool))
+    assert m["collisions"] == 0 and m["first_collision_time_s"] is None
+    assert m["min_pair_distance_collision_phase_m"] is None
+    assert m["collision_avoidance_off_time_s"] == 0.0
+
+
+def test_the_same_pair_colliding_twice_counts_once():
+    t = np.arange(4) * DT
+    x = np.array([[0.0, 0.1], [0.0, 1.0], [0.0, 0.15], [0.0, 1.0]])
+    m = _metrics(t, _line(x))
+    assert m["collisions"] == 1 and m["first_collision_time_s"] == 0.0
+
+
+def test_a_rendezvous_at_a_known_time():
+    """Three robots walk in to the tolerance disk (0.5 m) of p* = (1, -1); the last one is
+    inside from t = 1.5 s; exactly on the tolerance counts as inside."""
+    t = np.arange(5) * DT
+    r = np.array([[3.0, 2.0, 1.0],
+                  [2.0, 1.0, 0.5],
+                  [1.0, 0.5, 0.5],
+                  [0.5, 0.25, 0.4],
+                  [0.2, 0.25, 0.1]])
+    ang = np.array([0.0, 2.0, -2.5])
+    pose = np.zeros((5, 3, 3))
+    pose[..., 0] = 1.0 + r * np.cos(ang)
+    pose[..., 1] = -1.0 + r * np.sin(ang)
+    m = _metrics(t, pose, goal_xy=(1.0, -1.0))
+    assert m["time_to_rendezvous_s"] == 1.5 and m["converged"] is True
+    assert m["final_max_distance_to_goal_m"] == pytest.approx(0.25)
+    assert m["final_mean_distance_to_goal_m"] == pytest.approx(0.55 / 3)
+    # one robot leaves again: gathered once, but not at the end
+    pose2 = pose.copy()
+    pose2[-1, 0, 0] = 1.0 + 0.6
+    m = _metrics(t, pose2, goal_xy=(1.0, -1.0))
+    assert m["time_to_rendezvous_s"] == 1.5 and m["converged"] is False
+    assert m["final_max_distance_to_goal_m"] == pytest.approx(0.6)
+    # never gathered
+    m = _metrics(t[:3], pose[:3], goal_xy=(1.0, -1.0))
+    assert m["time_to_rendezvous_s"] is None and m["converged"] is False
+
+
+def test_final_heading_errors_are_wrapped():
+    t = np.array([0.0, 1.0])
+    pose = np.zeros((2, 3, 3))
+    pose[-1, :, 2] = [3.0, -3.0, 0.5]  # theta* = -3.0: errors 6 -> 2pi - 6, 0, 3.5 -> 2pi - 3.5
+    m = _metrics(t, pose, goal_theta_rad=-3.0, informed=[True, False, False])
+    assert m["leader_final_heading_error_rad"] == pytest.approx(2 * math.pi - 6.0)
+    assert m["follower_final_heading_error_rad"] == pytest.approx(2 * math.pi - 3.5)
+    m = _metrics(t, pose, goal_theta_rad=-3.0, informed=[False, True, True])
+    assert m["leader_final_heading_error_rad"] == pytest.approx(2 * math.pi - 3.5)
+    assert m["follower_final_heading_error_rad"] == pytest.approx(2 * math.pi - 6.0)
+    m = _metrics(t, pose, goal_theta_rad=-3.0, informed=[True, True, True])
+    assert m["follower_final_heading_error_rad"] is None
+
+
+def test_nan_samples():
+    t = np.arange(4) * DT
+    pose = _line(np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.1, 0.2]]))
+    m = _metrics(t, pose, edges=[[1, 0]])
+    assert m["nan_detected"] is False
+    bad = pose.copy()
+    bad[2, 1, 0] = np.nan  # a robot lost for one sample: counts as out of range, not a crash
+    m = _metrics(t, bad, edges=[[1, 0]])
+    assert m["nan_detected"] is True
+    assert m["connectivity_lost_time_s"] == 1.0 and m["max_edge_length_m"] == math.inf
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.1)
+    assert m["collisions"] == 1 and m["first_collision_time_s"] == 1.5
+    cmd = np.zeros((4, 2, 2))
+    cmd[1, 0, 1] = np.inf
+    m = _metrics(t, pose, cmd=cmd)
+    assert m["nan_detected"] is True
+    final_nan = pose.copy()
+    final_nan[-1, 0, :2] = np.nan
+    m = _metrics(t, final_nan, rendezvous_tolerance_m=5.0)
+    assert m["time_to_rendezvous_s"] == 0.0 and m["converged"] is False
+    assert m["final_max_distance_to_goal_m"] == math.inf
+
+
+def test_keys_times_and_a_single_robot():
+    t = np.array([0.0, 0.5, 1.25])
+    pose = _line(np.array([[0.2], [0.1], [0.0]]))
+    m = _metrics(t, pose, wall_time_s=3.5)
+    assert list(m) == list(METRIC_KEYS)
+    assert m["final_time_s"] == 1.25 and m["wall_time_s"] == 3.5
+    assert m["min_pair_distance_collision_phase_m"] is None and m["collisions"] == 0
+    assert m["follower_final_heading_error_rad"] is None
+
+
+def test_pair_distances_min_small_and_large_teams():
+    rng = np.random.default_rng(3)
+    for n in (2, 10, 64, 65, 300):
+        p = rng.uniform(-20, 20, (n, 2))
+        brute = min(math.dist(p[i], p[j]) for i in range(n) for j in range(i + 1, n))
+        assert pair_distances_min(p) == pytest.approx(brute, rel=1e-12)
+    assert pair_distances_min(np.zeros((1, 2))) == math.inf
+
+
+def test_collisions_in_a_large_team_are_found_by_the_grid():
+    """More than 64 robots: colliding pairs among 80 robots on a line, spaced 1 m except
+    two pairs at 0.15 m (radii 0.1)."""
+    x = np.arange(80, dtype=float)
+    x[11] = 10.15
+    x[51] = 50.15
+    t = np.array([0.0, 1.0])
+    pose = _line(np.stack([x + 1000.0, x]))  # far apart at t = 0 ... then the line
+    pose[0, :, 0] = np.arange(80) * 5.0
+    m = _metrics(t, pose, informed=[True] + [False] * 79, rendezvous_tolerance_m=1e3)
+    assert m["collisions"] == 2 and m["first_collision_time_s"] == 1.0
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.15)
+
+
+# ----------------------------------------------------------------------------- diagnostics
+
+
+def _diag(t, pose, **kw):
+    args = dict(t=t, pose=pose, cmd_applied=None,
+                collision_avoidance=np.ones(len(t), bool), edges=np.zeros((0, 2), int),
+                body_radii=np.full(pose.shape[1], 0.1), sensing_radius_m=2.0, control_dt_s=DT,
+                converged=True)
+    args.update(kw)
+    return compute_diagnostics(**args)
+
+
+def test_margins_at_known_times():
+    t = np.arange(8) * DT
+    d = 1.0 + 0.25 * np.arange(8)
+    pose = _line(np.stack([np.zeros(8), d], axis=1))
+    g = _diag(t, pose, edges=[[1, 0]], connectivity_lost_time_s=2.0, converged=False)
+    assert g["connectivity_margin_m"] == pytest.approx(2.0 - 2.75)
+    assert g["collision_margin_m"] == pytest.approx(1.0 - 0.2)
+    assert (g["first_broken_guarantee"], g["first_broken_time_s"]) == ("connectivity", 2.0)
+    g = _diag(t, pose, collision_avoidance=t >= 1.0)  # on from d = 1.5
+    assert g["collision_margin_m"] == pytest.approx(1.5 - 0.2)
+    assert g["connectivity_margin_m"] is None  # no edges
+    assert (g["first_broken_guarantee"], g["first_broken_time_s"]) == (None, None)
+    g = _diag(t, pose, converged=False, first_collision_time_s=0.5)
+    assert (g["first_broken_guarantee"], g["first_broken_time_s"]) == ("collision", 0.5)
+    g = _diag(t, pose, converged=False)
+    assert (g["first_broken_guarantee"], g["first_broken_time_s"]) == ("convergence", 3.5)
+
+
+def test_collision_margin_with_unequal_radii_and_many_robots():
+    t = np.array([0.0, 1.0])
+    x = np.array([[0.0, 1.0, 3.0], [0.0, 0.3, 3.0]])
+    g = _diag(t, _line(x), body_radii=[0.1, 0.15, 0.1])
+    assert g["collision_margin_m"] == pytest.approx(0.3 - 0.25)
+    x = np.arange(70, dtype=float)
+    x[40] = 39.1  # 0.1 m between the bodies of 39 and 40
+    g = _diag(t, _line(np.stack([x * 2.0, x])), body_radii=np.full(70, 0.4))
+    assert g["collision_margin_m"] == pytest.approx(0.1 - 0.8)
+
+
+def test_slip_and_torque_saturation_statistics():
+    t = np.arange(5) * DT  # 4 periods of 0.5 s
+    pose = _line(np.zeros((5, 2)))
+    slip = np.zeros((5, 2, 2))
+    slip[:, 0, 0] = [0.0, 0.1, -0.2, 0.4, np.nan]  # |s| > 0.1 strictly: 2 of 19 samples
+    g = _diag(t, pose, slip=slip)
+    finite = np.abs(slip[np.isfinite(slip)])
+    assert g["slip_mean_abs"] == pytest.approx(0.7 / 19)
+    assert g["slip_p95_abs"] == pytest.approx(np.percentile(finite, 95))
+    assert g["slip_fraction_above_0_1"] == pytest.approx(2 / 19)
+    sat = np.zeros((5, 2, 2))
+    sat[0] = 1.0  # record 0 covers no period: ignored
+    sat[1:, 0, 0] = 1.0  # one wheel clamped the whole run: 2 s of 2 s
+    sat[2, 1, 1] = 0.5  # another for half a period: 0.25 s
+    g = _diag(t, pose, torque_saturated=sat)
+    assert g["torque_saturation_time_s"] == pytest.approx((2.0 + 0.25) / 4)
+    assert g["torque_saturation_fraction"] == pytest.approx((2.0 + 0.25) / 4 / 2.0)
+    assert g["torque_saturation_max_wheel_fraction"] == pytest.approx(1.0)
+    g = _diag(t, pose)
+    assert g["slip_mean_abs"] is None and g["torque_saturation_time_s"] is None
+    g = _diag(t, pose, slip=np.full((5, 2, 2), np.nan))
+    assert g["slip_mean_abs"] is None and g["slip_p95_abs"] is None
+
+
+def test_tracking_skips_nan_samples():
+    dt = DT
+    t = np.arange(4) * dt
+    pose = np.zeros((4, 1, 3))
+    pose[:, 0, 0] = [0.0, 0.1, 0.2, 0.3]  # achieved v = 0.2 m/s, omega = 0
+    cmd = np.zeros((4, 1, 2))
+    cmd[:, 0, 0] = [0.3, 0.2, np.nan, 0.0]
+    cmd[:, 0, 1] = [0.0, 0.4, 0.0, 0.0]
+    g = _diag(t, pose, cmd_applied=cmd)
+    assert g["tracking_v_rms_mps"] == pytest.approx(math.sqrt(0.1 ** 2 / 2))
+    assert g["tracking_omega_rms_radps"] == pytest.approx(math.sqrt(0.4 ** 2 / 2))
+    cmd[:, 0, 0] = np.nan
+    g = _diag(t, pose, cmd_applied=cmd)
+    assert g["tracking_v_rms_mps"] is None and g["tracking_omega_rms_radps"] is None
+    g = _diag(t[:1], pose[:1], cmd_applied=cmd[:1])
+    assert g["tracking_v_rms_mps"] is None
+
+
+def test_lambda2_statistics_skip_missing_samples():
+    t = np.arange(5) * DT
+    pose = _line(np.zeros((5, 2)))
+    g = _diag(t, pose, lambda2=[np.nan, 2.0, 0.5, 1.0, np.nan])
+    assert g["lambda2_min"] == 0.5 and g["lambda2_final"] == 1.0
+    g = _diag(t, pose, lambda2=np.full(5, np.nan))
+    assert g["lambda2_min"] is None and g["lambda2_final"] is None

@@ -1,0 +1,467 @@
+"""Sweep bookkeeping against known answers: the success rule and every row status from
+real runs, the summary of hand-made result tables (status counts, heatmap cells, Wilson
+intervals, success by policy, distributions), ``max_runs`` and the random mode."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
+from rendezvous.core.metrics import METRIC_KEYS
+from rendezvous.errors import ScenarioError
+from rendezvous.lab.summary import summarize, wilson_interval
+from rendezvous.lab.sweep import (
+    RESULTS_CSV,
+    RESULTS_JSONL,
+    _sanitize,
+    columns,
+    expand_runs,
+    load_sweep,
+    read_results,
+    run_one,
+    run_sweep,
+)
+
+NOISE = "perturbations.sensing.position_noise_m"
+DROP = "perturbations.sensing.dropout_probability"
+
+
+def _spec(tmp_path: Path, body: str, name: str = "spec.toml"):
+    p = tmp_path / name
+    p.write_text(body)
+    return load_sweep(p)
+
+
+def _task(overrides, *, seed=0, run_dir=None, values=()):
+    return dict(scenario="paper", backend="kinematic", overrides=list(overrides), seed=seed,
+                run_id="r", values=[list(v) for v in values], run_dir=run_dir)
+
+
+# ----------------------------------------------------------------------------- intervals
+
+
+def test_wilson_interval_against_published_values():
+    # Wilson (1927) score interval, z = 1.96: 0/3 -> [0, 0.5615]; 1/2 -> [0.0945, 0.9055];
+    # 8/10 -> [0.4902, 0.9433]; 20/20 -> [0.8389, 1]
+    for (k, n), (lo, hi) in {(0, 3): (0.0, 0.5615), (1, 2): (0.0945, 0.9055),
+                             (8, 10): (0.4902, 0.9433), (20, 20): (0.8389, 1.0),
+                             (3, 3): (0.4385, 1.0)}.items():
+        got = wilson_interval(k, n)
+        assert got == pytest.approx((lo, hi), abs=1e-4), (k, n)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    # a wider interval at 99 %
+    lo99, hi99 = wilson_interval(1, 2, z=2.5758)
+    assert lo99 < 0.0945 and hi99 > 0.9055
+
+
+# ----------------------------------------------------------------------------- real rows
+
+
+def test_every_row_status_from_real_runs(tmp_path):
+    """ok and successful (the paper gathers at 92.8 s), ok but not successful (2 s is too
+    short), invalid (an out-of-range override), fault (alpha = 1000 overflows the law to
+    NaN at t = 0), error (the run directory cannot be written)."""
+    ok = run_one(_task(["duration_s=100.0"], values=[("k", 1)]))
+    assert ok["status"] == "ok" and ok["success"] is True and ok["message"] == ""
+    assert ok["first_broken_guarantee"] is None and ok["converged"] is True
+    assert ok["k"] == 1 and ok["run_id"] == "r" and ok["seed"] == 0
+    assert set(ok) >= set(METRIC_KEYS) | set(DIAGNOSTIC_KEYS)
+    short = run_one(_task(["duration_s=2.0"]))
+    assert short["status"] == "ok" and short["success"] is False
+    assert short["first_broken_guarantee"] == "convergence"
+    bad = run_one(_task(["duration_s=2.0", "constants.sensing_radius_m=-1.0"]))
+    assert bad["status"] == "invalid" and bad["success"] is False
+    assert "constants.sensing_radius_m" in bad["message"]
+    assert "converged" not in bad  # nothing ran
+    nan = run_one(_task(["duration_s=2.0", "constants.alpha=1000.0"]))
+    assert nan["status"] == "fault" and nan["success"] is False
+    assert "non-finite" in nan["message"] and nan["nan_detected"] is True
+    assert nan["final_time_s"] == 0.0
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    err = run_one(_task(["duration_s=0.2"], run_dir=str(blocker / "run")))
+    assert err["status"] == "error" and err["success"] is False
+    assert err["message"].startswith(("NotADirectoryError", "FileExistsError"))
+    kept = run_one(_task(["duration_s=0.2"], run_dir=str(tmp_path / "run")))
+    assert kept["status"] == "ok" and (tmp_path / "run" / "metrics.json").is_file()
+
+
+STATUS_SPEC = """
+name = "statuses"
+scenario = "paper"
+backend = "kinematic"
+set = ["duration_s=0.4"]
+seeds = [0]
+
+[parameters]
+"constants.alpha" = [1.2, 1000.0]
+"constants.sensing_radius_m" = [2.0, -1.0]
+"""
+
+
+def test_a_sweep_table_holds_each_status_and_summarizes_them(tmp_path):
+    spec = _spec(tmp_path, STATUS_SPEC)
+    out = tmp_path / "out"
+    rep = run_sweep(spec, out=out, workers=1, progress=False)
+    assert (rep.total, rep.ran, rep.skipped) == (4, 4, 0)
+    rows = {(r["constants.alpha"], r["constants.sensing_radius_m"]): r for r in read_results(out)}
+    assert {k: r["status"] for k, r in rows.items()} == {
+        (1.2, 2.0): "ok", (1000.0, 2.0): "fault", (1.2, -1.0): "invalid",
+        (1000.0, -1.0): "invalid"}
+    fault = rows[(1000.0, 2.0)]  # the metrics of what was recorded up to the fault
+    assert fault["nan_detected"] is True and fault["final_time_s"] == 0.0
+    assert "non-finite command" in fault["message"] and fault["success"] is False
+    text = (out / RESULTS_CSV).read_text().splitlines()
+    assert text[0].split(",") == columns(spec) and len(text) == 5
+    summarize(spec, out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == {"ok": 1, "fault": 1, "invalid": 2, "error": 0}
+    # the faulted run stopped at t = 0 ungathered: its first broken guarantee is convergence
+    assert summary["first_broken"] == {"convergence": 2, "fault": 2}
+    assert summary["success_rate"] == 0.0
+    md = (out / "summary.md").read_text()
+    assert "- status: ok 1, fault 1, invalid 2\n" in md
+    assert "- first broken guarantee: convergence 2, fault 2\n" in md
+    assert "- success (no guarantee broken): 0/4 = 0% (95 % CI 0%-49%)\n" in md
+
+
+def test_rows_are_written_as_plain_json():
+    """numpy scalars become Python numbers, non-finite floats null (JSON has no NaN)."""
+    row = _sanitize({"a": np.float64(1.5), "b": float("nan"), "c": np.int64(3),
+                     "d": -math.inf, "e": "x", "f": np.bool_(True), "g": None, "h": 2.0})
+    assert row == {"a": 1.5, "b": None, "c": 3, "d": None, "e": "x", "f": True, "g": None,
+                   "h": 2.0}
+    assert type(row["a"]) is float and type(row["c"]) is int and type(row["f"]) is bool
+    json.dumps(row, allow_nan=False)
+
+
+# ----------------------------------------------------------------------------- hand-made tables
+
+
+TABLE_SPEC = f"""
+name = "table"
+scenario = "paper"
+backend = "kinematic"
+seeds = [0, 1, 2]
+
+[parameters]
+"{NOISE}" = [0.0, 0.05]
+"{DROP}" = [0.0, 0.3]
+
+[summary]
+metrics = ["max_edge_length_m", "time_to_rendezvous_s"]
+"""
+
+# (noise, dropout) -> per seed: (status, first broken guarantee or None, success)
+TABLE = {
+    (0.0, 0.0): [("ok", None, True), ("ok", None, True), ("ok", None, True)],
+    (0.05, 0.0): [("ok", "collision", False), ("ok", None, True), ("ok", "connectivity", False)],
+    (0.0, 0.3): [("ok", "convergence", False), ("fault", None, False),
+                 ("ok", "convergence", False)],
+    (0.05, 0.3): [("fault", None, False), ("invalid", None, False), ("error", None, False)],
+}
+
+
+def _write_table(spec, out: Path, table, *, extra=None) -> list[dict]:
+    """results.jsonl with one hand-made row per run of ``spec``."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for k, run in enumerate(expand_runs(spec)):
+        vals = dict(run.values)
+        status, broke, success = table[tuple(vals[key] for key in spec.heatmap)][
+            spec.seeds.index(run.seed)]
+        row = {"run_id": run.run_id, "seed": run.seed, **vals, "status": status,
+               "message": "", "success": success, "first_broken_guarantee": broke,
+               "wall_time_s": 0.5 + k, "max_edge_length_m": 1.0 + 0.1 * k,
+               "time_to_rendezvous_s": None if broke else 90.0 + k}
+        if extra:
+            row.update(extra(run))
+        rows.append(row)
+    with open(out / RESULTS_JSONL, "w") as f:
+        for row in rows:
+            f.write(json.dumps(row) + "\n")
+    return rows
+
+
+def test_summary_of_a_hand_made_table(tmp_path):
+    spec = _spec(tmp_path, TABLE_SPEC)
+    out = tmp_path / "out"
+    rows = _write_table(spec, out, TABLE)
+    summarize(spec, out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["runs"], summary["total"]) == (12, 12)
+    assert summary["success_rate"] == pytest.approx(4 / 12)
+    assert summary["success_ci95"] == pytest.approx(list(wilson_interval(4, 12)))
+    assert summary["status"] == {"ok": 8, "fault": 2, "invalid": 1, "error": 1}
+    assert summary["first_broken"] == {"none": 4, "collision": 1, "connectivity": 1,
+                                       "convergence": 2, "fault": 4}
+    cells = {(c["x"], c["y"]): c for c in summary["cells"]}
+    assert {k: (c["success_rate"], c["n"], c["successes"], c["first_broken"])
+            for k, c in cells.items()} == {
+        (0.0, 0.0): (1.0, 3, 3, None),
+        (0.05, 0.0): (pytest.approx(1 / 3), 3, 1, "connectivity"),  # tie: connectivity first
+        (0.0, 0.3): (0.0, 3, 0, "convergence"),  # 2 convergence beat 1 fault
+        (0.05, 0.3): (0.0, 3, 0, "fault"),  # fault, invalid and error rows count as fault
+    }
+    assert cells[(0.0, 0.0)]["ci95"] == pytest.approx([0.4385, 1.0], abs=1e-4)
+    assert cells[(0.05, 0.3)]["ci95"] == pytest.approx([0.0, 0.5615], abs=1e-4)
+    md = (out / "summary.md").read_text()
+    table = md[md.index("### Success rate"):].splitlines()
+    assert table[:6] == [
+        "### Success rate, `dropout_probability` (rows) x `position_noise_m` (columns)",
+        "",
+        "| dropout_probability \\ position_noise_m | 0 | 0.05 |",
+        "|---|---|---|",
+        "| 0.3 | 0% of 3 [0%-56%] (convergence) | 0% of 3 [0%-56%] (fault) |",
+        "| 0 | 100% of 3 [44%-100%] | 33% of 3 [6%-79%] (connectivity) |"]
+    assert "- success (no guarantee broken): 4/12 = 33% (95 % CI 14%-61%)" in md
+    assert "- status: ok 8, fault 2, invalid 1, error 1\n" in md
+    assert ("- first broken guarantee: collision 1, connectivity 1, convergence 2, fault 4, "
+            "none 4\n") in md
+    walls = [r["wall_time_s"] for r in rows]  # 0.5 .. 11.5: median 6.0
+    assert "- simulation wall time per run: median 6.00 s" in md and np.median(walls) == 6.0
+    # distributions: max_edge_length_m = 1.0 .. 2.1; time_to_rendezvous_s where set
+    edges = np.array([r["max_edge_length_m"] for r in rows])
+    st = summary["metrics"]["max_edge_length_m"]
+    assert st == pytest.approx({"n": 12, "median": np.median(edges), "min": 1.0, "max": 2.1,
+                                "p10": np.percentile(edges, 10), "p90": np.percentile(edges, 90)})
+    ttr = [r["time_to_rendezvous_s"] for r in rows if r["time_to_rendezvous_s"] is not None]
+    assert summary["metrics"]["time_to_rendezvous_s"]["n"] == len(ttr) == 8
+    assert f"| max_edge_length_m | 12 | {np.median(edges):.4g} |" in md
+    for f in ("heatmap_success.png", "distributions.png"):
+        assert (out / f).stat().st_size > 1000
+
+
+def test_summary_counts_only_this_specs_runs_and_reports_partial_tables(tmp_path):
+    spec = _spec(tmp_path, TABLE_SPEC)
+    out = tmp_path / "out"
+    rows = _write_table(spec, out, TABLE)
+    stranger = dict(rows[0], run_id="not-of-this-spec", success=False)
+    with open(out / RESULTS_JSONL, "w") as f:  # drop the last three runs, add a stranger
+        for row in [*rows[:9], stranger]:
+            f.write(json.dumps(row) + "\n")
+    summarize(spec, out)
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["runs"], summary["total"]) == (9, 12)
+    md = (out / "summary.md").read_text()
+    assert "- runs in the table: 9 of 12" in md
+
+
+def test_an_empty_table_gives_a_summary_without_rates(tmp_path):
+    spec = _spec(tmp_path, TABLE_SPEC)
+    (tmp_path / "out").mkdir()
+    summarize(spec, tmp_path / "out")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary == {"name": "table", "runs": 0, "total": 12}
+
+
+FACET_SPEC = f"""
+name = "facets"
+scenario = "paper"
+backend = "kinematic"
+seeds = [0, 1]
+
+[parameters]
+policy = ["nf", "barrier"]
+"{NOISE}" = [0.0, 0.05]
+"{DROP}" = [0.0, 0.3]
+
+[summary]
+heatmap = ["{NOISE}", "{DROP}"]
+facet = "policy"
+"""
+
+
+def test_facets_and_success_by_policy(tmp_path):
+    spec = _spec(tmp_path, FACET_SPEC)
+    out = tmp_path / "out"
+
+    def outcome(run):
+        vals = dict(run.values)
+        win = vals["policy"] == "nf" and (vals[NOISE] == 0.0 or run.seed == 0)
+        return {"success": win, "first_broken_guarantee": None if win else "collision"}
+
+    table = {k: [("ok", None, False)] * 2 for k in
+             ((0.0, 0.0), (0.05, 0.0), (0.0, 0.3), (0.05, 0.3))}
+    _write_table(spec, out, table, extra=outcome)
+    summarize(spec, out)
+    summary = json.loads((out / "summary.json").read_text())
+    by = summary["by_policy"]
+    assert {k: (v["runs"], v["success"]) for k, v in by.items()} == {"nf": (8, 6),
+                                                                    "barrier": (8, 0)}
+    assert by["nf"]["success_ci95"] == pytest.approx(list(wilson_interval(6, 8)))
+    assert by["barrier"]["first_broken"] == {"collision": 8}
+    assert by["nf"]["first_broken"] == {"collision": 2}
+    cells = {(c["facet"], c["x"], c["y"]): (c["success_rate"], c["n"]) for c in summary["cells"]}
+    assert cells == {("barrier", x, y): (0.0, 2) for x in (0.0, 0.05) for y in (0.0, 0.3)} | {
+        ("nf", 0.0, 0.0): (1.0, 2), ("nf", 0.0, 0.3): (1.0, 2),
+        ("nf", 0.05, 0.0): (0.5, 2), ("nf", 0.05, 0.3): (0.5, 2)}
+    md = (out / "summary.md").read_text()
+    assert "| nf | 8 | 6/8 = 75% (95 % CI 41%-93%) | collision 2 |" in md
+    assert "| barrier | 8 | 0/8 = 0% (95 % CI 0%-32%) | collision 8 |" in md
+    assert "### Success rate, `dropout_probability` (rows) x `position_noise_m` (columns), " \
+           "`policy` = nf" in md
+
+
+# ----------------------------------------------------------------------------- max_runs
+
+
+def test_max_runs_runs_exactly_that_many_new_runs(tmp_path):
+    spec = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
+                                              'seeds = [0, 1]\nset = ["duration_s=0.1"]'))
+    out = tmp_path / "out"
+    order = [r.run_id for r in expand_runs(spec)]
+    rep = run_sweep(spec, out=out, workers=1, progress=False, max_runs=3)
+    assert (rep.total, rep.ran, rep.skipped) == (8, 3, 0)
+    assert [r["run_id"] for r in read_results(out)] == order[:3]
+    rep = run_sweep(spec, out=out, workers=1, progress=False, max_runs=0)
+    assert (rep.ran, rep.skipped) == (0, 3) and len(read_results(out)) == 3
+    rep = run_sweep(spec, out=out, workers=1, progress=False, max_runs=1)
+    assert (rep.ran, rep.skipped) == (1, 3)
+    assert [r["run_id"] for r in read_results(out)] == order[:4]
+    rep = run_sweep(spec, out=out, workers=1, progress=False, max_runs=100)
+    assert (rep.ran, rep.skipped, len(rep.rows)) == (4, 4, 8)
+    assert [r["run_id"] for r in read_results(out)] == order
+    assert len((out / RESULTS_CSV).read_text().splitlines()) == 9
+
+
+def test_workers_must_be_a_positive_integer(tmp_path):
+    spec = _spec(tmp_path, TABLE_SPEC)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ScenarioError, match="workers: must be an integer >= 1"):
+            run_sweep(spec, out=tmp_path / "o", workers=bad, progress=False)
+
+
+def test_a_table_of_another_sweep_is_refused(tmp_path):
+    out = tmp_path / "out"
+    a = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
+                                           'seeds = [0]\nset = ["duration_s=0.1"]'))
+    run_sweep(a, out=out, workers=1, progress=False, max_runs=1)
+    b = _spec(tmp_path, TABLE_SPEC.replace(DROP, "perturbations.sensing.delay_steps")
+              .replace("[0.0, 0.3]", "[0, 2]"), name="b.toml")
+    with pytest.raises(ScenarioError, match="holds the results of another sweep"):
+        run_sweep(b, out=out, workers=1, progress=False)
+
+
+# ----------------------------------------------------------------------------- random mode
+
+
+RANDOM_SPEC = """
+name = "random"
+scenario = "paper"
+backend = "kinematic"
+seeds = [0]
+mode = "random"
+samples = 4000
+sample_seed = {seed}
+
+[parameters]
+"perturbations.sensing.position_noise_m" = {{range = [0.01, 0.05]}}
+"perturbations.motor.torque_limit_scale" = {{log_range = [0.01, 1.0]}}
+"perturbations.sensing.delay_steps" = {{int_range = [2, 5]}}
+"perturbations.sensing.dropout_mode" = ["hold", "absent"]
+"""
+
+
+def _draws(tmp_path, seed=0):
+    spec = _spec(tmp_path, RANDOM_SPEC.format(seed=seed), name=f"r{seed}.toml")
+    runs = expand_runs(spec)
+    cols = {k: np.array([dict(r.values)[k] for r in runs]) for k in spec.keys}
+    return spec, runs, cols
+
+
+def test_random_mode_draws_from_each_distribution(tmp_path):
+    spec, runs, v = _draws(tmp_path)
+    assert len(runs) == 4000  # distinct points (continuous draws never repeat)
+    noise = v["perturbations.sensing.position_noise_m"].astype(float)
+    torque = v["perturbations.motor.torque_limit_scale"].astype(float)
+    delay = v["perturbations.sensing.delay_steps"]
+    mode = v["perturbations.sensing.dropout_mode"]
+    n = len(runs)
+    sd = 0.5 / math.sqrt(n)  # of a fraction near 1/2
+    # uniform on [0.01, 0.05]: inside, half below the midpoint, a quarter in each quarter
+    assert noise.min() >= 0.01 and noise.max() <= 0.05
+    assert abs(np.mean(noise < 0.03) - 0.5) < 4 * sd
+    assert abs(np.mean(noise < 0.02) - 0.25) < 4 * sd
+    # log-uniform on [0.01, 1]: half below the geometric mean 0.1, not the midpoint 0.505
+    assert torque.min() >= 0.01 and torque.max() <= 1.0
+    assert abs(np.mean(torque < 0.1) - 0.5) < 4 * sd
+    assert abs(np.mean(torque < 0.505) - math.log(50.5) / math.log(100)) < 4 * sd
+    # integers 2..5, both ends included, each about a quarter
+    assert delay.dtype.kind == "i" and set(delay.tolist()) == {2, 3, 4, 5}
+    for k in (2, 3, 4, 5):
+        assert abs(np.mean(delay == k) - 0.25) < 4 * sd
+    # a list: a uniform choice
+    assert set(mode.tolist()) == {"hold", "absent"}
+    assert abs(np.mean(mode == "hold") - 0.5) < 4 * sd
+    # floats are rounded to 6 significant digits (stable override strings and ids)
+    for x in np.concatenate([noise[:50], torque[:50]]):
+        assert float(f"{x:.6g}") == x
+    r = runs[0]
+    vals = dict(r.values)
+    assert r.overrides == tuple(f"{k}={json.dumps(x) if isinstance(x, str) else repr(x)}"
+                                for k, x in vals.items())
+
+
+def test_random_mode_is_seeded_and_drops_repeated_points(tmp_path):
+    _, a, _ = _draws(tmp_path)
+    _, b, _ = _draws(tmp_path)
+    _, c, _ = _draws(tmp_path, seed=1)
+    assert [r.run_id for r in a] == [r.run_id for r in b]
+    assert not {r.run_id for r in a} & {r.run_id for r in c}
+    few = _spec(tmp_path, """
+name = "few"
+scenario = "paper"
+backend = "kinematic"
+seeds = [0, 1]
+mode = "random"
+samples = 50
+[parameters]
+"perturbations.sensing.delay_steps" = {int_range = [0, 1]}
+""", name="few.toml")
+    runs = expand_runs(few)  # 50 draws of 2 points x 2 seeds: 4 distinct runs
+    assert sorted((dict(r.values)["perturbations.sensing.delay_steps"], r.seed)
+                  for r in runs) == [(0, 0), (0, 1), (1, 0), (1, 1)]
+
+
+@pytest.mark.parametrize("mode, table, field, message", [
+    ("random", "{range = [0.0, 0.1], num = 3}", f"sweep.parameters.{NOISE}.num",
+     "only in grid mode"),
+    ("grid", "{range = [0.0, 0.1]}", f"sweep.parameters.{NOISE}.num", "missing required field"),
+    ("grid", "{int_range = [3, 1]}", f"sweep.parameters.{NOISE}.int_range", "lo <= hi"),
+    ("grid", "{range = [0.1, 0.1], num = 2}", f"sweep.parameters.{NOISE}.range", "lo < hi"),
+    ("grid", "{range = [0.0, 0.1], num = 0}", f"sweep.parameters.{NOISE}.num", "[1, 10000]"),
+    ("grid", "{range = [0.0, 0.1], step = 3}", f"sweep.parameters.{NOISE}.step",
+     "unknown field"),
+    ("grid", "[0.1, 0.1]", f"sweep.parameters.{NOISE}", "lists a value twice"),
+    ("grid", "[]", f"sweep.parameters.{NOISE}", "at least one value"),
+])
+def test_parameter_tables_are_checked(tmp_path, mode, table, field, message):
+    p = tmp_path / "bad.toml"
+    p.write_text(f'name = "bad"\nscenario = "paper"\nmode = "{mode}"\n[parameters]\n'
+                 f'"{NOISE}" = {table}\n')
+    with pytest.raises(ScenarioError) as e:
+        load_sweep(p)
+    assert e.value.field == field and message in str(e.value)
+
+
+def test_grid_ranges_are_linspace_and_geomspace_and_int_ranges_inclusive(tmp_path):
+    spec = _spec(tmp_path, f"""
+name = "g"
+scenario = "paper"
+[parameters]
+"{NOISE}" = {{range = [0.0, 0.1], num = 5}}
+"perturbations.motor.torque_limit_scale" = {{log_range = [0.001, 1.0], num = 4}}
+"perturbations.sensing.delay_steps" = {{int_range = [1, 3]}}
+""")
+    p = dict(spec.parameters)
+    assert p[NOISE] == (0.0, 0.025, 0.05, 0.075, 0.1)
+    assert p["perturbations.motor.torque_limit_scale"] == (0.001, 0.01, 0.1, 1.0)
+    assert p["perturbations.sensing.delay_steps"] == (1, 2, 3)
+    assert len(expand_runs(spec)) == 5 * 4 * 3
+    assert spec.backend == "mujoco" and spec.seeds == (0,) and spec.heatmap == spec.keys[:2]
