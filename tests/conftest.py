@@ -10,3 +10,82 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def mujoco_paper_run(tmp_path_factory):
+    """`rendezvous run paper --backend mujoco`, the full 120 s, once per session (about
+    5-10 s wall here): the acceptance tests and the env's replay read the same run."""
+    from rendezvous.run.loop import run
+    from rendezvous.scenario import load_scenario
+
+    return run(load_scenario("paper"), backend="mujoco", out=tmp_path_factory.mktemp("mj"))
+
+
+# A CLI sweep in a child process that stops, deterministically, while its run number
+# `after + 1` is in progress: `after` rows are in the table, none half-written. The
+# parent then SIGKILLs it (no timing involved: the child waits on the parent).
+_GATED_SWEEP = """
+import pathlib, sys, time
+import rendezvous.lab.sweep as sweep
+from rendezvous.cli import main
+
+after, marker = int(sys.argv[1]), pathlib.Path(sys.argv[2])
+real, calls = sweep.run_one, [0]
+
+def gated(task):
+    calls[0] += 1
+    if calls[0] > after:
+        part = marker.with_name(marker.name + ".part")
+        part.write_text(str(calls[0] - 1))
+        part.replace(marker)  # atomic: the parent never reads a half-written marker
+        while True:  # killed here, by the parent
+            time.sleep(1.0)
+    return real(task)
+
+sweep.run_one = gated
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+def _kill_cli_sweep(spec_path, out, *, after: int, timeout_s: float = 300.0) -> None:
+    """Run ``rendezvous sweep SPEC --out OUT --workers 1`` in a child process, let it
+    finish ``after`` runs, SIGKILL it while the next one runs, and return.
+
+    Raises AssertionError when the child exits or ``timeout_s`` passes first (the
+    timeout only guards a broken child; it never decides the outcome).
+    """
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    marker = Path(out).parent / f".{Path(out).name}.gate"
+    marker.unlink(missing_ok=True)
+    cmd = [sys.executable, "-c", _GATED_SWEEP, str(after), str(marker), "sweep", str(spec_path),
+           "--out", str(out), "--workers", "1", "--quiet", "--no-summary"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not marker.exists():
+            if proc.poll() is not None:
+                raise AssertionError(f"the sweep exited ({proc.returncode}) before run "
+                                     f"{after + 1}: {proc.stderr.read().decode()[-2000:]}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"the sweep did not reach run {after + 1} in {timeout_s} s")
+            time.sleep(0.02)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
+    assert marker.read_text() == str(after)
+    marker.unlink()
+
+
+@pytest.fixture
+def kill_cli_sweep():
+    """``kill_cli_sweep(spec_path, out, after=k)``: a CLI sweep SIGKILLed with exactly k
+    finished rows (see :func:`_kill_cli_sweep`)."""
+    return _kill_cli_sweep

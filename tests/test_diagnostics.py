@@ -104,7 +104,13 @@ def test_metrics_json_gains_the_diagnostics_and_keeps_every_old_key(tmp_path, ba
     assert a["lambda2"].shape == a["t"].shape
     assert m["lambda2_min"] == pytest.approx(a["lambda2"].min())
     assert m["lambda2_final"] == pytest.approx(a["lambda2"][-1])
-    assert m["lambda2_min"] > 0  # the paper's cluster stays connected
+    # the paper's cluster stays connected, and at least as well as it starts: lambda2 of
+    # the initial proximity graph (everyone within R), from the Laplacian by hand
+    p = sc.poses()[:, :2]
+    adj = (np.linalg.norm(p[:, None] - p[None], axis=-1) < 2.0) & ~np.eye(6, dtype=bool)
+    lap = np.diag(adj.sum(axis=1)) - adj
+    assert m["lambda2_min"] == pytest.approx(np.linalg.eigvalsh(lap)[1], rel=1e-12)
+    assert m["lambda2_min"] == pytest.approx(a["lambda2"][0])
     assert m["connectivity_margin_m"] == pytest.approx(2.0 - m["max_edge_length_m"])
     assert m["collision_margin_m"] == pytest.approx(
         m["min_pair_distance_collision_phase_m"] - 0.2)
@@ -112,12 +118,16 @@ def test_metrics_json_gains_the_diagnostics_and_keeps_every_old_key(tmp_path, ba
     assert m["first_broken_time_s"] == pytest.approx(3.0)
     if backend == "kinematic":
         assert m["slip_mean_abs"] is None and m["torque_saturation_fraction"] is None
-        assert m["tracking_v_rms_mps"] < 1e-4
+        assert m["tracking_v_rms_mps"] < 1e-4 and m["tracking_omega_rms_radps"] < 1e-10
     else:
-        assert 0 <= m["slip_mean_abs"] < 0.05 and 0 <= m["slip_p95_abs"] < 0.1
-        assert 0 <= m["slip_fraction_above_0_1"] < 0.05
-        assert 0 < m["torque_saturation_fraction"] < 1
-        assert 0 < m["tracking_v_rms_mps"] < 0.1  # acceleration from rest
+        # measured over these 3 s: slip mean 0.0043, p95 0.016, 0.6 % of samples above 0.1;
+        # the wheels sit at their torque clamp 11 % of the time (acceleration from rest),
+        # and the achieved v lags the command by 1.8 cm/s RMS
+        assert 0.002 < m["slip_mean_abs"] < 0.01 and 0.008 < m["slip_p95_abs"] < 0.03
+        assert 0.002 < m["slip_fraction_above_0_1"] < 0.015
+        assert 0.05 < m["torque_saturation_fraction"] < 0.2
+        assert 0.01 < m["tracking_v_rms_mps"] < 0.03
+        assert 0.08 < m["tracking_omega_rms_radps"] < 0.3
         assert a["torque_saturated"].shape == a["torque"].shape
     assert res.metrics == m
 

@@ -32,8 +32,11 @@ def test_every_guard_run_is_recorded():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", rd.CASES, ids=[rd.case_name(*c) for c in rd.CASES])
-def test_trajectory_digests_reproduce(case, tmp_path):
-    got = rd.run_case(*case, tmp_path / "run")
+def test_trajectory_digests_reproduce(case, tmp_path, request):
+    if case == ("paper", "mujoco", False):  # the session's run (tests/conftest.py), same call
+        got = rd.digests_of(request.getfixturevalue("mujoco_paper_run").run_dir)
+    else:
+        got = rd.run_case(*case, tmp_path / "run")
     want = WANT[rd.case_name(*case)]
     assert sorted(got) == sorted(want)
     differ = [k for k in want if got[k] != want[k]]

@@ -17,7 +17,6 @@ from rendezvous.core.graph import unreachable_from
 from rendezvous.env.policies import nf_policy, random_policy
 from rendezvous.errors import ScenarioError, SimulationError, UnknownNameError
 from rendezvous.lab.compare import run_episode
-from rendezvous.run.loop import run
 from rendezvous.scenario import load_scenario
 
 SHORT = 0.2  # s: 10 control steps
@@ -236,11 +235,10 @@ def test_nf_policy_local_equals_global():
         tl, tg = local.step(al), glob.step(ag)
 
 
-@pytest.fixture(scope="module")
-def paper_reference(tmp_path_factory):
-    """`rendezvous run paper --backend mujoco`, the full 120 s (about 10 s wall here)."""
-    res = run(load_scenario("paper"), backend="mujoco", out=tmp_path_factory.mktemp("ref"))
-    return res
+@pytest.fixture
+def paper_reference(mujoco_paper_run):
+    """`rendezvous run paper --backend mujoco`, the full 120 s (tests/conftest.py)."""
+    return mujoco_paper_run
 
 
 def test_env_physics_replays_the_runner_bit_for_bit(paper_reference):

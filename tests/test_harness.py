@@ -110,7 +110,7 @@ def test_compare_same_starts_tables_and_figure(tmp_path):
         assert (tmp_path / name).stat().st_size > 0
     rows = list(csv.DictReader(open(tmp_path / "summary.csv")))
     assert [r["policy"] for r in rows] == ["nf", "random"]
-    assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    assert all(float(r["success_rate"]) == 0.0 for r in rows)  # 1 s is far too short
     md = (tmp_path / "summary.md").read_text()
     assert md.startswith("| policy |") and "| nf | 2 |" in md and "| random | 2 |" in md
     info = json.loads((tmp_path / "config.json").read_text())

@@ -157,13 +157,7 @@ policy = ["nf", "barrier"]
 """
 
 
-def test_policy_sweep_resumes_after_a_kill_and_reports_by_policy(tmp_path):
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
+def test_policy_sweep_resumes_after_a_kill_and_reports_by_policy(tmp_path, kill_cli_sweep):
     from rendezvous.lab.sweep import RESULTS_JSONL, expand_runs, load_sweep, read_results
 
     spec_path = tmp_path / "spec.toml"
@@ -173,20 +167,9 @@ def test_policy_sweep_resumes_after_a_kill_and_reports_by_policy(tmp_path):
     assert len(runs) == 8 and {r.policy for r in runs} == {"nf", "barrier"}
     assert all("policy" not in o for r in runs for o in r.overrides)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "rendezvous.cli", "sweep", str(spec_path), "--out", str(out),
-           "--workers", "1", "--quiet", "--no-summary"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    kill_cli_sweep(spec_path, out, after=3)
     jsonl = out / RESULTS_JSONL
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if jsonl.exists() and len(jsonl.read_bytes().splitlines()) >= 2:
-            break
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    n_before = len(read_results(out))
-    assert 2 <= n_before < 8
+    assert len(read_results(out)) == 3
     assert main(["sweep", str(spec_path), "--out", str(out), "--workers", "2", "--quiet"]) == 0
     rows = read_results(out)
     assert sorted(r["run_id"] for r in rows) == sorted(r.run_id for r in runs)

@@ -377,7 +377,7 @@ def test_degradation_is_graceful_and_reported(tmp_path):
         m = res.metrics
         assert not m["nan_detected"]
         assert m["first_broken_guarantee"] in ("connectivity", "collision", "convergence")
-        assert 0.0 <= m["first_broken_time_s"] <= m["final_time_s"]
+        assert 0.0 < m["first_broken_time_s"] <= m["final_time_s"] == 4.0
         info = json.loads((tmp_path / backend / "run.json").read_text())
         assert info["status"] == "ok"
         assert set(info["perturbations"]) >= {"friction", "motor", "sensing", "actuation"}

@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -159,26 +154,16 @@ def test_interrupt_keeps_finished_rows_and_resume_completes(tmp_path, monkeypatc
     assert sorted(ids) == sorted(r.run_id for r in expand_runs(spec))
 
 
-def test_killed_sweep_resumes_with_no_lost_and_no_duplicate_rows(tmp_path):
-    """SIGKILL a CLI sweep after some rows, cut its last line in half as a kill
-    mid-write would, rerun: the full table, each run once, the same values as an
-    uninterrupted sweep (except wall time)."""
-    spec_path = write_spec(tmp_path, duration=12.0, seeds="[0, 1, 2]")
+def test_killed_sweep_resumes_with_no_lost_and_no_duplicate_rows(tmp_path, kill_cli_sweep):
+    """SIGKILL a CLI sweep after 5 rows (while its 6th run is in progress), cut its last
+    line in half as a kill mid-write would, rerun: the full table, each run once, the same
+    values as an uninterrupted sweep (except wall time)."""
+    spec_path = write_spec(tmp_path, duration=2.0, seeds="[0, 1, 2]")
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "rendezvous.cli", "sweep", str(spec_path), "--out", str(out),
-           "--workers", "1", "--quiet", "--no-summary"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    kill_cli_sweep(spec_path, out, after=5)
     jsonl = out / RESULTS_JSONL
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if jsonl.exists() and len(jsonl.read_bytes().splitlines()) >= 2:
-            break
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
     n_before = len(read_results(out))
-    assert 2 <= n_before < 12
+    assert n_before == 5
     with open(jsonl, "ab") as f:  # a half-written row
         f.write(b'{"run_id": "deadbeef", "seed": 0, "status": "o')
     assert len(read_results(out)) == n_before  # the cut line is dropped
@@ -193,7 +178,7 @@ def test_killed_sweep_resumes_with_no_lost_and_no_duplicate_rows(tmp_path):
         table = list(csv.DictReader(f))
     assert len(table) == 12 and {r["run_id"] for r in table} == {r["run_id"] for r in rows}
     clean = tmp_path / "clean"
-    run_sweep(load_sweep(spec_path), out=clean, workers=2, progress=False)
+    run_sweep(load_sweep(spec_path), out=clean, workers=1, progress=False)  # in-process
     ref = {r["run_id"]: strip(r) for r in read_results(clean)}
     assert {r["run_id"]: strip(r) for r in rows} == ref
 

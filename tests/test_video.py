@@ -381,16 +381,19 @@ def test_cli_video_of_a_run_dir_and_of_a_scenario(run_dir, gl, tmp_path, capsys)
 # ----------------------------------------------------------------------------- MuJoCo runs
 
 
-def test_mujoco_run_dir_renders(gl, tmp_path):
+def test_mujoco_run_dir_renders(gl, tmp_path, run_dir):
     from rendezvous.viz.video import render_video
 
     d = tmp_path / "mj"
-    try:
-        run(load_scenario("paper", overrides=["duration_s=0.4"]), backend="mujoco", out=d)
-    except Exception as e:  # noqa: BLE001 - the MuJoCo backend is not wired yet
-        pytest.skip(f"the MuJoCo backend does not run yet: {type(e).__name__}: {e}")
+    run(load_scenario("paper", overrides=["duration_s=0.4"]), backend="mujoco", out=d)
     rep = render.RunReplay(d)
     with np.load(d / "trajectory.npz") as z:
-        assert rep.uses_qpos == ("qpos" in z.files)
+        qpos = z["qpos"]
+    assert qpos.shape == (21, rep.model.nq)  # MuJoCo runs record the full state ...
+    assert rep.uses_qpos  # ... and the replay poses the bodies from it, sample by sample
+    data = mujoco.MjData(rep.model)
+    rep.set_state(data, 13)
+    np.testing.assert_array_equal(data.qpos, qpos[13])
+    assert not render.RunReplay(run_dir).uses_qpos  # a kinematic run is posed from `pose`
     res = render_video(d, tmp_path / "mj.mp4", size=(W, H), fps=FPS, speed=0.1)
     assert len(_frames(tmp_path / "mj.mp4")) == res.frames == 40
