@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= runs/demo
 
-.PHONY: demo test lint media clean venv
+.PHONY: demo test lint media clean venv mutation
 
 venv: $(STAMP)
 
@@ -21,6 +21,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# Mutation testing (README "Mutation testing"); not part of `make test`. A long run:
+# `make mutation MODULES="control motor"` runs some modules (scripts/mutation.py).
+mutation: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[mutation]'
+	nice -n 10 $(BIN)/python scripts/mutation.py $(MODULES)
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
@@ -28,4 +34,4 @@ media: $(STAMP)
 	$(BIN)/python scripts/make_media.py
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info
+	rm -rf $(VENV) runs build *.egg-info mutants

@@ -1,6 +1,7 @@
 """Control law: batched equals per-robot, the law's properties, limits, kinematics."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -421,3 +422,61 @@ def test_heading_modes_in_closed_loop(x_m, mode, heading):
         step = np.diff(pose[:, 0, :2], axis=0)
         fwd = step[:, 0] * np.cos(pose[:-1, 0, 2]) + step[:, 1] * np.sin(pose[:-1, 0, 2])
         assert np.sum(fwd[fwd < 0]) < -1.0
+
+
+def test_saturation_leaves_reachable_wheels_alone_and_caps_the_others_at_the_limit():
+    wl = np.array([1.0, -2.0, 9.0, -12.0, 3.0])
+    wr = np.array([2.0, 5.9, 3.0, 6.0, -7.5])
+    sl, sr = saturate_wheels(wl, wr, 6.0)
+    np.testing.assert_array_equal(sl[:2], wl[:2])  # within the limit: unchanged
+    np.testing.assert_array_equal(sr[:2], wr[:2])
+    np.testing.assert_allclose(np.maximum(np.abs(sl), np.abs(sr))[2:], 6.0)  # peak at 6
+    np.testing.assert_allclose(sl[2:] / wl[2:], sr[2:] / wr[2:])  # one factor per robot
+    np.testing.assert_allclose(sl[2:] / wl[2:], [6 / 9, 6 / 12, 6 / 7.5])
+
+
+def test_limits_stop_a_robot_whose_speed_limit_is_zero_without_warnings():
+    lim = CommandLimits(v_max_mps=np.array([0.0, 0.0, 0.5]), omega_max_radps=2.0,
+                        wheel_speed_max_radps=np.inf)
+    cmd = np.array([[0.0, 1.0], [0.3, 1.0], [0.0, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 0/0 and x/0 in the ratios are handled, not warned
+        out = limit_commands(cmd, lim)
+    np.testing.assert_array_equal(out[[0, 2]], [[0.0, 1.0], [0.0, 0.0]])
+    # x / 0 = inf becomes DBL_MAX (numpy's nan_to_num, and the compiled twin), so the
+    # robot with a command stops to a denormal, not to an exact 0
+    assert np.all(np.abs(out[1]) < 1e-300) and np.all(out[1] > 0.0)
+
+
+@pytest.mark.parametrize("dtype", [np.int64, np.float32])
+def test_kinematics_computes_in_double_precision_whatever_the_input(dtype):
+    """Integer or single-precision inputs give the float64 results of the same values."""
+    pose = np.array([[1, 2, 3], [-4, 0, -2]])
+    v, w = np.array([1, -2]), np.array([3, 0])
+
+    def f64(x):
+        return np.asarray(x, dtype=np.float64)
+
+    def cast(x):
+        return np.asarray(x).astype(dtype)
+
+    got = unicycle_step(cast(pose), cast(v), cast(w), 0.5)
+    assert got.dtype == np.float64
+    np.testing.assert_array_equal(got, unicycle_step(f64(cast(pose)), f64(cast(v)),
+                                                     f64(cast(w)), 0.5))
+    for fn, args in ((unicycle_to_wheels, (v, w, 0.033, 0.16)),
+                     (wheels_to_unicycle, (v, w, 0.033, 0.16)),
+                     (saturate_wheels, (v, w, 2.5))):
+        a, b = fn(cast(args[0]), cast(args[1]), *args[2:])
+        ra, rb = fn(f64(cast(args[0])), f64(cast(args[1])), *args[2:])
+        assert a.dtype == b.dtype == np.float64
+        np.testing.assert_array_equal(a, ra)
+        np.testing.assert_array_equal(b, rb)
+    np.testing.assert_array_equal(wrap_angle(cast([4, -7, 1])), wrap_angle(f64(cast([4, -7, 1]))))
+    assert wrap_angle(cast([4])).dtype == np.float64
+    track = np.array([1, 2])  # an integer track (m) is a number of metres, not truncated
+    np.testing.assert_array_equal(unicycle_to_wheels(v, w, 1, cast(track))[0],
+                                  unicycle_to_wheels(v, w, 1, f64(cast(track)))[0])
+    cmd = cast([[3, 1], [0, 5]])
+    lim = CommandLimits(v_max_mps=2.0, omega_max_radps=2.0)
+    np.testing.assert_array_equal(limit_commands(cmd, lim), limit_commands(f64(cmd), lim))
