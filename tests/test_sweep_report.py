@@ -357,7 +357,7 @@ scenario = "paper"
 backend = "kinematic"
 seeds = [0]
 mode = "random"
-samples = 4000
+samples = {samples}
 sample_seed = {seed}
 
 [parameters]
@@ -368,8 +368,8 @@ sample_seed = {seed}
 """
 
 
-def _draws(tmp_path, seed=0):
-    spec = _spec(tmp_path, RANDOM_SPEC.format(seed=seed), name=f"r{seed}.toml")
+def _draws(tmp_path, seed=0, samples=4000):
+    spec = _spec(tmp_path, RANDOM_SPEC.format(seed=seed, samples=samples), name=f"r{seed}.toml")
     runs = expand_runs(spec)
     cols = {k: np.array([dict(r.values)[k] for r in runs]) for k in spec.keys}
     return spec, runs, cols
@@ -409,9 +409,9 @@ def test_random_mode_draws_from_each_distribution(tmp_path):
 
 
 def test_random_mode_is_seeded_and_drops_repeated_points(tmp_path):
-    _, a, _ = _draws(tmp_path)
-    _, b, _ = _draws(tmp_path)
-    _, c, _ = _draws(tmp_path, seed=1)
+    _, a, _ = _draws(tmp_path, samples=300)
+    _, b, _ = _draws(tmp_path, samples=300)
+    _, c, _ = _draws(tmp_path, seed=1, samples=300)
     assert [r.run_id for r in a] == [r.run_id for r in b]
     assert not {r.run_id for r in a} & {r.run_id for r in c}
     few = _spec(tmp_path, """
@@ -465,3 +465,231 @@ scenario = "paper"
     assert p["perturbations.sensing.delay_steps"] == (1, 2, 3)
     assert len(expand_runs(spec)) == 5 * 4 * 3
     assert spec.backend == "mujoco" and spec.seeds == (0,) and spec.heatmap == spec.keys[:2]
+
+
+# ----------------------------------------------------------------------------- spec checks
+
+BASE = {"name": '"v"', "scenario": '"paper"',
+        "parameters": f'{{"{NOISE}" = [0.0, 0.05]}}'}
+
+
+def _load(tmp_path, **fields):
+    """Load a spec of BASE with ``fields`` replaced (None removes one); values are TOML."""
+    doc = {**BASE, **fields}
+    text = "\n".join(f"{k} = {v}" for k, v in doc.items() if v is not None
+                     and k not in ("parameters", "summary"))
+    for table in ("parameters", "summary"):
+        if doc.get(table) is not None:
+            text += f"\n{table} = {doc[table]}"
+    p = tmp_path / "v.toml"
+    p.write_text(text + "\n")
+    return load_sweep(p)
+
+
+@pytest.mark.parametrize("fields, field, message", [
+    ({"colour": "1"}, "sweep.colour", "unknown field"),
+    ({"name": None}, "sweep.name", "missing required field"),
+    ({"name": '""'}, "sweep.name", "missing required field"),
+    ({"name": "3"}, "sweep.name", "missing required field"),
+    ({"scenario": '""'}, "sweep.scenario", "missing required field"),
+    ({"scenario": '"no_such_scenario"'}, "sweep.scenario", "neither a shipped scenario"),
+    ({"backend": '"physx"'}, "sweep.backend", "must be one of kinematic, mujoco"),
+    ({"set": '"duration_s=1"'}, "sweep.set", "key=value"),
+    ({"set": '["duration_s"]'}, "sweep.set", "key=value"),
+    ({"set": '[3]'}, "sweep.set", "key=value"),
+    ({"seeds": "[]"}, "sweep.seeds", "non-empty list of integers"),
+    ({"seeds": "3"}, "sweep.seeds", "non-empty list of integers"),
+    ({"seeds": "[0, 1.5]"}, "sweep.seeds", "must be a list of integers"),
+    ({"seeds": "[true]"}, "sweep.seeds", "must be a list of integers"),
+    ({"seeds": "[2, 2]"}, "sweep.seeds", "lists a seed twice"),
+    ({"seeds": "{start = 0, stop = 3}"}, "sweep.seeds.stop", "unknown field"),
+    ({"seeds": "{start = -1, count = 2}"}, "sweep.seeds.start", "[0, 2147483647]"),
+    ({"seeds": "{start = 0, count = 0}"}, "sweep.seeds.count", "[1, 100000]"),
+    ({"seeds": "{start = 0, count = true}"}, "sweep.seeds.count", "[1, 100000]"),
+    ({"mode": '"sobol"'}, "sweep.mode", "must be one of grid, random"),
+    ({"samples": "0"}, "sweep.samples", "[1, 100000]"),
+    ({"samples": "100001"}, "sweep.samples", "[1, 100000]"),
+    ({"sample_seed": "-1"}, "sweep.sample_seed", "[0, 9223372036854775807]"),
+    ({"parameters": "{}"}, "sweep.parameters", "at least one"),
+    ({"parameters": '{"policy" = ["nf", "bogus"]}'}, "sweep.parameters.policy",
+     "must list policy names"),
+    ({"parameters": '{"policy" = []}'}, "sweep.parameters.policy", "must list policy names"),
+    ({"parameters": '{"policy" = "nf"}'}, "sweep.parameters.policy", "must list policy names"),
+    ({"parameters": '{"policy" = ["nf", "nf"]}'}, "sweep.parameters.policy",
+     "lists a value twice"),
+    ({"parameters": f'{{"{NOISE}" = [[0.1]]}}'}, f"sweep.parameters.{NOISE}",
+     "values must be numbers"),
+    ({"parameters": f'{{"{NOISE}" = [{{a = 1}}]}}'}, f"sweep.parameters.{NOISE}",
+     "values must be numbers"),
+    ({"parameters": f'{{"{NOISE}" = [1, 1]}}'}, f"sweep.parameters.{NOISE}",
+     "lists a value twice"),
+    ({"parameters": f'{{"{NOISE}" = 0.1}}'}, f"sweep.parameters.{NOISE}",
+     "must be a list of values or a"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [0, 1], log_range = [1, 2], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}", "exactly one of range, log_range, int_range"),
+    ({"parameters": f'{{"{NOISE}" = {{num = 2}}}}'}, f"sweep.parameters.{NOISE}",
+     "exactly one of"),
+    ({"parameters": f'{{"{NOISE}" = {{int_range = [0, 1.5]}}}}'},
+     f"sweep.parameters.{NOISE}.int_range", "integers with lo <= hi"),
+    ({"parameters": f'{{"{NOISE}" = {{int_range = [0]}}}}'},
+     f"sweep.parameters.{NOISE}.int_range", "integers with lo <= hi"),
+    ({"parameters": f'{{"{NOISE}" = {{int_range = 3}}}}'},
+     f"sweep.parameters.{NOISE}.int_range", "integers with lo <= hi"),
+    ({"parameters": f'{{"{NOISE}" = {{int_range = [true, 2]}}}}'},
+     f"sweep.parameters.{NOISE}.int_range", "integers with lo <= hi"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [0, 1, 2], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "two numbers"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [0, "1"], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "two numbers"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [false, 1], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "two numbers"),
+    ({"parameters": f'{{"{NOISE}" = {{range = 1, num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "two numbers"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [0, inf], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "finite with lo < hi"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [nan, 1], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "finite with lo < hi"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [2, 1], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.range", "finite with lo < hi"),
+    ({"parameters": f'{{"{NOISE}" = {{log_range = [-1, 1], num = 2}}}}'},
+     f"sweep.parameters.{NOISE}.log_range", "> 0 for a log range"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [0, 1], num = 10001}}}}'},
+     f"sweep.parameters.{NOISE}.num", "[1, 10000]"),
+    ({"parameters": f'{{"{NOISE}" = {{range = [0, 1], num = 1.5}}}}'},
+     f"sweep.parameters.{NOISE}.num", "[1, 10000]"),
+    ({"summary": "3"}, "sweep.summary", "must be a table"),
+    ({"summary": "{colour = 1}"}, "sweep.summary.colour", "unknown field"),
+    ({"summary": '{heatmap = ["nope", "nope2"]}'}, "sweep.summary.heatmap",
+     "must list two parameter keys"),
+    ({"summary": f'{{heatmap = ["{NOISE}", "{NOISE}", "{NOISE}"]}}'},
+     "sweep.summary.heatmap", "must list two parameter keys"),
+    ({"summary": '{heatmap = "x"}'}, "sweep.summary.heatmap", "must list two"),
+    ({"summary": '{facet = "nope"}'}, "sweep.summary.facet", "must be a parameter key"),
+    ({"summary": '{metrics = ["nope"]}'}, "sweep.summary.metrics", "unknown metric ['nope']"),
+    ({"summary": '{metrics = "max_edge_length_m"}'}, "sweep.summary.metrics",
+     "unknown metric []"),
+])
+def test_spec_checks_name_the_field(tmp_path, fields, field, message):
+    with pytest.raises(ScenarioError) as e:
+        _load(tmp_path, **fields)
+    assert e.value.field == field
+    assert message in str(e.value), str(e.value)
+
+
+def test_spec_defaults_and_accepted_forms(tmp_path):
+    spec = _load(tmp_path)
+    assert (spec.backend, spec.fixed, spec.seeds, spec.mode, spec.samples) == (
+        "mujoco", (), (0,), "grid", 1)
+    assert spec.sample_seed == 0 and spec.description == "" and spec.facet is None
+    assert spec.heatmap == (NOISE,) and spec.metrics == (
+        "time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
+        "slip_p95_abs", "torque_saturation_fraction", "tracking_v_rms_mps")
+    assert spec.keys == (NOISE,) and spec.source == str(tmp_path / "v.toml")
+    spec = _load(tmp_path, seeds="{start = 5, count = 3}", backend='"kinematic"',
+                 description='"d"', set='["duration_s=1.0"]', samples="100000",
+                 sample_seed="9223372036854775807")
+    assert spec.seeds == (5, 6, 7) and spec.description == "d"
+    assert spec.fixed == ("duration_s=1.0",) and spec.backend == "kinematic"
+    assert _load(tmp_path, seeds="{count = 2}").seeds == (0, 1)
+    assert _load(tmp_path, seeds="{start = 4}").seeds == (4,)
+    assert _load(tmp_path, seeds="{start = 2147483647, count = 1}").seeds == (2147483647,)
+    assert _load(tmp_path, summary='{heatmap = []}').heatmap == ()
+    two = _load(tmp_path, parameters=f'{{"{NOISE}" = [0.0], "{DROP}" = [0.1], '
+                                     '"perturbations.sensing.delay_steps" = [0, 1]}')
+    assert two.heatmap == (NOISE, DROP)  # the first two parameters
+    assert _load(tmp_path, parameters=f'{{"{NOISE}" = {{range = [0, 1], num = 10000}}}}') \
+        .parameters[0][1][-1] == 1.0
+    assert dict(_load(tmp_path, parameters='{"policy" = ["barrier", "nf"]}').parameters) == {
+        "policy": ("barrier", "nf")}
+    rnd = _load(tmp_path, mode='"random"', samples="7",
+                parameters=f'{{"{NOISE}" = {{log_range = [0.5, 2.0]}}, '
+                           f'"{DROP}" = {{int_range = [1, 3]}}}}')
+    assert dict(rnd.parameters) == {NOISE: {"log_range": (0.5, 2.0)},
+                                    DROP: {"int_range": (1, 3)}}
+    assert len(expand_runs(rnd)) <= 7
+    # 1 and 1.0 are different override values (written "1" and "1.0")
+    assert dict(_load(tmp_path, parameters=f'{{"{NOISE}" = [1, 1.0]}}').parameters)[NOISE] \
+        == (1, 1.0)
+
+
+def test_the_number_of_runs_is_limited(tmp_path, monkeypatch):
+    import rendezvous.lab.sweep as sweep
+
+    monkeypatch.setattr(sweep, "_MAX_RUNS", 12)  # (100000: too many to expand in a test)
+    grid = f'{{"{NOISE}" = [0.0, 0.1, 0.2], "{DROP}" = [0.0, 0.5]}}'
+    assert len(expand_runs(_load(tmp_path, parameters=grid, seeds="[0, 1]"))) == 12
+    with pytest.raises(ScenarioError, match="sweep.parameters: gives 18 runs, more than 12"):
+        _load(tmp_path, parameters=grid, seeds="[0, 1, 2]")
+    with pytest.raises(ScenarioError, match=r"sweep.samples: must be an integer in \[1, 12\]"):
+        _load(tmp_path, samples="13")
+
+
+def test_spec_scenario_paths_are_relative_to_the_spec(tmp_path):
+    (tmp_path / "sub").mkdir()
+    scen = tmp_path / "sub" / "mine.toml"
+    from rendezvous.scenario.files import shipped_scenarios
+
+    scen.write_text(Path(shipped_scenarios()["paper"]).read_text())
+    spec = _load(tmp_path, scenario='"sub/mine.toml"')
+    assert spec.scenario == str(scen.resolve())
+    # run ids name the scenario file, not its folder: the same sweep elsewhere has the
+    # same ids; a shipped name is used as it is
+    runs = expand_runs(spec)
+    assert runs[0].run_id == expand_runs(_load(tmp_path, scenario=f'"{scen}"'))[0].run_id
+    assert runs[0].run_id != expand_runs(_load(tmp_path))[0].run_id
+    with pytest.raises(ScenarioError, match="neither a shipped scenario"):
+        _load(tmp_path, scenario='"mine.toml"')  # not next to the spec
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        p = tmp_path / "broken.toml"
+        p.write_text("name = ")
+        load_sweep(p)
+
+
+def test_run_ids_hash_every_input():
+    from rendezvous.lab.sweep import run_id
+
+    base = dict(scenario="paper", backend="mujoco", overrides=["a=1", "b=2"], seed=0)
+    ids = {run_id(**base),
+           run_id(**(base | {"scenario": "paper-tree"})),
+           run_id(**(base | {"backend": "kinematic"})),
+           run_id(**(base | {"overrides": ["b=2", "a=1"]})),  # order matters
+           run_id(**(base | {"overrides": ["a=1"]})),
+           run_id(**(base | {"seed": 1})),
+           run_id(**base, policy="nf"),  # naming the policy changes the id
+           run_id(**base, policy="barrier")}
+    assert len(ids) == 8 and all(len(i) == 16 and int(i, 16) >= 0 for i in ids)
+    assert run_id(**base) == run_id(**base, policy=None)  # ids of sweeps without policies
+    # the id is sha256 of the sorted JSON document (stable across versions)
+    import hashlib
+
+    doc = json.dumps({"scenario": "paper", "backend": "mujoco", "overrides": ["a=1", "b=2"],
+                      "seed": 0}, sort_keys=True)
+    assert run_id(**base) == hashlib.sha256(doc.encode()).hexdigest()[:16]
+
+
+def test_override_literals():
+    from rendezvous.lab.sweep import _literal
+
+    assert [_literal(v) for v in (True, False, 3, -2, 0.1, 1e-7, "hold", 'a"b')] == [
+        "true", "false", "3", "-2", "0.1", "1e-07", '"hold"', '"a\\"b"']
+    with pytest.raises(TypeError, match="cannot write list"):
+        _literal([1])
+
+
+def test_grid_runs_are_every_combination_in_file_order(tmp_path):
+    spec = _load(tmp_path, seeds="[3, 4]", set='["duration_s=1.0"]',
+                 parameters=f'{{"{NOISE}" = [0.0, 0.05], "perturbations.sensing.dropout_mode"'
+                            ' = ["hold", "absent"], "policy" = ["nf", "barrier"]}')
+    runs = expand_runs(spec)
+    assert len(runs) == 16
+    assert [(dict(r.values)[NOISE], dict(r.values)["perturbations.sensing.dropout_mode"],
+             r.policy, r.seed) for r in runs[:6]] == [
+        (0.0, "hold", "nf", 3), (0.0, "hold", "nf", 4), (0.0, "hold", "barrier", 3),
+        (0.0, "hold", "barrier", 4), (0.0, "absent", "nf", 3), (0.0, "absent", "nf", 4)]
+    assert runs[0].overrides == ("duration_s=1.0", f"{NOISE}=0.0",
+                                 'perturbations.sensing.dropout_mode="hold"')
+    assert columns(spec)[:7] == ["run_id", "seed", NOISE, "perturbations.sensing.dropout_mode",
+                                 "policy", "status", "message"]
+    assert columns(spec)[7:] == ["success", *METRIC_KEYS, *DIAGNOSTIC_KEYS]
+    plain = expand_runs(_load(tmp_path))
+    assert {r.policy for r in plain} == {"nf"}
