@@ -1,6 +1,9 @@
 """Sweep bookkeeping against known answers: the success rule and every row status from
-real runs, the summary of hand-made result tables (status counts, heatmap cells, Wilson
-intervals, success by policy, distributions), ``max_runs`` and the random mode."""
+real runs, the summary of hand-made result tables (status counts, heatmap cells, success
+by policy, distributions), ``max_runs``, the random mode and the spec's checks.
+
+The summary's text is checked by what it must say (counts, rates, guarantees), not
+letter by letter, so that richer cells (an interval, n) keep these tests."""
 
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ import pytest
 from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
 from rendezvous.core.metrics import METRIC_KEYS
 from rendezvous.errors import ScenarioError
-from rendezvous.lab.summary import summarize, wilson_interval
+from rendezvous.lab.summary import summarize
 from rendezvous.lab.sweep import (
     RESULTS_CSV,
     RESULTS_JSONL,
@@ -40,23 +43,6 @@ def _spec(tmp_path: Path, body: str, name: str = "spec.toml"):
 def _task(overrides, *, seed=0, run_dir=None, values=()):
     return dict(scenario="paper", backend="kinematic", overrides=list(overrides), seed=seed,
                 run_id="r", values=[list(v) for v in values], run_dir=run_dir)
-
-
-# ----------------------------------------------------------------------------- intervals
-
-
-def test_wilson_interval_against_published_values():
-    # Wilson (1927) score interval, z = 1.96: 0/3 -> [0, 0.5615]; 1/2 -> [0.0945, 0.9055];
-    # 8/10 -> [0.4902, 0.9433]; 20/20 -> [0.8389, 1]
-    for (k, n), (lo, hi) in {(0, 3): (0.0, 0.5615), (1, 2): (0.0945, 0.9055),
-                             (8, 10): (0.4902, 0.9433), (20, 20): (0.8389, 1.0),
-                             (3, 3): (0.4385, 1.0)}.items():
-        got = wilson_interval(k, n)
-        assert got == pytest.approx((lo, hi), abs=1e-4), (k, n)
-    assert wilson_interval(0, 0) == (0.0, 1.0)
-    # a wider interval at 99 %
-    lo99, hi99 = wilson_interval(1, 2, z=2.5758)
-    assert lo99 < 0.0945 and hi99 > 0.9055
 
 
 # ----------------------------------------------------------------------------- real rows
@@ -127,7 +113,7 @@ def test_a_sweep_table_holds_each_status_and_summarizes_them(tmp_path):
     md = (out / "summary.md").read_text()
     assert "- status: ok 1, fault 1, invalid 2\n" in md
     assert "- first broken guarantee: convergence 2, fault 2\n" in md
-    assert "- success (no guarantee broken): 0/4 = 0% (95 % CI 0%-49%)\n" in md
+    assert _line(md, "- success rate (no guarantee broken): ").startswith("0")
 
 
 def test_rows_are_written_as_plain_json():
@@ -167,6 +153,24 @@ TABLE = {
 }
 
 
+def _line(md: str, start: str) -> str:
+    """The rest of the one line of ``md`` that starts with ``start``."""
+    found = [ln[len(start):] for ln in md.splitlines() if ln.startswith(start)]
+    assert len(found) == 1, (start, found)
+    return found[0]
+
+
+def _cells(row: str) -> list:
+    """A markdown table row: its first cell, then (rate in %, guarantee) per cell."""
+    cells = [c.strip() for c in row.strip().strip("|").split("|")]
+    out = [cells[0]]
+    for c in cells[1:]:
+        guarantee = c[c.index("("):] if "(" in c else ""
+        rate = next(w for w in c.replace(" %", "%").split() if w.endswith("%"))
+        out.append((rate, guarantee))
+    return out
+
+
 def _write_table(spec, out: Path, table, *, extra=None) -> list[dict]:
     """results.jsonl with one hand-made row per run of ``spec``."""
     out.mkdir(parents=True, exist_ok=True)
@@ -196,30 +200,29 @@ def test_summary_of_a_hand_made_table(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert (summary["runs"], summary["total"]) == (12, 12)
     assert summary["success_rate"] == pytest.approx(4 / 12)
-    assert summary["success_ci95"] == pytest.approx(list(wilson_interval(4, 12)))
     assert summary["status"] == {"ok": 8, "fault": 2, "invalid": 1, "error": 1}
     assert summary["first_broken"] == {"none": 4, "collision": 1, "connectivity": 1,
                                        "convergence": 2, "fault": 4}
     cells = {(c["x"], c["y"]): c for c in summary["cells"]}
-    assert {k: (c["success_rate"], c["n"], c["successes"], c["first_broken"])
-            for k, c in cells.items()} == {
-        (0.0, 0.0): (1.0, 3, 3, None),
-        (0.05, 0.0): (pytest.approx(1 / 3), 3, 1, "connectivity"),  # tie: connectivity first
-        (0.0, 0.3): (0.0, 3, 0, "convergence"),  # 2 convergence beat 1 fault
-        (0.05, 0.3): (0.0, 3, 0, "fault"),  # fault, invalid and error rows count as fault
+    assert {k: (c["success_rate"], c["n"], c["first_broken"]) for k, c in cells.items()} == {
+        (0.0, 0.0): (1.0, 3, None),
+        (0.05, 0.0): (pytest.approx(1 / 3), 3, "connectivity"),  # tie: connectivity first
+        (0.0, 0.3): (0.0, 3, "convergence"),  # 2 convergence beat 1 fault
+        (0.05, 0.3): (0.0, 3, "fault"),  # fault, invalid and error rows count as fault
     }
-    assert cells[(0.0, 0.0)]["ci95"] == pytest.approx([0.4385, 1.0], abs=1e-4)
-    assert cells[(0.05, 0.3)]["ci95"] == pytest.approx([0.0, 0.5615], abs=1e-4)
+    assert len(summary["cells"]) == 4 and {c["facet"] for c in summary["cells"]} == {None}
     md = (out / "summary.md").read_text()
     table = md[md.index("### Success rate"):].splitlines()
-    assert table[:6] == [
+    assert table[:4] == [
         "### Success rate, `dropout_probability` (rows) x `position_noise_m` (columns)",
         "",
         "| dropout_probability \\ position_noise_m | 0 | 0.05 |",
-        "|---|---|---|",
-        "| 0.3 | 0% of 3 [0%-56%] (convergence) | 0% of 3 [0%-56%] (fault) |",
-        "| 0 | 100% of 3 [44%-100%] | 33% of 3 [6%-79%] (connectivity) |"]
-    assert "- success (no guarantee broken): 4/12 = 33% (95 % CI 14%-61%)" in md
+        "|---|---|---|"]
+    # rows from the largest dropout down; each cell: its rate and the common guarantee
+    assert _cells(table[4]) == ["0.3", ("0%", "(convergence)"), ("0%", "(fault)")]
+    assert _cells(table[5]) == ["0", ("100%", ""), ("33%", "(connectivity)")]
+    assert "first most often" in table[7]
+    assert "33" in _line(md, "- success rate (no guarantee broken): ")
     assert "- status: ok 8, fault 2, invalid 1, error 1\n" in md
     assert ("- first broken guarantee: collision 1, connectivity 1, convergence 2, fault 4, "
             "none 4\n") in md
@@ -294,7 +297,7 @@ def test_facets_and_success_by_policy(tmp_path):
     by = summary["by_policy"]
     assert {k: (v["runs"], v["success"]) for k, v in by.items()} == {"nf": (8, 6),
                                                                     "barrier": (8, 0)}
-    assert by["nf"]["success_ci95"] == pytest.approx(list(wilson_interval(6, 8)))
+    assert by["nf"]["success_rate"] == 0.75 and by["barrier"]["success_rate"] == 0.0
     assert by["barrier"]["first_broken"] == {"collision": 8}
     assert by["nf"]["first_broken"] == {"collision": 2}
     cells = {(c["facet"], c["x"], c["y"]): (c["success_rate"], c["n"]) for c in summary["cells"]}
@@ -302,8 +305,11 @@ def test_facets_and_success_by_policy(tmp_path):
         ("nf", 0.0, 0.0): (1.0, 2), ("nf", 0.0, 0.3): (1.0, 2),
         ("nf", 0.05, 0.0): (0.5, 2), ("nf", 0.05, 0.3): (0.5, 2)}
     md = (out / "summary.md").read_text()
-    assert "| nf | 8 | 6/8 = 75% (95 % CI 41%-93%) | collision 2 |" in md
-    assert "| barrier | 8 | 0/8 = 0% (95 % CI 0%-32%) | collision 8 |" in md
+    nf, barrier = _line(md, "| nf | 8 | "), _line(md, "| barrier | 8 | ")
+    assert nf.startswith("6/8") and "75" in nf and nf.endswith(" | collision 2 |")
+    assert barrier.startswith("0/8") and barrier.endswith(" | collision 8 |")
+    assert md.index("### Success by policy") < md.index("| barrier | 8 |") < md.index(
+        "| nf | 8 |")  # policies in sorted order
     assert "### Success rate, `dropout_probability` (rows) x `position_noise_m` (columns), " \
            "`policy` = nf" in md
 

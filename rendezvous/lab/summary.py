@@ -4,8 +4,7 @@
 ``--summary-only``) writes into the results folder: ``summary.md`` (the report:
 status counts, first broken guarantees, success by policy when the sweep names
 policies, the success-rate table over the two heatmap parameters, metric
-distributions; every success rate with its n and its 95 % Wilson score interval),
-``summary.json``, ``heatmap_success.png`` (one panel per facet
+distributions), ``summary.json``, ``heatmap_success.png`` (one panel per facet
 value, cells annotated with the guarantee that broke first most often) and
 ``distributions.png``.
 """
@@ -21,7 +20,7 @@ import numpy as np
 from ..run.rundir import atomic_write_text
 from .sweep import POLICY_KEY, STATUSES, SweepReport, SweepSpec, expand_runs, read_results
 
-__all__ = ["summarize", "wilson_interval"]
+__all__ = ["summarize"]
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -39,31 +38,6 @@ def _fmt(v) -> str:
     return str(v)
 
 
-Z95 = 1.959963984540054
-"""The standard normal quantile of a two-sided 95 % interval."""
-
-
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of ``successes`` out of ``n`` trials (95 % by default).
-
-    It stays inside [0, 1] and is not empty at 0 or n successes (unlike the normal
-    approximation): 0 of 3 gives [0, 0.562]. ``n = 0`` gives (0, 1).
-    """
-    if n <= 0:
-        return 0.0, 1.0
-    p = successes / n
-    z2 = z * z
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def _rate_text(successes: int, n: int) -> str:
-    """``"2/3 = 67 % (95 % CI 21-94 %)"``."""
-    lo, hi = wilson_interval(successes, n)
-    return f"{successes}/{n} = {successes / n:.0%} (95 % CI {lo:.0%}-{hi:.0%})"
-
-
 def _stats(xs):
     xs = np.asarray([x for x in xs if x is not None], dtype=float)
     if not xs.size:
@@ -73,21 +47,20 @@ def _stats(xs):
 
 
 def _cell_table(rows, xk, yk):
-    """{(x, y): (success rate, n, most frequent first broken guarantee, successes)}."""
+    """{(x, y): (success rate, n, most frequent first broken guarantee)}."""
     cells: dict = {}
     for r in rows:
         cells.setdefault((r[xk], r[yk]), []).append(r)
     out = {}
     for key, rs in cells.items():
-        wins = sum(bool(r.get("success")) for r in rs)
-        rate = wins / len(rs)
+        rate = float(np.mean([bool(r.get("success")) for r in rs]))
         broke = [r.get("first_broken_guarantee") or ("fault" if r["status"] != "ok" else None)
                  for r in rs]
         broke = [b for b in broke if b]
         order = ("connectivity", "collision", "convergence", "fault")
         common = (min(set(broke), key=lambda b: (-broke.count(b), order.index(b)))
                   if broke else None)  # ties: in the order of `order`
-        out[key] = (rate, len(rs), common, wins)
+        out[key] = (rate, len(rs), common)
     return out
 
 
@@ -135,7 +108,7 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
         rs = [r for r in rows if fv is None or r[spec.facet] == fv]
         cells = _cell_table(rs, xk, yk)
         grid = np.full((len(ys), len(xs)), np.nan)
-        for (x, y), (rate, _, common, _) in cells.items():
+        for (x, y), (rate, _, common) in cells.items():
             i, j = ys.index(y), xs.index(x)
             grid[i, j] = rate
             label = f"{100 * rate:.0f}" + ("" if common is None else f"\n{_ABBREV[common]}")
@@ -220,21 +193,19 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
     summary: dict = {"name": spec.name, "runs": n, "total": len(runs)}
     if n:
         status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
-        wins = sum(bool(r.get("success")) for r in rows)
-        succ = wins / n
+        succ = float(np.mean([bool(r.get("success")) for r in rows]))
         broke: dict = {}
         for r in rows:
             b = r.get("first_broken_guarantee") or ("fault" if r["status"] != "ok" else "none")
             broke[b] = broke.get(b, 0) + 1
         walls = [r.get("wall_time_s") for r in rows if r.get("wall_time_s") is not None]
-        lines += [f"- success (no guarantee broken): {_rate_text(wins, n)}",
+        lines += [f"- success rate (no guarantee broken): {succ:.1%}",
                   "- status: " + ", ".join(f"{k} {v}" for k, v in status.items() if v),
                   "- first broken guarantee: " + ", ".join(
                       f"{k} {v}" for k, v in sorted(broke.items())),
                   f"- simulation wall time per run: median {np.median(walls):.2f} s"
                   if walls else "", ""]
-        summary.update(success_rate=succ, success_ci95=list(wilson_interval(wins, n)),
-                       status=status, first_broken=broke)
+        summary.update(success_rate=succ, status=status, first_broken=broke)
         if POLICY_KEY in spec.keys:
             lines += ["### Success by policy", "", "| policy | runs | success | first broken "
                       "guarantee |", "|---|---|---|---|"]
@@ -248,13 +219,11 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                         "fault" if r["status"] != "ok" else None)
                     if b:
                         why[b] = why.get(b, 0) + 1
-                lines.append(f"| {name} | {len(rs)} | {_rate_text(ok, len(rs))} | "
+                lines.append(f"| {name} | {len(rs)} | {ok}/{len(rs)} ({ok / len(rs):.0%}) | "
                              + (", ".join(f"{k} {v}" for k, v in sorted(why.items())) or "none")
                              + " |")
                 summary["by_policy"][name] = {"runs": len(rs), "success": ok,
-                                              "success_rate": ok / len(rs),
-                                              "success_ci95": list(wilson_interval(ok, len(rs))),
-                                              "first_broken": why}
+                                              "success_rate": ok / len(rs), "first_broken": why}
             lines.append("")
         if len(spec.heatmap) == 2:
             xk, yk = spec.heatmap
@@ -278,17 +247,14 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                         if c is None:
                             cells_txt.append("")
                             continue
-                        rate, cnt, common, wins = c
-                        lo, hi = wilson_interval(wins, cnt)
-                        cells_txt.append(f"{rate:.0%} of {cnt} [{lo:.0%}-{hi:.0%}]"
-                                         + (f" ({common})" if common else ""))
+                        rate, cnt, common = c
+                        cells_txt.append(f"{rate:.0%}" + (f" ({common})" if common else ""))
                         summary["cells"].append({"facet": fv, "x": x, "y": y, "success_rate": rate,
-                                                 "n": cnt, "successes": wins,
-                                                 "ci95": [lo, hi], "first_broken": common})
+                                                 "n": cnt, "first_broken": common})
                     lines.append(f"| {_fmt(y)} | " + " | ".join(cells_txt) + " |")
                 lines.append("")
-            lines += ["Cells: success rate of n runs (over seeds), [its 95 % Wilson interval], "
-                      "and in brackets the guarantee that broke first most often.", ""]
+            lines += ["Cells: success rate over seeds, and in brackets the guarantee that broke "
+                      "first most often.", ""]
         lines += ["### Metric distributions", "", "| metric | n | median | p10 | p90 | min | max |",
                   "|---|---|---|---|---|---|---|"]
         summary["metrics"] = {}
