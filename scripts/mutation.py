@@ -82,10 +82,14 @@ def _results(path: str) -> dict[str, int | None]:
 
 
 def equivalent() -> dict[str, str]:
+    """{mutant name: why no test can tell it from the code} (mutation_equivalent.toml)."""
     if not EQUIVALENT.exists():
         return {}
-    doc = tomllib.loads(EQUIVALENT.read_text())
-    return {name: entry["reason"] for name, entry in doc.items()}
+    out = {}
+    for group in tomllib.loads(EQUIVALENT.read_text()).get("equivalent", []):
+        for name in group["mutants"]:
+            out[name] = group["reason"]
+    return out
 
 
 def report(modules: list[str]) -> bool:

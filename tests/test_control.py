@@ -1,5 +1,6 @@
 """Control law: batched equals per-robot, the law's properties, limits, kinematics."""
 
+import dataclasses
 import math
 import warnings
 
@@ -480,3 +481,84 @@ def test_kinematics_computes_in_double_precision_whatever_the_input(dtype):
     cmd = cast([[3, 1], [0, 5]])
     lim = CommandLimits(v_max_mps=2.0, omega_max_radps=2.0)
     np.testing.assert_array_equal(limit_commands(cmd, lim), limit_commands(f64(cmd), lim))
+
+
+def test_control_local_defaults_and_outputs():
+    """No neighbours given: nothing to follow (phi = 0, no command); neighbours without
+    sets given: all in N_i, none in the collision set. One robot's outputs have N = 1."""
+    params = ControlParams()
+    alone = control_local(heading=0.7, informed=False, k_v=3.0, k_w=2.0, params=params)
+    assert alone.cmd.tolist() == [[0.0, 0.0]] and alone.phi.tolist() == [0.0]
+    assert alone.theta_d.tolist() == [0.7] and alone.grad.tolist() == [[0.0, 0.0]]
+    rel = np.array([[1.2, 0.3], [-0.1, 0.35]])
+    plain = control_local(heading=0.7, informed=False, rel_positions=rel, k_v=3.0, k_w=2.0,
+                          params=params)
+    explicit = control_local(heading=0.7, informed=False, rel_positions=rel,
+                             in_neighbour_set=[True, True], in_collision_set=[False, False],
+                             k_v=3.0, k_w=2.0, params=params)
+    for a, b in zip(dataclasses.astuple(plain), dataclasses.astuple(explicit), strict=True):
+        np.testing.assert_array_equal(a, b)
+    col = control_local(heading=0.7, informed=False, rel_positions=rel,
+                        in_collision_set=[False, True], k_v=3.0, k_w=2.0, params=params)
+    assert col.phi[0] != plain.phi[0]  # the close one (0.36 m) enters B_ij
+    assert plain.cmd.shape == (1, 2) and plain.grad.shape == (1, 2)
+    for field in ("phi", "theta_d", "theta_err", "theta_d_dot"):
+        assert getattr(plain, field).shape == (1,), field
+    pose = np.array([[0.0, 0.0, 0.7], [1.2, 0.3, 0.0], [-0.1, 0.35, 0.0]])
+    batch = control_batch(pose, informed=[False, True, True],
+                          nbr_idx=np.array([[1, 2], [0, 0], [0, 0]]),
+                          nbr_mask=np.array([[True, True], [False, False], [False, False]]),
+                          col_mask=np.zeros((3, 2), bool), k_v=3.0, k_w=2.0, params=params)
+    np.testing.assert_allclose(plain.grad[0], batch.grad[0], rtol=1e-14)
+    np.testing.assert_allclose(plain.cmd[0], batch.cmd[0], rtol=1e-14)
+    with pytest.raises(ValueError, match="an informed robot needs its own position"):
+        control_local(heading=0.0, informed=True, k_v=1.0, k_w=1.0, params=params)
+
+
+def test_options_reach_control_local():
+    """The gain cap and the deadband act on one robot's law as on the batch."""
+    for params, p in ((ControlParams(step_dt_s=0.02), (-0.05, 0.02)),
+                      (ControlParams(goal_deadband_m=0.02), (0.01, -0.005))):
+        loc = control_local(heading=0.4, informed=True, position=p, k_v=60.0, k_w=2.0,
+                            params=params)
+        plain = control_local(heading=0.4, informed=True, position=p, k_v=60.0, k_w=2.0,
+                              params=ControlParams())
+        batch = control_batch(np.array([[p[0], p[1], 0.4]]), informed=[True],
+                              nbr_idx=np.zeros((1, 1), int), nbr_mask=np.zeros((1, 1), bool),
+                              col_mask=np.zeros((1, 1), bool), k_v=60.0, k_w=2.0,
+                              params=params)
+        np.testing.assert_array_equal(loc.cmd, batch.cmd)
+        assert abs(loc.cmd[0, 0]) < 0.5 * abs(plain.cmd[0, 0])  # capped, or stopped
+
+
+def test_goal_deadband_boundary_and_dipole_line():
+    """Exactly at the deadband radius the robot is outside it (distance < radius stops);
+    exactly on the dipole line, dipole_side drives as the paper's law."""
+    params = ControlParams(goal_deadband_m=0.25)
+    on = control_local(heading=1.0, informed=True, position=(0.25, 0.0), k_v=1.0, k_w=1.0,
+                       params=params)
+    assert on.cmd[0, 0] != 0.0 and on.theta_d[0] != 1.0
+    inside = control_local(heading=1.0, informed=True, position=(0.0, 0.24), k_v=1.0, k_w=1.0,
+                           params=params)
+    assert inside.cmd.tolist() == [[0.0, 0.0]]
+    for y in (0.5, -1.5):  # on the line x = 0 through p*, normal to theta* = 0
+        side = control_local(heading=0.3, informed=True, position=(0.0, y), k_v=1.0, k_w=1.0,
+                             params=ControlParams(heading_mode="dipole_side"))
+        paper = control_local(heading=0.3, informed=True, position=(0.0, y), k_v=1.0, k_w=1.0,
+                              params=ControlParams())
+        np.testing.assert_array_equal(side.cmd, paper.cmd)
+
+
+def test_compiled_law_checks_its_shapes():
+    pose = np.zeros((2, 3))
+    pose[1, 0] = 1.0
+    ok = dict(pose=pose, informed=[True, False], nbr_idx=np.array([[1], [0]]),
+              nbr_mask=np.array([[False], [True]]), col_mask=np.array([[False], [False]]),
+              k_v=1.0, k_w=1.0, params=PARAMS, compiled=True)
+    control_batch(**ok)
+    for key in ("nbr_mask", "col_mask"):
+        with pytest.raises(ValueError, match="nbr_mask and col_mask must have shape"):
+            control_batch(**(ok | {key: np.zeros((2, 2), bool)}))
+    for idx in ([[-1], [0]], [[1], [2]]):
+        with pytest.raises(ValueError, match=r"nbr_idx must hold indices in \[0, 1\]"):
+            control_batch(**(ok | {"nbr_idx": np.array(idx)}))

@@ -303,3 +303,99 @@ def test_motor_module_does_not_import_mujoco():
     code = "import rendezvous.sim.motor, sys; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# ----------------------------------------------------------------------------- checks
+
+
+@pytest.mark.parametrize("name", ["wheel_radius_m", "track_m", "stall_torque_nm",
+                                  "no_load_speed_radps", "wheel_speed_max_radps",
+                                  "wheel_accel_max_radps2"])
+def test_positive_figures_are_checked(name):
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ScenarioError, match=rf"robots\[1\]\.{name}: must be > 0"):
+            MotorDriver([TB3, TB3.with_overrides(**{name: bad})], dt_s=DT)
+    MotorDriver([TB3.with_overrides(**{name: 1e-3 if name != "stall_torque_nm" else 0.5})],
+                dt_s=DT)
+
+
+@pytest.mark.parametrize("name", ["kp_nm_per_radps", "ki_nm_per_rad", "encoder_window_s"])
+def test_gains_and_window_may_be_zero_but_not_negative(name):
+    for bad in (-1e-3, math.nan, math.inf):
+        with pytest.raises(ScenarioError, match=rf"robots\[0\]\.{name}: must be finite and >= 0"):
+            MotorDriver([TB3.with_overrides(**{name: bad})], dt_s=DT)
+    MotorDriver([TB3.with_overrides(**{name: 0.0})], dt_s=DT)
+
+
+def test_encoder_counts_dt_radii_and_torque_limits_are_checked():
+    for bad in (-1, 1.5, "4096"):
+        with pytest.raises(ScenarioError, match=r"robots\[0\]\.encoder_counts"):
+            MotorDriver([TB3.with_overrides(encoder_counts=bad)], dt_s=DT)
+    MotorDriver([TB3.with_overrides(encoder_counts=0)], dt_s=DT)
+    for bad in (0.0, -0.002, math.nan, math.inf):
+        with pytest.raises(ScenarioError, match=r"dt_s: must be a finite number > 0"):
+            MotorDriver([TB3], dt_s=bad)
+    for bad in ([0.03, 0.0], [0.03, math.nan], [0.03], [[0.03, 0.03]], -0.03):
+        with pytest.raises(ScenarioError, match=r"wheel_radius_m: must be 2 finite numbers > 0"):
+            MotorDriver([TB3, TB3], dt_s=DT, wheel_radius_m=bad)
+    assert MotorDriver([TB3, TB3], dt_s=DT, wheel_radius_m=0.031).wheel_radius_m.tolist() == [
+        0.031, 0.031]
+    for bad in ([1.0, 0.0], [1.0, math.inf], [1.0], -1.0):
+        with pytest.raises(ScenarioError, match=r"torque_limit_nm: must be 2 finite numbers > 0"):
+            MotorDriver([TB3, TB3], dt_s=DT, torque_limit_nm=bad)
+    capped = MotorDriver([TB3, TB3], dt_s=DT, torque_limit_nm=0.2)
+    capped.set_command(np.array([[0.2, 0.0], [-0.2, 0.0]]))
+    tau = capped.step(wheel_angle_rad=np.zeros((2, 2)), wheel_speed_radps=np.zeros((2, 2)))
+    np.testing.assert_array_equal(tau, [[0.2, 0.2], [-0.2, -0.2]])  # clamped at the cap
+
+
+def test_loop_stability_limit_is_kp_dt_over_armature_one():
+    j = TB3.kp_nm_per_radps * DT  # kp dt / J = 1 exactly: allowed
+    MotorDriver([TB3.with_overrides(armature_kgm2=j)], dt_s=DT)
+    with pytest.raises(ScenarioError, match=r"kp dt / armature = 1\.01"):
+        MotorDriver([TB3.with_overrides(armature_kgm2=j / 1.01)], dt_s=DT)
+    with pytest.raises(ScenarioError, match="ring or diverge"):
+        MotorDriver([TB3.with_overrides(armature_kgm2=0.0)], dt_s=DT)  # no armature
+    MotorDriver([TB3.with_overrides(armature_kgm2=0.0, kp_nm_per_radps=0.0)], dt_s=DT)
+
+
+def test_a_zero_command_saturates_nothing_and_warns_nothing():
+    import warnings
+
+    driver = MotorDriver([TB3, TB3.with_overrides(wheel_speed_max_radps=1.0)], dt_s=DT)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        driver.set_command(np.zeros((2, 2)))
+        sl, sr, factor = _saturate_wheels(np.zeros(3), np.zeros(3), 0.0)
+    assert driver.saturation.tolist() == [1.0, 1.0] and not driver.wheel_target.any()
+    assert factor.tolist() == [1.0] * 3 and not sl.any() and not sr.any()
+    # exactly at the limit: no scaling
+    driver.set_command(np.array([[6.0 * TB3.wheel_radius_m, 0.0], [0.0, 0.0]]))
+    assert driver.saturation[0] == 1.0
+    np.testing.assert_allclose(driver.wheel_target[0], [6.0, 6.0], rtol=1e-15)
+
+
+def test_encoder_speed_in_the_first_ticks_and_per_robot_windows():
+    """Before a window is full the driver differences over the ticks it has; each robot
+    uses its own window; a robot without an encoder reads the true speed."""
+    robots = [TB3.with_overrides(encoder_counts=4096, encoder_window_s=0.01),   # 5 ticks
+              TB3.with_overrides(encoder_counts=1024, encoder_window_s=0.004),  # 2 ticks
+              TB3.with_overrides(encoder_counts=0)]
+    driver = MotorDriver(robots, dt_s=DT)
+    driver.set_command(np.zeros((3, 2)))
+    true = np.array([[2.3, -1.7], [4.1, 0.6], [1.25, -3.5]])
+    counts_per_rad = np.array([4096, 1024, 1]) / (2 * math.pi)
+    angles, est = [], []
+    for k in range(9):
+        angle = 0.3 + true * k * DT
+        angles.append(angle)
+        driver.step(wheel_angle_rad=angle, wheel_speed_radps=true)
+        est.append(driver.measured_speed.copy())
+    counts = np.floor(np.array(angles) * counts_per_rad[None, :, None])
+    for k in range(9):
+        for i, window in ((0, 5), (1, 2)):
+            w = min(window, k)
+            want = 0.0 if w == 0 else (counts[k, i] - counts[k - w, i]) / counts_per_rad[i] / (
+                w * DT)
+            np.testing.assert_allclose(est[k][i], want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(est[k][2], true[2])

@@ -9,10 +9,13 @@ import pytest
 
 from rendezvous.core.navigation import (
     NavParams,
+    barrier_gains,
     collision_weight,
     connectivity_weight,
     dipolar,
+    dipolar_value,
     follower,
+    follower_value,
     log_sigmoid,
     sigmoid,
 )
@@ -179,3 +182,51 @@ def test_shape_errors_name_the_argument():
     with pytest.raises(ValueError, match="nbr must have shape"):
         follower(np.zeros((2, 2)), np.zeros((3, 1, 2)), np.ones((3, 1), bool),
                  np.ones((3, 1), bool), P)
+
+
+def test_shape_errors_of_every_argument():
+    ok = (np.zeros((2, 2)), np.zeros((2, 1, 2)), np.ones((2, 1), bool), np.ones((2, 1), bool))
+    follower(*ok, P)
+    for k, bad, what in ((0, np.zeros((2, 3)), "p must have shape"),
+                         (0, np.zeros(2), "p must have shape"),
+                         (1, np.zeros((2, 1, 3)), "nbr must have shape"),
+                         (1, np.zeros((2, 2)), "nbr must have shape"),
+                         (2, np.ones((2, 2), bool), "nbr_mask and col_mask must have shape"),
+                         (3, np.ones((1, 1), bool), "nbr_mask and col_mask must have shape")):
+        args = list(ok)
+        args[k] = bad
+        with pytest.raises(ValueError, match=what):
+            follower(*args, P)
+
+
+def test_value_helpers_and_unbatched_calls():
+    grid = np.stack(np.meshgrid(np.linspace(-3, 3, 4), np.linspace(-2, 2, 3)), axis=-1)
+    vals = dipolar_value(grid, (0.5, -0.5), 0.3, P)
+    assert vals.shape == (3, 4)
+    for idx in np.ndindex(3, 4):
+        phi, g, h = dipolar(grid[idx], (0.5, -0.5), 0.3, P)
+        assert np.shape(phi) == () and g.shape == (2,) and h.shape == (2, 2)
+        assert vals[idx] == pytest.approx(phi, rel=1e-14)  # (batched: 1 ulp)
+    nbr = np.array([[[1.0, 0.5], [0.2, -0.3]]])
+    nm, cm = np.array([[True, True]]), np.array([[False, True]])
+    assert follower_value(np.zeros((1, 2)), nbr, nm, cm, P)[0] == follower(
+        np.zeros((1, 2)), nbr, nm, cm, P)[0][0]
+    b = dipolar(grid.reshape(-1, 2), (0.5, -0.5), 0.3, P)
+    assert b[0].shape == (12,) and b[1].shape == (12, 2) and b[2].shape == (12, 2, 2)
+
+
+def test_barrier_gains_and_weights_by_hand():
+    """k = (2 / delta) log((1 - eps) / eps); b_ij = eps at R, 1/2 at R - delta2/2;
+    B_ij = 1/2 at delta1/2."""
+    p = NavParams(delta1_m=0.3, delta2_m=0.5, epsilon=0.05, sensing_radius_m=3.0)
+    k1, k2 = barrier_gains(p)
+    assert k1 == pytest.approx(2 / 0.3 * np.log(19)) and k2 == pytest.approx(2 / 0.5 * np.log(19))
+    assert connectivity_weight(3.0 - 0.25, p) == pytest.approx(0.5)
+    assert connectivity_weight(3.0, p) == pytest.approx(0.05)
+    assert collision_weight(0.15, p) == pytest.approx(0.5)
+    assert collision_weight(0.0, p) == pytest.approx(0.05)
+    z = np.array([-800.0, -3.0, 0.0, 2.5, 800.0])
+    np.testing.assert_allclose(sigmoid(z), [0.0, 1 / (1 + np.exp(3.0)), 0.5,
+                                            1 / (1 + np.exp(-2.5)), 1.0], rtol=1e-15)
+    np.testing.assert_allclose(log_sigmoid(z), [-800.0, -np.log1p(np.exp(3.0)), -np.log(2.0),
+                                                -np.log1p(np.exp(-2.5)), 0.0], rtol=1e-15)
