@@ -699,3 +699,94 @@ def test_grid_runs_are_every_combination_in_file_order(tmp_path):
     assert columns(spec)[7:] == ["success", *METRIC_KEYS, *DIAGNOSTIC_KEYS]
     plain = expand_runs(_load(tmp_path))
     assert {r.policy for r in plain} == {"nf"}
+
+
+# ----------------------------------------------------------------------------- the table
+
+
+def test_a_figure_the_driver_refuses_is_an_invalid_row():
+    """The scenario accepts kp = 100 N m s/rad, the motor driver refuses it (the sampled
+    wheel loop would diverge): the combination is invalid, not a fault."""
+    row = run_one(dict(_task(["duration_s=0.2", "robot.kp_nm_per_radps=100.0"]),
+                       backend="mujoco"))
+    assert row["status"] == "invalid" and "ring or diverge" in row["message"]
+    assert row["success"] is False and "converged" not in row
+
+
+def test_each_row_runs_its_policy_and_keeps_its_run_directory(tmp_path):
+    nf = run_one(_task(["duration_s=1.0"], run_dir=str(tmp_path / "nf")))
+    cons = run_one(dict(_task(["duration_s=1.0"], run_dir=str(tmp_path / "c")),
+                        policy="consensus"))
+    assert nf["status"] == cons["status"] == "ok"
+    assert nf["final_mean_distance_to_goal_m"] != cons["final_mean_distance_to_goal_m"]
+    info = json.loads((tmp_path / "c" / "run.json").read_text())
+    assert info["policy"] == "consensus" and info["backend"] == "kinematic"
+    assert json.loads((tmp_path / "nf" / "run.json").read_text())["policy"] == "nf"
+    assert not (tmp_path / "c" / "model.xml").exists()  # the kinematic backend has none
+
+
+def test_reading_a_table_drops_a_cut_line_repairs_it_and_keeps_first_rows(tmp_path):
+    from rendezvous.errors import RendezvousError
+
+    path = tmp_path / RESULTS_JSONL
+    rows = [{"run_id": "a", "v": 1}, {"run_id": "b", "v": 2}, {"run_id": "a", "v": 3}]
+    good = "".join(json.dumps(r) + "\n" for r in rows)
+    path.write_text(good + '{"run_id": "c", "v"')
+    assert read_results(tmp_path) == rows[:2]  # a repeated id: its first row
+    assert path.read_text().endswith('"v"')  # reading alone does not touch the file
+    assert read_results(tmp_path, repair=True) == rows[:2]
+    assert path.read_text() == good
+    path.write_text(good + "not json\n")  # a complete last line that does not parse
+    assert read_results(tmp_path) == rows[:2]
+    path.write_text('{"run_id": "a"}\nnot json\n{"run_id": "b"}\n')
+    with pytest.raises(RendezvousError, match="line 2 is not valid JSON"):
+        read_results(tmp_path)
+    assert read_results(tmp_path / "nowhere") == []
+
+
+def test_the_table_files_and_a_resumed_progress_bar(tmp_path, capsys):
+    import csv
+    import os
+    import stat
+
+    spec = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
+                                              'seeds = [0, 1]\nset = ["duration_s=0.1"]'))
+    out = tmp_path / "out"
+    run_sweep(spec, out=out, workers=1, progress=False, max_runs=5)
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta == {"name": "table", "scenario": "paper", "backend": "kinematic",
+                    "columns": columns(spec)}
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE((out / RESULTS_JSONL).stat().st_mode) == 0o644 & ~umask
+    (out / RESULTS_CSV).unlink()  # rebuilt from the JSON lines at the next start
+    capsys.readouterr()
+    rep = run_sweep(spec, out=out, workers=1, progress=True, max_runs=1)
+    err = capsys.readouterr().err
+    assert "table:" in err and "5/8" in err and "6/8" in err and "run" in err
+    assert rep.wall_s > 0.0 and len(rep.rows) == 6
+    with open(out / RESULTS_CSV, newline="") as f:
+        table = list(csv.reader(f))
+    assert table[0] == columns(spec) and len(table) == 7
+    by_id = {r["run_id"]: r for r in read_results(out)}
+    for line in table[1:]:
+        row = by_id[line[0]]
+        for col, text in zip(table[0], line, strict=True):
+            value = row.get(col)
+            assert text == ("" if value is None else str(value)), col
+    assert "" in table[1]  # null metrics are empty cells
+    other = _spec(tmp_path, TABLE_SPEC.replace('backend = "kinematic"', 'backend = "mujoco"'),
+                  name="m.toml")
+    with pytest.raises(ScenarioError, match="holds the results of another sweep"):
+        run_sweep(other, out=out, workers=1, progress=False)  # same columns, other backend
+
+
+def test_spec_as_plain_data_and_shipped_sweeps():
+    from rendezvous.lab.sweep import shipped_sweeps, spec_as_dict
+
+    ships = shipped_sweeps()
+    assert set(ships) >= {"slip_vs_torque", "sensing_faults"}
+    assert all(p.suffix == ".toml" and p.is_file() for p in ships.values())
+    d = spec_as_dict(load_sweep("sensing_faults"))
+    assert d["name"] == "sensing_faults" and d["backend"] == "mujoco"
+    assert json.loads(json.dumps(d))["seeds"] == [0, 1]
