@@ -313,3 +313,25 @@ def test_local_view_of_a_team_that_senses_nobody():
     v = local_view(POSE[:2], _graph([], []), True, _team([True, False]))
     assert v.rel.shape == (2, 1, 2) and not v.mask.any() and not v.rel.any()
     assert not v.in_set.any()
+
+
+def test_bad_actions_are_refused_naming_the_robot():
+    from rendezvous.errors import ScenarioError
+
+    env = renv.load("paper", time_limit=0.2)
+    env.reset()
+    task, ph = env.task, env.physics
+    for bad in (np.zeros((5, 2)), np.zeros((6, 3)), np.zeros(12)):
+        with pytest.raises(ScenarioError, match=r"action: must have shape \(6, 2\)"):
+            task.action_to_command(bad, ph)
+    a = np.zeros((6, 2))
+    a[3, 1] = np.inf
+    with pytest.raises(ScenarioError, match=r"action: must be finite; robot 3 has \[0.0, inf\]"):
+        task.action_to_command(a, ph)
+    a[3, 1] = 0.0
+    a[4, 0] = np.nan
+    with pytest.raises(ScenarioError, match="robot 4 has"):
+        task.action_to_command(a, ph)
+    low = task.action_to_command(np.full((6, 2), -7.0), ph)
+    np.testing.assert_array_equal(low, task.action_to_command(np.full((6, 2), -1.0), ph))
+    np.testing.assert_array_equal(low[0], [-0.22, -2.84])

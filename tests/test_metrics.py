@@ -288,3 +288,55 @@ def test_lambda2_statistics_skip_missing_samples():
     assert g["lambda2_min"] == 0.5 and g["lambda2_final"] == 1.0
     g = _diag(t, pose, lambda2=np.full(5, np.nan))
     assert g["lambda2_min"] is None and g["lambda2_final"] is None
+
+
+def test_collisions_of_large_bodies():
+    """Bodies of radius 1.5 m collide below 3 m: the candidate search must reach that far."""
+    t = np.array([0.0, 1.0])
+    pose = _line(np.array([[0.0, 4.0], [0.0, 2.5]]))
+    m = _metrics(t, pose, body_radii=[1.5, 1.5], informed=[True, False])
+    assert m["collisions"] == 1 and m["first_collision_time_s"] == 1.0
+    g = _diag(t, pose, body_radii=[1.5, 1.5])
+    assert g["collision_margin_m"] == pytest.approx(-0.5)
+
+
+def test_lambda2_series_with_self_loops_and_many_samples():
+    from rendezvous.core.diagnostics import lambda2_series
+
+    path = np.zeros((1, 3, 3), bool)
+    path[0, 0, 1] = path[0, 1, 2] = True
+    loops = path.copy()
+    loops[0, [0, 1, 2], [0, 1, 2]] = True  # a robot "sensing itself" adds nothing
+    assert lambda2_series(loops)[0] == pytest.approx(1.0)  # the path of 3: lambda2 = 1
+    # 1100 samples (more than one block of 512): a triangle (lambda2 = 3) at sample 1050
+    adj = np.zeros((1100, 3, 3), bool)
+    adj[:, 0, 1] = True  # robot 2 alone: disconnected, lambda2 = 0
+    adj[1050] = ~np.eye(3, dtype=bool)
+    lam = lambda2_series(adj)
+    assert lam[1050] == pytest.approx(3.0) and np.all(np.delete(lam, 1050) == 0.0)
+
+
+def test_diagnostics_of_a_trajectory_with_a_lost_robot():
+    t = np.arange(4) * DT
+    pose = _line(np.array([[0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0]]))
+    pose[2, 1, 0] = np.nan
+    g = _diag(t, pose, edges=[[1, 0]])
+    assert g["connectivity_margin_m"] is None  # R - inf: not a number to report
+    assert g["collision_margin_m"] == pytest.approx(0.8)
+
+
+def test_collision_margin_over_many_samples_and_late_starts():
+    """The closest approach in the second block of 512 samples; a run that starts at
+    t = 10 s (saturation time is measured from the first sample)."""
+    n = 1200
+    t = 10.0 + np.arange(n) * 0.02
+    x = np.full((n, 2), 1.0)
+    x[:, 0] = 0.0
+    x[900, 1] = 0.35
+    g = _diag(t, _line(x), control_dt_s=0.02)
+    assert g["collision_margin_m"] == pytest.approx(0.15)
+    sat = np.zeros((n, 2, 2))
+    sat[1:, 1, 0] = 1.0
+    g = _diag(t, _line(x), control_dt_s=0.02, torque_saturated=sat)
+    assert g["torque_saturation_max_wheel_fraction"] == pytest.approx(1.0)
+    assert g["torque_saturation_fraction"] == pytest.approx(0.25)
