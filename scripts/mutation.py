@@ -47,7 +47,8 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
     "env_actions": ("rendezvous/env/dmc.py", (
         "rendezvous.env.dmc.xǁRendezvousTaskǁaction_to_command__mutmut_*",
         "rendezvous.env.dmc.xǁRendezvousTaskǁcommand_to_action__mutmut_*")),
-    "local_view": ("rendezvous/policies/base.py", ("rendezvous.policies.base.x_local_view__mutmut_*",)),
+    "local_view": ("rendezvous/policies/base.py",
+                   ("rendezvous.policies.base.x_local_view__mutmut_*",)),
 }
 
 KILLED = {1, 3}  # a test failed (3: pytest internal error, e.g. a crash at import)

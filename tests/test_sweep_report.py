@@ -790,3 +790,24 @@ def test_spec_as_plain_data_and_shipped_sweeps():
     d = spec_as_dict(load_sweep("sensing_faults"))
     assert d["name"] == "sensing_faults" and d["backend"] == "mujoco"
     assert json.loads(json.dumps(d))["seeds"] == [0, 1]
+
+
+def test_the_heatmap_figure_colours_each_cell_by_its_success_rate(tmp_path):
+    """Read the PNG back: the 100 % cell (noise 0, dropout 0: bottom left, rows from the
+    smallest dropout up) is green, the two 0 % cells (dropout 0.3: the top row) are red."""
+    import imageio.v3 as iio
+
+    spec = _spec(tmp_path, TABLE_SPEC)
+    out = tmp_path / "out"
+    _write_table(spec, out, TABLE)
+    summarize(spec, out)
+    img = iio.imread(out / "heatmap_success.png")[..., :3].astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    green = (g > 90) & (r < 40) & (b < 90)  # RdYlGn at 1: (0, 104, 55)
+    red = (r > 140) & (g < 30) & (b < 60)  # RdYlGn at 0: (165, 0, 38)
+    assert green.sum() > 500 and red.sum() > 1000  # two red cells, one green
+    gy, gx = np.argwhere(green).mean(axis=0)
+    ry, rx = np.argwhere(red).mean(axis=0)
+    assert gy > ry + 20  # green below red (image rows grow downwards)
+    red_cols = np.argwhere(red)[:, 1]
+    assert red_cols.min() < gx < red_cols.max()  # the red row spans both columns
