@@ -51,10 +51,15 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
                    ("rendezvous.policies.base.x_local_view__mutmut_*",)),
 }
 
-KILLED = {1, 3}  # a test failed (3: pytest internal error, e.g. a crash at import)
-TIMEOUT = {36, -24, 24, 152, 255}
 SURVIVED = {0}
-NO_TESTS = {5, 33}
+NO_TESTS = {5, 33}  # no selected test runs the function: counted as survived
+NOT_RUN = {None, 2, 34}  # not checked yet, interrupted, skipped
+
+
+def detected(code) -> bool:
+    """A test failed (1), pytest stopped on an error (3), the tests timed out (24, 36,
+    152, 255) or the mutant crashed the process (a negative signal number)."""
+    return code not in SURVIVED | NO_TESTS | NOT_RUN
 
 
 def _mutmut() -> str:
@@ -102,12 +107,12 @@ def report(modules: list[str]) -> bool:
         res = {k: v for k, v in _results(path).items()
                if any(fnmatch.fnmatch(k, p) for p in patterns)}
         n = len(res)
-        killed = sum(v in KILLED or v in TIMEOUT for v in res.values())
-        unchecked = sum(v is None for v in res.values())
+        killed = sum(detected(v) for v in res.values())
+        unchecked = sum(v in NOT_RUN for v in res.values())
         equiv = [k for k, v in res.items() if k in eq and v in SURVIVED | NO_TESTS]
-        stale += [k for k, v in res.items() if k in eq and v not in SURVIVED | NO_TESTS | {None}]
+        stale += [k for k, v in res.items() if k in eq and detected(v)]
         survivors += sorted(k for k, v in res.items()
-                            if v is not None and k not in eq and v not in KILLED | TIMEOUT)
+                            if k not in eq and v in SURVIVED | NO_TESTS)
         denom = n - len(equiv) - unchecked
         score = killed / denom if denom else float("nan")
         rows.append((name, n, len(equiv), killed, denom - killed, unchecked, score))

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from rendezvous.core.control import ControlParams, control_batch, control_local
+from rendezvous.core.control import ControlParams, batch_law, control_batch, control_local
 from rendezvous.core.graph import disk_pairs, padded_neighbours
 from rendezvous.core.kinematics import (
     CommandLimits,
@@ -562,3 +562,53 @@ def test_compiled_law_checks_its_shapes():
     for idx in ([[-1], [0]], [[1], [2]]):
         with pytest.raises(ValueError, match=r"nbr_idx must hold indices in \[0, 1\]"):
             control_batch(**(ok | {"nbr_idx": np.array(idx)}))
+
+
+def test_batch_inputs_may_be_lists_of_numbers_and_the_default_is_the_reference(rng):
+    pose, informed, nbr_idx, nbr_mask, col_mask = _team_of(rng, 25)
+    args = dict(nbr_idx=nbr_idx, nbr_mask=nbr_mask, col_mask=col_mask, k_v=3.0, k_w=2.0,
+                params=PARAMS)
+    ref = control_batch(pose, informed=informed, compiled=False, **args)
+    as_ints = control_batch(pose, informed=informed.astype(int).tolist(), **args)
+    default = control_batch(pose, informed=informed, **args)
+    fast = control_batch(pose, informed=informed, compiled=True, **args)
+    for field in ("cmd", "phi", "theta_d_dot"):
+        np.testing.assert_array_equal(getattr(as_ints, field), getattr(ref, field))
+        np.testing.assert_array_equal(getattr(default, field), getattr(ref, field))
+    # the compiled twin agrees to rounding, not to the bit (so the default is the numpy one)
+    assert not np.array_equal(fast.cmd, ref.cmd)
+    np.testing.assert_allclose(fast.cmd, ref.cmd, rtol=1e-9, atol=1e-12)
+    law = batch_law(PARAMS, informed=informed.astype(int), k_v=3, k_w=2, compiled=True)
+    np.testing.assert_array_equal(law(pose, nbr_idx, nbr_mask, col_mask).cmd, fast.cmd)
+
+
+def _team_of(rng, n):
+    pose = _random_team(rng, n)
+    informed = np.zeros(n, bool)
+    informed[:3] = True
+    pairs = disk_pairs(pose[:, :2], 2.0)
+    pairs = pairs[~informed[pairs[:, 0]]]
+    idx, mask, slot = padded_neighbours(n, pairs)
+    col = np.zeros_like(mask)
+    col[pairs[:, 0], slot] = True
+    return pose, informed, idx, mask, col
+
+
+def test_batch_shapes_are_checked(rng):
+    pose, informed, nbr_idx, nbr_mask, col_mask = _team_of(rng, 6)
+    args = dict(informed=informed, nbr_mask=nbr_mask, col_mask=col_mask, k_v=1.0, k_w=1.0,
+                params=PARAMS)
+    for bad in (nbr_idx[:, 0], nbr_idx[:5], nbr_idx[None]):
+        with pytest.raises(ValueError, match=r"nbr_idx must have shape \(6, M\)"):
+            control_batch(pose, nbr_idx=bad, **args)
+    with pytest.raises(ValueError, match=r"pose must have shape \(N, 3\)"):
+        control_batch(pose[:, :2], nbr_idx=nbr_idx, **args)
+    law = batch_law(PARAMS, informed=informed, k_v=1.0, k_w=1.0, compiled=True)
+    law(pose, nbr_idx, nbr_mask, col_mask)
+    m = nbr_idx.shape[1]
+    for bad in ((pose[:5], nbr_idx, nbr_mask, col_mask),
+                (pose, nbr_idx[:5], nbr_mask[:5], col_mask[:5]),
+                (pose, nbr_idx, np.zeros((6, m + 1), bool), col_mask),
+                (pose, nbr_idx, nbr_mask, np.zeros((6, m + 1), bool))):
+        with pytest.raises(ValueError, match=r"pose must have shape \(6, 3\) and nbr_idx"):
+            law(*bad)
