@@ -230,12 +230,15 @@ def test_summary_of_a_hand_made_table(tmp_path):
     assert "- simulation wall time per run: median 6.00 s" in md and np.median(walls) == 6.0
     # distributions: max_edge_length_m = 1.0 .. 2.1; time_to_rendezvous_s where set
     edges = np.array([r["max_edge_length_m"] for r in rows])
-    st = summary["metrics"]["max_edge_length_m"]
+    st = dict(summary["metrics"]["max_edge_length_m"])
+    srt = np.sort(edges)  # n = 12 at 95 %: order statistics 3 and 10 (coverage 0.961)
+    assert st.pop("median_ci95") == pytest.approx([srt[2], srt[9]])
     assert st == pytest.approx({"n": 12, "median": np.median(edges), "min": 1.0, "max": 2.1,
                                 "p10": np.percentile(edges, 10), "p90": np.percentile(edges, 90)})
     ttr = [r["time_to_rendezvous_s"] for r in rows if r["time_to_rendezvous_s"] is not None]
     assert summary["metrics"]["time_to_rendezvous_s"]["n"] == len(ttr) == 8
-    assert f"| max_edge_length_m | 12 | {np.median(edges):.4g} |" in md
+    assert (f"| max_edge_length_m | 12 | {np.median(edges):.4g} [{srt[2]:.4g}, {srt[9]:.4g}] |"
+            in md)
     for f in ("heatmap_success.png", "distributions.png"):
         assert (out / f).stat().st_size > 1000
 
