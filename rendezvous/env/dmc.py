@@ -20,7 +20,7 @@ The scenario is always the MuJoCo-adapted one (:meth:`Scenario.for_backend`
 its duration the default time limit.
 
 Actions (``action=``), a ``BoundedArray`` of shape (N, 2), float64, in [-1, 1]
-(values outside are clipped; non-finite values are refused):
+except ``"command"`` (values outside are clipped; non-finite values are refused):
 
 * ``"unicycle"``: row i = (v_i / v_max_i, omega_i / omega_max_i); the robot's
   limits come from its :class:`~rendezvous.scenario.robot.RobotPhysics`. The box is wider
@@ -28,6 +28,12 @@ Actions (``action=``), a ``BoundedArray`` of shape (N, 2), float64, in [-1, 1]
   common factor when either exceeds the wheel-speed limit (keeps the curvature).
 * ``"wheels"``: row i = (w_left, w_right) / wheel_speed_max_i, wheel-speed
   references; they reach the same driver as the (v, omega) that produces them.
+* ``"command"``: row i = (v_i m/s, omega_i rad/s) unnormalized, in
+  [-v_max_i, v_max_i] x [-omega_max_i, omega_max_i] (clipped to that box). The
+  round trip v -> v / v_max -> (v / v_max) v_max is not exact (about 7 % of the
+  commands of a ``paper`` run are 1 ulp off, and no neighbouring action hits
+  them: fl(a v_max) skips values), so only this mode hands a policy's commands to
+  the robots bit for bit.
 
 Observations (``observation=``), a dict of float64 arrays with fixed shapes
 (masks and flags are 0.0 / 1.0, with ``BoundedArray`` specs in [0, 1]):
@@ -106,7 +112,14 @@ from ..scenario import Scenario, load_scenario
 from ..sim.model import CAMERAS, BuiltModel
 from ..sim.plants.mujoco import MujocoPlant
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
-from .reward import RewardConfig, longest_edge, reward_terms, termination
+from .reward import (
+    RewardConfig,
+    agent_reward_terms,
+    agent_rewards,
+    longest_edge,
+    reward_terms,
+    termination,
+)
 
 __all__ = [
     "ACTIONS",
@@ -122,6 +135,8 @@ __all__ = [
 ]
 
 ACTIONS = ("unicycle", "wheels")
+COMMAND_ACTION = "command"
+"""The unnormalized (v, omega) action mode (module docstring), accepted besides ACTIONS."""
 OBSERVATIONS = ("local", "global")
 
 _WARNING_NAMES = tuple(
@@ -359,7 +374,7 @@ class RendezvousTask(control.Task):
     Args:
       scenario: the MuJoCo-adapted scenario.
       random: seed or ``numpy.random.RandomState`` for the initial configurations.
-      action: ``"unicycle"`` or ``"wheels"``.
+      action: ``"unicycle"``, ``"wheels"`` or ``"command"``.
       observation: ``"local"`` or ``"global"``.
       random_init: draw initial configurations (:func:`sample_initial_poses`)
         instead of the scenario's poses.
@@ -388,7 +403,8 @@ class RendezvousTask(control.Task):
         max_neighbours: int | None = None,
     ):
         self.scenario = scenario
-        self.action_mode = _check_name("action", action, ACTIONS)
+        self.action_mode = action if action == COMMAND_ACTION \
+            else _check_name("action", action, ACTIONS)
         self.observation_mode = _check_name("observation", observation, OBSERVATIONS)
         self.random_init = bool(random_init)
         self.init_config = _check_init_config(InitConfig() if init is None else init, scenario)
@@ -444,10 +460,18 @@ class RendezvousTask(control.Task):
 
     # -- specs
 
+    def action_bounds(self) -> np.ndarray:
+        """(N, 2) the upper corner of the action box (the lower one is its negative)."""
+        if self.action_mode == "command":
+            return np.stack([self.v_max, self.omega_max], axis=1)
+        return np.ones((self.n_robots, 2))
+
     def action_spec(self, physics):
         n = self.n_robots
-        name = "v_omega_normalized" if self.action_mode == "unicycle" else "wheels_normalized"
-        return specs.BoundedArray((n, 2), np.float64, -np.ones((n, 2)), np.ones((n, 2)), name=name)
+        name = {"unicycle": "v_omega_normalized", "wheels": "wheels_normalized",
+                "command": "v_omega"}[self.action_mode]
+        hi = self.action_bounds()
+        return specs.BoundedArray((n, 2), np.float64, -hi, hi, name=name)
 
     def observation_spec(self, physics):
         spec = self._observation_spec()
@@ -491,7 +515,7 @@ class RendezvousTask(control.Task):
         return physics.rolling_radius_m
 
     def action_to_command(self, action, physics) -> np.ndarray:
-        """(N, 2) (v m/s, omega rad/s) of a normalized action (clipped to [-1, 1]).
+        """(N, 2) (v m/s, omega rad/s) of an action (clipped to the action box).
 
         Raises:
           ScenarioError: wrong shape or non-finite values.
@@ -502,6 +526,9 @@ class RendezvousTask(control.Task):
         if not np.all(np.isfinite(a)):
             i = int(np.argwhere(~np.isfinite(a))[0, 0])
             raise ScenarioError("action", f"must be finite; robot {i} has {a[i].tolist()}")
+        if self.action_mode == "command":
+            hi = self.action_bounds()
+            return np.clip(a, -hi, hi)
         a = np.clip(a, -1.0, 1.0)
         if self.action_mode == "unicycle":
             return np.stack([a[:, 0] * self.v_max, a[:, 1] * self.omega_max], axis=1)
@@ -510,12 +537,15 @@ class RendezvousTask(control.Task):
         return np.stack([0.5 * r * (wl + wr), r * (wr - wl) / self.track], axis=1)
 
     def command_to_action(self, cmd, physics) -> np.ndarray:
-        """The normalized action (N, 2) of commands (N, 2) (v m/s, omega rad/s), clipped.
+        """The action (N, 2) of commands (N, 2) (v m/s, omega rad/s), clipped to the box.
 
         ``action_to_command(command_to_action(cmd))`` equals ``cmd`` to rounding
-        (about 1 ulp) for commands within the limits.
+        (about 1 ulp) for commands within the limits; exactly in the ``"command"`` mode.
         """
         cmd = np.asarray(cmd, dtype=float)
+        if self.action_mode == "command":
+            hi = self.action_bounds()
+            return np.clip(cmd, -hi, hi)
         if self.action_mode == "unicycle":
             a = np.stack([cmd[:, 0] / self.v_max, cmd[:, 1] / self.omega_max], axis=1)
         else:
@@ -618,6 +648,16 @@ class RendezvousTask(control.Task):
         return reward_terms(self._state.pose, self._state.avoidance_on, edges=self._edges,
                             scenario=self.scenario, config=self.reward_config)
 
+    def agent_reward_terms(self) -> dict[str, np.ndarray]:
+        """Each robot's share (N,) of the four terms at the last step (rendezvous.env.reward)."""
+        return agent_reward_terms(self._state.pose, self._state.avoidance_on, edges=self._edges,
+                                  scenario=self.scenario, config=self.reward_config)
+
+    def agent_rewards(self, sharing: str = "team") -> np.ndarray:
+        """(N,) each robot's reward at the last step (:func:`rendezvous.env.reward.agent_rewards`)."""
+        return agent_rewards(self._state.pose, self._state.avoidance_on, edges=self._edges,
+                             scenario=self.scenario, config=self.reward_config, sharing=sharing)
+
     def get_reward(self, physics) -> float:
         t = self.reward_terms(physics)
         return float(t["goal"] * t["heading"] * t["connectivity"] * t["safety"])
@@ -677,7 +717,7 @@ def load(
         its MuJoCo adaptations are applied (``Scenario.for_backend("mujoco")``).
       seed: seed of the task's random state (initial configurations); None = the
         scenario's seed.
-      action: ``"unicycle"`` (default) or ``"wheels"`` (module docstring).
+      action: ``"unicycle"`` (default), ``"wheels"`` or ``"command"`` (module docstring).
       observation: ``"local"`` (default) or ``"global"``.
       time_limit: episode length, s (> 0); default the scenario's ``duration_s``.
         Episodes last round(time_limit / control_dt) control steps.

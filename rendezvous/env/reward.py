@@ -11,6 +11,21 @@ same terms). Formula (the env module docstring has the rationale)::
     r_connect = clip((R - l_max) / m_c, 0, 1)    l_max: longest initial edge
     r_safe    = clip(min_{i<j} (d_ij - rho_i - rho_j) / m_s, 0, 1)   while
                                                   avoidance is on, else 1
+
+Per robot (:func:`agent_reward_terms`, the multi-agent environments), each team
+term splits into robot i's share so that the team term is recovered exactly::
+
+    goal_i         = tolerance(|p_i - p*|, ...)           r_goal    = mean_i goal_i
+    heading_i      = 1 - w_h (1 - (1 + cos(theta_i - theta*)) / 2) for informed i,
+                     1 for followers                      r_heading = mean_{informed} heading_i
+    connectivity_i = clip((R - l_i) / m_c, 0, 1), l_i the longest initial edge at i
+                     (either end; 1 without one)          r_connect = min_i connectivity_i
+    safety_i       = clip(min_{j != i} (d_ij - rho_i - rho_j) / m_s, 0, 1) while
+                     avoidance is on, else 1              r_safe    = min_i safety_i
+
+:func:`agent_rewards` gives every robot the team reward (``sharing="team"``, the
+default: a cooperative task) or its own product goal_i heading_i connectivity_i
+safety_i (``sharing="individual"``).
 """
 
 from __future__ import annotations
@@ -21,7 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 from dm_control.utils import rewards
 
-__all__ = ["RewardConfig", "longest_edge", "min_clearance", "reward_terms", "termination"]
+__all__ = ["RewardConfig", "REWARD_SHARING", "longest_edge", "min_clearance", "reward_terms",
+           "termination", "agent_reward_terms", "agent_rewards"]
+
+REWARD_SHARING = ("team", "individual")
 
 
 @dataclass(frozen=True)
@@ -96,3 +114,57 @@ def termination(pose: np.ndarray, avoidance_on: bool, *, edges: np.ndarray,
     if avoidance_on and min_clearance(pose, scenario.body_radii()) < 0.0:
         return "collision"
     return None
+
+
+def _goal_tolerance(dist: np.ndarray, scenario, config: RewardConfig) -> np.ndarray:
+    margin = scenario.constants.rendezvous_radius_m if config.goal_margin_m is None \
+        else config.goal_margin_m
+    return np.asarray(rewards.tolerance(
+        dist, bounds=(0.0, scenario.rendezvous_tolerance_m), margin=margin,
+        sigmoid="reciprocal", value_at_margin=config.value_at_margin), dtype=float)
+
+
+def agent_reward_terms(pose: np.ndarray, avoidance_on: bool, *, edges: np.ndarray, scenario,
+                       config: RewardConfig) -> dict[str, np.ndarray]:
+    """Each robot's share of the four terms at ``pose`` (N, 3): (N,) arrays in [0, 1].
+
+    Formula in the module docstring; ``edges`` (E, 2) are the initial edges.
+    """
+    sc, cfg = scenario, config
+    n = len(pose)
+    goal_xy = np.array([sc.goal.x_m, sc.goal.y_m])
+    goal = _goal_tolerance(np.linalg.norm(pose[:, :2] - goal_xy[None, :], axis=1), sc, cfg)
+    informed = sc.informed()
+    heading = np.ones(n)
+    align = (1.0 + np.cos(pose[informed, 2] - sc.goal.theta_rad)) / 2.0
+    heading[informed] = 1.0 - cfg.heading_weight * (1.0 - align)
+    longest = np.zeros(n)
+    if len(edges):
+        d = np.linalg.norm(pose[edges[:, 0], :2] - pose[edges[:, 1], :2], axis=1)
+        np.maximum.at(longest, edges[:, 0], d)
+        np.maximum.at(longest, edges[:, 1], d)
+    big_r = sc.constants.sensing_radius_m
+    connect = np.clip((big_r - longest) / cfg.connectivity_margin_m, 0.0, 1.0)
+    safe = np.ones(n)
+    if avoidance_on and n > 1:
+        p = pose[:, :2]
+        radii = sc.body_radii()
+        dist = np.sqrt(np.sum((p[:, None] - p[None]) ** 2, axis=-1))
+        gap = dist - (radii[:, None] + radii[None, :])
+        gap[np.diag_indices(n)] = np.inf
+        safe = np.clip(gap.min(axis=1) / cfg.collision_margin_m, 0.0, 1.0)
+    return {"goal": goal, "heading": heading, "connectivity": connect, "safety": safe}
+
+
+def agent_rewards(pose: np.ndarray, avoidance_on: bool, *, edges: np.ndarray, scenario,
+                  config: RewardConfig, sharing: str = "team") -> np.ndarray:
+    """(N,) each robot's reward: the team reward (``"team"``) or its own product."""
+    if sharing == "team":
+        t = reward_terms(pose, avoidance_on, edges=edges, scenario=scenario, config=config)
+        return np.full(len(pose), t["goal"] * t["heading"] * t["connectivity"] * t["safety"])
+    if sharing != "individual":
+        from ..errors import UnknownNameError
+
+        raise UnknownNameError("reward_sharing", sharing, REWARD_SHARING)
+    t = agent_reward_terms(pose, avoidance_on, edges=edges, scenario=scenario, config=config)
+    return t["goal"] * t["heading"] * t["connectivity"] * t["safety"]

@@ -1,0 +1,376 @@
+"""Vectorized environments: B worlds of the rendezvous task per call (numpy only).
+
+:func:`vector_env` returns a world-batched, multi-agent environment for a plain
+training loop::
+
+    venv = vector_env("paper", num_envs=1024, backend="kinematic")
+    obs, info = venv.reset(seed=0)                 # world b seeded with 0 + b
+    while True:
+        obs, reward, terminated, truncated, info = venv.step(actions)   # (B, N, 2)
+
+Backends (``backend=``):
+
+* ``"kinematic"``: the ideal unicycle (:class:`~rendezvous.env.kinematic_vector.KinematicVectorEnv`):
+  limits, unicycle step, sensing, observation, reward and termination of all B
+  worlds in a few compiled calls (:mod:`rendezvous.core.batch_kernels`).
+* ``"mujoco"``: B MuJoCo worlds (:class:`MujocoVectorEnv`), each the dm_control task
+  of :func:`rendezvous.env.load` (the run's plant, sensing and perturbations), stepped
+  in one call. For now a loop over the worlds; the interface is world-batched so a
+  batched plant can replace the loop.
+
+Arrays (B worlds, N robots = agents, K slots): ``obs`` is the ``"local"`` observation
+of :mod:`rendezvous.env.dmc` with a leading world axis (``heading`` (B, N),
+``wheel_speeds`` (B, N, 2), ``neighbour_rel`` (B, N, K, 2), ``neighbour_mask``,
+``neighbour_in_set`` (B, N, K), ``informed`` (B, N), ``goal_rel`` (B, N, 3),
+``collision_avoidance`` (B, N)); actions (B, N, 2) in the box ``action_low`` ..
+``action_high`` ((N, 2), modes as :func:`rendezvous.env.parallel_env`: ``"unicycle"``,
+``"wheels"``, ``"command"``); ``reward`` (B, N) (``reward_sharing`` ``"team"`` or
+``"individual"``, :mod:`rendezvous.env.reward`); ``terminated`` (B,) a broken
+initial edge or a collision while avoidance is on; ``truncated`` (B,) the time limit.
+
+Auto-reset (per world, in the same step): a world whose episode ended is reset at
+once and ``obs`` holds its first observation; ``info["final_observation"]`` holds
+every world's observation before any reset (read the rows where
+``terminated | truncated``), ``info["termination_code"]`` (B,) int (0 running,
+1 edge, 2 collision, 3 time limit: ``TERMINATION_CODES``),
+``info["episode_length"]`` (B,) steps of the episode that ended (else the running
+count) and ``info["episode_return"]`` (B, N) its summed reward.
+
+Seeds: one per world. ``reset(seed=s)`` seeds world b with s + b; ``reset(seed=[...])``
+one each; each world's stream then draws its later random starts (``random_init``)
+and, on the MuJoCo backend, its sensing-fault streams.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..core.batch_kernels import TERMINATION_CODES, batch_limit_kernel, batch_local_law_kernel
+from ..core.control import _kernel_constants
+from ..errors import ScenarioError, UnknownNameError
+from ..scenario import Scenario, load_scenario
+from .reward import REWARD_SHARING
+
+__all__ = ["VECTOR_BACKENDS", "VectorEnv", "MujocoVectorEnv", "vector_env", "VectorNF",
+           "vector_policy", "TERMINATION_CODES", "OBS_KEYS", "obs_shapes", "seeds_of"]
+
+VECTOR_BACKENDS = ("kinematic", "mujoco")
+VECTOR_ACTIONS = ("unicycle", "wheels", "command")
+OBS_KEYS = ("heading", "wheel_speeds", "neighbour_rel", "neighbour_mask", "neighbour_in_set",
+            "informed", "goal_rel", "collision_avoidance")
+"""The keys of the local observation (:mod:`rendezvous.env.dmc`), in this order."""
+
+
+def obs_shapes(n: int, k: int) -> dict[str, tuple[int, ...]]:
+    """The shape of each key of one world's local observation (N robots, K slots)."""
+    return {"heading": (n,), "wheel_speeds": (n, 2), "neighbour_rel": (n, k, 2),
+            "neighbour_mask": (n, k), "neighbour_in_set": (n, k), "informed": (n,),
+            "goal_rel": (n, 3), "collision_avoidance": (n,)}
+
+
+def seeds_of(seed, num_envs: int, default: int) -> list[int]:
+    """One seed per world: None -> default + b; an int s -> s + b; a sequence as given."""
+    if seed is None:
+        return [int(default) + b for b in range(num_envs)]
+    if isinstance(seed, Sequence | np.ndarray):
+        seeds = [int(s) for s in seed]
+        if len(seeds) != num_envs:
+            raise ScenarioError("seed", f"needs one seed per world ({num_envs}), got {len(seeds)}")
+        return seeds
+    return [int(seed) + b for b in range(num_envs)]
+
+
+def check_num_envs(num_envs) -> int:
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ScenarioError("num_envs", f"must be an integer >= 1, got {num_envs!r}")
+    return int(num_envs)
+
+
+class VectorEnv:
+    """What both backends share (module docstring): sizes, spaces, the auto-reset book-keeping.
+
+    Attributes:
+      num_envs: B. n_agents: N. agents: robot names. scenario: the backend-adapted scenario.
+      action_mode; action_low, action_high: (N, 2) the action box.
+      max_neighbours: K. control_dt_s: s. max_episode_steps: control steps per episode.
+      observation_shapes: key -> per-world shape (without B).
+    """
+
+    backend = ""
+
+    def _setup(self, scenario: Scenario, num_envs: int, action: str, reward_sharing: str,
+               max_neighbours: int, steps: int, v_max, omega_max, wheel_max) -> None:
+        if action not in VECTOR_ACTIONS:
+            raise UnknownNameError("action", action, VECTOR_ACTIONS)
+        if reward_sharing not in REWARD_SHARING:
+            raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
+        self.scenario = scenario
+        self.num_envs = num_envs
+        self.n_agents = scenario.n
+        self.agents = [r.name for r in scenario.robots]
+        self.action_mode = action
+        self.reward_sharing = reward_sharing
+        self.max_neighbours = max_neighbours
+        self.control_dt_s = scenario.timing.control_dt_s
+        self.max_episode_steps = steps
+        self.v_max, self.omega_max, self.wheel_max = v_max, omega_max, wheel_max
+        hi = np.stack([v_max, omega_max], axis=1) if action == "command" \
+            else np.ones((scenario.n, 2))
+        self.action_high = hi
+        self.action_low = -hi
+        self.observation_shapes = obs_shapes(scenario.n, max_neighbours)
+        self._length = np.zeros(num_envs, dtype=np.int64)
+        self._return = np.zeros((num_envs, scenario.n))
+
+    def sample_actions(self, rng: np.random.Generator) -> np.ndarray:
+        """(B, N, 2) uniform actions in the box, from ``rng``."""
+        return rng.uniform(self.action_low, self.action_high, size=(self.num_envs,) +
+                           self.action_low.shape)
+
+    def _check_actions(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=float)
+        shape = (self.num_envs, self.n_agents, 2)
+        if a.shape != shape:
+            raise ScenarioError("actions", f"must have shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            b = int(np.argwhere(~np.isfinite(a))[0, 0])
+            raise ScenarioError("actions", f"must be finite; world {b} has non-finite values")
+        return np.clip(a, self.action_low, self.action_high)
+
+    def _book(self, reward: np.ndarray, code: np.ndarray, final_obs: dict) -> tuple:
+        """Episode counters after a step; (terminated, truncated, done, info)."""
+        self._length += 1
+        self._return += reward
+        code = code.copy()
+        code[(code == 0) & (self._length >= self.max_episode_steps)] = 3
+        terminated = (code == 1) | (code == 2)
+        truncated = code == 3
+        done = terminated | truncated
+        info = {"final_observation": final_obs, "termination_code": code,
+                "episode_length": self._length.copy(), "episode_return": self._return.copy()}
+        self._length[done] = 0
+        self._return[done] = 0.0
+        return terminated, truncated, done, info
+
+    def close(self) -> None:
+        pass
+
+
+# ----------------------------------------------------------------------------- MuJoCo
+
+
+class MujocoVectorEnv(VectorEnv):
+    """B MuJoCo worlds, each the dm_control task of :func:`rendezvous.env.load` (module docstring).
+
+    Args: as :func:`vector_env` (``init``, ``reward``, ``fast_path``, ``overrides`` as
+    :func:`rendezvous.env.load`).
+
+    Attributes:
+      envs: the B dm_control environments (their ``physics`` and ``task``).
+    """
+
+    backend = "mujoco"
+
+    def __init__(self, scenario, *, num_envs: int, seed=None, action="unicycle", time_limit=None,
+                 random_init=False, overrides=None, init=None, reward=None,
+                 reward_sharing="team", max_neighbours=None, fast_path=True):
+        from .dmc import load
+
+        num_envs = check_num_envs(num_envs)
+        if action not in VECTOR_ACTIONS:
+            raise UnknownNameError("action", action, VECTOR_ACTIONS)
+        self.envs = [load(scenario, action=action, observation="local", time_limit=time_limit,
+                          random_init=random_init, overrides=overrides, init=init, reward=reward,
+                          max_neighbours=max_neighbours, fast_path=fast_path)
+                     for _ in range(num_envs)]
+        task = self.envs[0].task
+        self._setup(task.scenario, num_envs, action, reward_sharing, task.max_neighbours,
+                    task.n_steps, task.v_max, task.omega_max, task.wheel_max)
+        self._seeds = seeds_of(seed, num_envs, task.scenario.seed)
+        self._obs: dict | None = None
+
+    def _stack(self, observations: list[dict]) -> dict:
+        return {k: np.stack([o[k] for o in observations]) for k in OBS_KEYS}
+
+    def reset(self, seed=None, options=None):
+        """Reset every world (``seed``: module docstring). Returns (obs, info)."""
+        seeds = self._seeds if seed is None else seeds_of(seed, self.num_envs, 0)
+        self._seeds = None  # later resets continue each world's stream
+        obs = []
+        for b, env in enumerate(self.envs):
+            if seeds is not None:
+                env.task.reseed(seeds[b])
+            obs.append(env.reset().observation)
+        self._length[:] = 0
+        self._return[:] = 0.0
+        self._obs = self._stack(obs)
+        return {k: v.copy() for k, v in self._obs.items()}, {}
+
+    def step(self, actions):
+        """One control period of every world (module docstring)."""
+        if self._obs is None:
+            raise ScenarioError("step", "call reset() first")
+        a = self._check_actions(actions)
+        b_n = (self.num_envs, self.n_agents)
+        reward = np.empty(b_n)
+        code = np.zeros(self.num_envs, dtype=np.int64)
+        obs = []
+        for b, env in enumerate(self.envs):
+            ts = env.step(a[b])
+            obs.append(ts.observation)
+            reward[b] = float(ts.reward) if self.reward_sharing == "team" \
+                else env.task.agent_rewards("individual")
+            if ts.last() and ts.discount == 0.0:
+                code[b] = TERMINATION_CODES.index(env.task.termination_reason)
+            elif ts.last():
+                code[b] = 3
+        final = self._stack(obs)
+        terminated, truncated, done, info = self._book(reward, code, final)
+        out = {k: v.copy() for k, v in final.items()}
+        for b in np.flatnonzero(done):
+            first = self.envs[b].reset().observation
+            for k in OBS_KEYS:
+                out[k][b] = first[k]
+        self._obs = out
+        return {k: v.copy() for k, v in out.items()}, reward, terminated, truncated, info
+
+    def commands_to_actions(self, cmd) -> np.ndarray:
+        """(B, N, 2) actions of (B, N, 2) (v, omega) commands (each world's task mapping)."""
+        cmd = np.asarray(cmd, dtype=float)
+        return np.stack([env.task.command_to_action(cmd[b], env.physics)
+                         for b, env in enumerate(self.envs)])
+
+    def poses(self) -> np.ndarray:
+        """(B, N, 3) the true poses."""
+        return np.stack([env.physics.poses() for env in self.envs])
+
+
+# ----------------------------------------------------------------------------- factory
+
+
+def vector_env(
+    scenario: str | Path | Scenario = "paper",
+    *,
+    num_envs: int = 64,
+    backend: str = "kinematic",
+    seed=None,
+    action: str = "unicycle",
+    time_limit: float | None = None,
+    random_init: bool = False,
+    overrides: list[str] | None = None,
+    init=None,
+    reward=None,
+    reward_sharing: str = "team",
+    max_neighbours: int | None = None,
+    fast_path: bool = True,
+) -> VectorEnv:
+    """B worlds of ``scenario`` on ``backend`` (module docstring).
+
+    Args:
+      scenario: a shipped scenario name, a .toml path, or a :class:`Scenario`; its
+        ``backend`` adaptations are applied (``Scenario.for_backend``).
+      num_envs: B >= 1.
+      backend: ``"kinematic"`` (default) or ``"mujoco"``.
+      seed: None (the scenario's seed + b), an int s (s + b) or B seeds.
+      action: ``"unicycle"``, ``"wheels"`` or ``"command"``.
+      time_limit: episode length, s; default the scenario's ``duration_s``.
+      random_init: seeded random starts that satisfy Assumption 1 (:class:`InitConfig`).
+      overrides: ``key=value`` scenario overrides (with a name or a path).
+      init, reward: :class:`InitConfig`, :class:`RewardConfig`.
+      reward_sharing: ``"team"`` or ``"individual"``.
+      max_neighbours: K; default N - 1.
+      fast_path: the MuJoCo plant's compiled period (``"mujoco"`` only).
+
+    Raises:
+      ScenarioError, UnknownNameError: a bad argument (the message names it).
+    """
+    if backend not in VECTOR_BACKENDS:
+        raise UnknownNameError("backend", backend, VECTOR_BACKENDS)
+    if backend == "mujoco":
+        return MujocoVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
+                               time_limit=time_limit, random_init=random_init,
+                               overrides=overrides, init=init, reward=reward,
+                               reward_sharing=reward_sharing, max_neighbours=max_neighbours,
+                               fast_path=fast_path)
+    from .kinematic_vector import KinematicVectorEnv
+
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides=overrides)
+    elif overrides:
+        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
+                                         "(load_scenario(..., overrides=...))")
+    return KinematicVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
+                              time_limit=time_limit, random_init=random_init, init=init,
+                              reward=reward, reward_sharing=reward_sharing,
+                              max_neighbours=max_neighbours)
+
+
+# ----------------------------------------------------------------------------- batched nf
+
+
+class VectorNF:
+    """The paper's law per robot, on each world's local observation, for a vector env.
+
+    Each robot's (v, omega) comes from its own row of the observation only
+    (:func:`rendezvous.core.batch_kernels.batch_local_law_kernel`: follower i's law in
+    its own frame on ``neighbour_rel``, N_i = ``neighbour_in_set``, B_ij over N_i or
+    every sensed robot by the scenario's ``collision_scope`` while
+    ``collision_avoidance`` is 1; informed i's at p* - ``goal_rel``), then the
+    robots' command limits and the env's action mapping: what
+    :class:`rendezvous.policies.NavigationFunction` gives, world by world.
+
+    Args:
+      env: a :class:`VectorEnv`.
+      k_v, k_w: gains, (N,) or (B, N); default the scenario's. Set :attr:`k_v` /
+        :attr:`k_w` ((B, N) arrays) between calls to search over gains.
+    """
+
+    def __init__(self, env: VectorEnv, *, k_v=None, k_w=None):
+        sc = env.scenario
+        self.env = env
+        b, n = env.num_envs, env.n_agents
+        self.k_v = np.ascontiguousarray(np.broadcast_to(
+            sc.k_v() if k_v is None else np.asarray(k_v, dtype=float), (b, n)), dtype=float)
+        self.k_w = np.ascontiguousarray(np.broadcast_to(
+            sc.k_w() if k_w is None else np.asarray(k_w, dtype=float), (b, n)), dtype=float)
+        self._informed = np.ascontiguousarray(sc.informed())
+        self._consts = _kernel_constants(sc.control_params())
+        self._sensed_scope = sc.collision_scope == "sensed"
+        lim = sc.command_limits()
+        self._limits = None if lim is None else tuple(
+            np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+            for x in (lim.v_max_mps, lim.omega_max_radps, lim.wheel_speed_max_radps,
+                      lim.wheel_radius_m, lim.track_m))
+
+    def commands(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        b, n = self.env.num_envs, self.env.n_agents
+        in_set = np.ascontiguousarray(obs["neighbour_in_set"] > 0.5)
+        sensed = np.asarray(obs["neighbour_mask"] > 0.5) if self._sensed_scope else in_set
+        col = np.ascontiguousarray(sensed & (obs["collision_avoidance"] > 0.5)[:, :, None])
+        cmd = np.empty((b, n, 2))
+        phi = np.empty((b, n))
+        batch_local_law_kernel(
+            np.ascontiguousarray(obs["heading"], dtype=float),
+            np.ascontiguousarray(obs["neighbour_rel"], dtype=float), in_set, col,
+            np.ascontiguousarray(obs["goal_rel"], dtype=float), self._informed, self.k_v,
+            self.k_w, *self._consts, cmd, phi)
+        if self._limits is None:
+            return cmd
+        out = np.empty_like(cmd)
+        batch_limit_kernel(cmd, *self._limits, out)
+        return out
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""
+        return self.env.commands_to_actions(self.commands(obs))
+
+
+def vector_policy(env: VectorEnv, name: str = "nf", **kwargs) -> VectorNF:
+    """The batched policy ``name`` (``"nf"``) for ``env``; kwargs: :class:`VectorNF`'s."""
+    if name != "nf":
+        raise UnknownNameError("vector policy", name, ("nf",))
+    return VectorNF(env, **kwargs)
