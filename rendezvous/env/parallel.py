@@ -65,10 +65,10 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from ..core.kinematics import limit_commands
 from ..errors import ScenarioError, UnknownNameError
 from ..policies import make as make_core
 from ..policies.base import LocalView, Observation, Team
+from ..run.pipeline import command_limiter
 from ..scenario import Scenario
 from ..sim.model import CAMERAS
 from .dmc import load
@@ -313,7 +313,8 @@ class AgentPolicy:
     Agent i's action comes from the policy object evaluated on agent i's own
     observation alone (a :class:`~rendezvous.policies.base.LocalView` whose row i is
     that observation and whose other rows are empty), then the robot's command
-    limits (:meth:`Scenario.command_limits`) and the env's action mapping. The
+    limits (:meth:`Scenario.command_limits`, as the run's pipeline applies them)
+    and the env's action mapping. The
     policies are row-wise, so row i is what the team policy gives robot i.
 
     Args:
@@ -328,8 +329,9 @@ class AgentPolicy:
         sc = env.scenario
         self.core = make_core(name, sc)
         self.team = Team.of(sc)
-        self.limits = sc.command_limits()
         self._n = sc.n
+        # limit_commands or its compiled twin (bit-identical)
+        self._limit = command_limiter(sc.command_limits(), sc.n, compiled=True)
 
     def reset(self) -> None:
         self.core.reset()
@@ -355,7 +357,7 @@ class AgentPolicy:
                            avoidance_on=bool(avoidance[i]), team=self.team, view=view)
         cmd = np.zeros((n, 2))
         cmd[i] = self.core(seen).cmd[i]
-        cmd = limit_commands(cmd, self.limits)
+        cmd = self._limit(cmd)
         task = self.env.task
         return task.command_to_action(cmd, self.env.dm_env.physics)[i]
 
