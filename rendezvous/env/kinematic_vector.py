@@ -3,7 +3,8 @@
 One :meth:`KinematicVectorEnv.step` of B worlds of N robots is::
 
     actions (B, N, 2) -> (v, omega) (action mode) -> the robots' command limits
-      (batch_limit_kernel) -> the exact unicycle over one control period
+      (batch_limit_kernel; a command within 1e-12 of its limits passes as it is) ->
+      the exact unicycle over one control period
       (KinematicBatchPlant: batch_unicycle_kernel) -> the avoidance switch, sensing
       with hysteresis and the local view (batch_sense_kernel) -> rewards and
       termination (batch_reward_kernel) -> per-world auto-reset
@@ -35,6 +36,8 @@ from .reward import RewardConfig
 from .vector import OBS_KEYS, VectorEnv, check_num_envs, seeds_of
 
 __all__ = ["KinematicVectorEnv"]
+
+_LIMIT_TOL = 1e-12
 
 
 class KinematicVectorEnv(VectorEnv):
@@ -211,7 +214,10 @@ class KinematicVectorEnv(VectorEnv):
         if self._limits is not None:
             lim = np.empty_like(cmd)
             batch_limit_kernel(cmd, *self._limits, lim)
-            cmd = lim
+            # a command already within its limits (to 1e-12) passes unchanged: limiting is
+            # not idempotent in the last bit, and a policy's limited commands must arrive
+            # as they are (so (v, omega) actions reproduce a run bit for bit)
+            cmd = np.where(np.abs(lim - cmd) <= _LIMIT_TOL * np.abs(cmd), cmd, lim)
         self.plant.step(cmd)
         half = 0.5 * self._track * cmd[..., 1]
         self._wheels = np.stack([(cmd[..., 0] - half) / self._r,

@@ -1,0 +1,150 @@
+"""The vector environments: the kinematic one against `rendezvous run --backend kinematic`,
+the MuJoCo one against single dm_control environments, per-world auto-reset and seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rendezvous.env as renv
+from rendezvous.env.init import sample_initial_poses
+from rendezvous.env.vector import vector_policy
+from rendezvous.errors import ScenarioError, UnknownNameError
+from rendezvous.run.loop import run
+from rendezvous.scenario import load_scenario
+
+
+def test_kinematic_nf_reproduces_the_kinematic_run(tmp_path):
+    """Every world, driven by the batched nf law on its local observation with (v, omega)
+    actions, follows `rendezvous run paper --backend kinematic` bit for bit for 120 s."""
+    ref = run(load_scenario("paper"), backend="kinematic", out=tmp_path / "run")
+    pose_ref = ref.trajectory.arrays["pose"]
+    venv = renv.vector_env("paper", num_envs=3, backend="kinematic", action="command")
+    pol = vector_policy(venv)
+    obs, _ = venv.reset(seed=0)
+    for k in range(len(pose_ref) - 1):
+        for b in range(3):
+            np.testing.assert_array_equal(venv.poses()[b], pose_ref[k])
+        obs, reward, term, trunc, info = venv.step(pol(obs))
+        assert not term.any()
+    assert trunc.all() and np.all(info["episode_length"] == 6000)
+    np.testing.assert_array_equal(info["final_observation"]["heading"][1], pose_ref[-1][:, 2])
+    assert ref.metrics["converged"]
+
+
+def test_auto_reset_seeds_and_episode_book_keeping():
+    sc = load_scenario("paper").for_backend("kinematic")
+    venv = renv.vector_env("paper", num_envs=3, random_init=True, time_limit=0.1, seed=10)
+    obs, _ = venv.reset()
+    rngs = [np.random.RandomState(10 + b) for b in range(3)]
+    first = [sample_initial_poses(sc, rng=r) for r in rngs]
+    np.testing.assert_array_equal(venv.poses(), np.stack(first))
+    np.testing.assert_array_equal(obs["heading"], np.stack(first)[:, :, 2])
+    zero = np.zeros((3, 6, 2))
+    for _ in range(4):
+        obs, _, term, trunc, info = venv.step(zero)
+        assert not (term | trunc).any()
+    obs, reward, term, trunc, info = venv.step(zero)
+    assert trunc.all() and not term.any()
+    np.testing.assert_array_equal(info["termination_code"], [3, 3, 3])
+    np.testing.assert_array_equal(info["episode_length"], [5, 5, 5])
+    second = np.stack([sample_initial_poses(sc, rng=r) for r in rngs])
+    np.testing.assert_array_equal(venv.poses(), second)  # each world's next draw
+    np.testing.assert_array_equal(obs["heading"], second[:, :, 2])
+    np.testing.assert_array_equal(info["final_observation"]["heading"], np.stack(first)[:, :, 2])
+    np.testing.assert_allclose(info["episode_return"], 5 * reward, rtol=1e-12)  # at rest
+    # the same seeds again: the same worlds; another seed list: others
+    again = renv.vector_env("paper", num_envs=3, random_init=True, time_limit=0.1)
+    np.testing.assert_array_equal(again.reset(seed=10)[0]["neighbour_rel"],
+                                  renv.vector_env("paper", num_envs=3, random_init=True,
+                                                  seed=10).reset()[0]["neighbour_rel"])
+    other = again.reset(seed=[10, 99, 12])[0]
+    np.testing.assert_array_equal(again.poses()[0], first[0])
+    assert not np.array_equal(again.poses()[1], first[1])
+    assert other["heading"].shape == (3, 6)
+
+
+def test_a_world_that_collides_terminates_and_resets_alone():
+    over = ["robots[1].x_m=-11.6", "robots[1].y_m=6.0", "robots[1].theta_rad=3.14159",
+            "robots[0].theta_rad=0"]
+    for backend in ("kinematic", "mujoco"):
+        venv = renv.vector_env("paper", num_envs=2, backend=backend, overrides=over,
+                               time_limit=10.0)
+        obs0, _ = venv.reset()
+        act = np.zeros((2, 6, 2))
+        act[0, :2, 0] = 1.0  # world 0: the two robots drive into each other
+        for step in range(200):
+            obs, _, term, trunc, info = venv.step(act)
+            if term[0]:
+                break
+        assert term[0] and not term[1] and not trunc.any(), backend
+        assert info["termination_code"][0] == 2 and info["episode_length"][0] == step + 1
+        for key in obs0:  # world 0 starts again, world 1 goes on
+            np.testing.assert_array_equal(obs[key][0], obs0[key][0])
+        final = info["final_observation"]["neighbour_rel"][0, 0, 0]  # the leader sees f1 close
+        assert np.linalg.norm(final) < 0.3 < np.linalg.norm(obs0["neighbour_rel"][0, 0, 0])
+        gap = np.linalg.norm(venv.poses()[1, 0, :2] - venv.poses()[1, 1, :2])
+        assert gap > 0.3
+
+
+def test_mujoco_worlds_are_the_single_environments():
+    venv = renv.vector_env("paper", num_envs=2, backend="mujoco", time_limit=0.3,
+                           overrides=["perturbations.sensing.position_noise_m=0.02"], seed=[5, 6])
+    single = [renv.load("paper", time_limit=0.3,
+                        overrides=["perturbations.sensing.position_noise_m=0.02"])
+              for _ in range(2)]
+    obs, _ = venv.reset()
+    ts = []
+    for b, env in enumerate(single):
+        env.task.reseed(5 + b)
+        ts.append(env.reset())
+    rng = np.random.default_rng(4)
+    for step in range(20):
+        for b in range(2):
+            for key in obs:
+                np.testing.assert_array_equal(obs[key][b], ts[b].observation[key])
+        act = venv.sample_actions(rng)
+        obs, reward, term, trunc, info = venv.step(act)
+        ts = [env.step(act[b]) for b, env in enumerate(single)]
+        for b in range(2):
+            if ts[b].last():
+                assert trunc[b] and step == 14
+                ts[b] = single[b].reset()
+            else:
+                assert reward[b, 0] == ts[b].reward
+    assert not np.array_equal(obs["neighbour_rel"][0], obs["neighbour_rel"][1])  # own streams
+
+
+def test_vector_nf_gives_the_agent_policy_actions_on_mujoco():
+    venv = renv.vector_env("paper", num_envs=2, backend="mujoco", time_limit=0.4)
+    pz = renv.parallel_env("paper", time_limit=0.4)
+    pol, agent = vector_policy(venv), renv.agent_policy(pz)
+    obs, _ = venv.reset()
+    pobs, _ = pz.reset()
+    while pz.agents:
+        act = pol(obs)
+        pact = agent(pobs)
+        np.testing.assert_array_equal(act[0], np.stack([pact[a] for a in pz.possible_agents]))
+        np.testing.assert_array_equal(act[0], act[1])
+        obs, *_ = venv.step(act)
+        pobs, *_ = pz.step(pact)
+
+
+def test_gains_per_world_and_bad_arguments():
+    venv = renv.vector_env("paper", num_envs=4)
+    obs, _ = venv.reset()
+    k_v = np.broadcast_to(load_scenario("paper").k_v(), (4, 6)) * np.array([[0.5], [1], [2], [4]])
+    cmd = vector_policy(venv, k_v=k_v).commands(obs)
+    assert len({tuple(c.ravel()) for c in cmd}) > 1  # the gains differ per world
+    with pytest.raises(ScenarioError, match="sensing"):
+        renv.vector_env("paper", overrides=["perturbations.sensing.delay_steps=2"])
+    with pytest.raises(ScenarioError, match="num_envs"):
+        renv.vector_env("paper", num_envs=0)
+    with pytest.raises(UnknownNameError, match="valid: kinematic, mujoco"):
+        renv.vector_env("paper", backend="warp")
+    with pytest.raises(UnknownNameError, match="action"):
+        renv.vector_env("paper", action="torque")
+    with pytest.raises(ScenarioError, match=r"shape \(4, 6, 2\)"):
+        venv.step(np.zeros((3, 6, 2)))
+    with pytest.raises(ScenarioError, match="one seed per world"):
+        venv.reset(seed=[1, 2])
