@@ -226,8 +226,8 @@ def test_a_sensing_perturbation_applies():
             assert not np.array_equal(history[-1], seen)
     assert checked > 100
     sigma = 0.05
-    noisy = renv.parallel_env("paper", overrides=[f"perturbations.sensing.position_noise_m={sigma}"],
-                              time_limit=0.4)
+    noisy = renv.parallel_env(
+        "paper", overrides=[f"perturbations.sensing.position_noise_m={sigma}"], time_limit=0.4)
     errs = []
     for seed in range(3):
         obs, _ = noisy.reset(seed=seed)

@@ -73,12 +73,12 @@ def test_a_world_that_collides_terminates_and_resets_alone():
         obs0, _ = venv.reset()
         act = np.zeros((2, 6, 2))
         act[0, :2, 0] = 1.0  # world 0: the two robots drive into each other
-        for step in range(200):
+        steps, term = 0, np.zeros(2, bool)
+        while not term[0] and steps < 200:
             obs, _, term, trunc, info = venv.step(act)
-            if term[0]:
-                break
+            steps += 1
         assert term[0] and not term[1] and not trunc.any(), backend
-        assert info["termination_code"][0] == 2 and info["episode_length"][0] == step + 1
+        assert info["termination_code"][0] == 2 and info["episode_length"][0] == steps
         for key in obs0:  # world 0 starts again, world 1 goes on
             np.testing.assert_array_equal(obs[key][0], obs0[key][0])
         final = info["final_observation"]["neighbour_rel"][0, 0, 0]  # the leader sees f1 close

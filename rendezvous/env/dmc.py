@@ -654,7 +654,7 @@ class RendezvousTask(control.Task):
                                   scenario=self.scenario, config=self.reward_config)
 
     def agent_rewards(self, sharing: str = "team") -> np.ndarray:
-        """(N,) each robot's reward at the last step (:func:`rendezvous.env.reward.agent_rewards`)."""
+        """(N,) each robot's reward at the last step (rendezvous.env.reward.agent_rewards)."""
         return agent_rewards(self._state.pose, self._state.avoidance_on, edges=self._edges,
                              scenario=self.scenario, config=self.reward_config, sharing=sharing)
 

@@ -23,7 +23,7 @@ def available(module: str) -> bool:
 
 
 def require(module: str, *, extra: str = "rl", what: str = ""):
-    """Import ``module`` or raise :class:`MissingExtraError` naming ``pip install 'rendezvous[extra]'``."""
+    """Import ``module``, or raise :class:`MissingExtraError` naming the extra to install."""
     try:
         return importlib.import_module(module)
     except ImportError as e:

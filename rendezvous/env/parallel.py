@@ -130,7 +130,7 @@ class RendezvousParallelEnv(ParallelEnv):
 
     # -- spaces
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 (one object per agent, as PettingZoo asks)
+    @functools.cache  # noqa: B019 (one object per agent, as PettingZoo asks)
     def observation_space(self, agent: str) -> spaces.Dict:
         self._check_agent(agent)
         k = self.max_neighbours
@@ -149,7 +149,7 @@ class RendezvousParallelEnv(ParallelEnv):
             "collision_avoidance": box((1,), 0.0, 1.0),
         })
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         hi = self._bounds[self._check_agent(agent)]
         return spaces.Box(-hi, hi, (2,), np.float64)

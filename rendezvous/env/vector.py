@@ -10,9 +10,10 @@ training loop::
 
 Backends (``backend=``):
 
-* ``"kinematic"``: the ideal unicycle (:class:`~rendezvous.env.kinematic_vector.KinematicVectorEnv`):
-  limits, unicycle step, sensing, observation, reward and termination of all B
-  worlds in a few compiled calls (:mod:`rendezvous.core.batch_kernels`).
+* ``"kinematic"``: the ideal unicycle
+  (:class:`~rendezvous.env.kinematic_vector.KinematicVectorEnv`): limits, unicycle
+  step, sensing, observation, reward and termination of all B worlds in a few
+  compiled calls (:mod:`rendezvous.core.batch_kernels`).
 * ``"mujoco"``: B MuJoCo worlds (:class:`MujocoVectorEnv`), each the dm_control task
   of :func:`rendezvous.env.load` (the run's plant, sensing and perturbations), stepped
   in one call. For now a loop over the worlds; the interface is world-batched so a
