@@ -148,3 +148,11 @@ def test_gains_per_world_and_bad_arguments():
         venv.step(np.zeros((3, 6, 2)))
     with pytest.raises(ScenarioError, match="one seed per world"):
         venv.reset(seed=[1, 2])
+
+
+def test_parallel_env_without_pettingzoo_names_the_extra(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pettingzoo", None)  # import pettingzoo -> ImportError
+    with pytest.raises(renv.MissingExtraError, match=r"rendezvous\[rl\]"):
+        renv.parallel_env("paper")

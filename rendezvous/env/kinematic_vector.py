@@ -33,7 +33,7 @@ from ..sim.plants.kinematic_batch import KinematicBatchPlant
 from .dmc import _check_reward_config
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import RewardConfig
-from .vector import OBS_KEYS, VectorEnv, check_num_envs, seeds_of
+from .vector_base import OBS_KEYS, VectorEnv, check_num_envs, seeds_of
 
 __all__ = ["KinematicVectorEnv"]
 

@@ -74,7 +74,7 @@ from ..sim.model import CAMERAS
 from .dmc import load
 from .init import InitConfig
 from .reward import REWARD_SHARING, RewardConfig
-from .vector import OBS_KEYS
+from .vector_base import OBS_KEYS
 
 __all__ = ["RendezvousParallelEnv", "parallel_env", "AgentPolicy", "agent_policy",
            "AGENT_POLICIES", "OBS_KEYS"]
