@@ -36,6 +36,7 @@ def test_make_and_check_env(env_id, kwargs):
         steps += 1
     assert truncated and not terminated and steps == 20
     assert info["termination_reason"] == "time_limit"
+    env.close()
 
 
 def test_gym_episode_is_the_dm_control_episode():

@@ -164,6 +164,9 @@ def test_render_spaces_state_and_bad_arguments():
     obs, _ = env.reset()
     img = env.render()
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.std() > 0.0
+    env.close()  # frees the context; a later render makes a new one
+    assert np.array_equal(env.render(), img)
+    env.close()
     assert env.observation_space("f1").contains(obs["f1"])
     hi = env.action_space("f1").high
     np.testing.assert_allclose(hi, [0.22, 2.84])  # the TurtleBot3 limits, m/s and rad/s

@@ -347,6 +347,14 @@ class RendezvousPhysics(dm_mujoco.Physics):
         self.plant.set_poses(poses)
 
 
+def free_rendering(physics: dm_mujoco.Physics) -> None:
+    """Free ``physics``' rendering contexts now (before interpreter exit tears EGL down);
+    the physics stays usable and a later ``render()`` makes a new context."""
+    with physics._contexts_lock:  # dm_control has no public call for the contexts alone
+        if physics._contexts:
+            physics._free_rendering_contexts()
+
+
 # ----------------------------------------------------------------------------- model
 
 

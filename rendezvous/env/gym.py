@@ -30,7 +30,7 @@ from gymnasium import spaces
 
 from ..errors import UnknownNameError
 from ..sim.model import CAMERAS
-from .dmc import load
+from .dmc import free_rendering, load
 
 __all__ = ["RendezvousGymEnv", "GYM_IDS", "register"]
 
@@ -103,7 +103,8 @@ class RendezvousGymEnv(gymnasium.Env):
         return self.dm_env.physics.render(height=h, width=w, camera_id=CAMERAS[0])
 
     def close(self):
-        pass
+        """Free the rendering context (made by the first render(); a later one remakes it)."""
+        free_rendering(self.dm_env.physics)
 
 
 def _make(env_id: str):

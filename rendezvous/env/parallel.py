@@ -71,7 +71,7 @@ from ..policies.base import LocalView, Observation, Team
 from ..run.pipeline import command_limiter
 from ..scenario import Scenario
 from ..sim.model import CAMERAS
-from .dmc import load
+from .dmc import free_rendering, load
 from .init import InitConfig
 from .reward import REWARD_SHARING, RewardConfig
 from .vector_base import OBS_KEYS
@@ -263,7 +263,8 @@ class RendezvousParallelEnv(ParallelEnv):
         return self.dm_env.physics.render(height=h, width=w, camera_id=CAMERAS[0])
 
     def close(self):
-        pass
+        """Free the rendering context (made by the first render(); a later one remakes it)."""
+        free_rendering(self.dm_env.physics)
 
 
 def parallel_env(
