@@ -17,7 +17,8 @@ Rows:
   random actions (a pool drawn beforehand), the env step alone. Skipped, with a
   note, when ``vmas`` cannot be imported.
 
-Best of 3 repeats each; ratios are against VMAS when it ran.
+Best of 3 repeats each, interleaved (each repeat times every row, so a
+load that comes and goes hits them alike); ratios are against VMAS when it ran.
 """
 
 from __future__ import annotations
@@ -36,11 +37,8 @@ import rendezvous.env as renv  # noqa: E402
 from rendezvous.env.vector import vector_policy  # noqa: E402
 
 
-def _best(fn, repeats: int) -> float:
-    return min(fn() for _ in range(repeats))
-
-
-def bench_vector(backend: str, num_envs: int, steps: int, repeats: int, policy: bool) -> float:
+def bench_vector(backend: str, num_envs: int, steps: int, policy: bool):
+    """A closure timing ``steps`` vector steps (s), and the env-steps it makes."""
     venv = renv.vector_env("paper", num_envs=num_envs, backend=backend)
     rng = np.random.default_rng(0)
     pool = [venv.sample_actions(rng) for _ in range(8)]
@@ -55,10 +53,11 @@ def bench_vector(backend: str, num_envs: int, steps: int, repeats: int, policy: 
             obs, *_ = venv.step(pol(obs) if pol else pool[k % 8])
         return time.perf_counter() - t0
 
-    return num_envs * steps / _best(once, repeats)
+    return once, num_envs * steps
 
 
-def bench_vmas(num_envs: int, n_agents: int, steps: int, repeats: int) -> float | None:
+def bench_vmas(num_envs: int, n_agents: int, steps: int):
+    """As :func:`bench_vector` for VMAS, or None when it is not installed."""
     try:
         import torch
         import vmas
@@ -104,7 +103,7 @@ def bench_vmas(num_envs: int, n_agents: int, steps: int, repeats: int) -> float 
             env.step(pool[k % 8])
         return time.perf_counter() - t0
 
-    return num_envs * steps / _best(once, repeats)
+    return once, num_envs * steps
 
 
 def main(argv=None) -> int:
@@ -112,23 +111,30 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=300, help="vector steps per repeat (kinematic)")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
-    rows = []
-    kin = bench_vector("kinematic", 1024, args.steps, args.repeats, policy=False)
-    rows.append(("kinematic, random actions", 1024, kin))
-    rows.append(("kinematic, batched nf law in the loop", 1024,
-                 bench_vector("kinematic", 1024, max(20, args.steps // 3), args.repeats, True)))
-    rows.append(("mujoco, random actions", 64,
-                 bench_vector("mujoco", 64, max(10, args.steps // 10), args.repeats, False)))
-    vm = bench_vmas(1024, 6, args.steps, args.repeats)
+    benches = {
+        ("kinematic, random actions", 1024): bench_vector("kinematic", 1024, args.steps, False),
+        ("kinematic, batched nf law in the loop", 1024):
+            bench_vector("kinematic", 1024, max(20, args.steps // 3), True),
+        ("mujoco, random actions", 64):
+            bench_vector("mujoco", 64, max(10, args.steps // 10), False),
+    }
+    vmas_bench = bench_vmas(1024, 6, args.steps)
+    if vmas_bench is not None:
+        benches[("vmas 6 DiffDrive agents, random actions", 1024)] = vmas_bench
+    best = dict.fromkeys(benches, float("inf"))
+    for _ in range(args.repeats):  # interleaved: each repeat times every environment
+        for key, (once, _) in benches.items():
+            best[key] = min(best[key], once())
+    rates = {key: benches[key][1] / best[key] for key in benches}
+    vm = rates.get(("vmas 6 DiffDrive agents, random actions", 1024))
     threads = os.cpu_count()
     print(f"env-steps/s (one world, one control period), best of {args.repeats}, "
           f"{threads} CPUs; paper: N = 6 robots")
     print()
     print("| environment | worlds | env-steps/s | / VMAS |")
     print("|---|---|---|---|")
-    for name, b, rate in rows + ([("vmas 6 DiffDrive agents, random actions", 1024, vm)]
-                                 if vm is not None else []):
-        ratio = f"{rate / vm:.2f}" if vm else "-"
+    for (name, b), rate in rates.items():
+        ratio = f"{rate / vm:.3g}" if vm else "-"
         print(f"| {name} | {b} | {rate:,.0f} | {ratio} |")
     if vm is None:
         print()

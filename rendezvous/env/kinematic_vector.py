@@ -238,8 +238,6 @@ class KinematicVectorEnv(VectorEnv):
             for key in OBS_KEYS:
                 out[key][done] = fresh[key][done]
             obs = out
-        else:
-            obs = {k: v.copy() for k, v in obs.items()}
         self._obs = obs
         return obs, reward, terminated, truncated, info
 

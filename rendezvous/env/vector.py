@@ -32,7 +32,7 @@ initial edge or a collision while avoidance is on; ``truncated`` (B,) the time l
 Auto-reset (per world, in the same step): a world whose episode ended is reset at
 once and ``obs`` holds its first observation; ``info["final_observation"]`` holds
 every world's observation before any reset (read the rows where
-``terminated | truncated``), ``info["termination_code"]`` (B,) int (0 running,
+``terminated | truncated``; the very arrays of ``obs`` when no world ended), ``info["termination_code"]`` (B,) int (0 running,
 1 edge, 2 collision, 3 time limit: ``TERMINATION_CODES``),
 ``info["episode_length"]`` (B,) steps of the episode that ended (else the running
 count) and ``info["episode_return"]`` (B, N) its summed reward.
@@ -137,13 +137,13 @@ class MujocoVectorEnv(VectorEnv):
                 code[b] = 3
         final = self._stack(obs)
         terminated, truncated, done, info = self._book(reward, code, final)
-        out = {k: v.copy() for k, v in final.items()}
+        out = {k: v.copy() for k, v in final.items()} if done.any() else final
         for b in np.flatnonzero(done):
             first = self.envs[b].reset().observation
             for k in OBS_KEYS:
                 out[k][b] = first[k]
         self._obs = out
-        return {k: v.copy() for k, v in out.items()}, reward, terminated, truncated, info
+        return out, reward, terminated, truncated, info
 
     def commands_to_actions(self, cmd) -> np.ndarray:
         """(B, N, 2) actions of (B, N, 2) (v, omega) commands (each world's task mapping)."""
