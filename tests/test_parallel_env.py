@@ -40,6 +40,25 @@ def test_seeded_resets():
         for key in a[agent]:
             np.testing.assert_array_equal(a[agent][key], b[agent][key])
     assert any(not np.array_equal(a[x]["neighbour_rel"], c[x]["neighbour_rel"]) for x in AGENTS)
+    # whole episodes: same seed and actions, same everything (the noise streams included)
+    twin = renv.parallel_env("paper", random_init=True, time_limit=1.0, overrides=PERTURBED[2:])
+    outs = []
+    for e in (env, twin):
+        e.reset(seed=8)
+        rng = np.random.default_rng(2)
+        steps = []
+        while e.agents:
+            steps.append(e.step({x: rng.uniform(-1, 1, 2) for x in e.agents}))
+        outs.append(steps)
+    assert len(outs[0]) == len(outs[1]) == 50
+    for sa, sb in zip(*outs, strict=True):
+        for da, db in zip(sa, sb, strict=True):
+            for x in AGENTS:
+                if isinstance(da[x], dict):
+                    for key in da[x]:
+                        assert np.array_equal(da[x][key], db[x][key]) or da[x][key] == db[x][key]
+                else:
+                    assert da[x] == db[x]
 
 
 def _true_rel(pose, i):

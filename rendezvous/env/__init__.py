@@ -47,6 +47,7 @@ def parallel_env(scenario="paper", **kwargs):
 
 def agent_policy(env, name: str = "nf"):
     """Per-agent policy of a ParallelEnv (:func:`rendezvous.env.parallel.agent_policy`)."""
+    require("pettingzoo", what="rendezvous.env.agent_policy")
     from .parallel import agent_policy as make
 
     return make(env, name)

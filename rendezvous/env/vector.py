@@ -32,8 +32,9 @@ initial edge or a collision while avoidance is on; ``truncated`` (B,) the time l
 Auto-reset (per world, in the same step): a world whose episode ended is reset at
 once and ``obs`` holds its first observation; ``info["final_observation"]`` holds
 every world's observation before any reset (read the rows where
-``terminated | truncated``; the very arrays of ``obs`` when no world ended), ``info["termination_code"]`` (B,) int (0 running,
-1 edge, 2 collision, 3 time limit: ``TERMINATION_CODES``),
+``terminated | truncated``; the very arrays of ``obs`` when no world ended),
+``info["termination_code"]`` (B,) int (0 running, 1 edge, 2 collision, 3 time limit:
+``TERMINATION_CODES``),
 ``info["episode_length"]`` (B,) steps of the episode that ended (else the running
 count) and ``info["episode_return"]`` (B, N) its summed reward.
 
@@ -52,6 +53,7 @@ from ..core.batch_kernels import TERMINATION_CODES, batch_limit_kernel, batch_lo
 from ..core.control import _kernel_constants
 from ..errors import ScenarioError, UnknownNameError
 from ..scenario import Scenario, load_scenario
+from .reward import REWARD_SHARING
 from .vector_base import (
     OBS_KEYS,
     VECTOR_ACTIONS,
@@ -90,6 +92,8 @@ class MujocoVectorEnv(VectorEnv):
         num_envs = check_num_envs(num_envs)
         if action not in VECTOR_ACTIONS:
             raise UnknownNameError("action", action, VECTOR_ACTIONS)
+        if reward_sharing not in REWARD_SHARING:
+            raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
         self.envs = [load(scenario, action=action, observation="local", time_limit=time_limit,
                           random_init=random_init, overrides=overrides, init=init, reward=reward,
                           max_neighbours=max_neighbours, fast_path=fast_path)
