@@ -3,6 +3,10 @@ episode ends, perturbations, and the nf policy per agent against `rendezvous run
 
 from __future__ import annotations
 
+import importlib.util
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -12,9 +16,9 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test  # noqa: E402
 import rendezvous.env as renv  # noqa: E402
 from rendezvous.errors import ScenarioError, UnknownNameError  # noqa: E402
 from rendezvous.run.backends import make_plant  # noqa: E402
-from rendezvous.run.loop import run  # noqa: E402
 from rendezvous.scenario import load_scenario  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 AGENTS = ["leader", "f1", "f2", "f3", "f4", "f5"]
 PERTURBED = ["perturbations.stuck_wheel.robot=f2", "perturbations.stuck_wheel.time_s=0.5",
              "perturbations.sensing.position_noise_m=0.02",
@@ -265,37 +269,48 @@ def test_a_sensing_perturbation_applies():
     assert 0.6 * sigma < errs.std() < 1.4 * sigma and np.all(np.abs(errs) < 6 * sigma)
 
 
-@pytest.fixture(scope="module")
-def paper_run(tmp_path_factory):
-    """`rendezvous run paper` (MuJoCo, 120 s simulated)."""
-    return run(load_scenario("paper"), backend="mujoco", out=tmp_path_factory.mktemp("run"))
+def _digests():
+    """The recorded digests of `rendezvous run paper` (tests/test_digests.py keeps them true)."""
+    spec = importlib.util.spec_from_file_location("record_digests", ROOT / "scripts" /
+                                                  "record_digests.py")
+    rd = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rd)
+    return rd, json.loads(rd.DATA.read_text())[rd.case_name("paper", "mujoco", False)]
 
 
 def _drive(env, steps=None):
+    """Poses (T + 1, N, 3) and actions (T + 1, N, 2) of the nf law per agent (the last
+    action is the one the law gives at the final observation, as a run records it)."""
     pol = renv.agent_policy(env, "nf")
     obs, _ = env.reset(seed=0)
     poses, actions = [env.dm_env.physics.poses()], []
-    while env.agents and (steps is None or len(actions) < steps):
+    while True:
         act = pol(obs)
         actions.append(np.stack([act[a] for a in AGENTS]))
+        if not env.agents or (steps is not None and len(actions) > steps):
+            break
         obs, *_ = env.step(act)
         poses.append(env.dm_env.physics.poses())
     return np.asarray(poses), np.asarray(actions)
 
 
 @pytest.mark.slow
-def test_nf_per_agent_reproduces_rendezvous_run(paper_run):
-    """With (v, omega) actions the 120 s trajectory is the run's, bit for bit. With the
+def test_nf_per_agent_reproduces_rendezvous_run():
+    """With (v, omega) actions the 120 s trajectory is `rendezvous run paper`'s, bit for
+    bit (its recorded digests: poses, and the actions are its limited commands). With the
     normalized box the actions are 1 ulp off for some commands ((v / v_max) v_max != v:
     no double a has a v_max == v for those), so the first 2 s agree to rounding only
     (the dm_control env's metrics test covers the rest of that run)."""
-    arr = paper_run.trajectory.arrays
+    rd, want = _digests()
     poses, acts = _drive(renv.parallel_env("paper", action="command"))
-    assert len(poses) == len(arr["pose"]) == 6001
-    np.testing.assert_array_equal(poses, arr["pose"])
-    np.testing.assert_array_equal(acts, arr["cmd_limited"][:-1])
+    assert len(poses) == len(acts) == 6001
+    assert rd.array_digest(poses) == want["pose"]
+    assert rd.array_digest(acts) == want["cmd_limited"]
     norm_poses, norm_acts = _drive(renv.parallel_env("paper"), steps=100)
     scale = np.array([0.22, 2.84])
-    np.testing.assert_array_max_ulp(norm_acts[:1] * scale, acts[:1], maxulp=1)
-    dev = np.linalg.norm(norm_poses[..., :2] - arr["pose"][:101, :, :2], axis=-1)
+    # the first step (same poses): the actions denormalize to the commands within 1 ulp
+    np.testing.assert_array_max_ulp(norm_acts[0] * scale, acts[0], maxulp=1)
+    assert np.any(norm_acts[0] * scale != acts[0])
+    np.testing.assert_allclose(norm_acts * scale, acts[:101], rtol=0, atol=1e-9)
+    dev = np.linalg.norm(norm_poses[..., :2] - poses[:101, :, :2], axis=-1)
     assert 0.0 < dev.max() < 1e-9
