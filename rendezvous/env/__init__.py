@@ -25,11 +25,11 @@ from .dmc import (  # noqa: F401
 )
 from .extras import MissingExtraError, available, require
 from .init import initial_edges as _initial_edges  # noqa: F401
-from .vector import VECTOR_BACKENDS, vector_env  # noqa: F401
+from .vector import VECTOR_BACKENDS, vector_env, vector_policy  # noqa: F401
 
 __all__ = ["ACTIONS", "COMMAND_ACTION", "OBSERVATIONS", "InitConfig", "RewardConfig",
            "PhysicsFault", "RendezvousPhysics", "RendezvousTask", "load", "build_scenario_model",
-           "sample_initial_poses", "parallel_env", "agent_policy", "vector_env",
+           "sample_initial_poses", "parallel_env", "agent_policy", "vector_env", "vector_policy",
            "VECTOR_BACKENDS", "MissingExtraError", "GYM_IDS"]
 
 
