@@ -49,7 +49,7 @@ from .kinematics import wrap_angle
 from .navigation import NavParams, dipolar, follower
 
 __all__ = ["ControlParams", "ControlOutput", "HEADING_MODES", "control_batch", "control_local",
-           "batch_law"]
+           "batch_law", "law_kernel_constants"]
 
 HEADING_MODES = ("paper", "dipole_side")
 
@@ -215,6 +215,12 @@ def _kernel_constants(params: ControlParams) -> tuple:
             float(k2), params.heading_mode == "dipole_side",
             -1.0 if params.step_dt_s is None else float(params.step_dt_s),
             float(params.goal_deadband_m))
+
+
+def law_kernel_constants(params: ControlParams) -> tuple:
+    """The 14 scalar arguments of :func:`rendezvous.core.kernels.control_kernel` after the
+    gains, for ``params`` (what :func:`batch_law` binds)."""
+    return _kernel_constants(params)
 
 
 def _control_compiled(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w,

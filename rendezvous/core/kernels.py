@@ -27,9 +27,15 @@ __all__ = ["njit", "all_finite", "chassis_poses", "driver_tick", "driver_command
            "DRIVER_STATE_ROWS"]
 
 
-def njit(fn):
-    """``numba.njit`` with the project's options: cached, no fastmath (exact IEEE)."""
-    return numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+def njit(fn=None, *, nogil: bool = False):
+    """``numba.njit`` with the project's options: cached, no fastmath (exact IEEE).
+
+    ``@njit`` or ``@njit(nogil=True)`` (the call releases the GIL: loops over many
+    worlds run on several threads).
+    """
+    if fn is None:
+        return lambda f: njit(f, nogil=nogil)
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=nogil)(fn)
 
 
 @njit

@@ -47,7 +47,8 @@ from .rundir import atomic_savez, atomic_write_bytes, atomic_write_text, write_r
 
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory",
            "RunResult", "metrics_of", "build_scenario_model", "atomic_write_bytes",
-           "atomic_write_text", "atomic_savez"]
+           "atomic_write_text", "atomic_savez", "Recorder", "finish_arrays", "command_fault",
+           "control_steps"]
 
 ADJACENCY_MAX_N = 64
 LAMBDA2_SAMPLES_LARGE_N = 50
@@ -63,6 +64,94 @@ class Trajectory:
     wall_time_s: float
     fast_path: bool = True
     policy: str = DEFAULT_POLICY
+
+
+class Recorder:
+    """The arrays one run records, one control step at a time (``simulate``'s record).
+
+    Args:
+      scenario: the run's scenario. steps: control steps of the run.
+      log_every: record every K-th control step (and the last).
+    """
+
+    def __init__(self, scenario: Scenario, steps: int, log_every: int):
+        self.n, self.steps, self.log_every = scenario.n, steps, log_every
+        self.keep_adj = self.n <= ADJACENCY_MAX_N
+        self.rec: dict[str, list] = {k: [] for k in ("t", "pose", "cmd", "cmd_limited",
+                                                      "cmd_applied", "phi",
+                                                      "collision_avoidance")}
+        if self.keep_adj:
+            self.rec["adjacency"] = []
+        else:
+            self.rec["lambda2"] = []
+            self._lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
+            self._n_logged = 0
+        self.extra: dict[str, list] = {}
+
+    def due(self, k: int) -> bool:
+        """Control step ``k`` is recorded."""
+        return k % self.log_every == 0 or k == self.steps
+
+    def add(self, k: int, t: float, pose: np.ndarray, step, plant_record: dict) -> None:
+        """Record control step ``k`` at ``t`` (s): true poses, the pipeline's step, the
+        plant's signals (:meth:`Plant.record`, fresh arrays)."""
+        rec, n = self.rec, self.n
+        rec["t"].append(t)
+        rec["pose"].append(pose)
+        rec["cmd"].append(step.cmd)
+        rec["cmd_limited"].append(step.cmd_limited)
+        rec["cmd_applied"].append(step.cmd_applied)
+        rec["phi"].append(step.phi)
+        rec["collision_avoidance"].append(step.avoidance_on)
+        graph = step.graph
+        if self.keep_adj:
+            a = np.zeros((n, n), dtype=bool)
+            nb = graph.neighbour_pairs()
+            a[nb[:, 0], nb[:, 1]] = True
+            rec["adjacency"].append(a)
+        else:
+            rec["lambda2"].append(algebraic_connectivity(n, graph.neighbour_pairs())
+                                  if self._n_logged % self._lam_every == 0 or k == self.steps
+                                  else np.nan)
+            self._n_logged += 1
+        for key, val in plant_record.items():
+            self.extra.setdefault(key, []).append(val)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The recorded arrays (before :func:`finish_arrays`)."""
+        arrays = {k: np.asarray(v) for k, v in self.rec.items()}
+        arrays["collision_avoidance"] = arrays["collision_avoidance"].astype(bool)
+        for k, v in self.extra.items():
+            arrays[k] = np.asarray(v)
+        return arrays
+
+
+def finish_arrays(scenario: Scenario, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The recorded arrays plus what every trajectory carries (module docstring): lambda2
+    from the adjacency, the team's constants, the edges and the goal."""
+    n = scenario.n
+    if "adjacency" in arrays:
+        arrays["lambda2"] = lambda2_series(arrays["adjacency"].reshape(-1, n, n))
+    arrays["informed"] = scenario.informed()
+    arrays["k_v"] = scenario.k_v()
+    arrays["k_w"] = scenario.k_w()
+    arrays["edges"] = scenario.initial_edges().astype(np.int64)
+    arrays["body_radius"] = scenario.body_radii()
+    arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
+    return arrays
+
+
+def command_fault(applied: np.ndarray, t: float) -> SimulationError | None:
+    """The fault of a non-finite command (N, 2) at ``t`` (s), or None."""
+    if all_finite(applied):
+        return None
+    bad = np.flatnonzero(~np.all(np.isfinite(applied), axis=1)).tolist()
+    return SimulationError(f"non-finite command for robots {bad}", time_s=t)
+
+
+def control_steps(scenario: Scenario) -> int:
+    """The number of control periods of a run of ``scenario``."""
+    return int(round(scenario.duration_s / scenario.timing.control_dt_s))
 
 
 def simulate(
@@ -89,28 +178,19 @@ def simulate(
         the paper's law) or a policy object.
 
     A SimulationError in the plant or the controller ends the loop; what was
-    recorded is returned with the fault (never raised here).
+    recorded is returned with the fault (never raised here). Many worlds at once:
+    :func:`rendezvous.run.batch.simulate_batch` (the same steps, bit for bit).
     """
     if log_every < 1:
         raise ValueError(f"log_every must be >= 1, got {log_every}")
     if isinstance(policy, str):
         check_policy_names([policy])
-    n = scenario.n
     dt = scenario.timing.control_dt_s
-    steps = int(round(scenario.duration_s / dt))
+    steps = control_steps(scenario)
     pipe = Pipeline(scenario, rng=rng, policy=policy, fast_path=fast_path)
     policy_name = policy if isinstance(policy, str) else getattr(policy, "name", "custom")
     plant.reset()
-    keep_adj = n <= ADJACENCY_MAX_N
-    rec: dict[str, list] = {k: [] for k in ("t", "pose", "cmd", "cmd_limited", "cmd_applied",
-                                             "phi", "collision_avoidance")}
-    if keep_adj:
-        rec["adjacency"] = []
-    else:
-        rec["lambda2"] = []
-        lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
-        n_logged = 0
-    extra: dict[str, list] = {}
+    recorder = Recorder(scenario, steps, log_every)
     fault = None
     bar = None
     if progress:
@@ -123,31 +203,12 @@ def simulate(
         pose = plant.pose()
         step = pipe.step(pose, t)
         applied = step.cmd_applied
-        if k % log_every == 0 or k == steps:
-            rec["t"].append(t)
-            rec["pose"].append(pose)
-            rec["cmd"].append(step.cmd)
-            rec["cmd_limited"].append(step.cmd_limited)
-            rec["cmd_applied"].append(applied)
-            rec["phi"].append(step.phi)
-            rec["collision_avoidance"].append(step.avoidance_on)
-            graph = step.graph
-            if keep_adj:
-                a = np.zeros((n, n), dtype=bool)
-                nb = graph.neighbour_pairs()
-                a[nb[:, 0], nb[:, 1]] = True
-                rec["adjacency"].append(a)
-            else:
-                rec["lambda2"].append(algebraic_connectivity(n, graph.neighbour_pairs())
-                                      if n_logged % lam_every == 0 or k == steps else np.nan)
-                n_logged += 1
-            for key, val in plant.record().items():  # fresh arrays (Plant.record)
-                extra.setdefault(key, []).append(val)
+        if recorder.due(k):
+            recorder.add(k, t, pose, step, plant.record())  # fresh arrays (Plant.record)
         if k == steps:
             break
-        if not all_finite(applied):
-            bad = np.flatnonzero(~np.all(np.isfinite(applied), axis=1)).tolist()
-            fault = SimulationError(f"non-finite command for robots {bad}", time_s=t)
+        fault = command_fault(applied, t)
+        if fault is not None:
             break
         try:
             plant.step(applied)
@@ -159,18 +220,7 @@ def simulate(
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
-    arrays = {k: np.asarray(v) for k, v in rec.items()}
-    arrays["collision_avoidance"] = arrays["collision_avoidance"].astype(bool)
-    for k, v in extra.items():
-        arrays[k] = np.asarray(v)
-    if keep_adj:
-        arrays["lambda2"] = lambda2_series(arrays["adjacency"].reshape(-1, n, n))
-    arrays["informed"] = scenario.informed()
-    arrays["k_v"] = scenario.k_v()
-    arrays["k_w"] = scenario.k_w()
-    arrays["edges"] = scenario.initial_edges().astype(np.int64)
-    arrays["body_radius"] = scenario.body_radii()
-    arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
+    arrays = finish_arrays(scenario, recorder.arrays())
     return Trajectory(arrays=arrays, fault=fault, wall_time_s=wall, fast_path=fast_path,
                       policy=policy_name)
 

@@ -142,6 +142,7 @@ class Pipeline:
             switch_radius_m=scenario.constants.switch_radius_m,
             informed=informed,
         )
+        self._limits = bool(limits)
         self._limit = (command_limiter(scenario.command_limits(), n, compiled=fast_path)
                        if limits else (lambda cmd: cmd))
         self.actuation_delay_steps = scenario.perturbations.actuation.delay_steps
@@ -175,6 +176,50 @@ class Pipeline:
         self._queue.append(cmd_limited)
         return self._queue.popleft() if len(self._queue) > self.actuation_delay_steps \
             else self._zero
+
+    @property
+    def has_compiled_twin(self) -> bool:
+        """Whether :meth:`kernel_args` exists: the compiled law of the paper (policy
+        ``nf``) on exact sensing (no position noise, dropout or heading noise)."""
+        from ..policies.nf import NavigationFunction
+
+        return (type(self.policy) is NavigationFunction and self.policy.compiled
+                and self.sensing._compiled and self._heading_rng is None)
+
+    def kernel_args(self) -> tuple[tuple, tuple, tuple]:
+        """``(cfg, state, out)`` of :func:`rendezvous.core.pipeline_kernel.pipeline_step`
+        for this pipeline, from its start (the state is fresh: call after :meth:`reset`).
+
+        Raises:
+          ValueError: no compiled twin (:attr:`has_compiled_twin`).
+        """
+        if not self.has_compiled_twin:
+            raise ValueError("this pipeline has no compiled twin (it needs the compiled nf "
+                             "policy and exact sensing)")
+        from ..core.control import law_kernel_constants
+
+        n, law, sens, sw = self.n, self.policy, self.sensing, self.switch
+        lim = self.scenario.command_limits() if self._limits else None
+
+        def vec(a, dtype=float):
+            return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=dtype), (n,)))
+
+        lims = tuple(vec(1.0 if lim is None else a) for a in (
+            (None,) * 5 if lim is None else (lim.v_max_mps, lim.omega_max_radps,
+                                             lim.wheel_speed_max_radps, lim.wheel_radius_m,
+                                             lim.track_m)))
+        d_sense, d_act = self._sp.delay_steps, self.actuation_delay_steps
+        cfg = (vec(law.team.informed, bool), vec(sens.informed, bool), float(sw.radius),
+               float(sw.goal[0]), float(sw.goal[1]), sens.radius, sens.hysteresis,
+               sens._tree_keys, sens.topology == "tree", sens.collision_scope == "sensed",
+               vec(law.k_v), vec(law.k_w), law_kernel_constants(law.params), lim is not None,
+               *lims, int(d_sense), int(d_act))
+        state = (np.zeros((d_sense + 1, n, 3)), np.zeros(1, np.int64), np.ones(1, bool),
+                 np.zeros(n * n, np.int64), np.zeros(1, np.int64),
+                 np.zeros((max(d_act, 1), n, 2)), np.zeros(1, np.int64))
+        out = (np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros((n, 2)),
+               np.zeros((n, n), bool), np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n))
+        return cfg, state, out
 
     def step(self, pose: np.ndarray, t_s: float) -> PipelineStep:
         """One control step from the true poses (N, 3) to the command applied now."""

@@ -229,14 +229,15 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
       wheel_qpos, wheel_qvel, actuators: (N, 2) addresses of the wheels.
       cmd_r, cmd_track, cmd_wmax, saturation: :func:`rendezvous.core.kernels.driver_command`.
       state .. dt: :meth:`rendezvous.sim.motor.MotorDriver.kernel_args`.
-      record_sat, sat_sum: add the driver's saturation flags to sat_sum (N, 2) per tick.
+      record_sat, sat_sum: add the driver's saturation flags to sat_sum (N, 2) per tick
+        (zeroed first).
       patches: (P, 4) floor patches x, y, radius (m), mu; P = 0: none.
       wheel_bodies, wheel_geoms, nominal_mu: (N, 2) for the patches.
       angle, speed, torque: (N, 2) scratch arrays.
       off_ncon, off_contact, csize, cgeom: :data:`LAYOUT`.
       robot_of_geom: (ngeom,) robot whose body collider a geom is, -1 if none;
         is_wall: (ngeom,) bool; force6: (6,) scratch; pair_sum (N, N), wall_sum (N,):
-        the normal contact forces summed over the physics steps (added to).
+        the normal contact forces summed over the physics steps (zeroed first).
       free_qpos .. slip: :func:`pose_and_slip`.
       act: view of ``data.act``; good_qpos, good_qvel, good_act, good_ctrl: copies of
         the state, written at the end of a period that passed every check.
@@ -250,6 +251,9 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
     """
     driver_command(cmd, cmd_r, cmd_track, cmd_wmax, state[0], saturation)
     n = wheel_qpos.shape[0]
+    sat_sum[:] = 0.0
+    pair_sum[:] = 0.0
+    wall_sum[:] = 0.0
     use_patches = patches.shape[0] > 0
     step = 0
     for _ in range(n_ticks):
@@ -297,3 +301,58 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
         for w in range(2):
             sat_mean[i, w] = sat_sum[i, w] / n_ticks
     return OK, step
+
+
+# ----------------------------------------------------------------------------- many worlds
+
+SIGNAL_ARGS = ("qpos", "qvel", "ctrl", "wheel_ref", "measured_speed", "wheel_qvel", "actuators",
+               "slip", "pair_mean", "wall_mean", "sat_mean", "friction", "wheel_geoms",
+               "record_sat", "has_patches", "free_qpos")
+"""The live arrays of :meth:`MujocoPlant.batch_args` ``signals``, in order."""
+
+RECORD_KEYS = ("wheel_ref", "wheel_speed", "wheel_speed_estimate", "torque", "slip",
+               "contact_force", "wall_force", "qpos", "torque_saturated", "wheel_mu")
+"""The keys of :meth:`MujocoPlant.record`, in its order (the last two are optional)."""
+
+
+@njit
+def record_signals(sig, r, out):
+    """``MujocoPlant.record()`` after a compiled period, into row ``r`` of ``out``.
+
+    Args:
+      sig: the plant's signal arrays (:data:`SIGNAL_ARGS`).
+      r: the record index.
+      out: (T, ...) arrays of :data:`RECORD_KEYS`, in order (``torque_saturated`` and
+        ``wheel_mu`` are written only where the plant records them).
+    """
+    (qpos, qvel, ctrl, wheel_ref, measured, wheel_qvel, act, slip, pair_mean, wall_mean,
+     sat_mean, friction, wheel_geoms, record_sat, has_patches, _free) = sig
+    o_ref, o_speed, o_est, o_tau, o_slip, o_pair, o_wall, o_qpos, o_sat, o_mu = out
+    n = wheel_qvel.shape[0]
+    for i in range(n):
+        for w in range(2):
+            o_ref[r, i, w] = wheel_ref[i, w]
+            o_speed[r, i, w] = qvel[wheel_qvel[i, w]]
+            o_est[r, i, w] = measured[i, w]
+            o_tau[r, i, w] = ctrl[act[i, w]]
+            o_slip[r, i, w] = slip[i, w]
+            if record_sat:
+                o_sat[r, i, w] = sat_mean[i, w]
+            if has_patches:
+                o_mu[r, i, w] = friction[wheel_geoms[i, w], 0]
+        o_wall[r, i] = wall_mean[i]
+        for j in range(n):
+            o_pair[r, i, j] = pair_mean[i, j]
+    o_qpos[r, :] = qpos
+
+
+@njit(nogil=True)
+def run_periods(lo, hi, go, cmds, periods, status, steps):
+    """One control period of every world ``b`` in [lo, hi) with ``go[b]``: :func:`run_period`
+    with ``cmds[b]`` (N, 2) and the world's arguments ``periods[b]``; its result in
+    ``status[b]``, ``steps[b]``. Runs without the GIL (worlds on several threads)."""
+    for b in range(lo, hi):
+        if go[b]:
+            st, s = run_period(cmds[b], *periods[b])
+            status[b] = st
+            steps[b] = s

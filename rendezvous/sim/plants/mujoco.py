@@ -528,13 +528,14 @@ class MujocoPlant:
 
     def _step_fast(self, cmd: np.ndarray) -> None:
         """The control period in compiled code (same work as the numpy loop)."""
-        d = self.data
-        t_start = d.time
-        sat_sum = self._sat_sum
-        sat_sum[:] = 0.0
-        self._pair_sum[:] = 0.0
-        self._wall_sum[:] = 0.0
+        t_start = self.data.time
         status, step = self._run_period(cmd, *self._fast_static)
+        self._after_fast(status, step, t_start)
+
+    def _after_fast(self, status: int, step: int, t_start: float) -> None:
+        """Book-keeping after a compiled period that started at ``t_start`` (s): the
+        signals become the kernel's buffers, or a fault raises (as :meth:`step`)."""
+        d = self.data
         if status != self._fast_status[0]:
             t_before = t_start
             for _ in range(step):  # the time mj_step had reached (it adds the timestep)
@@ -548,6 +549,33 @@ class MujocoPlant:
         self._good = None
         self._good_time = d.time
         self._signals_valid = True
+
+    def batch_args(self) -> tuple[tuple, tuple]:
+        """What a loop over many worlds needs to run this plant's compiled periods.
+
+        Returns:
+          (period, signals): ``period``, the arguments of
+          :func:`rendezvous.sim.plants._fastloop.run_period` after the command (valid
+          until the next :meth:`reset`); ``signals``, the live arrays :meth:`record`
+          reads after a compiled period, in the order of
+          :data:`rendezvous.sim.plants._fastloop.SIGNAL_ARGS`.
+
+        Raises:
+          ScenarioError: the plant was made with ``fast_path=False``.
+        """
+        if not self.fast_path:
+            raise ScenarioError("fast_path", "a batched loop needs the compiled period "
+                                             "(fast_path=True)")
+        sig = (self._qpos_v, self._qvel_v, self._ctrl_v, self.driver.wheel_ref,
+               self.driver.measured_speed, self._wv, self._wa, self._slip_buf,
+               self._pair_mean_buf, self._wall_mean_buf, self._sat_mean_buf,
+               self._friction_v, self._wg, self._record_sat, len(self._patches) > 0,
+               self._free_qpos_c)
+        return self._fast_static, sig
+
+    def jam_ahead(self) -> bool:
+        """A wheel jams in the next control period (which then runs the numpy loop)."""
+        return self.fast_path and not self._no_jam_in_period()
 
     def _apply_stuck(self, t: float) -> None:
         """Jam every stuck wheel whose time has come (before the physics step at t)."""

@@ -1,0 +1,114 @@
+"""The controller pipeline of one world in compiled code (the twin of ``Pipeline.step``).
+
+:func:`pipeline_step` is :meth:`rendezvous.run.pipeline.Pipeline.step` for the
+paper's law (policy ``nf``, compiled) on exact sensing (no position noise, no
+dropout, no heading noise): the avoidance switch on the true positions, the
+sensing delay, :func:`~rendezvous.core.kernels.sense_kernel` with its
+hysteresis memory, :func:`~rendezvous.core.kernels.control_kernel`, the robots'
+limits (:func:`~rendezvous.core.kernels.limit_kernel`) and the actuation delay,
+with the same operations on the same operands as the pipeline's fast path, so
+the two agree to the last bit (tests/test_batch.py). The numpy reference is the
+pipeline itself (``Pipeline(..., fast_path=False)``, equal to about 1e-13).
+
+A loop over many worlds (:mod:`rendezvous.run.batch`) calls it once per world
+and control step, from compiled code, without the per-step Python of the
+pipeline. :meth:`rendezvous.run.pipeline.Pipeline.kernel_args` packs one
+world's arguments: ``(cfg, state, out)``:
+
+- ``cfg``: (informed (N,) bool, sense_informed (N,) bool, switch_radius_m,
+  goal_x_m, goal_y_m, radius_m, hysteresis_m, tree_keys (T,) int64, use_tree,
+  col_all, k_v (N,), k_w (N,), law (the 14 scalars of ``control_kernel`` after
+  the gains), has_limits, v_max (N,), omega_max (N,), wheel_max (N,),
+  wheel_radius (N,), track (N,), sense_delay D, act_delay A);
+- ``state``: (seen (D+1, N, 3), seen_count (1,) int64, switch_on (1,) bool,
+  active (N*N,) int64 hysteresis memory, active_len (1,) int64,
+  queue (max(A, 1), N, 2), queue_count (1,) int64), updated in place;
+- ``out``: (cmd (N, 2), phi (N,), cmd_limited (N, 2), cmd_applied (N, 2),
+  adjacency (N, N) bool (j in N_i), grad (N, 2), theta_d, theta_err,
+  theta_d_dot (N,)), written.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .kernels import control_kernel, limit_kernel, njit, sense_kernel
+
+__all__ = ["pipeline_step"]
+
+
+@njit
+def pipeline_step(pose, cfg, state, out):
+    """One control step of one world from its true poses ``pose`` (N, 3).
+
+    Returns:
+      The avoidance bit of this step (``PipelineStep.avoidance_on``); the commands
+      are in ``out`` (module docstring).
+    """
+    (informed, sense_informed, switch_radius, goal_x, goal_y, radius, hysteresis, tree_keys,
+     use_tree, col_all, k_v, k_w, law, has_limits, v_max, omega_max, wheel_max, lim_r,
+     lim_track, d_sense, d_act) = cfg
+    seen, seen_count, switch_on, active, active_len, queue, queue_count = state
+    cmd, phi, cmd_lim, applied, adjacency, grad, theta_d, theta_err, theta_d_dot = out
+    n = pose.shape[0]
+    # 1. the avoidance switch (AvoidanceSwitch.update, true positions)
+    if switch_on[0] and switch_radius > 0.0:
+        inside = True
+        for i in range(n):
+            if informed[i]:
+                dx = pose[i, 0] - goal_x
+                dy = pose[i, 1] - goal_y
+                if not math.sqrt(dx * dx + dy * dy) < switch_radius:
+                    inside = False
+        if inside:
+            switch_on[0] = False
+    on = switch_on[0]
+    # 2. the measurement of d_sense periods ago (a deque of maxlen d_sense + 1)
+    c = seen_count[0]
+    seen[c % (d_sense + 1)] = pose
+    seen_count[0] = c + 1
+    old = seen[max(0, c - d_sense) % (d_sense + 1)]
+    p = np.empty((n, 2))
+    for i in range(n):
+        p[i, 0] = old[i, 0]
+        p[i, 1] = old[i, 1]
+    # 3. the sensed graph (Sensing.update), its memory kept in a fixed buffer
+    m = active_len[0]
+    pairs, in_nbr, _in_col, idx, nbr_mask, col_mask, keys = sense_kernel(
+        p, radius, hysteresis, sense_informed, active[:m], tree_keys, use_tree, col_all)
+    active[:keys.shape[0]] = keys
+    active_len[0] = keys.shape[0]
+    adjacency[:] = False
+    for q in range(pairs.shape[0]):
+        if in_nbr[q]:
+            adjacency[pairs[q, 0], pairs[q, 1]] = True
+    # 4. the law (NavigationFunction on the observation)
+    if not on:
+        col_mask[:] = False
+    seen_pose = np.empty((n, 3))
+    seen_pose[:] = old
+    (gx, gy, gt, r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
+     deadband) = law
+    control_kernel(seen_pose, informed, idx, nbr_mask, col_mask, k_v, k_w, gx, gy, gt, r_sense,
+                   delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
+                   deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot)
+    # 5. the robots' limits
+    if has_limits:
+        limit_kernel(cmd, v_max, omega_max, wheel_max, lim_r, lim_track, cmd_lim)
+    else:
+        cmd_lim[:] = cmd
+    # 6. the actuation delay (a queue of d_act commands; zero until it fills)
+    if d_act == 0:
+        applied[:] = cmd_lim
+    else:
+        c = queue_count[0]
+        slot = c % d_act
+        if c >= d_act:
+            applied[:] = queue[slot]
+        else:
+            applied[:] = 0.0
+        queue[slot] = cmd_lim
+        queue_count[0] = c + 1
+    return on
