@@ -22,7 +22,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["njit", "all_finite", "chassis_poses", "driver_tick", "driver_command",
+__all__ = ["njit", "typed_list", "all_finite", "chassis_poses", "driver_tick", "driver_command",
            "limit_kernel", "sense_kernel", "control_kernel", "DRIVER_PARAM_COLUMNS",
            "DRIVER_STATE_ROWS"]
 
@@ -36,6 +36,31 @@ def njit(fn=None, *, nogil: bool = False):
     if fn is None:
         return lambda f: njit(f, nogil=nogil)
     return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=nogil)(fn)
+
+
+@njit
+def _new_list(item):
+    out = numba.typed.List()
+    out.append(item)
+    return out
+
+
+@njit
+def _push(items, item):
+    items.append(item)
+
+
+def typed_list(items):
+    """A ``numba.typed.List`` of ``items`` (one numba type, e.g. tuples of arrays), built
+    by cached kernels (``typed.List(items)`` compiles its methods anew in every process:
+    seconds for a tuple of many arrays)."""
+    items = list(items)
+    if not items:
+        raise ValueError("typed_list needs at least one item")
+    out = _new_list(items[0])
+    for item in items[1:]:
+        _push(out, item)
+    return out
 
 
 @njit

@@ -36,7 +36,7 @@ import numpy as np
 
 from .kernels import control_kernel, limit_kernel, njit, sense_kernel
 
-__all__ = ["pipeline_step"]
+__all__ = ["pipeline_step", "pipeline_worlds"]
 
 
 @njit
@@ -112,3 +112,39 @@ def pipeline_step(pose, cfg, state, out):
         queue[slot] = cmd_lim
         queue_count[0] = c + 1
     return on
+
+
+@njit(nogil=True)
+def pipeline_worlds(lo, hi, row, active, poses, worlds, records, cmds, finite):
+    """:func:`pipeline_step` for every active world ``b`` in [lo, hi), without the GIL.
+
+    Args:
+      lo, hi: the worlds of this call. row: the record index of this step, or -1.
+      active: (B,) bool. poses: (B, N, 3) the worlds' true poses.
+      worlds: per world ``(cfg, state, out)`` (module docstring).
+      records: per world (pose (T, N, 3), cmd, cmd_limited, cmd_applied (T, N, 2),
+        phi (T, N), collision_avoidance (T,) bool, adjacency (T, N, N) bool), the
+        loop's record (``rendezvous.run.loop.Recorder``), row ``row`` written.
+      cmds: (B, N, 2) the commands applied now, written. finite: (B,) whether they
+        are finite, written.
+    """
+    for b in range(lo, hi):
+        if not active[b]:
+            continue
+        cfg, state, out = worlds[b]
+        on = pipeline_step(poses[b], cfg, state, out)
+        cmds[b] = out[3]
+        ok = True
+        for x in out[3].flat:
+            if not math.isfinite(x):
+                ok = False
+        finite[b] = ok
+        if row >= 0:
+            r_pose, r_cmd, r_lim, r_app, r_phi, r_on, r_adj = records[b]
+            r_pose[row] = poses[b]
+            r_cmd[row] = out[0]
+            r_lim[row] = out[2]
+            r_app[row] = out[3]
+            r_phi[row] = out[1]
+            r_on[row] = on
+            r_adj[row] = out[4]

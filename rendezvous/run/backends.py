@@ -18,7 +18,8 @@ from ..scenario import BACKEND_NAMES, Scenario
 from ..scenario.perturb import plant_perturbation
 from ..sim.plants.kinematic import KinematicPlant
 
-__all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts"]
+__all__ = ["BACKENDS", "make_plant", "make_plants", "build_scenario_model",
+           "mujoco_plant_parts"]
 
 
 def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
@@ -51,11 +52,17 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
     )
 
 
-def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator):
+def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *, build=None,
+                       calibrate=None):
     """The perturbed model and the MujocoPlant keyword arguments of ``scenario``.
 
     Draws the plant perturbations (:func:`rendezvous.scenario.perturb.plant_perturbation`)
     from ``rng`` and builds the model from the perturbed figures.
+
+    Args:
+      build, calibrate: stand-ins for :func:`build_scenario_model` and
+        :func:`rendezvous.sim.model.calibrate_rolling_radius` with their signatures
+        (:func:`make_plants` passes memoized ones).
 
     Returns:
       (built, kwargs): the :class:`~rendezvous.sim.model.BuiltModel` and the keyword
@@ -63,8 +70,9 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator):
     """
     from ..sim.model import calibrate_rolling_radius
 
+    calibrate = calibrate_rolling_radius if calibrate is None else calibrate
     pp = plant_perturbation(scenario.physics(), scenario.perturbations, rng=rng)
-    built = build_scenario_model(
+    built = (build_scenario_model if build is None else build)(
         scenario,
         robots=pp.model_robots,
         patches=pp.patches if len(pp.patches) else None,
@@ -72,7 +80,7 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator):
     )
     extra: dict = {}
     if np.any(pp.wheel_radius_scale != 1.0):
-        r_eff = calibrate_rolling_radius(built)
+        r_eff = calibrate(built)
         extra["rolling_radius_m"] = r_eff
         extra["driver_wheel_radius_m"] = r_eff / pp.wheel_radius_scale
     if np.any(pp.driver_track_m != np.array([r.track_m for r in pp.model_robots])):
@@ -96,6 +104,58 @@ def _mujoco(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True
 
     built, kwargs = mujoco_plant_parts(scenario, rng)
     return MujocoPlant(built=built, fast_path=fast_path, **kwargs)
+
+
+def _model_key(scenario: Scenario, robots, patches, chassis_inertia_scale) -> str:
+    """Everything :func:`build_scenario_model` reads, as an exact string (floats by repr)."""
+    c = scenario.constants
+    return repr((scenario.poses().tolist(), scenario.informed().tolist(), tuple(robots),
+                 c.workspace_radius_m, scenario.goal, c.rendezvous_radius_m,
+                 scenario.timing.physics_dt_s, [r.name for r in scenario.robots],
+                 None if patches is None else np.asarray(patches).tolist(),
+                 None if chassis_inertia_scale is None
+                 else np.asarray(chassis_inertia_scale).tolist()))
+
+
+def make_plants(scenarios, backend: str, *, rngs, fast_path: bool = True) -> list:
+    """:func:`make_plant` for many worlds (``scenarios[b]`` with ``rngs[b]``).
+
+    Each plant is the one :func:`make_plant` gives (same perturbation draws, same
+    model, same figures), but a MuJoCo model is built and calibrated once per
+    distinct model: worlds whose plant never edits its model share it, the others
+    (floor patches, stuck wheels) get a copy of their own.
+    """
+    if backend != "mujoco":
+        return [make_plant(sc, backend, rng=rng, fast_path=fast_path)
+                for sc, rng in zip(scenarios, rngs, strict=True)]
+    import copy
+
+    from ..sim.model import calibrate_rolling_radius
+    from ..sim.plants.mujoco import MujocoPlant
+
+    models: dict[str, object] = {}
+    radii: dict[int, np.ndarray] = {}
+
+    def build(scenario, *, robots, patches, chassis_inertia_scale):
+        key = _model_key(scenario, robots, patches, chassis_inertia_scale)
+        if key not in models:
+            models[key] = build_scenario_model(scenario, robots=robots, patches=patches,
+                                               chassis_inertia_scale=chassis_inertia_scale)
+        return models[key]
+
+    def calibrate(built):
+        if id(built) not in radii:
+            radii[id(built)] = calibrate_rolling_radius(built)
+        return radii[id(built)].copy()
+
+    plants = []
+    for sc, rng in zip(scenarios, rngs, strict=True):
+        built, kwargs = mujoco_plant_parts(sc, rng, build=build, calibrate=calibrate)
+        kwargs.setdefault("rolling_radius_m", calibrate(built))
+        edits = len(built.patches) > 0 or bool(kwargs.get("stuck_wheels"))
+        plants.append(MujocoPlant(built=built, fast_path=fast_path,
+                                  model=copy.copy(built.model) if edits else None, **kwargs))
+    return plants
 
 
 BACKENDS: dict[str, Callable] = {"kinematic": _kinematic, "mujoco": _mujoco}

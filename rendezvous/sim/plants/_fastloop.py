@@ -36,7 +36,8 @@ from numba.extending import intrinsic
 
 from ...core.kernels import chassis_poses, driver_command, driver_tick, free_quat, njit
 
-__all__ = ["run_period", "pose_and_slip", "data_layout", "libmujoco_path", "LAYOUT", "OK",
+__all__ = ["run_period", "run_periods", "record_signals", "pose_and_slip", "data_layout",
+           "libmujoco_path", "LAYOUT", "OK", "SIGNAL_ARGS", "RECORD_KEYS",
            "WARNING", "NONFINITE"]
 
 OK, WARNING, NONFINITE = 0, 1, 2
@@ -347,12 +348,27 @@ def record_signals(sig, r, out):
 
 
 @njit(nogil=True)
-def run_periods(lo, hi, go, cmds, periods, status, steps):
-    """One control period of every world ``b`` in [lo, hi) with ``go[b]``: :func:`run_period`
-    with ``cmds[b]`` (N, 2) and the world's arguments ``periods[b]``; its result in
-    ``status[b]``, ``steps[b]``. Runs without the GIL (worlds on several threads)."""
+def run_periods(lo, hi, go, row, advance, cmds, periods, signals, records, poses, status, steps):
+    """The plant's part of one control step for every world ``b`` in [lo, hi) with ``go[b]``,
+    without the GIL (worlds on several threads).
+
+    Args:
+      go: (B,) bool, the worlds to do. row: record index of this step, or -1: the
+        plant's record (:func:`record_signals` into ``records[b]``) comes first.
+      advance: then run the period (:func:`run_period` with ``cmds[b]`` (N, 2) and the
+        world's arguments ``periods[b]``), its result in ``status[b]``, ``steps[b]``,
+        and the new poses (``MujocoPlant.pose``) in ``poses[b]`` (N, 3).
+      signals: per world :data:`SIGNAL_ARGS`.
+    """
     for b in range(lo, hi):
-        if go[b]:
+        if not go[b]:
+            continue
+        sig = signals[b]
+        if row >= 0:
+            record_signals(sig, row, records[b])
+        if advance:
             st, s = run_period(cmds[b], *periods[b])
             status[b] = st
             steps[b] = s
+            if st == OK:
+                chassis_poses(sig[0], sig[15], poses[b])

@@ -1,0 +1,220 @@
+"""Many worlds at once (rendezvous.run.batch): each world of a batch is its single run.
+
+- The pipeline's compiled twin for one world (core/pipeline_kernel.py) is the
+  pipeline's fast path to the last bit and its numpy reference to 1e-12, over
+  pose sequences that switch avoidance off, sense through hysteresis and delays.
+- A MuJoCo batch of worlds with their own seeds, perturbations (random friction
+  spread, patch and a jamming wheel, mismatch and torque limit, delays) and one
+  world whose wheel pumps energy in (it faults at t = 0.512 s) gives, world by
+  world, the trajectory arrays, metrics and fault of the single runs; the faulted
+  world stops, the others go on.
+- Worlds with faulty sensing (the pipeline in Python) and a world whose policy
+  emits NaN (a loop fault), and the ideal-unicycle backend, the same.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rendezvous.core.pipeline_kernel import pipeline_step
+from rendezvous.errors import ScenarioError
+from rendezvous.policies import make
+from rendezvous.policies.base import PolicyOutput
+from rendezvous.run.backends import make_plant, make_plants
+from rendezvous.run.batch import simulate_batch
+from rendezvous.run.loop import metrics_of, simulate
+from rendezvous.run.pipeline import Pipeline
+from rendezvous.scenario import load_scenario
+
+# ----------------------------------------------------------------------------- pipeline twin
+
+
+def _poses(n: int, steps: int, seed: int) -> np.ndarray:
+    """A team walking from about 14 m out onto p* = 0, jittering (sensed pairs come and
+    go through R and R + h; the informed robot 0 ends inside the switch radius)."""
+    rng = np.random.default_rng(seed)
+    start = np.column_stack([rng.uniform(-15.0, -12.0, n), rng.uniform(4.0, 7.0, n),
+                             rng.uniform(-np.pi, np.pi, n)])
+    end = np.column_stack([rng.uniform(-1.0, 1.0, n), rng.uniform(-1.0, 1.0, n),
+                           rng.uniform(-np.pi, np.pi, n)])
+    end[0] = (0.3, -0.2, 0.1)
+    s = np.linspace(0.0, 1.0, steps)[:, None, None]
+    out = (1.0 - s) * start + s * end + rng.normal(0.0, 0.05, (steps, n, 3))
+    out[..., 2] = np.angle(np.exp(1j * out[..., 2]))
+    return out
+
+
+@pytest.mark.parametrize("name, sets", [
+    ("paper", []),
+    ("paper", ["perturbations.sensing.delay_steps=3", "perturbations.actuation.delay_steps=4"]),
+    ("paper-tree", ['collision_scope="sensed"', "perturbations.actuation.delay_steps=1"]),
+    ("paper", ["controller.limit_commands=false", "constants.hysteresis_m=0.0"]),
+])
+def test_pipeline_twin_is_the_pipeline(name, sets):
+    sc = load_scenario(name, overrides=sets).for_backend("kinematic")
+    poses = _poses(sc.n, 400, seed=len(sets))
+    fast = Pipeline(sc, rng=np.random.default_rng(0))
+    ref = Pipeline(sc, rng=np.random.default_rng(0), fast_path=False)
+    cfg, state, out = fast.kernel_args()
+    switched = False
+    for k, pose in enumerate(poses):
+        a = fast.step(pose, 0.02 * k)
+        r = ref.step(pose, 0.02 * k)
+        on = pipeline_step(np.ascontiguousarray(pose), cfg, state, out)
+        assert on == a.avoidance_on == r.avoidance_on
+        switched |= not on
+        adj = np.zeros((sc.n, sc.n), bool)
+        nb = a.graph.neighbour_pairs()
+        adj[nb[:, 0], nb[:, 1]] = True
+        np.testing.assert_array_equal(out[4], adj)
+        for got, want, alt in ((out[0], a.cmd, r.cmd), (out[1], a.phi, r.phi),
+                               (out[2], a.cmd_limited, r.cmd_limited),
+                               (out[3], a.cmd_applied, r.cmd_applied)):
+            np.testing.assert_array_equal(got, want)
+            np.testing.assert_allclose(got, alt, rtol=1e-12, atol=1e-12)
+    assert switched  # the switch radius of the paper (1.5 m) was reached
+
+
+def test_pipeline_twin_only_where_it_exists():
+    sc = load_scenario("paper", overrides=["perturbations.sensing.position_noise_m=0.01"])
+    pipe = Pipeline(sc, rng=np.random.default_rng(0))
+    assert not pipe.has_compiled_twin
+    with pytest.raises(ValueError, match="no compiled twin"):
+        pipe.kernel_args()
+    assert not Pipeline(load_scenario("paper"), rng=np.random.default_rng(0),
+                        policy="consensus").has_compiled_twin
+
+
+# ----------------------------------------------------------------------------- worlds
+
+T = 1.2  # s: past the jam (0.5 s) and the pumping wheel's fault (0.512 s)
+WORLDS = {
+    "nominal": (0, []),
+    "spread": (1, ["perturbations.friction.wheel_mu_spread=0.4"]),
+    "patch_jam": (2, ["perturbations.friction.patches=[{x_m=-13.0, y_m=5.5, radius_m=1.0, "
+                      "mu=0.05}]", 'perturbations.stuck_wheel.robot="f2"',
+                      "perturbations.stuck_wheel.time_s=0.5"]),
+    "patch_jam_again": (6, []),  # the same model as patch_jam: each its own copy
+    "mismatch": (3, ["perturbations.mismatch.wheel_radius_scale=1.2",
+                     "perturbations.motor.torque_limit_scale=0.3"]),
+    "delays": (4, ["perturbations.sensing.delay_steps=3",
+                   "perturbations.actuation.delay_steps=2"]),
+    "pumping": (5, []),  # its wheel's damping is made negative below
+}
+
+
+def _pump(plant) -> None:
+    """A wheel joint with negative damping: energy flows in until MuJoCo gives up."""
+    plant.model.dof_damping[plant.built.wheel_dof_adr[2, 0]] = -0.5
+
+
+def _sets(name: str) -> list[str]:
+    return WORLDS["patch_jam"][1] if name == "patch_jam_again" else WORLDS[name][1]
+
+
+def _scenarios(names, backend, extra=()):
+    return [load_scenario("paper", overrides=[f"duration_s={T!r}", *_sets(w), *extra],
+                          seed=WORLDS[w][0]).for_backend(backend) for w in names]
+
+
+def _single(sc, backend, *, policy="nf", pump=False):
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, backend, rng=rng)
+    if pump:
+        _pump(plant)
+    return simulate(sc, plant, rng=rng, policy=policy)
+
+
+def _assert_same_run(sc, got, want) -> None:
+    assert list(got.arrays) == list(want.arrays)
+    for key, a in want.arrays.items():
+        b = got.arrays[key]
+        assert a.dtype == b.dtype and a.shape == b.shape, key
+        np.testing.assert_array_equal(b, a, err_msg=key)
+    assert (got.fault is None) == (want.fault is None)
+    if want.fault is not None:
+        assert str(got.fault) == str(want.fault) and got.fault.time_s == want.fault.time_s
+    m_got, m_want = metrics_of(sc, got), metrics_of(sc, want)
+    m_got.pop("wall_time_s")
+    m_want.pop("wall_time_s")
+    assert m_got == m_want
+
+
+def test_mujoco_worlds_are_their_single_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to ./MUJOCO_LOG.TXT
+    names = list(WORLDS)
+    scs = _scenarios(names, "mujoco")
+    rngs = [np.random.default_rng(sc.seed) for sc in scs]
+    plants = make_plants(scs, "mujoco", rngs=rngs)
+    b_pump = names.index("pumping")
+    # the pumping world's model must be its own (the nominal world shares its model)
+    rngs[b_pump] = np.random.default_rng(scs[b_pump].seed)
+    plants[b_pump] = make_plant(scs[b_pump], "mujoco", rng=rngs[b_pump])
+    _pump(plants[b_pump])
+    assert plants[b_pump].model is not plants[names.index("nominal")].model
+    trajs = simulate_batch(scs, plants, rngs, threads=2)
+    for name, sc, traj in zip(names, scs, trajs, strict=True):
+        want = _single(sc, "mujoco", pump=name == "pumping")
+        _assert_same_run(sc, traj, want)
+    assert "mjWARN_BADQACC" in str(trajs[b_pump].fault)
+    assert len(trajs[b_pump].arrays["t"]) == 26  # stopped at t = 0.5 s (0.512 s)
+    steps = int(round(T / scs[0].timing.control_dt_s))
+    assert all(len(t.arrays["t"]) == steps + 1 for i, t in enumerate(trajs) if i != b_pump)
+    jam = trajs[names.index("patch_jam")].arrays
+    assert jam["wheel_mu"].min() == pytest.approx(0.05)
+    assert np.abs(jam["wheel_speed"][-1, 2, 0]) < 1e-3  # the jammed wheel
+
+
+class _NanAfter:
+    """The paper's law, then NaN for robot 3 from ``t_s`` on (a controller fault)."""
+
+    name = "nan-after"
+    senses_informed = False
+
+    def __init__(self, scenario, t_s: float):
+        self.law, self.t_s = make("nf", scenario), t_s
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs) -> PolicyOutput:
+        out = self.law(obs)
+        cmd = out.cmd.copy()
+        if obs.t_s >= self.t_s:
+            cmd[3] = np.nan
+        return PolicyOutput(cmd, out.phi)
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "kinematic"])
+def test_python_pipelines_and_a_loop_fault(backend):
+    names = ["nominal", "spread", "delays"]
+    scs = _scenarios(names, backend, extra=["perturbations.sensing.position_noise_m=0.02",
+                                            "perturbations.sensing.dropout_probability=0.2"])
+    rngs = [np.random.default_rng(sc.seed) for sc in scs]
+    plants = make_plants(scs, backend, rngs=rngs)
+    policies = [make("nf", scs[0]), _NanAfter(scs[1], 0.3), make("nf", scs[2])]
+    trajs = simulate_batch(scs, plants, rngs, policy=policies, threads=2)
+    for sc, pol, traj in zip(scs, policies, trajs, strict=True):
+        if isinstance(pol, _NanAfter):
+            pol = _NanAfter(sc, 0.3)
+        _assert_same_run(sc, traj, _single(sc, backend, policy=pol))
+    assert "non-finite command for robots [3]" in str(trajs[1].fault)
+    assert trajs[1].fault.time_s == pytest.approx(0.3)
+    assert trajs[0].fault is None and trajs[2].fault is None
+
+
+def test_kinematic_worlds_with_the_compiled_pipeline():
+    scs = _scenarios(["nominal", "delays"], "kinematic")
+    rngs = [np.random.default_rng(sc.seed) for sc in scs]
+    trajs = simulate_batch(scs, make_plants(scs, "kinematic", rngs=rngs), rngs, threads=1)
+    for sc, traj in zip(scs, trajs, strict=True):
+        _assert_same_run(sc, traj, _single(sc, "kinematic"))
+
+
+def test_worlds_must_step_in_lockstep():
+    a = load_scenario("paper", overrides=["duration_s=1.0"]).for_backend("kinematic")
+    b = load_scenario("paper", overrides=["duration_s=2.0"]).for_backend("kinematic")
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    with pytest.raises(ScenarioError, match=r"scenarios\[1\].*lockstep"):
+        simulate_batch([a, b], make_plants([a, b], "kinematic", rngs=rngs), rngs)
