@@ -65,7 +65,7 @@ def _cmd_sweep(args) -> int:
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
-                               progress=not args.quiet)
+                               progress=not args.quiet, engine=args.engine)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
                   "rerun to go on", file=sys.stderr)
@@ -217,7 +217,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (default: the CPU count; 1 = in this process)")
+                   help="worker processes, or threads with --engine batch (default: the CPU "
+                        "count; 1 = in this process)")
+    p.add_argument("--engine", choices=("process", "batch"), default="process",
+                   help="process: a pool of worker processes; batch: runs that step in "
+                        "lockstep as batches of worlds in this process, on N threads (the "
+                        "same rows; see README, 'Many worlds at once')")
     p.add_argument("--target-ci", type=float, default=None, metavar="W",
                    help="adaptive seeding: add seeds to each cell until its 95 %% Wilson "
                         "interval is at most W wide (e.g. 0.15), widest cells first")

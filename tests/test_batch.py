@@ -218,3 +218,46 @@ def test_worlds_must_step_in_lockstep():
     rngs = [np.random.default_rng(0), np.random.default_rng(1)]
     with pytest.raises(ScenarioError, match=r"scenarios\[1\].*lockstep"):
         simulate_batch([a, b], make_plants([a, b], "kinematic", rngs=rngs), rngs)
+
+
+# ----------------------------------------------------------------------------- sweep engine
+
+SWEEP = """
+name = "batch-vs-process"
+description = "test sweep"
+scenario = "paper"
+backend = "mujoco"
+set = ["duration_s=1.0"]
+seeds = [0, 1]
+mode = "grid"
+
+[parameters]
+"perturbations.friction.wheel_mu_spread" = [0.0, 0.3]
+"perturbations.motor.torque_limit_scale" = [1.0, 0.3]
+"perturbations.sensing.position_noise_m" = [0.0, 0.02]
+"perturbations.actuation.delay_steps" = [0, 3]
+"""
+
+
+def test_sweep_engine_batch_writes_the_process_engine_rows(tmp_path):
+    """32 MuJoCo runs (some on the compiled pipeline, some with noisy sensing, some with
+    their own models): the batch engine, stopped after 10 rows and resumed, writes the
+    rows the process engine writes (but wall time)."""
+    from rendezvous.cli import main
+    from rendezvous.lab.sweep import load_sweep, read_results, run_sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SWEEP)
+    rep = run_sweep(load_sweep(spec), out=tmp_path / "batch", engine="batch", workers=2,
+                    max_runs=10, progress=False)
+    assert rep.ran == 10 and len(read_results(tmp_path / "batch")) == 10
+    rows = {}
+    for engine in ("process", "batch"):
+        out = tmp_path / engine
+        assert main(["sweep", str(spec), "--out", str(out), "--engine", engine, "--workers", "2",
+                     "--no-summary", "--quiet"]) == 0
+        rows[engine] = {r["run_id"]: {k: v for k, v in r.items() if k != "wall_time_s"}
+                        for r in read_results(out)}
+    assert len(rows["batch"]) == 32
+    assert rows["batch"] == rows["process"]
+    assert {r["status"] for r in rows["batch"].values()} == {"ok"}

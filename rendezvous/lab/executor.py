@@ -13,6 +13,10 @@ cluster, a batch of worlds) plugs in once, here, for both.
               ``MUJOCO_GL`` set before any worker imports mujoco). A short queue
               (twice the workers) keeps Ctrl-C quick: the jobs not started are
               cancelled, the finished results have already been yielded.
+``batch``     the jobs as batches of worlds stepped in lockstep in this process, on
+              ``workers`` threads (:mod:`rendezvous.lab.batch`): ``fn`` must have a
+              ``batched`` form (``fn.batched(tasks, threads=...)`` yielding what
+              ``fn`` returns per task); the same results.
 ============  ====================================================================
 """
 
@@ -26,7 +30,8 @@ from typing import Protocol
 
 from ..errors import ScenarioError, UnknownNameError
 
-__all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "ENGINES", "make_executor"]
+__all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "BatchExecutor", "ENGINES",
+           "make_executor"]
 
 
 class Executor(Protocol):
@@ -106,7 +111,25 @@ class ProcessExecutor:
             pool.shutdown(wait=True)
 
 
-ENGINES = ("process",)
+class BatchExecutor:
+    """Jobs as batches of worlds on ``workers`` threads (module docstring).
+
+    Args:
+      workers: threads, >= 1.
+    """
+
+    def __init__(self, workers: int):
+        self.workers = _check_workers(workers)
+
+    def map_unordered(self, fn: Callable, tasks: Iterable) -> Iterator:
+        batched = getattr(fn, "batched", None)
+        if batched is None:
+            raise ScenarioError("engine", f"{getattr(fn, '__name__', fn)!r} has no batched form; "
+                                          "use the process engine")
+        yield from batched(list(tasks), threads=self.workers)
+
+
+ENGINES = ("process", "batch")
 """Engine names of ``--engine`` (the process pool runs inline with one worker)."""
 
 
@@ -129,4 +152,6 @@ def make_executor(engine: str = "process", *, workers: int | None = None,
     n = (os.cpu_count() or 1) if workers is None else _check_workers(workers)
     if jobs is not None:
         n = max(1, min(n, jobs))
+    if engine == "batch":
+        return BatchExecutor(n)
     return InlineExecutor() if n == 1 else ProcessExecutor(n)

@@ -78,6 +78,7 @@ from ..errors import RendezvousError, ScenarioError, UnknownNameError
 from ..run.rundir import atomic_write_text
 from .adaptive import plan_round
 from .executor import make_executor
+from .sweep_run import run_one
 
 __all__ = [
     "SweepSpec",
@@ -489,77 +490,6 @@ def columns(spec: SweepSpec) -> list[str]:
             + (list(FLIP_COLUMNS) if spec.flip_seeds else []))
 
 
-def run_one(task: dict) -> dict:
-    """Run one sweep run (in a worker process) and return its row.
-
-    Args:
-      task: ``scenario``, ``backend``, ``overrides`` (list), ``seed``, ``run_id``,
-        ``values`` (list of [key, value]), ``run_dir`` (str or None).
-    """
-    from ..errors import SimulationError
-    from ..run.loop import make_plant, metrics_of, simulate
-    from ..run.rundir import write_run_dir
-    from ..scenario import load_scenario
-
-    row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
-    row.update({k: v for k, v in task["values"]})
-    row.update(status="ok", message="", success=False)
-    try:
-        sc = load_scenario(task["scenario"], overrides=list(task["overrides"]),
-                           seed=task["seed"]).for_backend(task["backend"])
-    except RendezvousError as e:
-        row.update(status="invalid", message=str(e))
-        return row
-    try:
-        rng = np.random.default_rng(sc.seed)
-        plant = make_plant(sc, task["backend"], rng=rng)
-        policy = task.get("policy", "nf")
-        traj = simulate(sc, plant, rng=rng, policy=policy)
-        metrics = metrics_of(sc, traj)
-        if task.get("run_dir"):
-            built = getattr(plant, "built", None)
-            write_run_dir(Path(task["run_dir"]), sc, traj, metrics, backend=task["backend"],
-                          model_xml=built.xml if built is not None else None, policy=policy)
-    except (RendezvousError, SimulationError) as e:
-        row.update(status="invalid" if isinstance(e, ScenarioError) else "fault",
-                   message=str(e))
-        return row
-    except Exception as e:  # noqa: BLE001 - a row, not a crashed sweep
-        row.update(status="error", message=f"{type(e).__name__}: {e}")
-        return row
-    if traj.fault is not None:
-        row.update(status="fault", message=str(traj.fault))
-    row.update(metrics)
-    row["success"] = bool(row["status"] == "ok" and metrics["first_broken_guarantee"] is None)
-    if task.get("flip_shift_m"):
-        row.update(_flip_check(task, sc, row["success"]))
-    return row
-
-
-def _outcome(task: dict, sc, *, fast_path: bool) -> bool:
-    """Whether a run of ``sc`` breaks no guarantee (the rule of ``success``)."""
-    from ..run.loop import make_plant, metrics_of, simulate
-
-    rng = np.random.default_rng(sc.seed)
-    plant = make_plant(sc, task["backend"], rng=rng, fast_path=fast_path)
-    traj = simulate(sc, plant, rng=rng, policy=task.get("policy", "nf"), fast_path=fast_path)
-    return bool(traj.fault is None and metrics_of(sc, traj)["first_broken_guarantee"] is None)
-
-
-def _flip_check(task: dict, sc, success: bool) -> dict:
-    """The outcome with every initial x moved by ``flip_shift_m`` and on the reference loop."""
-    from ..scenario import load_scenario
-
-    shift = float(task["flip_shift_m"])
-    moved = [f"robots[{i}].x_m={float(x) + shift!r}" for i, x in enumerate(sc.poses()[:, 0])]
-    shifted = load_scenario(task["scenario"], overrides=list(task["overrides"]) + moved,
-                            seed=task["seed"]).for_backend(task["backend"])
-    a = _outcome(task, shifted, fast_path=True)
-    b = _outcome(task, sc, fast_path=False)
-    return {"success_shifted": a, "success_reference": b,
-            "outcome_flipped": bool(a != success or b != success)}
-
-
 # ----------------------------------------------------------------------------- table
 
 
@@ -664,7 +594,8 @@ class SweepReport:
 
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
-              max_runs: int | None = None, runs: list[SweepRun] | None = None) -> SweepReport:
+              max_runs: int | None = None, runs: list[SweepRun] | None = None,
+              engine: str = "process") -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
 
     Args:
@@ -677,6 +608,8 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
       max_runs: stop after this many new runs (None = all).
       runs: the runs to do (default every run of the spec; with ``spec.target_ci``
         the rounds of adaptive seeding, :func:`rendezvous.lab.adaptive.run_adaptive`).
+      engine: ``"process"`` (a process pool) or ``"batch"`` (batches of worlds on
+        ``workers`` threads, :mod:`rendezvous.lab.batch`; the same rows).
 
     Raises:
       KeyboardInterrupt: after cancelling what had not started; every finished
@@ -694,7 +627,7 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
     done = {r["run_id"] for r in done_rows}
     if runs is None and spec.target_ci is not None:
         return _run_adaptive(spec, out=out, workers=workers, keep_runs=keep_runs,
-                             progress=progress, max_runs=max_runs)
+                             progress=progress, max_runs=max_runs, engine=engine)
     runs = expand_runs(spec) if runs is None else list(runs)
     todo = [r for r in runs if r.run_id not in done]
     if max_runs is not None:
@@ -724,7 +657,7 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
             bar.update(1)
 
     t0 = time.perf_counter()
-    executor = make_executor("process", workers=workers, jobs=len(tasks) or 1)
+    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1)
     try:
         for row in executor.map_unordered(run_one, tasks):
             finish(_sanitize(row))

@@ -1,0 +1,140 @@
+"""One sweep run -> its row: the ``process`` engine's job (:func:`run_one`) and the
+``batch`` engine's form of it (:func:`run_batched`, ``run_one.batched``), which
+write the same rows (rendezvous.lab.sweep describes a row)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import RendezvousError, ScenarioError
+
+__all__ = ["run_one", "run_batched"]
+
+
+def _task_row(task: dict):
+    """The row's head and the task's scenario (None, and the row ``invalid``, if refused)."""
+    from ..scenario import load_scenario
+
+    row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
+    row.update({k: v for k, v in task["values"]})
+    row.update(status="ok", message="", success=False)
+    try:
+        sc = load_scenario(task["scenario"], overrides=list(task["overrides"]),
+                           seed=task["seed"]).for_backend(task["backend"])
+    except RendezvousError as e:
+        row.update(status="invalid", message=str(e))
+        return row, None
+    return row, sc
+
+
+def _finish_row(task: dict, row: dict, sc, work) -> dict:
+    """The row of a run: ``work()`` gives its (plant, trajectory) (or raises)."""
+    from ..errors import SimulationError
+    from ..run.loop import metrics_of
+    from ..run.rundir import write_run_dir
+
+    policy = task.get("policy", "nf")
+    try:
+        plant, traj = work()
+        metrics = metrics_of(sc, traj)
+        if task.get("run_dir"):
+            built = getattr(plant, "built", None)
+            write_run_dir(Path(task["run_dir"]), sc, traj, metrics, backend=task["backend"],
+                          model_xml=built.xml if built is not None else None, policy=policy)
+    except (RendezvousError, SimulationError) as e:
+        row.update(status="invalid" if isinstance(e, ScenarioError) else "fault",
+                   message=str(e))
+        return row
+    except Exception as e:  # noqa: BLE001 - a row, not a crashed sweep
+        row.update(status="error", message=f"{type(e).__name__}: {e}")
+        return row
+    if traj.fault is not None:
+        row.update(status="fault", message=str(traj.fault))
+    row.update(metrics)
+    row["success"] = bool(row["status"] == "ok" and metrics["first_broken_guarantee"] is None)
+    if task.get("flip_shift_m"):
+        row.update(_flip_check(task, sc, row["success"]))
+    return row
+
+
+def run_one(task: dict) -> dict:
+    """Run one sweep run (in a worker process) and return its row.
+
+    Args:
+      task: ``scenario``, ``backend``, ``overrides`` (list), ``seed``, ``run_id``,
+        ``values`` (list of [key, value]), ``run_dir`` (str or None).
+    """
+    from ..run.loop import make_plant, simulate
+
+    row, sc = _task_row(task)
+    if sc is None:
+        return row
+
+    def work():
+        rng = np.random.default_rng(sc.seed)
+        plant = make_plant(sc, task["backend"], rng=rng)
+        return plant, simulate(sc, plant, rng=rng, policy=task.get("policy", "nf"))
+
+    return _finish_row(task, row, sc, work)
+
+
+def _given(plant, traj, err):
+    def work():
+        if err is not None:
+            raise err
+        return plant, traj
+
+    return work
+
+
+def run_batched(tasks: list[dict], *, threads: int | None = None):
+    """:func:`run_one` of every task, as batches of worlds (rendezvous.lab.batch); yields
+    the rows, a batch at a time (``run_one.batched``: the ``batch`` engine's form)."""
+    from .batch import WorldJob, simulate_jobs
+
+    heads, jobs, job_task, done = [], [], [], set()
+    for task in tasks:
+        row, sc = _task_row(task)
+        if sc is None:
+            yield row
+            continue
+        heads.append(row)
+        job_task.append(task)
+        jobs.append(WorldJob(sc, task["backend"], task.get("policy", "nf")))
+    try:
+        for i, plant, traj, err in simulate_jobs(jobs, threads=threads):
+            done.add(i)
+            yield _finish_row(job_task[i], heads[i], jobs[i].scenario, _given(plant, traj, err))
+    except Exception as e:  # noqa: BLE001 - rows, not a crashed sweep
+        for i, job in enumerate(jobs):
+            if i not in done:
+                yield _finish_row(job_task[i], heads[i], job.scenario, _given(None, None, e))
+
+
+run_one.batched = run_batched
+
+
+def _outcome(task: dict, sc, *, fast_path: bool) -> bool:
+    """Whether a run of ``sc`` breaks no guarantee (the rule of ``success``)."""
+    from ..run.loop import make_plant, metrics_of, simulate
+
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, task["backend"], rng=rng, fast_path=fast_path)
+    traj = simulate(sc, plant, rng=rng, policy=task.get("policy", "nf"), fast_path=fast_path)
+    return bool(traj.fault is None and metrics_of(sc, traj)["first_broken_guarantee"] is None)
+
+
+def _flip_check(task: dict, sc, success: bool) -> dict:
+    """The outcome with every initial x moved by ``flip_shift_m`` and on the reference loop."""
+    from ..scenario import load_scenario
+
+    shift = float(task["flip_shift_m"])
+    moved = [f"robots[{i}].x_m={float(x) + shift!r}" for i, x in enumerate(sc.poses()[:, 0])]
+    shifted = load_scenario(task["scenario"], overrides=list(task["overrides"]) + moved,
+                            seed=task["seed"]).for_backend(task["backend"])
+    a = _outcome(task, shifted, fast_path=True)
+    b = _outcome(task, sc, fast_path=False)
+    return {"success_shifted": a, "success_reference": b,
+            "outcome_flipped": bool(a != success or b != success)}

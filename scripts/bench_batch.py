@@ -1,0 +1,163 @@
+#!/usr/bin/env python3
+"""Many worlds at once: batched MuJoCo rollouts against one world at a time; prints ratios.
+
+    nice -n 10 .venv/bin/python scripts/bench_batch.py [--sim-s 2] [--reps 3] [--threads 2]
+                                                       [--sizes 1,8,64,512]
+
+Worlds: the ``paper`` scenario on MuJoCo with a per-seed wheel friction spread
+(``perturbations.friction.wheel_mu_spread=0.2``), so every world has its own
+model and its own trajectory; seeds 0..63, repeated past 64 worlds (a repeated
+seed shares its model). Every timing is the best of ``--reps`` (the machine's
+other load only ever adds time); compilation happens in a warm-up first.
+
+1. Throughput, world-steps/s (physics steps of all worlds per wall second):
+   the single-world fast path (``simulate`` of one world, compiled pipeline and
+   period) against :func:`rendezvous.run.batch.simulate_batch` at each size, on
+   ``--threads`` threads; the ratio batch / single.
+2. Closed-loop batch against bare ``mujoco.batch.Batch.step`` on the same
+   trajectories, at the largest size up to 64: the torques of every physics step
+   of every world (captured by replaying each world's commands through the numpy
+   reference plant, which is bit-identical) are written into ``ctrl`` before each
+   ``Batch.step()`` (one physics step a call, since the motors change the torque
+   every step), on the same threads and per-world models (``set_models``); the
+   script checks that every world ends in the closed loop's final state, bit for
+   bit. Also ``Batch.step(nstep=k)`` with the torque held over a control period
+   (not the same trajectory: the least a Batch call can cost).
+3. The batched ideal-unicycle backend: not on this branch (issue 15 builds it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from rendezvous.run.backends import make_plant, make_plants
+from rendezvous.run.batch import simulate_batch
+from rendezvous.run.loop import simulate
+from rendezvous.scenario import load_scenario
+
+DISTINCT = 64
+
+
+def _scenarios(b: int, sim_s: float):
+    return [load_scenario("paper", overrides=[f"duration_s={sim_s!r}",
+                                              "perturbations.friction.wheel_mu_spread=0.2"],
+                          seed=s % DISTINCT).for_backend("mujoco") for s in range(b)]
+
+
+def _single(sc):
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, "mujoco", rng=rng)
+    t0 = time.perf_counter()
+    simulate(sc, plant, rng=rng)
+    return time.perf_counter() - t0
+
+
+def _batch(scs, plants, threads):
+    rngs = [np.random.default_rng(sc.seed) for sc in scs]
+    t0 = time.perf_counter()
+    trajs = simulate_batch(scs, plants, rngs, threads=threads)
+    return time.perf_counter() - t0, trajs
+
+
+def _torques(sc, traj):
+    """(steps, nu) ctrl of every physics step of ``traj``'s run (numpy reference replay)."""
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, "mujoco", rng=rng, fast_path=False)
+    plant.reset()
+    act = np.asarray(plant.built.actuator_ids)
+    rows = []
+    step = plant.driver.step
+
+    def logged(**kw):
+        tau = step(**kw)
+        row = np.zeros(plant.model.nu)
+        row[act] = tau
+        rows.extend([row] * plant._m)
+        return tau
+
+    plant.driver.step = logged
+    for cmd in traj.arrays["cmd_applied"][:-1]:
+        plant.step(cmd)
+    return np.array(rows), plant.data.qpos.copy()
+
+
+def _bare(plants, ctrl, threads, nstep: int = 1):
+    """Batch.step over the worlds' own models; ctrl (steps, B, nu) written before each call."""
+    batch = mujoco.batch.Batch(plants[0].model, len(plants), nthread=threads)
+    batch.set_models([p.model for p in plants])
+    batch.reset()
+    qpos, bctrl = batch.bind("qpos"), batch.bind("ctrl")
+    t0 = time.perf_counter()
+    for s in range(0, len(ctrl), nstep):
+        bctrl[:] = ctrl[s]
+        batch.step(nstep=nstep)
+    return time.perf_counter() - t0, qpos.copy()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sim-s", type=float, default=2.0)
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--sizes", default="1,8,64,512")
+    args = ap.parse_args()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    load = os.getloadavg()
+    print(f"# bench_batch: paper on MuJoCo, {args.sim_s:g} s simulated, {args.threads} threads, "
+          f"best of {args.reps}; load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
+          f"on {os.cpu_count()} CPUs\n")
+    warm = _scenarios(2, 0.1)
+    _single(warm[0])
+    _batch(warm, make_plants(warm, "mujoco", rngs=[np.random.default_rng(s.seed) for s in warm]),
+           args.threads)
+    sc0 = _scenarios(1, args.sim_s)[0]
+    phys_steps = int(round(args.sim_s / sc0.timing.physics_dt_s))
+    single = min(_single(sc0) for _ in range(args.reps))
+    single_rate = phys_steps / single
+    print("| worlds B | batch world-steps/s | single-world fast path world-steps/s | "
+          "batch / single |")
+    print("|---|---|---|---|")
+    kept = None
+    for b in sizes:
+        scs = _scenarios(b, args.sim_s)
+        plants = make_plants(scs, "mujoco", rngs=[np.random.default_rng(s.seed) for s in scs])
+        wall, trajs = min((_batch(scs, plants, args.threads) for _ in range(args.reps)),
+                          key=lambda x: x[0])
+        rate = b * phys_steps / wall
+        print(f"| {b} | {rate:,.0f} | {single_rate:,.0f} | {rate / single_rate:.2f} |",
+              flush=True)
+        if b <= 64 and (kept is None or b > len(kept[0])):
+            kept = (scs, plants, trajs, wall)
+    scs, plants, trajs, wall = kept
+    b = len(scs)
+    caught = [_torques(sc, tr) for sc, tr in zip(scs, trajs, strict=True)]
+    ctrl = np.stack([c[0] for c in caught], axis=1)  # (steps, B, nu)
+    for (_, q), p in zip(caught, plants, strict=True):
+        np.testing.assert_array_equal(q, p.data.qpos)  # the replay is the closed loop
+    bare = [_bare(plants, ctrl, args.threads) for _ in range(args.reps)]
+    bare_wall = min(x[0] for x in bare)
+    np.testing.assert_array_equal(bare[0][1], np.stack([p.data.qpos for p in plants]))
+    k = int(round(sc0.timing.control_dt_s / sc0.timing.physics_dt_s))
+    held = min(_bare(plants, ctrl, args.threads, nstep=k)[0] for _ in range(args.reps))
+    print(f"\n| B = {b} | wall s | world-steps/s | closed-loop batch / this |")
+    print("|---|---|---|---|")
+    print(f"| closed-loop batch (pipeline, drivers, checks, contact forces, record) | "
+          f"{wall:.3f} | {b * phys_steps / wall:,.0f} | 1.00 |")
+    print(f"| bare Batch.step, same trajectories (ctrl each physics step; final states "
+          f"bit-identical) | {bare_wall:.3f} | {b * phys_steps / bare_wall:,.0f} | "
+          f"{wall / bare_wall:.2f} |")
+    print(f"| bare Batch.step(nstep={k}), torque held over a control period | {held:.3f} | "
+          f"{b * phys_steps / held:,.0f} | {wall / held:.2f} |")
+    print("\nBatched ideal-unicycle backend: not on this branch (issue 15 builds it).")
+    load = os.getloadavg()
+    print(f"\nload average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
