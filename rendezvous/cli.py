@@ -133,7 +133,8 @@ def _cmd_compare(args) -> int:
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
     out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs)
+    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
+                  engine=args.engine)
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -298,7 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes, or threads with --engine batch (default 1)")
+    p.add_argument("--engine", choices=("process", "batch"), default="process",
+                   help="process: worker processes; batch: the episodes as batches of worlds "
+                        "in this process (the same episodes; README, 'Many worlds at once')")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
                         "(figures and videos work on them)")

@@ -261,3 +261,21 @@ def test_sweep_engine_batch_writes_the_process_engine_rows(tmp_path):
     assert len(rows["batch"]) == 32
     assert rows["batch"] == rows["process"]
     assert {r["status"] for r in rows["batch"].values()} == {"ok"}
+
+
+def test_compare_engine_batch_gives_the_process_episodes(tmp_path):
+    from rendezvous.lab.compare import HarnessConfig, compare
+
+    cfg = HarnessConfig(policies=("nf", "consensus"), episodes=3, seed=2, scenario="paper",
+                        time_limit_s=1.0, random_init=True, jobs=2)
+    got = {e: compare(cfg, progress=False, engine=e).episodes for e in ("process", "batch")}
+    assert len(got["batch"]) == 6
+    for a, b in zip(got["process"], got["batch"], strict=True):
+        assert (a.policy, a.episode, a.seed) == (b.policy, b.episode, b.seed)
+        ma, mb = dict(a.metrics), dict(b.metrics)
+        ma.pop("wall_time_s")
+        mb.pop("wall_time_s")
+        assert ma == mb
+        assert (a.episode_return, a.effort_torque_sq, a.min_separation_m, a.termination) == \
+            (b.episode_return, b.effort_torque_sq, b.min_separation_m, b.termination)
+        np.testing.assert_array_equal(a.initial_poses, b.initial_poses)

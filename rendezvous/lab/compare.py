@@ -291,14 +291,35 @@ def score_run(scenario: Scenario, arrays: dict, *, reward: RewardConfig | None =
 
 def _episode(job) -> EpisodeResult:
     """One episode (a run of the pipeline on the MuJoCo plant) -> its result."""
-    from ..run.loop import make_plant, metrics_of, simulate
-    from ..run.rundir import write_run_dir
+    from ..run.loop import make_plant, simulate
 
     config, name, episode, seed, run_dir = job
     sc = episode_scenario(config, seed).for_backend("mujoco")
     rng = np.random.default_rng(sc.seed)
     plant = make_plant(sc, "mujoco", rng=rng)
-    traj = simulate(sc, plant, rng=rng, policy=name)
+    return _episode_result(job, sc, plant, simulate(sc, plant, rng=rng, policy=name))
+
+
+def _episodes_batched(jobs, *, threads: int | None = None):
+    """:func:`_episode` of every job, as batches of worlds (the ``batch`` engine's form)."""
+    from .batch import WorldJob, simulate_jobs
+
+    scs = [episode_scenario(job[0], job[3]).for_backend("mujoco") for job in jobs]
+    worlds = [WorldJob(sc, "mujoco", job[1]) for sc, job in zip(scs, jobs, strict=True)]
+    for i, plant, traj, err in simulate_jobs(worlds, threads=threads):
+        if err is not None:
+            raise err
+        yield _episode_result(jobs[i], scs[i], plant, traj)
+
+
+_episode.batched = _episodes_batched
+
+
+def _episode_result(job, sc, plant, traj) -> EpisodeResult:
+    from ..run.loop import metrics_of
+    from ..run.rundir import write_run_dir
+
+    _config, name, episode, seed, run_dir = job
     metrics = metrics_of(sc, traj)
     if run_dir is not None:
         write_run_dir(Path(run_dir), sc, traj, metrics, backend="mujoco",
@@ -323,7 +344,8 @@ def _episode(job) -> EpisodeResult:
 
 
 def compare(config: HarnessConfig, *, out: Path | str | None = None,
-            progress: bool = True, keep_runs: bool = False) -> CompareResult:
+            progress: bool = True, keep_runs: bool = False,
+            engine: str = "process") -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
 
     Each episode is a run (:func:`rendezvous.run.loop.simulate` with the policy,
@@ -337,6 +359,8 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
       out: where the tables go (and, with ``keep_runs``, ``runs/POLICY-EPISODE``).
       progress: a tqdm bar.
       keep_runs: write each episode's run directory.
+      engine: ``"process"`` (``jobs`` worker processes) or ``"batch"`` (batches of
+        worlds on ``jobs`` threads, :mod:`rendezvous.lab.batch`: the same episodes).
 
     Raises:
       UnknownNameError: a policy name is not known (the message lists them).
@@ -362,7 +386,7 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
     t0 = time.perf_counter()
     results: list[EpisodeResult] = []
     try:
-        for res in make_executor("process", workers=cfg.jobs,
+        for res in make_executor(engine, workers=cfg.jobs,
                                  jobs=len(jobs)).map_unordered(_episode, jobs):
             results.append(res)
             if bar is not None:
