@@ -151,7 +151,8 @@ class _Loop:
         self.active = np.ones(nw, bool)
         self.fresh = np.zeros(nw, bool)  # the plant's signals are its kernel's buffers
         self.jam = np.zeros(nw, bool)  # the next period runs the plant's numpy loop
-        self.go = np.zeros(nw, bool)
+        self.go = np.zeros(nw, bool)  # the compiled loop runs the world's period
+        self.rec = np.zeros(nw, bool)  # the compiled loop records the world's plant signals
         self.finite = np.ones(nw, bool)
         self.status = np.zeros(nw, np.int64)
         self.psteps = np.zeros(nw, np.int64)
@@ -193,6 +194,9 @@ class _Loop:
     def step(self, k: int, t: float, pool, bounds) -> None:
         row = self.row_of.get(k, -1)
         last = k == self.steps
+        if self.compiled_pipeline and row >= 0:  # plants whose signals are not the kernel's
+            for b in np.flatnonzero(self.active & ~self.fresh):
+                self._record_plant(b, row, self.plants[b].record())
         if not self.compiled_pipeline:
             self._python_pipelines(k, t, row)
         chunks = list(zip(bounds[:-1], bounds[1:], strict=True))
@@ -202,7 +206,10 @@ class _Loop:
             self._chunk(*chunks[0], row, last)
             for f in futs:
                 f.result()
-        self._python_plants(k, t, row, last)
+        if row >= 0:
+            self.n_rec[self.active] += 1
+        if not last:
+            self._python_plants(t)
 
     def _chunk(self, lo: int, hi: int, row: int, last: bool) -> None:
         """Stages 1-2 (module docstring) for worlds [lo, hi), on one thread."""
@@ -214,13 +221,13 @@ class _Loop:
         if not self.compiled_plant:
             return
         sl = slice(lo, hi)
-        go = self.go[sl]
-        np.logical_and(self.active[sl], self.fresh[sl], out=go)
-        if not last:
-            go &= self.finite[sl] & ~self.jam[sl]
-        self._fl.run_periods(lo, hi, self.go, row if self.compiled_pipeline else -1, not last,
-                             self.cmds, self.periods, self.signals, self.signal_rec, self.poses,
-                             self.status, self.psteps)
+        rec, go = self.rec[sl], self.go[sl]
+        np.logical_and(self.active[sl], self.fresh[sl], out=rec)
+        np.logical_and(self.active[sl], self.finite[sl], out=go)
+        go &= ~self.jam[sl]
+        self._fl.run_periods(lo, hi, self.rec, self.go, row if self.compiled_pipeline else -1,
+                             not last, self.cmds, self.periods, self.signals, self.signal_rec,
+                             self.poses, self.status, self.psteps)
 
     def _python_pipelines(self, k: int, t: float, row: int) -> None:
         """Stage 1 in Python: each world's pipeline and recorder (as ``simulate``)."""
@@ -232,27 +239,22 @@ class _Loop:
             if row >= 0:
                 self.recorders[b].add(k, t, pose, step, self.plants[b].record())
 
-    def _python_plants(self, k: int, t: float, row: int, last: bool) -> None:
-        """What a step leaves to Python: the plant records and periods the compiled loop
-        did not do, the book-keeping of those it did, the faults."""
+    def _python_plants(self, t: float) -> None:
+        """What a step leaves to Python: the periods the compiled loop did not run, the
+        book-keeping of those it ran, the faults."""
         ok = self._fl.OK if self.compiled_plant else 0
+        done = self.go & self.active if self.compiled_plant else np.zeros_like(self.active)
         for b in np.flatnonzero(self.active):
             plant = self.plants[b]
-            done = self.compiled_plant and self.go[b]
-            if row >= 0:
-                if self.compiled_pipeline and not done:
-                    self._record_plant(b, row, plant.record())
-                self.n_rec[b] += 1
-            if last:
-                continue
             if not self.finite[b]:
                 self._stop(b, command_fault(self.cmds[b], t))
                 continue
             try:
-                if done:
+                if done[b]:
                     st = int(self.status[b])
                     plant._after_fast(st, int(self.psteps[b]),
                                       plant.last_good_state.time_s if st != ok else math.nan)
+                    self.fresh[b] = True
                 else:
                     plant.step(self.cmds[b].copy())
                     self.poses[b] = plant.pose()

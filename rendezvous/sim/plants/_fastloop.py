@@ -348,25 +348,25 @@ def record_signals(sig, r, out):
 
 
 @njit(nogil=True)
-def run_periods(lo, hi, go, row, advance, cmds, periods, signals, records, poses, status, steps):
-    """The plant's part of one control step for every world ``b`` in [lo, hi) with ``go[b]``,
-    without the GIL (worlds on several threads).
+def run_periods(lo, hi, rec, go, row, advance, cmds, periods, signals, records, poses, status,
+                steps):
+    """The plant's part of one control step for the worlds ``b`` in [lo, hi), without the
+    GIL (worlds on several threads).
 
     Args:
-      go: (B,) bool, the worlds to do. row: record index of this step, or -1: the
-        plant's record (:func:`record_signals` into ``records[b]``) comes first.
-      advance: then run the period (:func:`run_period` with ``cmds[b]`` (N, 2) and the
-        world's arguments ``periods[b]``), its result in ``status[b]``, ``steps[b]``,
-        and the new poses (``MujocoPlant.pose``) in ``poses[b]`` (N, 3).
+      rec: (B,) bool, with ``row`` >= 0 (the record index of this step): the plant's
+        record first (:func:`record_signals` of ``signals[b]`` into ``records[b]``).
+      go: (B,) bool, with ``advance``: then the period (:func:`run_period` with
+        ``cmds[b]`` (N, 2) and the world's arguments ``periods[b]``), its result in
+        ``status[b]``, ``steps[b]``, and the new poses (``MujocoPlant.pose``) in
+        ``poses[b]`` (N, 3).
       signals: per world :data:`SIGNAL_ARGS`.
     """
     for b in range(lo, hi):
-        if not go[b]:
-            continue
         sig = signals[b]
-        if row >= 0:
+        if row >= 0 and rec[b]:
             record_signals(sig, row, records[b])
-        if advance:
+        if advance and go[b]:
             st, s = run_period(cmds[b], *periods[b])
             status[b] = st
             steps[b] = s
