@@ -8,7 +8,12 @@ Worlds: the ``paper`` scenario on MuJoCo with a per-seed wheel friction spread
 (``perturbations.friction.wheel_mu_spread=0.2``), so every world has its own
 model and its own trajectory; seeds 0..63, repeated past 64 worlds (a repeated
 seed shares its model). Every timing is the best of ``--reps`` (the machine's
-other load only ever adds time); compilation happens in a warm-up first.
+other load only ever adds time), the two sides of a ratio interleaved; each ratio
+is given by wall time and by CPU time of the process (all its threads): on a
+shared machine the CPU ratio is the robust one (the scheduler's autogroups give
+this process a share of the cores whatever its thread count, so wall-clock
+thread scaling shows only on an otherwise idle machine). Compilation happens in
+a warm-up first.
 
 1. Throughput, world-steps/s (physics steps of all worlds per wall second):
    the single-world fast path (``simulate`` of one world, compiled pipeline and
@@ -50,19 +55,22 @@ def _scenarios(b: int, sim_s: float):
                           seed=s % DISTINCT).for_backend("mujoco") for s in range(b)]
 
 
+def _timed(fn, *a, **kw):
+    """(wall s, CPU s of this process, all threads; result) of ``fn(*a, **kw)``."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*a, **kw)
+    return time.perf_counter() - w0, time.process_time() - c0, out
+
+
 def _single(sc):
     rng = np.random.default_rng(sc.seed)
     plant = make_plant(sc, "mujoco", rng=rng)
-    t0 = time.perf_counter()
-    simulate(sc, plant, rng=rng)
-    return time.perf_counter() - t0
+    return _timed(simulate, sc, plant, rng=rng)
 
 
 def _batch(scs, plants, threads):
     rngs = [np.random.default_rng(sc.seed) for sc in scs]
-    t0 = time.perf_counter()
-    trajs = simulate_batch(scs, plants, rngs, threads=threads)
-    return time.perf_counter() - t0, trajs
+    return _timed(simulate_batch, scs, plants, rngs, threads=threads)
 
 
 def _torques(sc, traj):
@@ -93,11 +101,19 @@ def _bare(plants, ctrl, threads, nstep: int = 1):
     batch.set_models([p.model for p in plants])
     batch.reset()
     qpos, bctrl = batch.bind("qpos"), batch.bind("ctrl")
-    t0 = time.perf_counter()
-    for s in range(0, len(ctrl), nstep):
-        bctrl[:] = ctrl[s]
-        batch.step(nstep=nstep)
-    return time.perf_counter() - t0, qpos.copy()
+
+    def go():
+        for s in range(0, len(ctrl), nstep):
+            bctrl[:] = ctrl[s]
+            batch.step(nstep=nstep)
+        return qpos.copy()
+
+    return _timed(go)
+
+
+def _best(runs):
+    """min wall, min CPU of (wall, cpu, result) runs, and the first result."""
+    return min(r[0] for r in runs), min(r[1] for r in runs), runs[0][2]
 
 
 def main() -> None:
@@ -118,42 +134,51 @@ def main() -> None:
            args.threads)
     sc0 = _scenarios(1, args.sim_s)[0]
     phys_steps = int(round(args.sim_s / sc0.timing.physics_dt_s))
-    single = min(_single(sc0) for _ in range(args.reps))
-    single_rate = phys_steps / single
-    print("| worlds B | batch world-steps/s | single-world fast path world-steps/s | "
-          "batch / single |")
-    print("|---|---|---|---|")
+    print("| worlds B | batch world-steps/s (wall) | single-world fast path (wall) | "
+          "batch / single, wall | batch / single, per CPU second |")
+    print("|---|---|---|---|---|")
     kept = None
     for b in sizes:
         scs = _scenarios(b, args.sim_s)
         plants = make_plants(scs, "mujoco", rngs=[np.random.default_rng(s.seed) for s in scs])
-        wall, trajs = min((_batch(scs, plants, args.threads) for _ in range(args.reps)),
-                          key=lambda x: x[0])
+        single, batch = [], []
+        for _ in range(args.reps):  # interleaved: the other load drifts over minutes
+            single.append(_single(sc0))
+            batch.append(_batch(scs, plants, args.threads))
+        s_wall, s_cpu, _ = _best(single)
+        wall, cpu, trajs = _best(batch)
         rate = b * phys_steps / wall
-        print(f"| {b} | {rate:,.0f} | {single_rate:,.0f} | {rate / single_rate:.2f} |",
-              flush=True)
+        print(f"| {b} | {rate:,.0f} | {phys_steps / s_wall:,.0f} | "
+              f"{rate * s_wall / phys_steps:.2f} | {b * s_cpu / cpu:.2f} |", flush=True)
         if b <= 64 and (kept is None or b > len(kept[0])):
-            kept = (scs, plants, trajs, wall)
-    scs, plants, trajs, wall = kept
+            kept = (scs, plants, trajs)
+    scs, plants, trajs = kept
     b = len(scs)
     caught = [_torques(sc, tr) for sc, tr in zip(scs, trajs, strict=True)]
     ctrl = np.stack([c[0] for c in caught], axis=1)  # (steps, B, nu)
     for (_, q), p in zip(caught, plants, strict=True):
         np.testing.assert_array_equal(q, p.data.qpos)  # the replay is the closed loop
-    bare = [_bare(plants, ctrl, args.threads) for _ in range(args.reps)]
-    bare_wall = min(x[0] for x in bare)
-    np.testing.assert_array_equal(bare[0][1], np.stack([p.data.qpos for p in plants]))
     k = int(round(sc0.timing.control_dt_s / sc0.timing.physics_dt_s))
-    held = min(_bare(plants, ctrl, args.threads, nstep=k)[0] for _ in range(args.reps))
-    print(f"\n| B = {b} | wall s | world-steps/s | closed-loop batch / this |")
-    print("|---|---|---|---|")
-    print(f"| closed-loop batch (pipeline, drivers, checks, contact forces, record) | "
-          f"{wall:.3f} | {b * phys_steps / wall:,.0f} | 1.00 |")
-    print(f"| bare Batch.step, same trajectories (ctrl each physics step; final states "
-          f"bit-identical) | {bare_wall:.3f} | {b * phys_steps / bare_wall:,.0f} | "
-          f"{wall / bare_wall:.2f} |")
-    print(f"| bare Batch.step(nstep={k}), torque held over a control period | {held:.3f} | "
-          f"{b * phys_steps / held:,.0f} | {wall / held:.2f} |")
+    closed, bare, held = [], [], []
+    for _ in range(args.reps):
+        closed.append(_batch(scs, plants, args.threads))
+        bare.append(_bare(plants, ctrl, args.threads))
+        held.append(_bare(plants, ctrl, args.threads, nstep=k))
+    c_wall, c_cpu, _ = _best(closed)
+    b_wall, b_cpu, q_end = _best(bare)
+    np.testing.assert_array_equal(q_end, np.stack([p.data.qpos for p in plants]))
+    h_wall, h_cpu, _ = _best(held)
+    print(f"\n| B = {b} | wall s | CPU s | world-steps/s (wall) | closed-loop batch / this, "
+          "wall | per CPU second |")
+    print("|---|---|---|---|---|---|")
+    for name, w, c in (
+            ("closed-loop batch (pipeline, drivers, checks, contact forces, record)", c_wall,
+             c_cpu),
+            ("bare Batch.step, same trajectories (ctrl each physics step; final states "
+             "bit-identical)", b_wall, b_cpu),
+            (f"bare Batch.step(nstep={k}), torque held over a control period", h_wall, h_cpu)):
+        print(f"| {name} | {w:.3f} | {c:.3f} | {b * phys_steps / w:,.0f} | {c_wall / w:.2f} | "
+              f"{c_cpu / c:.2f} |")
     print("\nBatched ideal-unicycle backend: not on this branch (issue 15 builds it).")
     load = os.getloadavg()
     print(f"\nload average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
