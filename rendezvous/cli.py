@@ -65,7 +65,7 @@ def _cmd_sweep(args) -> int:
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
-                               progress=not args.quiet)
+                               progress=not args.quiet, engine=args.engine)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
                   "rerun to go on", file=sys.stderr)
@@ -133,7 +133,8 @@ def _cmd_compare(args) -> int:
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
     out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs)
+    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
+                  engine=args.engine)
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -217,7 +218,12 @@ def build_parser() -> argparse.ArgumentParser:
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (default: the CPU count; 1 = in this process)")
+                   help="worker processes, or threads with --engine batch (default: the CPU "
+                        "count; 1 = in this process)")
+    p.add_argument("--engine", choices=("process", "batch"), default="process",
+                   help="process: a pool of worker processes; batch: runs that step in "
+                        "lockstep as batches of worlds in this process, on N threads (the "
+                        "same rows; see README, 'Many worlds at once')")
     p.add_argument("--target-ci", type=float, default=None, metavar="W",
                    help="adaptive seeding: add seeds to each cell until its 95 %% Wilson "
                         "interval is at most W wide (e.g. 0.15), widest cells first")
@@ -293,7 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes, or threads with --engine batch (default 1)")
+    p.add_argument("--engine", choices=("process", "batch"), default="process",
+                   help="process: worker processes; batch: the episodes as batches of worlds "
+                        "in this process (the same episodes; README, 'Many worlds at once')")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
                         "(figures and videos work on them)")
