@@ -17,6 +17,7 @@ from .errors import RendezvousError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
+ENGINE_CHOICES = ("process", "ray")  # rendezvous.lab.executor.ENGINES
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
@@ -32,6 +33,18 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set gains.k_v=2 "
                         "--set robots[0].x_m=-10 (repeatable; values are TOML literals)")
+
+
+def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="process",
+                   help="where the jobs run: 'process' (worker processes on this machine, "
+                        "default) or 'ray' (Ray tasks on a cluster; pip install "
+                        "'rendezvous[ray]')")
+    p.add_argument("--address", metavar="ADDR", default=None,
+                   help="with --engine ray: the cluster's head, HOST:PORT as `ray start "
+                        "--head` prints it, or 'local' to start a local Ray (default: the "
+                        "cluster named by RAY_ADDRESS or started here with `ray start`, "
+                        f"else a local Ray with {workers} CPUs)")
 
 
 def _cmd_scenarios(args) -> int:
@@ -55,7 +68,8 @@ def _cmd_sweep(args) -> int:
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
-                               progress=not args.quiet)
+                               progress=not args.quiet, engine=args.engine,
+                               address=args.address)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
                   "rerun to go on", file=sys.stderr)
@@ -123,7 +137,8 @@ def _cmd_compare(args) -> int:
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
     out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs)
+    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
+                  engine=args.engine, address=args.address)
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -207,16 +222,19 @@ def build_parser() -> argparse.ArgumentParser:
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (default: the CPU count; 1 = in this process)")
+                   help="worker processes (default: the CPU count; 1 = in this process); "
+                        "with --engine ray, the CPUs of a local Ray it starts")
     p.add_argument("--summary-only", action="store_true",
                    help="only (re)write the summary of DIR's table")
     p.add_argument("--no-summary", action="store_true", help="skip the summary step")
     p.add_argument("--keep-runs", action="store_true",
-                   help="also keep each run directory in DIR/runs/RUN_ID (off: saves disk)")
+                   help="also keep each run directory in DIR/runs/RUN_ID (off: saves disk; "
+                        "with --engine ray DIR must be a path every node can write)")
     p.add_argument("--media", metavar="FOLDER",
                    help="also copy the summary figures to FOLDER/NAME_heatmap.png and "
                         "FOLDER/NAME_distributions.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_engine_args(p, "--workers")
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("run", help="run a scenario and write a run directory",
@@ -278,12 +296,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes (default 1); with --engine ray, the CPUs of a local "
+                        "Ray it starts")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
                         "(figures and videos work on them)")
     p.add_argument("--out", help="output folder (default runs/compare-policies/NAME-TIMESTAMP)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_engine_args(p, "--jobs")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(

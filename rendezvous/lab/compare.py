@@ -322,20 +322,25 @@ def _episode(job) -> EpisodeResult:
 
 
 def compare(config: HarnessConfig, *, out: Path | str | None = None,
-            progress: bool = True, keep_runs: bool = False) -> CompareResult:
+            progress: bool = True, keep_runs: bool = False, engine: str = "process",
+            address: str | None = None) -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
 
     Each episode is a run (:func:`rendezvous.run.loop.simulate` with the policy,
     on the MuJoCo plant, every perturbation of the scenario applied), executed by
     the lab's executor (:func:`rendezvous.lab.executor.make_executor`, ``jobs``
-    workers), so episode e of policy P is reproduced by ``rendezvous run`` with
-    the episode's scenario (:func:`episode_scenario`) and ``--policy P``.
+    workers, or a Ray cluster), so episode e of policy P is reproduced by
+    ``rendezvous run`` with the episode's scenario (:func:`episode_scenario`) and
+    ``--policy P``. The jobs go out episode by episode, so a worker that runs
+    one episode for several policies builds its model once.
 
     Args:
       config: what to run.
       out: where the tables go (and, with ``keep_runs``, ``runs/POLICY-EPISODE``).
       progress: a tqdm bar.
       keep_runs: write each episode's run directory.
+      engine: ``"process"`` or ``"ray"``; address: the Ray cluster (engine ray;
+        None: ``RAY_ADDRESS``, ``ray start`` or a local Ray with ``jobs`` CPUs).
 
     Raises:
       UnknownNameError: a policy name is not known (the message lists them).
@@ -350,19 +355,21 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
         raise ScenarioError("keep_runs", "needs out (where the run directories go)")
     jobs = [(cfg, name, e, s,
              str(Path(out) / "runs" / f"{name}-{e:03d}") if keep_runs else None)
-            for name in cfg.policies for e, s in enumerate(seeds)]
+            for e, s in enumerate(seeds) for name in cfg.policies]
     for s in seeds[:1]:  # a bad override or layout is found before anything runs
         episode_scenario(cfg, s)
+    executor = make_executor(engine, workers=cfg.jobs, jobs=len(jobs), address=address)
+    if keep_runs:
+        executor.check_shared_dir(Path(out) / "runs")
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), unit="episode", desc="compare")
+        bar = tqdm(total=len(jobs), unit="episode", desc=f"compare [{executor.workers} CPUs]")
     t0 = time.perf_counter()
     results: list[EpisodeResult] = []
     try:
-        for res in make_executor("process", workers=cfg.jobs,
-                                 jobs=len(jobs)).map_unordered(_episode, jobs):
+        for res in executor.map_unordered(_episode, jobs):
             results.append(res)
             if bar is not None:
                 bar.update(1)

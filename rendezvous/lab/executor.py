@@ -13,7 +13,15 @@ cluster, a batch of worlds) plugs in once, here, for both.
               ``MUJOCO_GL`` set before any worker imports mujoco). A short queue
               (twice the workers) keeps Ctrl-C quick: the jobs not started are
               cancelled, the finished results have already been yielded.
+``ray``       Ray tasks on a cluster, or on a local Ray started for the call
+              (:mod:`rendezvous.lab.ray_engine`; the optional extra
+              ``rendezvous[ray]``): retries for lost workers and nodes, then
+              ``on_lost``; Ctrl-C cancels the tasks.
 ============  ====================================================================
+
+Every worker (and the inline executor, while it runs) keeps the MuJoCo models it
+built (:func:`rendezvous.run.backends.use_model_cache`): a job that asks for a
+model again (the same run with another policy) reuses it, bit for bit.
 """
 
 from __future__ import annotations
@@ -26,21 +34,50 @@ from typing import Protocol
 
 from ..errors import ScenarioError, UnknownNameError
 
-__all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "ENGINES", "make_executor"]
+__all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "ENGINES", "make_executor",
+           "worker_setup"]
 
 
 class Executor(Protocol):
     """Runs ``fn(task)`` for every task; yields the results as the jobs finish.
 
     Attributes:
-      workers: how many jobs run at once.
+      workers: how many jobs run at once (for a cluster: its CPUs, as last seen).
     """
 
     workers: int
 
-    def map_unordered(self, fn: Callable, tasks: Iterable) -> Iterator:
+    def map_unordered(self, fn: Callable, tasks: Iterable, *,
+                      on_lost: Callable | None = None) -> Iterator:
         """Yield ``fn(task)`` for each task, in completion order; an exception in a
-        job (or KeyboardInterrupt) cancels the jobs not started and propagates."""
+        job (or KeyboardInterrupt) cancels the jobs not started and propagates.
+
+        ``on_lost(task, message) -> result`` stands in for a job that the engine
+        lost (its worker or node died) after its retries; without it the loss is
+        raised. Engines that cannot lose a single job (inline, the process pool,
+        where a dead worker breaks the pool) never call it.
+        """
+
+    def check_shared_dir(self, path) -> None:
+        """Make ``path`` (a directory jobs write into) and check that every worker
+        can write it; raises :class:`~rendezvous.errors.ScenarioError` naming
+        ``--keep-runs`` when one cannot."""
+
+
+def worker_setup() -> None:
+    """What every worker process does once: keep the MuJoCo models it builds."""
+    from ..run.backends import use_model_cache
+
+    use_model_cache()
+
+
+def _local_dir(path) -> None:
+    from pathlib import Path
+
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ScenarioError("--keep-runs", f"cannot create {path}: {e}") from None
 
 
 class InlineExecutor:
@@ -48,9 +85,16 @@ class InlineExecutor:
 
     workers = 1
 
-    def map_unordered(self, fn: Callable, tasks: Iterable) -> Iterator:
-        for task in tasks:
-            yield fn(task)
+    def map_unordered(self, fn: Callable, tasks: Iterable, *,
+                      on_lost: Callable | None = None) -> Iterator:
+        from ..run.backends import model_cache
+
+        with model_cache():
+            for task in tasks:
+                yield fn(task)
+
+    def check_shared_dir(self, path) -> None:
+        _local_dir(path)
 
 
 @contextlib.contextmanager
@@ -80,13 +124,15 @@ class ProcessExecutor:
     def __init__(self, workers: int):
         self.workers = _check_workers(workers)
 
-    def map_unordered(self, fn: Callable, tasks: Iterable) -> Iterator:
+    def map_unordered(self, fn: Callable, tasks: Iterable, *,
+                      on_lost: Callable | None = None) -> Iterator:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
         with worker_env():
             pool = ProcessPoolExecutor(max_workers=self.workers,
-                                       mp_context=mp.get_context("spawn"))
+                                       mp_context=mp.get_context("spawn"),
+                                       initializer=worker_setup)
         try:
             pending = set()
             it = iter(tasks)
@@ -105,8 +151,11 @@ class ProcessExecutor:
             raise
         pool.shutdown(wait=True)
 
+    def check_shared_dir(self, path) -> None:
+        _local_dir(path)
 
-ENGINES = ("process",)
+
+ENGINES = ("process", "ray")
 """Engine names of ``--engine`` (the process pool runs inline with one worker)."""
 
 
@@ -117,16 +166,29 @@ def _check_workers(workers) -> int:
 
 
 def make_executor(engine: str = "process", *, workers: int | None = None,
-                  jobs: int | None = None) -> Executor:
+                  jobs: int | None = None, address: str | None = None) -> Executor:
     """The executor ``engine`` with ``workers`` (default: the CPU count, at most ``jobs``).
+
+    ``engine="ray"`` connects now (:class:`rendezvous.lab.ray_engine.RayExecutor`):
+    to ``address``; without one to the cluster named by ``RAY_ADDRESS`` or started
+    with ``ray start``, else to a local Ray started with ``workers`` CPUs
+    (``address="local"`` always starts one).
 
     Raises:
       UnknownNameError: an unknown engine (the message lists them).
-      ScenarioError: workers is not an integer >= 1.
+      ScenarioError: workers is not an integer >= 1; an address for another
+        engine than ray; ray not installed or not reachable.
     """
     if engine not in ENGINES:
         raise UnknownNameError("engine", engine, ENGINES)
     n = (os.cpu_count() or 1) if workers is None else _check_workers(workers)
     if jobs is not None:
         n = max(1, min(n, jobs))
+    if engine == "ray":
+        from .ray_engine import RayExecutor
+
+        return RayExecutor(address=address, workers=n)
+    if address is not None:
+        raise ScenarioError("address", f"names a Ray cluster; it needs --engine ray "
+                                       f"(got --engine {engine})")
     return InlineExecutor() if n == 1 else ProcessExecutor(n)

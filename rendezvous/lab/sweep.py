@@ -52,6 +52,10 @@ Workers are separate processes (``concurrent.futures.ProcessPoolExecutor``,
 spawn start method: nothing of the parent's MuJoCo state is inherited; no
 rendering, ``MUJOCO_GL`` is left as set or defaults to ``egl``); BLAS threads are
 limited to one per worker. ``--workers 1`` runs in the calling process.
+``engine="ray"`` runs every run as a Ray task on a cluster (or a local Ray;
+:mod:`rendezvous.lab.ray_engine`) with the same rows: the driver stays the one
+writer of the table; a run whose worker or node is lost past Ray's retries gets
+a row with status ``error`` (:func:`lost_row`).
 """
 
 from __future__ import annotations
@@ -86,6 +90,7 @@ __all__ = [
     "expand_runs",
     "run_sweep",
     "run_one",
+    "lost_row",
     "read_results",
     "RESULTS_JSONL",
     "RESULTS_CSV",
@@ -434,6 +439,16 @@ def columns(spec: SweepSpec) -> list[str]:
             + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS))
 
 
+def lost_row(task: dict, message: str) -> dict:
+    """The row of a run the engine lost (its worker or node died past the retries):
+    status ``error`` with ``message``, no metrics; the same row as :func:`run_one`
+    gives for an unexpected exception."""
+    row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
+    row.update({k: v for k, v in task["values"]})
+    row.update(status="error", message=message, success=False)
+    return row
+
+
 def run_one(task: dict) -> dict:
     """Run one sweep run (in a worker process) and return its row.
 
@@ -583,7 +598,8 @@ class SweepReport:
 
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
-              max_runs: int | None = None) -> SweepReport:
+              max_runs: int | None = None, engine: str = "process",
+              address: str | None = None) -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
 
     Args:
@@ -594,6 +610,9 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
       keep_runs: also write each run directory to ``out/runs/<run_id>``.
       progress: a tqdm progress bar with ETA.
       max_runs: stop after this many new runs (None = all).
+      engine: ``"process"`` or ``"ray"`` (:func:`rendezvous.lab.executor.make_executor`).
+      address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``, ``ray start``
+        or a local Ray with ``workers`` CPUs).
 
     Raises:
       KeyboardInterrupt: after cancelling what had not started; every finished
@@ -619,12 +638,15 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
                   policy=r.policy,
                   run_dir=str(out / "runs" / r.run_id) if keep_runs else None)
              for r in todo]
+    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address)
+    if keep_runs and tasks:
+        executor.check_shared_dir(out / "runs")
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(runs), initial=skipped, unit="run", desc=spec.name,
-                   dynamic_ncols=True)
+        bar = tqdm(total=len(runs), initial=skipped, unit="run", dynamic_ncols=True,
+                   desc=f"{spec.name} [{executor.workers} CPUs]")
     rows = list(done_rows)
 
     def finish(row: dict) -> None:
@@ -632,12 +654,12 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         _fsync_append(out / RESULTS_CSV, _csv_line(row, cols))
         rows.append(row)
         if bar is not None:
+            bar.set_description(f"{spec.name} [{executor.workers} CPUs]", refresh=False)
             bar.update(1)
 
     t0 = time.perf_counter()
-    executor = make_executor("process", workers=workers, jobs=len(tasks) or 1)
     try:
-        for row in executor.map_unordered(run_one, tasks):
+        for row in executor.map_unordered(run_one, tasks, on_lost=lost_row):
             finish(_sanitize(row))
     finally:
         if bar is not None:

@@ -5,20 +5,33 @@
 :func:`mujoco_plant_parts` is what the dm_control environment calls (the same
 model and driver figures, perturbations applied, for a plant bound to the
 environment's own ``MjData``).
+
+A process that runs many jobs (a sweep or comparison worker) can keep the
+MuJoCo models it built (:func:`model_cache`, :func:`use_model_cache`): a plant
+asked for again with the same resolved scenario and the same random state (the
+same run with another policy, say) gets a copy of the compiled model, its
+calibrated rolling radii and the random state after the build, so the run is
+bit for bit the one an uncached build gives.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
+import dataclasses
+import json
+from collections import OrderedDict
 from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import UnknownNameError
+from ..errors import ScenarioError, UnknownNameError
 from ..scenario import BACKEND_NAMES, Scenario
 from ..scenario.perturb import plant_perturbation
 from ..sim.plants.kinematic import KinematicPlant
 
-__all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts"]
+__all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts", "ModelCache",
+           "model_cache", "use_model_cache", "active_model_cache"]
 
 
 def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
@@ -91,10 +104,97 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator):
     )
 
 
+class ModelCache:
+    """The MuJoCo models one process built, most recently used first (module docstring).
+
+    Keyed by the resolved scenario (:meth:`Scenario.to_toml`) and the state of the
+    run's generator before the build; holds the compiled model (never handed out:
+    each plant gets a copy, since a plant may change its model, e.g. a patch's
+    friction), the plant's keyword arguments with the calibrated rolling radii,
+    and the generator's state after the build.
+
+    Args:
+      maxsize: models kept, >= 1.
+
+    Attributes:
+      hits, misses: lookups that found / did not find a model.
+    """
+
+    def __init__(self, maxsize: int = 8):
+        if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
+            raise ScenarioError("maxsize", f"must be an integer >= 1, got {maxsize!r}")
+        self.maxsize = maxsize
+        self.hits = 0
+        self.misses = 0
+        self._entries: OrderedDict = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def parts(self, scenario: Scenario, rng: np.random.Generator):
+        """(built, kwargs) as :func:`mujoco_plant_parts` gives them, from the cache if
+        there, leaving ``rng`` in the state the build leaves it in."""
+        from ..sim.model import calibrate_rolling_radius
+
+        key = (scenario.to_toml(), json.dumps(rng.bit_generator.state, sort_keys=True,
+                                              default=int))
+        entry = self._entries.get(key)
+        if entry is None:
+            self.misses += 1
+            built, kwargs = mujoco_plant_parts(scenario, rng)
+            if "rolling_radius_m" not in kwargs:  # what the plant would calibrate
+                kwargs["rolling_radius_m"] = calibrate_rolling_radius(built)
+            entry = (dataclasses.replace(built, model=copy.copy(built.model)), kwargs,
+                     copy.deepcopy(rng.bit_generator.state))
+            self._entries[key] = entry
+            while len(self._entries) > self.maxsize:
+                self._entries.popitem(last=False)
+            return built, dict(kwargs)
+        self.hits += 1
+        self._entries.move_to_end(key)
+        built, kwargs, state = entry
+        rng.bit_generator.state = copy.deepcopy(state)
+        return dataclasses.replace(built, model=copy.copy(built.model)), dict(kwargs)
+
+
+_CACHE: ModelCache | None = None
+
+
+def active_model_cache() -> ModelCache | None:
+    """The model cache :func:`make_plant` uses in this process, or None."""
+    return _CACHE
+
+
+def use_model_cache(maxsize: int = 8) -> ModelCache:
+    """Keep MuJoCo models in this process from now on (a worker's set-up); idempotent."""
+    global _CACHE
+    if _CACHE is None:
+        _CACHE = ModelCache(maxsize)
+    return _CACHE
+
+
+@contextlib.contextmanager
+def model_cache(maxsize: int = 8):
+    """Keep MuJoCo models while the block runs (yields the :class:`ModelCache`);
+    an already active cache is used and kept."""
+    global _CACHE
+    if _CACHE is not None:
+        yield _CACHE
+        return
+    _CACHE = ModelCache(maxsize)
+    try:
+        yield _CACHE
+    finally:
+        _CACHE = None
+
+
 def _mujoco(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
     from ..sim.plants.mujoco import MujocoPlant
 
-    built, kwargs = mujoco_plant_parts(scenario, rng)
+    if _CACHE is not None:
+        built, kwargs = _CACHE.parts(scenario, rng)
+    else:
+        built, kwargs = mujoco_plant_parts(scenario, rng)
     return MujocoPlant(built=built, fast_path=fast_path, **kwargs)
 
 

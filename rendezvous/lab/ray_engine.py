@@ -1,0 +1,363 @@
+"""The Ray engine: sweeps and comparisons on a Ray cluster (extra ``rendezvous[ray]``).
+
+Connecting (:func:`connect`, what ``--engine ray [--address ADDR]`` does): an
+``address`` (``HOST:PORT`` of the head node, as ``ray start --head`` prints it,
+or a ``ray://`` Ray Client address) is joined. Without one, Ray's own order
+(the ``ray.init`` documentation): the cluster named by ``RAY_ADDRESS``, else
+the one the latest ``ray start`` on this machine recorded, if it answers; else
+a local Ray is started with ``workers`` CPUs (no dashboard, a small object
+store). ``address="local"`` always starts a local one. A process that is
+already connected (it called ``ray.init`` itself) keeps its connection; a
+connection this module made is closed when the executor's map ends.
+
+Running (:meth:`RayExecutor.map_unordered`): one plain Ray task per job (one
+CPU each), at most twice the cluster's CPUs in flight, collected with
+``ray.wait`` as they finish, so the caller writes each result at once (a sweep
+appends its row). A task whose worker process or node dies is retried by Ray
+on any node (``max_retries``, default 3); past the retries the job is lost:
+``on_lost(task, message)`` gives its result (a sweep writes a row with status
+``error``, which a later run of the sweep runs again), else the loss is raised
+(a :class:`~rendezvous.errors.RendezvousError`). An exception inside a job is
+not retried and propagates as itself, as with the process pool.
+KeyboardInterrupt (Ctrl-C) or any other exit cancels every task in flight
+(``ray.cancel(force=True)``); what was yielded is kept.
+
+Workers: every task runs through :func:`_call`, which enters the driver's
+working directory when the node has it (so relative paths mean what they mean
+to the driver) and keeps the MuJoCo models the worker builds
+(:func:`rendezvous.run.backends.use_model_cache`, as the process pool's workers
+do). The job's runtime environment gives each worker one BLAS thread and the
+driver's ``MUJOCO_GL``. Workers import
+``rendezvous`` as installed on their node (Ray also puts the driver's working
+directory first on their path): install the same version, with the same Ray and
+Python, on every node. Only rows (or episode results) travel back.
+
+Run directories (:meth:`RayExecutor.check_shared_dir`, ``--keep-runs``): the
+driver writes a token file into the directory and a task on every node with
+CPUs checks that the directory exists there, holds the token (it is the
+driver's directory, not a node-local one of the same name) and can be written;
+a node that fails is named in a :class:`~rendezvous.errors.ScenarioError`.
+Nodes that join later are not checked (a failed write is that run's ``error``
+row).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+from ..errors import RendezvousError, ScenarioError
+
+__all__ = ["RayExecutor", "connect", "resolve_address", "probe_dir", "DEFAULT_MAX_RETRIES",
+           "OBJECT_STORE_BYTES"]
+
+DEFAULT_MAX_RETRIES = 3
+"""Ray retries of a task whose worker or node died (Ray's own default)."""
+OBJECT_STORE_BYTES = 128 * 2**20
+"""Object store of a local Ray, bytes (rows are small; Ray's minimum is 75 MiB)."""
+_REFRESH_S = 5.0
+_END = object()
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise ScenarioError("engine", "ray needs the optional extra: pip install "
+                                      "'rendezvous[ray]'") from None
+    return ray
+
+
+# ----------------------------------------------------------------------------- connecting
+
+
+def _recorded_address() -> str | None:
+    """The address the latest ``ray start`` on this machine recorded, if any."""
+    try:
+        from ray._private.utils import read_ray_address
+    except ImportError:  # another Ray layout: leave the look-up to Ray itself
+        return None
+    try:
+        return read_ray_address() or None
+    except OSError:
+        return None
+
+
+def _answers(address: str, timeout_s: float = 2.0) -> bool:
+    """Whether something accepts TCP connections at ``HOST:PORT`` (a ``ray://`` or
+    other address that is not HOST:PORT is taken as answering)."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "://" in address:
+        return True
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+def resolve_address(address: str | None, *, environ=None, recorded: str | None = None
+                    ) -> str | None:
+    """The cluster to join, or None: start a local Ray (module docstring).
+
+    Args:
+      address: ``--address`` (None, ``"local"`` or an address).
+      environ: the environment (default ``os.environ``): its ``RAY_ADDRESS``.
+      recorded: the address the latest ``ray start`` recorded; used when it answers.
+    """
+    env = os.environ if environ is None else environ
+    if address == "local":
+        return None
+    if address:
+        return address
+    if env.get("RAY_ADDRESS"):
+        return env["RAY_ADDRESS"]
+    if recorded and _answers(recorded):
+        return recorded
+    return None
+
+
+def _worker_env() -> dict[str, str]:
+    return {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+
+
+def connect(address: str | None = None, *, workers: int | None = None) -> tuple[bool, str]:
+    """Connect this process to Ray (module docstring).
+
+    Args:
+      address: None, ``"local"`` or the address of a cluster.
+      workers: CPUs of a local Ray (default: this machine's).
+
+    Returns:
+      (owned, how): whether this call made the connection (so its owner closes
+      it), and a sentence saying what it joined or started and how long it took.
+
+    Raises:
+      ScenarioError: ray is not installed, or nothing answers at the address.
+    """
+    ray = _ray()
+    if ray.is_initialized():
+        return False, "using this process's Ray connection"
+    target = resolve_address(address, recorded=None if address else _recorded_address())
+    common = dict(log_to_driver=False, logging_level=logging.ERROR,
+                  runtime_env={"env_vars": _worker_env()})
+    t0 = time.perf_counter()
+    if target is None:
+        n = workers or os.cpu_count() or 1
+        ray.init(address="local", num_cpus=n, include_dashboard=False,
+                 object_store_memory=OBJECT_STORE_BYTES, **common)
+        how = f"started a local Ray with {n} CPUs"
+    else:
+        field = "RAY_ADDRESS" if not address and os.environ.get("RAY_ADDRESS") else "address"
+        if not _answers(target):
+            raise ScenarioError(field, f"no Ray cluster answers at {target} (start one with "
+                                       "`ray start --head`, or leave the address out to run "
+                                       "on a local Ray)")
+        try:
+            ray.init(address=target, **common)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise ScenarioError(field, f"cannot join the Ray cluster at {target}: "
+                                       f"{str(e).splitlines()[0] if str(e) else e!r}") from None
+        how = f"joined the Ray cluster at {target}"
+    return True, f"{how} in {time.perf_counter() - t0:.1f} s"
+
+
+# ----------------------------------------------------------------------------- on a worker
+
+
+def _call(fn: Callable, task, cwd: str):
+    """Run one job on a Ray worker (module docstring)."""
+    from ..run.backends import use_model_cache
+
+    if os.getcwd() != cwd and os.path.isdir(cwd):
+        os.chdir(cwd)
+    use_model_cache()
+    return fn(task)
+
+
+def probe_dir(path: str, token: str) -> str | None:
+    """On a node: None when ``path`` is the driver's directory (it holds the file
+    ``token``) and can be written here, else why not."""
+    p = Path(path)
+    if not p.is_dir():
+        return f"{path} does not exist there"
+    if not (p / token).is_file():
+        return f"{path} there is not the driver's directory (the driver's files are not in it)"
+    probe = p / f"{token}-{uuid.uuid4().hex}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        return f"cannot write {path} there ({e})"
+    return None
+
+
+def _probe_on_node(path: str, token: str) -> tuple[str, str | None]:
+    import ray
+
+    return ray.util.get_node_ip_address(), probe_dir(path, token)
+
+
+# ----------------------------------------------------------------------------- the executor
+
+
+def _check_retries(max_retries) -> int:
+    if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
+        raise ScenarioError("max_retries", f"must be an integer >= 0, got {max_retries!r}")
+    return max_retries
+
+
+class RayExecutor:
+    """Jobs as Ray tasks on a cluster or a local Ray (module docstring).
+
+    Connects on construction and prints one line to stderr saying what it joined.
+
+    Args:
+      address: None, ``"local"`` or a cluster's address (:func:`connect`).
+      workers: CPUs of a local Ray, if one is started.
+      max_retries: Ray retries of a task whose worker or node dies, >= 0.
+
+    Attributes:
+      workers: the cluster's CPUs (refreshed every few seconds while a map runs).
+      how: what :func:`connect` did.
+    """
+
+    def __init__(self, *, address: str | None = None, workers: int | None = None,
+                 max_retries: int = DEFAULT_MAX_RETRIES):
+        self.address = address
+        self.local_workers = workers
+        self.max_retries = _check_retries(max_retries)
+        self._owned = False
+        self._seen = 0.0
+        self._connect()
+
+    def _connect(self) -> None:
+        ray = _ray()
+        if ray.is_initialized():
+            self.how = "using this process's Ray connection"
+            self._refresh(force=True)
+            return
+        self._owned, self.how = connect(self.address, workers=self.local_workers)
+        self._refresh(force=True)
+        nodes = sum(1 for n in ray.nodes() if n.get("Alive"))
+        print(f"rendezvous: ray: {self.how}; {self.workers} CPUs on {nodes} node"
+              f"{'s' if nodes != 1 else ''}", file=sys.stderr)
+
+    def _refresh(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._seen >= _REFRESH_S:
+            self._seen = now
+            self.workers = int(_ray().cluster_resources().get("CPU", 0))
+
+    def _window(self) -> int:
+        return 2 * max(1, self.workers)
+
+    def _close(self) -> None:
+        if self._owned:
+            self._owned = False
+            _ray().shutdown()
+
+    def _lost(self, exc: BaseException) -> str:
+        text = str(exc).strip().splitlines()
+        first = text[0][:300] if text else ""
+        return (f"lost on the Ray cluster after {self.max_retries} retries "
+                f"({type(exc).__name__}: {first}); run the sweep again to retry it")
+
+    def map_unordered(self, fn: Callable, tasks: Iterable, *,
+                      on_lost: Callable | None = None) -> Iterator:
+        """Yield ``fn(task)`` for each task, in completion order (module docstring)."""
+        ray = _ray()
+        from ray.exceptions import RayError, RayTaskError, TaskCancelledError
+
+        if not ray.is_initialized():
+            self._connect()
+        else:
+            self._refresh(force=True)
+        remote = ray.remote(_call).options(num_cpus=1, max_retries=self.max_retries,
+                                           retry_exceptions=False)
+        cwd = os.getcwd()
+        pending: dict = {}
+        it = iter(tasks)
+
+        def top_up() -> None:
+            while len(pending) < self._window():
+                task = next(it, _END)
+                if task is _END:
+                    return
+                pending[remote.remote(fn, task, cwd)] = task
+
+        try:
+            top_up()
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                self._refresh()
+                for ref in ready:
+                    task = pending.pop(ref)
+                    try:
+                        result = ray.get(ref)
+                    except TaskCancelledError:
+                        raise
+                    except RayTaskError as e:  # the job raised: as the process pool does
+                        cause = getattr(e, "cause", None)
+                        if isinstance(cause, BaseException):
+                            raise cause from None
+                        raise
+                    except RayError as e:  # its worker or node died past the retries
+                        if on_lost is None:
+                            raise RendezvousError(self._lost(e)) from e
+                        result = on_lost(task, self._lost(e))
+                    top_up()
+                    yield result
+        except BaseException:
+            for ref in pending:
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:  # noqa: BLE001 - cancelling what is left, best effort
+                    pass
+            raise
+        finally:
+            self._close()
+
+    def check_shared_dir(self, path) -> None:
+        """Make ``path`` and check that every node with CPUs can write it (module
+        docstring); raises ScenarioError naming ``--keep-runs``."""
+        ray = _ray()
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        if not ray.is_initialized():
+            self._connect()
+        path = Path(path).absolute()
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ScenarioError("--keep-runs", f"cannot create {path}: {e}") from None
+        token = f".rendezvous-probe-{uuid.uuid4().hex}"
+        (path / token).write_bytes(b"")
+        try:
+            nodes = [n for n in ray.nodes()
+                     if n.get("Alive") and n.get("Resources", {}).get("CPU", 0) > 0]
+            probe = ray.remote(_probe_on_node)
+            refs = [probe.options(num_cpus=0, scheduling_strategy=NodeAffinitySchedulingStrategy(
+                node_id=n["NodeID"], soft=False)).remote(str(path), token) for n in nodes]
+            try:
+                answers = ray.get(refs, timeout=120)
+            except ray.exceptions.GetTimeoutError:
+                raise ScenarioError("--keep-runs", f"a node did not answer the check of {path} "
+                                                   "in 120 s") from None
+        finally:
+            (path / token).unlink(missing_ok=True)
+        bad = [(ip, why) for ip, why in answers if why]
+        if bad:
+            more = f" (and {len(bad) - 1} more nodes)" if len(bad) > 1 else ""
+            raise ScenarioError(
+                "--keep-runs", f"node {bad[0][0]}: {bad[0][1]}{more}. Run directories on a "
+                "cluster need a path that every node can write (a shared file system mounted "
+                "at the same place, as --out): choose --out there, or leave --keep-runs off "
+                "(the rows do not need it)")

@@ -1,0 +1,228 @@
+"""Sweeps and comparisons on a Ray cluster (`--engine ray`), on this machine only.
+
+One two-node cluster (``ray.cluster_utils.Cluster``, one CPU per node, no dashboard,
+small object stores) serves the module; this process is its driver. Ray binds to the
+loopback interface: a single-machine setting (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``,
+also passed to the CLI subprocesses) makes it use 127.0.0.1 instead of the machine's
+address. Tests that remove a node add their own first.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"  # before ray reads it (subprocesses)
+
+import ray  # noqa: E402
+import ray._private.ray_constants as ray_constants  # noqa: E402
+from ray.cluster_utils import Cluster  # noqa: E402
+
+from rendezvous.cli import main  # noqa: E402
+from rendezvous.core.metrics import METRIC_KEYS  # noqa: E402
+from rendezvous.lab import ray_engine  # noqa: E402
+from rendezvous.lab.ray_engine import RayExecutor  # noqa: E402
+from rendezvous.lab.sweep import (  # noqa: E402
+    RESULTS_JSONL,
+    expand_runs,
+    load_sweep,
+    lost_row,
+    read_results,
+    run_one,
+    run_sweep,
+)
+
+ray_constants.ENABLE_RAY_CLUSTER = False  # in case ray was imported before: loopback here too
+NODE = dict(num_cpus=1, object_store_memory=80 * 2**20)
+
+SPEC = """
+name = "ray_{name}"
+scenario = "paper"
+backend = "mujoco"
+set = ["perturbations.friction.wheel_mu_spread=0.1"]
+seeds = {seeds}
+
+[parameters]
+"duration_s" = {duration}
+"perturbations.friction.wheel_mu_scale" = [0.03, 1.0]
+"perturbations.motor.torque_limit_scale" = [0.1, 1.0]
+"""
+
+
+def write_spec(tmp_path: Path, name: str, *, duration="[4.0]", seeds="[0, 1]") -> Path:
+    p = tmp_path / f"{name}.toml"
+    p.write_text(SPEC.format(name=name, duration=duration, seeds=seeds))
+    return p
+
+
+def strip(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k != "wall_time_s"}
+
+
+def by_id(rows) -> dict:
+    return {r["run_id"]: strip(r) for r in rows}
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    c = Cluster(initialize_head=True, head_node_args=dict(NODE, include_dashboard=False))
+    c.add_node(**NODE)
+    owned, how = ray_engine.connect(c.address)
+    assert owned and c.address in how
+    yield c
+    ray.shutdown()
+    c.shutdown()
+
+
+def when_rows(out: Path, n: int, action, timeout_s: float = 120.0) -> threading.Thread:
+    """Run ``action(rows_seen)`` in a thread once ``out``'s table has ``n`` lines."""
+    def watch():
+        path = out / RESULTS_JSONL
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if path.exists() and len(path.read_bytes().splitlines()) >= n:
+                action(len(path.read_bytes().splitlines()))
+                return
+            time.sleep(0.05)
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t
+
+
+def sweep_tasks(spec):
+    return [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
+                 seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
+                 policy=r.policy, run_dir=None) for r in expand_runs(spec)]
+
+
+def test_same_rows_on_process_and_ray_and_run_dirs_on_every_node(cluster, tmp_path,
+                                                                  monkeypatch):
+    spec_path = write_spec(tmp_path, "eight")
+    proc = run_sweep(load_sweep(spec_path), out=tmp_path / "process", workers=2,
+                     progress=False)
+    assert proc.ran == 8
+    monkeypatch.chdir(tmp_path)  # a relative --out: workers write where the driver means
+    assert main(["sweep", str(spec_path), "--out", "ray", "--engine", "ray", "--address",
+                 cluster.address, "--keep-runs", "--quiet", "--no-summary"]) == 0
+    rows = read_results(tmp_path / "ray")
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows)
+    assert set(rows[0]) >= set(METRIC_KEYS)
+    assert by_id(rows) == by_id(read_results(tmp_path / "process"))
+    for r in rows:  # written by the workers, the metrics the row carries
+        metrics = json.loads((tmp_path / "ray" / "runs" / r["run_id"] / "metrics.json")
+                             .read_text())
+        assert metrics["final_max_distance_to_goal_m"] == r["final_max_distance_to_goal_m"]
+    assert sorted(p.name for p in (tmp_path / "ray" / "runs").iterdir()) == \
+        sorted(r["run_id"] for r in rows)  # the check of the directory left nothing behind
+
+
+def test_node_removed_mid_sweep_every_run_exactly_once(cluster, tmp_path):
+    spec = load_sweep(write_spec(tmp_path, "removed", duration="[12.0]", seeds="[0, 1]"))
+    node = cluster.add_node(**NODE)
+    out = tmp_path / "out"
+    seen = []
+    watcher = when_rows(out, 2, lambda n: (seen.append(n), cluster.remove_node(node)))
+    rep = run_sweep(spec, out=out, engine="ray", progress=False)
+    watcher.join(5)
+    assert seen and seen[0] < 8  # the node went while runs were left
+    rows = read_results(out)
+    assert rep.ran == 8 and len(rows) == 8
+    assert len((out / RESULTS_JSONL).read_text().splitlines()) == 8
+    assert sorted(r["run_id"] for r in rows) == sorted(r.run_id for r in expand_runs(spec))
+    assert all(r["status"] == "ok" for r in rows), [r["message"] for r in rows]
+
+
+def test_a_run_lost_past_the_retries_is_a_retryable_error_row(cluster, tmp_path):
+    """Without retries, the runs on a removed node come back as status-error rows (which
+    the next run of the sweep runs again); every other run is ok; none twice."""
+    spec = load_sweep(write_spec(tmp_path, "lost", duration="[12.0]", seeds="[0, 1]"))
+    tasks = sweep_tasks(spec)
+    node = cluster.add_node(**NODE)
+    ex = RayExecutor(max_retries=0)
+    rows = []
+    for row in ex.map_unordered(run_one, tasks, on_lost=lost_row):
+        rows.append(row)
+        if len(rows) == 2:  # the new node is still busy with its first run
+            cluster.remove_node(node)
+    assert sorted(r["run_id"] for r in rows) == sorted(t["run_id"] for t in tasks)
+    lost = [r for r in rows if r["status"] == "error"]
+    assert lost and all("lost on the Ray cluster after 0 retries" in r["message"] for r in lost)
+    assert all(r["status"] == "ok" for r in rows if r not in lost)
+    t = next(t for t in tasks if t["run_id"] == lost[0]["run_id"])
+    assert set(lost[0]) == {"run_id", "seed", *dict(t["values"]), "status", "message",
+                            "success"} and lost[0]["success"] is False
+
+
+def test_killed_driver_resumes(cluster, tmp_path):
+    """SIGKILL a CLI sweep that joined the cluster through RAY_ADDRESS, after some rows;
+    rerunning the command finishes the table, every run once."""
+    spec_path = write_spec(tmp_path, "killed", duration="[12.0]", seeds="[0, 1]")
+    out = tmp_path / "out"
+    err = open(tmp_path / "stderr.txt", "wb")
+    env = dict(os.environ, RAY_ADDRESS=cluster.address)
+    proc = subprocess.Popen([sys.executable, "-m", "rendezvous.cli", "sweep", str(spec_path),
+                             "--out", str(out), "--engine", "ray", "--quiet", "--no-summary"],
+                            stdout=subprocess.DEVNULL, stderr=err, env=env,
+                            start_new_session=True)
+    jsonl = out / RESULTS_JSONL
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if jsonl.exists() and len(jsonl.read_bytes().splitlines()) >= 2:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    err.close()
+    assert f"joined the Ray cluster at {cluster.address}" in (tmp_path / "stderr.txt").read_text()
+    n_before = len(read_results(out))
+    assert 2 <= n_before < 8
+    assert main(["sweep", str(spec_path), "--out", str(out), "--engine", "ray", "--address",
+                 cluster.address, "--quiet", "--no-summary"]) == 0
+    rows = read_results(out)
+    assert len(rows) == 8 and len(jsonl.read_text().splitlines()) == 8
+    assert sorted(r["run_id"] for r in rows) == \
+        sorted(r.run_id for r in expand_runs(load_sweep(spec_path)))
+    assert all(r["status"] == "ok" for r in rows)
+
+
+def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
+    spec = load_sweep(write_spec(tmp_path, "interrupted", duration="[2.0, 120.0]",
+                                 seeds="[0]"))  # 4 short runs, then 4 of 120 s
+    out = tmp_path / "out"
+    when_rows(out, 4, lambda n: os.kill(os.getpid(), signal.SIGINT))
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, out=out, engine="ray", progress=False)
+    t0 = time.monotonic()
+    rows = read_results(out)
+    assert len(rows) >= 4 and all(r["status"] == "ok" for r in rows)
+    total = ray.cluster_resources()["CPU"]
+    while ray.available_resources().get("CPU", 0) < total and time.monotonic() - t0 < 4:
+        time.sleep(0.1)  # a 120 s run takes more than 6 s here: only a cancel frees its CPU
+    assert ray.available_resources().get("CPU", 0) == total
+    assert len(read_results(out)) == len(rows)
+
+
+def test_compare_on_ray_gives_the_process_summary(cluster, tmp_path):
+    args = ["compare", "--policies", "nf,consensus", "--episodes", "2", "--seed", "5",
+            "--time-limit", "5", "--quiet"]
+    assert main(args + ["--jobs", "2", "--out", str(tmp_path / "process")]) == 0
+    assert main(args + ["--engine", "ray", "--address", cluster.address,
+                        "--out", str(tmp_path / "ray")]) == 0
+
+    def table(engine, name):
+        with open(tmp_path / engine / name, newline="") as f:
+            return [{k: v for k, v in r.items() if k not in ("wall_time_s_mean", "wall_time_s")}
+                    for r in csv.DictReader(f)]
+
+    assert table("ray", "summary.csv") == table("process", "summary.csv")
+    assert table("ray", "episodes.csv") == table("process", "episodes.csv")
+    assert len(table("ray", "episodes.csv")) == 4
