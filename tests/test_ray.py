@@ -214,7 +214,7 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
 def test_compare_on_ray_gives_the_process_summary(cluster, tmp_path):
     args = ["compare", "--policies", "nf,consensus", "--episodes", "2", "--seed", "5",
             "--time-limit", "5", "--quiet"]
-    assert main(args + ["--jobs", "2", "--out", str(tmp_path / "process")]) == 0
+    assert main(args + ["--out", str(tmp_path / "process")]) == 0  # --jobs 1: inline
     assert main(args + ["--engine", "ray", "--address", cluster.address,
                         "--out", str(tmp_path / "ray")]) == 0
 

@@ -6,7 +6,9 @@ or a ``ray://`` Ray Client address) is joined. Without one, Ray's own order
 (the ``ray.init`` documentation): the cluster named by ``RAY_ADDRESS``, else
 the one the latest ``ray start`` on this machine recorded, if it answers; else
 a local Ray is started with ``workers`` CPUs (no dashboard, a small object
-store). ``address="local"`` always starts a local one. A process that is
+store, workers at the driver's priority as the process pool's are: Ray's
+default lowers them by 15 nice levels, which on a shared machine hands their
+CPU to everyone else). ``address="local"`` always starts a local one. A process that is
 already connected (it called ``ray.init`` itself) keeps its connection; a
 connection this module made is closed when the executor's map ends.
 
@@ -152,7 +154,8 @@ def connect(address: str | None = None, *, workers: int | None = None) -> tuple[
     if target is None:
         n = workers or os.cpu_count() or 1
         ray.init(address="local", num_cpus=n, include_dashboard=False,
-                 object_store_memory=OBJECT_STORE_BYTES, **common)
+                 object_store_memory=OBJECT_STORE_BYTES,
+                 _system_config={"worker_niceness": 0}, **common)
         how = f"started a local Ray with {n} CPUs"
     else:
         field = "RAY_ADDRESS" if not address and os.environ.get("RAY_ADDRESS") else "address"
@@ -296,8 +299,12 @@ class RayExecutor:
         try:
             top_up()
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-                self._refresh()
+                try:
+                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                    self._refresh()
+                except (RayError, ConnectionError) as e:  # the cluster itself, not a task
+                    raise RendezvousError(f"the Ray cluster failed ({type(e).__name__}: "
+                                          f"{str(e).strip()[:300]})") from e
                 for ref in ready:
                     task = pending.pop(ref)
                     try:
