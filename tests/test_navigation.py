@@ -230,3 +230,43 @@ def test_barrier_gains_and_weights_by_hand():
                                             1 / (1 + np.exp(-2.5)), 1.0], rtol=1e-15)
     np.testing.assert_allclose(log_sigmoid(z), [-800.0, -np.log1p(np.exp(3.0)), -np.log(2.0),
                                                 -np.log1p(np.exp(-2.5)), 0.0], rtol=1e-15)
+
+
+def test_functions_compute_in_double_precision_whatever_the_input():
+    """Single-precision or integer positions give the float64 values of the same numbers."""
+    p32 = np.array([[-3.3, 1.7], [2.1, -0.4]], dtype=np.float32)
+    for got, want in zip(dipolar(p32, np.float32([0.5, 0.2]), 0.3, P),
+                         dipolar(p32.astype(float), [float(np.float32(0.5)),
+                                                     float(np.float32(0.2))], 0.3, P),
+                         strict=True):
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+    ints = dipolar(np.array([[-3, 1], [2, 0]]), np.array([1, 0]), 0.0, P)
+    floats = dipolar(np.array([[-3.0, 1.0], [2.0, 0.0]]), [1.0, 0.0], 0.0, P)
+    for got, want in zip(ints, floats, strict=True):
+        np.testing.assert_array_equal(got, want)
+    grid = np.float32([[[0.3, -1.1], [2.2, 0.7]]])
+    np.testing.assert_array_equal(dipolar_value(grid, (0, 0), 0.0, P),
+                                  dipolar_value(grid.astype(float), (0, 0), 0.0, P))
+    nbr32 = np.array([[[0.9, 0.3], [-0.4, 1.1]]], dtype=np.float32)
+    own32 = np.float32([[0.1, -0.2]])
+    masks = (np.ones((1, 2), bool), np.array([[False, True]]))
+    for got, want in zip(follower(own32, nbr32, *masks, P),
+                         follower(own32.astype(float), nbr32.astype(float), *masks, P),
+                         strict=True):
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+
+
+def test_no_neighbour_in_the_set_gives_zero_even_when_the_barriers_underflow():
+    """An empty N_i gives phi = 0 and zero derivatives, also when many robots in the
+    collision set sit on top of the robot (beta underflows to 0: 0 / 0 otherwise)."""
+    m = 200
+    nbr = np.full((1, m, 2), 0.01)
+    cm = np.ones((1, m), bool)
+    with np.errstate(all="ignore"):
+        phi, g, h = follower(np.zeros((1, 2)), nbr, np.zeros((1, m), bool), cm, P)
+    assert phi[0] == 0.0 and not g.any() and not h.any()
+    phi, g, h = follower(np.zeros((1, 2)), nbr[:, :3] + 0.5, np.zeros((1, 3), bool), cm[:, :3],
+                         P)
+    assert phi[0] == 0.0 and not g.any() and not h.any()
