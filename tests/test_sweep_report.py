@@ -811,3 +811,38 @@ def test_the_heatmap_figure_colours_each_cell_by_its_success_rate(tmp_path):
     assert gy > ry + 20  # green below red (image rows grow downwards)
     red_cols = np.argwhere(red)[:, 1]
     assert red_cols.min() < gx < red_cols.max()  # the red row spans both columns
+
+
+def test_summary_header_timings_and_media_copies(tmp_path):
+    from rendezvous.lab.sweep import SweepReport
+
+    spec = _spec(tmp_path, TABLE_SPEC.replace('backend = "kinematic"',
+                                              'backend = "kinematic"\nset = ["duration_s=1.0"]\n'
+                                              'description = "what it asks"'))
+    out = tmp_path / "out"
+    _write_table(spec, out, TABLE)
+    rep = SweepReport(total=12, skipped=8, ran=4, wall_s=10.0, rows=[])
+    path = summarize(spec, out, report=rep, media_prefix=tmp_path / "media" / "t")
+    assert path == out / "summary.md"
+    md = path.read_text()
+    lines = md.splitlines()
+    assert lines[:4] == ["# Sweep `table`", "", "what it asks", ""]
+    assert _line(md, "- scenario: ") == "`paper`, backend: `kinematic`"
+    assert _line(md, "- fixed overrides: ") == "`duration_s=1.0`"
+    assert _line(md, "- parameters (grid): ") == (
+        f"`{NOISE}` in ['0', '0.05']; `{DROP}` in ['0', '0.3']")
+    assert _line(md, "- seeds: ").startswith("[0, 1, 2]")
+    assert _line(md, "- runs in the table: ") == "12 of 12"
+    assert _line(md, "- this call: ") == "4 runs in 10.0 s wall (2.50 s per run)"
+    assert "### Metric distributions" in lines
+    assert _line(md, "| metric | n | median").endswith("| p10 | p90 | min | max |")
+    assert lines[-3:] == ["![heatmap_success.png](heatmap_success.png)",
+                          "![distributions.png](distributions.png)", ""]
+    for name in ("t_heatmap.png", "t_distributions.png"):
+        assert (tmp_path / "media" / name).stat().st_size > 1000, name
+    assert (out / "summary.json").read_text().endswith("}\n")
+    summarize(spec, out, report=SweepReport(total=12, skipped=12, ran=0, wall_s=0.0, rows=[]))
+    assert "- this call:" not in (out / "summary.md").read_text()
+    plain = _spec(tmp_path, TABLE_SPEC, name="plain.toml")
+    summarize(plain, out)
+    assert _line((out / "summary.md").read_text(), "- fixed overrides: ") == "none"
