@@ -18,7 +18,7 @@ from rendezvous.core.kinematics import (
     wheels_to_unicycle,
     wrap_angle,
 )
-from rendezvous.core.navigation import NavParams, dipolar
+from rendezvous.core.navigation import NavParams, dipolar, follower
 from rendezvous.errors import UnknownNameError
 
 PARAMS = ControlParams()
@@ -612,3 +612,48 @@ def test_batch_shapes_are_checked(rng):
                 (pose, nbr_idx, nbr_mask, np.zeros((6, m + 1), bool))):
         with pytest.raises(ValueError, match=r"pose must have shape \(6, 3\) and nbr_idx"):
             law(*bad)
+
+
+def test_dipolar_value_near_the_workspace_boundary_is_the_printed_one():
+    """Close to R_w the boundary term beta_d (eq. eq:B_i0) is active: the value and the
+    gradient follow the printed formula there too (R_w = 5 m, goal off-centre)."""
+    nav = NavParams(workspace_radius_m=5.0)
+    goal, theta_star = (0.5, -0.3), 0.8
+    for r, a in ((4.95, 0.3), (4.8, 2.0), (4.6, -2.5), (4.85, -1.0), (4.0, 1.2)):
+        p = np.array([r * math.cos(a), r * math.sin(a)])
+        phi, g, _ = dipolar(p, goal, theta_star, nav)
+        want = _printed_phi_d(p, goal, theta_star, nav)
+        assert phi == pytest.approx(want, rel=1e-12), r
+        np.testing.assert_allclose(g, _fd_gradient(
+            lambda q: _printed_phi_d(q, goal, theta_star, nav), p), rtol=1e-6)
+    # beta_d is 1/2 at delta1/2 from the boundary: phi there by hand
+    p = np.array([5.0 - 0.2, 0.0])
+    gamma = (4.8 - 0.5) ** 2 + 0.3 ** 2
+    big_h = 0.1 + ((4.8 - 0.5) * math.cos(0.8) + 0.3 * math.sin(0.8)) ** 2
+    assert dipolar(p, goal, theta_star, nav)[0] == pytest.approx(
+        gamma / (gamma ** 1.2 + 0.5 * big_h) ** (1 / 1.2), rel=1e-12)
+
+
+def test_hessians_at_the_minima_are_the_finite_differences_of_the_gradient():
+    """At p* (phi_d = 0) and on a follower's only neighbour (phi_f = 0) phi is smooth
+    (about gamma c^(-1/alpha)): the Hessian there is the derivative of the gradient."""
+    nav = NavParams()
+    goal = (0.4, -0.2)
+    _, g0, h = dipolar(np.array(goal), goal, 0.6, nav)
+    assert not g0.any()
+    fd = np.stack([(dipolar(np.array(goal) + e, goal, 0.6, nav)[1]
+                    - dipolar(np.array(goal) - e, goal, 0.6, nav)[1]) / 2e-6
+                   for e in (np.array([1e-6, 0.0]), np.array([0.0, 1e-6]))], axis=1)
+    np.testing.assert_allclose(h, fd, rtol=1e-5, atol=1e-8)
+    assert h[0, 0] == pytest.approx(13.6, abs=0.05)  # README: the curvature of phi_d at p*
+    nbr = np.array([[[0.0, 0.0], [1.1, 0.3]]])
+    nm, cm = np.array([[True, False]]), np.array([[False, True]])
+
+    def grad(q):
+        return follower(q[None], nbr, nm, cm, nav)[1][0]
+
+    _, g0, h = follower(np.zeros((1, 2)), nbr, nm, cm, nav)
+    assert not g0.any()
+    fd = np.stack([(grad(e) - grad(-e)) / 2e-6
+                   for e in (np.array([1e-6, 0.0]), np.array([0.0, 1e-6]))], axis=1)
+    np.testing.assert_allclose(h[0], fd, rtol=1e-5, atol=1e-8)
