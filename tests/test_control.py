@@ -454,6 +454,8 @@ def test_kinematics_computes_in_double_precision_whatever_the_input(dtype):
     """Integer or single-precision inputs give the float64 results of the same values."""
     pose = np.array([[1, 2, 3], [-4, 0, -2]])
     v, w = np.array([1, -2]), np.array([3, 0])
+    if dtype == np.float32:
+        v, w = np.array([0.3, -1.7]), np.array([2.9, 0.1])
 
     def f64(x):
         return np.asarray(x, dtype=np.float64)
@@ -461,10 +463,11 @@ def test_kinematics_computes_in_double_precision_whatever_the_input(dtype):
     def cast(x):
         return np.asarray(x).astype(dtype)
 
-    got = unicycle_step(cast(pose), cast(v), cast(w), 0.5)
-    assert got.dtype == np.float64
-    np.testing.assert_array_equal(got, unicycle_step(f64(cast(pose)), f64(cast(v)),
-                                                     f64(cast(w)), 0.5))
+    for dt in (0.5, 0.1):  # (v dt in single precision would round for dt = 0.1)
+        got = unicycle_step(cast(pose), cast(v), cast(w), dt)
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, unicycle_step(f64(cast(pose)), f64(cast(v)),
+                                                         f64(cast(w)), dt))
     for fn, args in ((unicycle_to_wheels, (v, w, 0.033, 0.16)),
                      (wheels_to_unicycle, (v, w, 0.033, 0.16)),
                      (saturate_wheels, (v, w, 2.5))):
