@@ -3,6 +3,7 @@
     .venv/bin/python scripts/mutation.py                  # every module of the scope
     .venv/bin/python scripts/mutation.py control motor    # some modules (names below)
     .venv/bin/python scripts/mutation.py --report         # the score of what has run
+    .venv/bin/python scripts/mutation.py --survivors      # rerun the unexplained survivors
 
 Runs ``mutmut run`` (mutmut 3, configured in pyproject.toml ``[tool.mutmut]``: which
 files, which fast tests) on the function patterns of the scope, one module after
@@ -67,10 +68,27 @@ def _mutmut() -> str:
     return str(exe) if exe.exists() else "mutmut"
 
 
-def run(modules: list[str], max_children: int) -> dict[str, float]:
+def survivors(modules: list[str]) -> list[str]:
+    """The survivors of the last runs that mutation_equivalent.toml does not explain."""
+    eq = equivalent()
+    out = []
+    for name in modules:
+        path, patterns = SCOPE[name]
+        out += sorted(k for k, v in _results(path).items()
+                      if v in SURVIVED | NO_TESTS and k not in eq
+                      and any(fnmatch.fnmatch(k, p) for p in patterns))
+    return out
+
+
+def run(modules: list[str], max_children: int, *, only_survivors: bool = False
+        ) -> dict[str, float]:
     walls = {}
     for name in modules:
         _, patterns = SCOPE[name]
+        if only_survivors:
+            patterns = tuple(survivors([name]))
+            if not patterns:
+                continue
         t0 = time.monotonic()
         print(f"== mutmut run: {name}", flush=True)
         subprocess.run([_mutmut(), "run", "--max-children", str(max_children), *patterns],
@@ -128,6 +146,17 @@ def report(modules: list[str]) -> bool:
     total = tot["killed"] / denom if denom else float("nan")
     print(f"| all | {tot['mutants']} | {tot['equivalent']} | {tot['killed']} | "
           f"{denom - tot['killed']} | {tot['unchecked']} | **{100 * total:.1f} %** |")
+    kept: dict[str, int] = {}
+    for name in modules:
+        path, patterns = SCOPE[name]
+        for k, v in _results(path).items():
+            if k in eq and v in SURVIVED | NO_TESTS and any(fnmatch.fnmatch(k, p)
+                                                             for p in patterns):
+                kept[eq[k]] = kept.get(eq[k], 0) + 1
+    if kept:
+        print("\n| equivalent survivors kept | why |\n|---|---|")
+        for reason, count in sorted(kept.items(), key=lambda kv: -kv[1]):
+            print(f"| {count} | {reason} |")
     if survivors:
         print(f"\n{len(survivors)} survivors not listed in {EQUIVALENT.name} "
               "(`mutmut show NAME` gives the change):")
@@ -144,6 +173,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("modules", nargs="*", help=f"of: {', '.join(SCOPE)} (default: all)")
     ap.add_argument("--report", action="store_true", help="only print the score")
+    ap.add_argument("--survivors", action="store_true",
+                    help="rerun only the survivors not listed as equivalent (after new tests)")
     ap.add_argument("--max-children", type=int, default=os.cpu_count() or 2)
     args = ap.parse_args(argv)
     bad = [m for m in args.modules if m not in SCOPE]
@@ -152,7 +183,7 @@ def main(argv=None) -> int:
     modules = args.modules or list(SCOPE)
     if not args.report:
         t0 = time.monotonic()
-        run(modules, args.max_children)
+        run(modules, args.max_children, only_survivors=args.survivors)
         print(f"== {time.monotonic() - t0:.0f} s wall in all")
     return 0 if report(modules) else 1
 
