@@ -399,3 +399,38 @@ def test_encoder_speed_in_the_first_ticks_and_per_robot_windows():
                 w * DT)
             np.testing.assert_allclose(est[k][i], want, rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(est[k][2], true[2])
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_an_output_exactly_at_the_limit_is_not_clamped(sign):
+    """Numbers exact in binary: kp = 1/16, ki = 1, dt = 1/256, stall torque 17/256; a
+    wheel reference of +-1 rad/s at rest gives a PI output of exactly +-17/256 N m, the
+    limit itself. It is within the limit: no clamp, the integrator runs, the torque is
+    the output (a rule with >= would freeze the integrator and give +-1/16)."""
+    robot = TB3.with_overrides(kp_nm_per_radps=1 / 16, ki_nm_per_rad=1.0, encoder_counts=0,
+                               stall_torque_nm=17 / 256)
+    driver = MotorDriver([robot], dt_s=1 / 256)
+    r = robot.wheel_radius_m
+    driver.set_command(np.array([[sign * r, 0.0]]))
+    assert driver.wheel_target.tolist() == [[sign, sign]]
+    tau = driver.step(wheel_angle_rad=np.zeros((1, 2)), wheel_speed_radps=np.zeros((1, 2)))
+    np.testing.assert_array_equal(tau, [[sign * 17 / 256] * 2])
+    assert not driver.saturated.any()
+    np.testing.assert_array_equal(driver._integral, [[sign / 256] * 2])
+
+
+def test_a_bad_command_names_the_robot():
+    driver = MotorDriver([TB3] * 3, dt_s=DT)
+    cmd = np.zeros((3, 2))
+    cmd[2, 1] = np.nan
+    with pytest.raises(ScenarioError, match=r"cmd: must be finite; robot 2 has \[0.0, nan\]"):
+        driver.set_command(cmd)
+
+
+def test_tiny_wheel_references_do_not_overflow_the_common_factor():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sl, sr, factor = _saturate_wheels(np.array([1e-310, 0.0]), np.array([0.0, 5.0]), 6.0)
+    assert factor.tolist() == [1.0, 1.0] and sl[0] == 1e-310 and sr[1] == 5.0
