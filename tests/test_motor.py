@@ -255,13 +255,14 @@ def test_acceleration_limit_ramps_references_with_one_factor():
     driver = MotorDriver([robot], dt_s=DT)
     driver.set_command(np.array([[0.1, 0.8]]))
     target = driver.wheel_target[0].copy()
-    refs = []
+    refs = [driver.wheel_ref[0].copy()]  # from rest: the first tick is a step too
     for _ in range(200):
         driver.step(wheel_angle_rad=np.zeros((1, 2)), wheel_speed_radps=np.zeros((1, 2)))
         refs.append(driver.wheel_ref[0].copy())
     refs = np.array(refs)
     steps = np.abs(np.diff(refs, axis=0)).max(axis=1)
     assert np.all(steps <= 20.0 * DT + 1e-12)
+    assert steps[0] == pytest.approx(20.0 * DT)  # the ramp runs at the limit
     moving = np.abs(refs[:, 1]) > 1e-9
     np.testing.assert_allclose(refs[moving, 0] / refs[moving, 1], target[0] / target[1])
     np.testing.assert_allclose(refs[-1], target)
@@ -356,6 +357,8 @@ def test_loop_stability_limit_is_kp_dt_over_armature_one():
         MotorDriver([TB3.with_overrides(armature_kgm2=j / 1.01)], dt_s=DT)
     with pytest.raises(ScenarioError, match="ring or diverge"):
         MotorDriver([TB3.with_overrides(armature_kgm2=0.0)], dt_s=DT)  # no armature
+    with pytest.raises(ScenarioError, match="ring or diverge"):  # whatever the gain
+        MotorDriver([TB3.with_overrides(armature_kgm2=0.0, kp_nm_per_radps=0.5)], dt_s=DT)
     MotorDriver([TB3.with_overrides(armature_kgm2=0.0, kp_nm_per_radps=0.0)], dt_s=DT)
 
 
@@ -380,11 +383,13 @@ def test_encoder_speed_in_the_first_ticks_and_per_robot_windows():
     uses its own window; a robot without an encoder reads the true speed."""
     robots = [TB3.with_overrides(encoder_counts=4096, encoder_window_s=0.01),   # 5 ticks
               TB3.with_overrides(encoder_counts=1024, encoder_window_s=0.004),  # 2 ticks
-              TB3.with_overrides(encoder_counts=0)]
+              TB3.with_overrides(encoder_counts=0),
+              TB3.with_overrides(encoder_counts=1, encoder_window_s=0.0),  # 1 tick
+              TB3.with_overrides(encoder_counts=2, encoder_window_s=0.0007)]  # rounds to 0
     driver = MotorDriver(robots, dt_s=DT)
-    driver.set_command(np.zeros((3, 2)))
-    true = np.array([[2.3, -1.7], [4.1, 0.6], [1.25, -3.5]])
-    counts_per_rad = np.array([4096, 1024, 1]) / (2 * math.pi)
+    driver.set_command(np.zeros((5, 2)))
+    true = np.array([[2.3, -1.7], [4.1, 0.6], [1.25, -3.5], [400.0, -700.0], [300.0, 250.0]])
+    counts_per_rad = np.array([4096, 1024, 1, 1, 2]) / (2 * math.pi)
     angles, est = [], []
     for k in range(9):
         angle = 0.3 + true * k * DT
@@ -393,7 +398,7 @@ def test_encoder_speed_in_the_first_ticks_and_per_robot_windows():
         est.append(driver.measured_speed.copy())
     counts = np.floor(np.array(angles) * counts_per_rad[None, :, None])
     for k in range(9):
-        for i, window in ((0, 5), (1, 2)):
+        for i, window in ((0, 5), (1, 2), (3, 1), (4, 1)):
             w = min(window, k)
             want = 0.0 if w == 0 else (counts[k, i] - counts[k - w, i]) / counts_per_rad[i] / (
                 w * DT)
@@ -434,3 +439,16 @@ def test_tiny_wheel_references_do_not_overflow_the_common_factor():
         warnings.simplefilter("error")
         sl, sr, factor = _saturate_wheels(np.array([1e-310, 0.0]), np.array([0.0, 5.0]), 6.0)
     assert factor.tolist() == [1.0, 1.0] and sl[0] == 1e-310 and sr[1] == 5.0
+
+
+def test_the_driver_state_is_exposed_read_only_with_its_types():
+    driver = MotorDriver([TB3, TB3], dt_s=DT)
+    simulate(driver, [[0.3, 2.0], [0.0, 0.0]], 0.05)
+    for name in ("wheel_target", "wheel_ref", "measured_speed", "torque", "torque_low",
+                 "torque_high", "saturated", "saturation"):
+        view = getattr(driver, name)
+        with pytest.raises(ValueError, match="read-only"):
+            view[...] = 0
+    assert driver.saturated.dtype == bool and driver.saturated.shape == (2, 2)
+    driver.reset()
+    assert driver.saturated.dtype == bool and not driver.saturated.any()
