@@ -64,3 +64,30 @@ def test_warp_follows_the_c_trajectory_of_paper():
     assert moved.min() > 0.05  # every robot drove (the leader at its top speed)
     err = np.linalg.norm(xy_w - xy_c, axis=-1)  # (K, N) m
     assert err.max() < 1e-3, err.max(axis=0)
+
+
+def test_warp_plant_with_its_driver_kernel_follows_the_c_plant():
+    """The same commands (a C closed loop's) on the C plant and on MuJoCo Warp with the
+    motor driver as a Warp kernel (float32, encoder quantization included)."""
+    from rendezvous.sim.plants.warp import rollout_driven
+
+    sc = load_scenario("paper").for_backend("mujoco")
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, "mujoco", rng=rng)
+    pipe = Pipeline(sc, rng=rng)
+    start = make_plant(sc, "mujoco", rng=np.random.default_rng(sc.seed))
+    start.reset()
+    plant.reset()
+    dt = sc.timing.control_dt_s
+    cmds, xy_c = [], []
+    for k in range(int(round(SIM_S / dt))):
+        cmd = pipe.step(plant.pose(), k * dt).cmd_applied
+        plant.step(cmd)
+        cmds.append(cmd)
+        xy_c.append(plant.pose()[:, :2])
+    qpos = rollout_driven(start, np.array(cmds), device="cpu")[:, 0]
+    adr = start.built.free_qpos_adr
+    xy_w = np.stack([qpos[:, adr], qpos[:, adr + 1]], axis=-1)
+    err = np.linalg.norm(xy_w - np.array(xy_c), axis=-1)
+    assert np.linalg.norm(xy_c[-1] - xy_c[0], axis=-1).min() > 0.05
+    assert err.max() < 1e-3, err.max(axis=0)
