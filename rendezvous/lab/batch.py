@@ -26,8 +26,9 @@ from ..run.loop import control_steps
 __all__ = ["WorldJob", "simulate_jobs", "DEFAULT_BATCH_SIZE"]
 
 DEFAULT_BATCH_SIZE = 64
-"""Worlds per batch (memory: a MuJoCo world of ``paper`` holds about 1 MB of state
-and its records, plus 5 MB for a model of its own)."""
+"""Worlds per batch (memory: a MuJoCo world of ``paper`` holds about 0.6 MB of
+``MjData`` and 2 KB of records per control step, 12 MB for 120 s, plus 5 MB for a
+model of its own)."""
 
 
 @dataclass(frozen=True)

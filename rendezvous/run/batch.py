@@ -179,14 +179,17 @@ class _Loop:
             self.periods = typed_list([a[0] for a in args])
             self.signals = typed_list([a[1] for a in args])
             rows = n_rec if compiled_pipeline else 0
-            for b, p in enumerate(plants):
-                nq = p.model.nq
+            for b, (p, a) in enumerate(zip(plants, args, strict=True)):
+                record_sat, has_patches = a[1][13], a[1][14]  # _fastloop.SIGNAL_ARGS
                 shapes = {"wheel_ref": (n, 2), "wheel_speed": (n, 2),
                           "wheel_speed_estimate": (n, 2), "torque": (n, 2), "slip": (n, 2),
-                          "contact_force": (n, n), "wall_force": (n,), "qpos": (nq,),
+                          "contact_force": (n, n), "wall_force": (n,), "qpos": (p.model.nq,),
                           "torque_saturated": (n, 2), "wheel_mu": (n, 2)}
-                self.plant_rec[b] = {k: np.zeros((rows, *shapes[k])) for k in _fastloop.RECORD_KEYS}
-            self.signal_rec = typed_list([tuple(self.plant_rec[b][k] for k in _fastloop.RECORD_KEYS)
+                used = {"torque_saturated": record_sat, "wheel_mu": has_patches}
+                self.plant_rec[b] = {k: np.zeros((rows if used.get(k, True) else 0, *shape))
+                                     for k, shape in shapes.items()}
+            self.signal_rec = typed_list([tuple(self.plant_rec[b][k]
+                                                for k in _fastloop.RECORD_KEYS)
                                           for b in range(nw)])
 
     # -- one control step
