@@ -279,3 +279,23 @@ def test_compare_engine_batch_gives_the_process_episodes(tmp_path):
         assert (a.episode_return, a.effort_torque_sq, a.min_separation_m, a.termination) == \
             (b.episode_return, b.effort_torque_sq, b.min_separation_m, b.termination)
         np.testing.assert_array_equal(a.initial_poses, b.initial_poses)
+
+
+def test_run_batch_writes_the_run_directories_of_run(tmp_path):
+    from rendezvous.run.batch import run_batch
+    from rendezvous.run.loop import run
+    from rendezvous.run.rundir import read_run
+
+    scs = [load_scenario("paper", overrides=["duration_s=2.0"], seed=s) for s in (0, 1)]
+    run_batch(scs, backend="mujoco", outs=[tmp_path / f"b{s}" for s in (0, 1)], threads=2)
+    for s, sc in zip((0, 1), scs, strict=True):
+        run(sc, backend="mujoco", out=tmp_path / f"r{s}")
+        a, b = read_run(tmp_path / f"b{s}"), read_run(tmp_path / f"r{s}")
+        assert sorted(a.arrays) == sorted(b.arrays)
+        for key in b.arrays:
+            np.testing.assert_array_equal(a.arrays[key], b.arrays[key], err_msg=key)
+        ma, mb = dict(a.metrics), dict(b.metrics)
+        assert ma.pop("wall_time_s") > 0 and mb.pop("wall_time_s") > 0
+        assert ma == mb
+        assert (tmp_path / f"b{s}" / "model.xml").read_text() == \
+            (tmp_path / f"r{s}" / "model.xml").read_text()
