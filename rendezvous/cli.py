@@ -1,7 +1,10 @@
 """The ``rendezvous`` command line.
 
-Exit status: 0 success, 1 a fault during a run (what was recorded is kept),
-2 a user error (bad scenario, unknown name); no Python traceback for either.
+Exit status: 0 success; 1 a fault during a run (what was recorded is kept) or
+sweep runs that failed for a reason outside their scenario (rerun to retry them);
+2 a user error (bad scenario, unknown name, an output folder that cannot be
+used), one line without a traceback; 130 / 143 interrupted by SIGINT / SIGTERM
+(what was recorded is kept).
 """
 
 from __future__ import annotations
@@ -9,14 +12,32 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 
 from . import __version__
-from .errors import RendezvousError, SimulationError
+from .errors import Interrupted, RendezvousError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2): ``rendezvous COMMAND: error: ... (see --help)``."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
@@ -58,14 +79,28 @@ def _cmd_sweep(args) -> int:
                                progress=not args.quiet)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
-                  "rerun to go on", file=sys.stderr)
+                  "rerun to go on (the unfinished runs are run again)", file=sys.stderr)
             return 1
+        except KeyboardInterrupt:
+            from .lab.sweep import read_results
+
+            rows = len(read_results(out)) if (out / "results.jsonl").exists() else 0
+            print(f"rendezvous: sweep {spec.name} stopped; {rows} finished rows are kept in "
+                  f"{out}; rerun the same command to go on", file=sys.stderr)
+            raise
         print(f"sweep {spec.name}: {report.ran} runs in {report.wall_s:.1f} s wall, "
-              f"{report.skipped} already done, {len(report.rows)} of {report.total} in the table")
+              f"{report.skipped} already done, {len(report.rows)} of {report.total} in the table"
+              + (f", {report.retried} retried" if report.retried else ""))
     if not args.no_summary:
         path = summarize(spec, out, report=report,
                          media_prefix=Path(args.media) / spec.name if args.media else None)
         print(f"summary: {path}")
+    if report is not None and report.failed:
+        first = next(r for r in report.rows if r["status"] == "error")
+        print(f"rendezvous: {report.failed} runs failed for a reason outside their scenario "
+              f"(status error; first: {first['message']}); they are not counted in the summary; "
+              "rerun the same command to retry them", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -186,13 +221,14 @@ def _cmd_video(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rendezvous",
         description="Decentralized rendezvous of nonholonomic robots (Kan et al.) on an ideal "
                     "unicycle backend and on wheeled robots in MuJoCo.",
     )
     parser.add_argument("--version", action="version", version=f"rendezvous {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -206,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", help="a shipped sweep name (slip_vs_torque, sensing_faults) or a "
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                    help="worker processes (default: the CPU count; 1 = in this process)")
     p.add_argument("--summary-only", action="store_true",
                    help="only (re)write the summary of DIR's table")
@@ -230,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the controller: 'nf' (the paper's navigation-function law, default), "
                         "'consensus', 'barrier' or 'random' (rendezvous.policies)")
     p.add_argument("--out", help="run directory (default: runs/run/NAME-BACKEND-TIMESTAMP)")
-    p.add_argument("--log-every", type=int, default=1, metavar="K",
+    p.add_argument("--log-every", type=_positive_int, default=1, metavar="K",
                    help="record every K-th control step (default 1)")
     p.add_argument("--figures", action="store_true", help="also write the paper's figures")
     p.add_argument("--reference", action="store_true",
@@ -263,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "summary.csv, summary.md and compare.png to --out.")
     p.add_argument("--policies", default="nf,consensus,barrier,random", metavar="A,B",
                    help="comma-separated policy names (default nf,consensus,barrier,random)")
-    p.add_argument("--episodes", type=int, default=20, metavar="K",
+    p.add_argument("--episodes", type=_positive_int, default=20, metavar="K",
                    help="episodes per policy (default 20)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument("--scenario", default="paper",
@@ -278,7 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=_positive_int, default=1,
+                   help="worker processes (default 1)")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
                         "(figures and videos work on them)")
@@ -325,17 +362,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted(e: KeyboardInterrupt) -> int:
+    if not isinstance(e, Interrupted):
+        import signal
+
+        e = Interrupted(signal.SIGINT)  # a plain KeyboardInterrupt
+    print(f"rendezvous: {e}", file=sys.stderr)
+    if e.run_dir is not None:
+        print(f"rendezvous: what was recorded is in {e.run_dir} (run.json: status "
+              f"\"interrupted\")", file=sys.stderr)
+    return e.exit_code
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    from .run.interrupt import raise_on_signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # SIGTERM ends like Ctrl-C
+        previous = signal.signal(signal.SIGTERM, raise_on_signal)
     try:
         return args.func(args)
     except RendezvousError as e:
         print(f"rendezvous: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("rendezvous: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        return _interrupted(e)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -59,3 +59,49 @@ class SimulationError(RendezvousError, RuntimeError):
 
 class RenderError(RendezvousError, RuntimeError):
     """Off-screen rendering is not available or failed."""
+
+
+class OutputError(RendezvousError, OSError):
+    """An output location that cannot be used: not writable, a file where a folder is
+    wanted, or a folder that holds another kind of output (the message names it)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run or a command ended by a signal (SIGINT, SIGTERM).
+
+    A subclass of KeyboardInterrupt, so code that cleans up on Ctrl-C cleans up
+    on SIGTERM too. The CLI exits with ``exit_code`` (128 + the signal number:
+    130 for SIGINT, 143 for SIGTERM).
+
+    Attributes:
+      signum: the signal number.
+      time_s: simulated time the run reached, s (None outside a run).
+      run_dir: the directory holding what was recorded, if any.
+    """
+
+    def __init__(self, signum: int, *, time_s: float | None = None, run_dir=None):
+        self.signum = int(signum)
+        self.time_s = None if time_s is None else float(time_s)
+        self.run_dir = run_dir
+        super().__init__(self.message)
+
+    @property
+    def signal_name(self) -> str:
+        import signal
+
+        try:
+            return signal.Signals(self.signum).name
+        except ValueError:
+            return f"signal {self.signum}"
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+    @property
+    def message(self) -> str:
+        at = "" if self.time_s is None else f" at t = {self.time_s:.4f} s"
+        return f"interrupted by {self.signal_name}{at}"
+
+    def __str__(self) -> str:
+        return self.message

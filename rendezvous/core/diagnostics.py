@@ -22,8 +22,11 @@ plant-only diagnostics are null on the kinematic backend.
 ``lambda2_min``                             smallest algebraic connectivity of the sensed
                                             graph (undirected version) over the run
 ``lambda2_final``                           its value at the end
-``first_broken_guarantee``                  null, "connectivity", "collision" or
-                                            "convergence": which broke first
+``first_broken_guarantee``                  null, "connectivity", "collision",
+                                            "convergence", "fault" or "interrupted":
+                                            which broke first (a run that ended
+                                            early reports why instead of
+                                            "convergence", which it cannot judge)
 ``first_broken_time_s``                     when (convergence: the end of the run), s
 ==========================================  ================================================
 
@@ -41,7 +44,7 @@ import numpy as np
 
 from .kinematics import wrap_angle
 
-__all__ = ["DIAGNOSTIC_KEYS", "GUARANTEES", "compute_diagnostics", "lambda2_series",
+__all__ = ["DIAGNOSTIC_KEYS", "GUARANTEES", "ENDS", "compute_diagnostics", "lambda2_series",
            "first_broken_guarantee"]
 
 DIAGNOSTIC_KEYS = (
@@ -62,6 +65,9 @@ DIAGNOSTIC_KEYS = (
 )
 
 GUARANTEES = ("connectivity", "collision", "convergence")
+ENDS = ("fault", "interrupted")
+"""How a run can end before its duration (``first_broken_guarantee`` values besides
+:data:`GUARANTEES`)."""
 SLIP_THRESHOLD = 0.1
 _CHUNK = 512
 
@@ -92,7 +98,8 @@ def lambda2_series(adjacency) -> np.ndarray:
 
 
 def first_broken_guarantee(*, connectivity_lost_time_s, first_collision_time_s, converged: bool,
-                           final_time_s: float) -> tuple[str | None, float | None]:
+                           final_time_s: float, end: str | None = None,
+                           end_time_s: float | None = None) -> tuple[str | None, float | None]:
     """Which guarantee broke first, and when.
 
     Connectivity (an initial edge reached R) and collision (bodies closer than
@@ -101,12 +108,26 @@ def first_broken_guarantee(*, connectivity_lost_time_s, first_collision_time_s, 
     ``final_time_s`` when the run ends without the team gathered. Ties go in the
     order connectivity, collision.
 
+    A run that ended early (``end`` = ``"fault"`` or ``"interrupted"``, at
+    ``end_time_s``, default ``final_time_s``) reports ``end`` at that time unless
+    connectivity or collision broke strictly before it: its convergence is not
+    judged.
+
     Returns:
       (name or None, time in s or None).
     """
+    if end is not None and end not in ENDS:
+        raise ValueError(f"end must be one of {ENDS} or None, got {end!r}")
     events = [(t, k) for k, (name, t) in enumerate(
         (("connectivity", connectivity_lost_time_s), ("collision", first_collision_time_s)))
         if t is not None]
+    if end is not None:
+        t_end = float(final_time_s if end_time_s is None else end_time_s)
+        early = [(t, k) for t, k in events if t < t_end]
+        if early:
+            t, k = min(early)
+            return GUARANTEES[k], float(t)
+        return end, t_end
     if events:
         t, k = min(events)
         return GUARANTEES[k], float(t)
@@ -177,6 +198,8 @@ def compute_diagnostics(
     lambda2=None,
     slip=None,
     torque_saturated=None,
+    end: str | None = None,
+    end_time_s: float | None = None,
 ) -> dict:
     """Diagnostics of one run (keys in the module docstring).
 
@@ -197,6 +220,8 @@ def compute_diagnostics(
       slip: (T, N, 2) slip ratios (plant only); None gives null.
       torque_saturated: (T, N, 2) fraction of each control period a wheel's torque
         sat at its limit (plant only; record k covers the period ending at t[k]).
+      end, end_time_s: how the run ended early (``"fault"``, ``"interrupted"``) and
+        when, s; None: it reached its duration (:func:`first_broken_guarantee`).
     """
     t = np.asarray(t, dtype=float)
     pose = np.asarray(pose, dtype=float)
@@ -238,6 +263,6 @@ def compute_diagnostics(
     name, when = first_broken_guarantee(
         connectivity_lost_time_s=connectivity_lost_time_s,
         first_collision_time_s=first_collision_time_s, converged=converged,
-        final_time_s=float(t[-1]))
+        final_time_s=float(t[-1]), end=end, end_time_s=end_time_s)
     out["first_broken_guarantee"], out["first_broken_time_s"] = name, when
     return out

@@ -14,6 +14,13 @@ cluster, a batch of worlds) plugs in once, here, for both.
               (twice the workers) keeps Ctrl-C quick: the jobs not started are
               cancelled, the finished results have already been yielded.
 ============  ====================================================================
+
+Workers never outlive the parent: each ignores SIGINT (the parent decides what
+an interrupt means), asks the kernel to kill it when the parent dies
+(``prctl(PR_SET_PDEATHSIG, SIGKILL)`` on Linux) and runs a watchdog thread that
+ends it within :data:`WATCHDOG_PERIOD_S` once its parent is gone (any system);
+when the parent's loop ends with an exception (Ctrl-C, SIGTERM, an error) the
+workers are terminated at once instead of finishing their jobs.
 """
 
 from __future__ import annotations
@@ -21,12 +28,20 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Protocol
 
 from ..errors import ScenarioError, UnknownNameError
 
-__all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "ENGINES", "make_executor"]
+__all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "ENGINES", "make_executor",
+           "worker_init", "WATCHDOG_PERIOD_S"]
+
+WATCHDOG_PERIOD_S = 0.5
+"""How often a worker checks that its parent still lives, s."""
 
 
 class Executor(Protocol):
@@ -70,6 +85,48 @@ def worker_env():
                 os.environ[k] = v
 
 
+def _die_with_parent() -> None:
+    """Linux: the kernel sends SIGKILL to this process when its parent exits."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        pass
+
+
+def _watchdog(parent_pid: int) -> None:
+    while True:
+        if os.getppid() != parent_pid:  # re-parented: the parent is gone
+            os._exit(1)
+        time.sleep(WATCHDOG_PERIOD_S)
+
+
+def worker_init(parent_pid: int) -> None:
+    """Initializer of every worker process (module docstring): ignore SIGINT, die with
+    the parent (PR_SET_PDEATHSIG where it exists, and a watchdog thread)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+    threading.Thread(target=_watchdog, args=(parent_pid,), name="parent-watchdog",
+                     daemon=True).start()
+
+
+def _terminate_workers(pool) -> None:
+    """Kill the pool's processes now (running jobs are abandoned)."""
+    stop = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+    if stop is not None:
+        stop()
+        return
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        with contextlib.suppress(Exception):
+            proc.terminate()
+
+
 class ProcessExecutor:
     """A pool of ``workers`` spawned processes (module docstring).
 
@@ -86,7 +143,8 @@ class ProcessExecutor:
 
         with worker_env():
             pool = ProcessPoolExecutor(max_workers=self.workers,
-                                       mp_context=mp.get_context("spawn"))
+                                       mp_context=mp.get_context("spawn"),
+                                       initializer=worker_init, initargs=(os.getpid(),))
         try:
             pending = set()
             it = iter(tasks)
@@ -101,6 +159,7 @@ class ProcessExecutor:
                         pending.add(pool.submit(fn, nxt))
                     yield result
         except BaseException:
+            _terminate_workers(pool)
             pool.shutdown(wait=False, cancel_futures=True)
             raise
         pool.shutdown(wait=True)

@@ -17,8 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..run.rundir import atomic_write_text
-from .sweep import POLICY_KEY, STATUSES, SweepReport, SweepSpec, expand_runs, read_results
+from ..run.rundir import atomic_write_text, dumps_json
+from .sweep import (
+    POLICY_KEY,
+    RETRY_STATUSES,
+    STATUSES,
+    SweepReport,
+    SweepSpec,
+    expand_runs,
+    read_results,
+)
 
 __all__ = ["summarize"]
 
@@ -178,7 +186,9 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
     out = Path(out)
     runs = expand_runs(spec)
     ids = {r.run_id for r in runs}
-    rows = [r for r in read_results(out) if r["run_id"] in ids]
+    table = [r for r in read_results(out) if r["run_id"] in ids]
+    rows = [r for r in table if r.get("status") not in RETRY_STATUSES]
+    failed = len(table) - len(rows)
     n = len(rows)
     lines = [f"# Sweep `{spec.name}`", "", spec.description, "",
              f"- scenario: `{Path(spec.scenario).name}`, backend: `{spec.backend}`",
@@ -187,10 +197,14 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                  f"`{k}` in {[_fmt(v) for v in _values_of(rows, k)]}" for k in spec.keys),
              f"- seeds: {list(spec.seeds)}",
              f"- runs in the table: {n} of {len(runs)}"]
+    if failed:
+        lines.append(f"- not counted: {failed} runs that failed for a reason outside their "
+                     f"scenario (status {', '.join(RETRY_STATUSES)}); rerun the sweep to retry "
+                     "them")
     if report is not None and report.ran:
         lines.append(f"- this call: {report.ran} runs in {report.wall_s:.1f} s wall "
                      f"({report.wall_s / report.ran:.2f} s per run)")
-    summary: dict = {"name": spec.name, "runs": n, "total": len(runs)}
+    summary: dict = {"name": spec.name, "runs": n, "total": len(runs), "to_retry": failed}
     if n:
         status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
         succ = float(np.mean([bool(r.get("success")) for r in rows]))
@@ -281,7 +295,7 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
             for f in figs:
                 shutil.copyfile(out / f, f"{media_prefix}_{f.split('_')[0]}.png"
                                 if f.startswith("heatmap") else f"{media_prefix}_{f}")
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=2, default=str) + "\n")
+    _atomic_write(out / "summary.json", dumps_json(json.loads(json.dumps(summary, default=str))))
     path = out / "summary.md"
     _atomic_write(path, "\n".join(lines) + "\n")
     return path

@@ -56,10 +56,8 @@ limited to one per worker. ``--workers 1`` runs in the calling process.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import itertools
 import json
 import math
@@ -74,9 +72,20 @@ import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
-from ..errors import RendezvousError, ScenarioError, UnknownNameError
-from ..run.rundir import atomic_write_text
+from ..errors import OutputError, RendezvousError, ScenarioError, UnknownNameError
+from ..run.outdir import check_output_dir
+from ..run.rundir import atomic_write_text, dumps_json
 from .executor import make_executor
+from .lock import folder_lock
+from .table import (
+    RESULTS_CSV,
+    RESULTS_JSONL,
+    RETRY_STATUSES,
+    append_row,
+    read_results,
+    read_table,
+    rewrite_table,
+)
 
 __all__ = [
     "SweepSpec",
@@ -87,12 +96,12 @@ __all__ = [
     "run_sweep",
     "run_one",
     "read_results",
+    "validate_runs",
     "RESULTS_JSONL",
     "RESULTS_CSV",
+    "RETRY_STATUSES",
 ]
 
-RESULTS_JSONL = "results.jsonl"
-RESULTS_CSV = "results.csv"
 MODES = ("grid", "random")
 STATUSES = ("ok", "fault", "invalid", "error")
 _SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "mode", "samples",
@@ -479,75 +488,6 @@ def run_one(task: dict) -> dict:
     return row
 
 
-# ----------------------------------------------------------------------------- table
-
-
-def _fsync_append(path: Path, text: str) -> None:
-    """Append ``text`` with one write on an O_APPEND descriptor, then fsync."""
-    data = text.encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        n = os.write(fd, data)
-        while n < len(data):  # a short write (rare): finish it
-            n += os.write(fd, data[n:])
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    atomic_write_text(path, text, fsync=True)
-
-
-def read_results(out: Path | str, *, repair: bool = False) -> list[dict]:
-    """The rows of ``DIR/results.jsonl``, first occurrence of each run id.
-
-    A last line that does not parse (a write cut by a kill) is dropped; with
-    ``repair`` the file is truncated after the last complete line.
-    """
-    path = Path(out) / RESULTS_JSONL
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    rows, seen, good_end, pos = [], set(), 0, 0
-    for line in data.splitlines(keepends=True):
-        end = pos + len(line)
-        pos = end
-        if not line.endswith(b"\n"):
-            break  # truncated last line
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if end == len(data):
-                break
-            raise RendezvousError(f"{path}: line {len(rows) + 1} is not valid JSON (only the "
-                                  "last line can be cut by a kill); fix or remove it") from None
-        good_end = end
-        if row.get("run_id") in seen:
-            continue
-        seen.add(row["run_id"])
-        rows.append(row)
-    if repair and good_end < len(data):
-        with open(path, "r+b") as f:
-            f.truncate(good_end)
-            f.flush()
-            os.fsync(f.fileno())
-    return rows
-
-
-def _csv_line(row: dict, cols: list[str]) -> str:
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(
-        ["" if row.get(c) is None else row.get(c) for c in cols])
-    return buf.getvalue()
-
-
-def _write_csv(out: Path, rows: list[dict], cols: list[str]) -> None:
-    _atomic_write(out / RESULTS_CSV,
-                  _csv_line(dict(zip(cols, cols, strict=True)), cols)
-                  + "".join(_csv_line(r, cols) for r in rows))
-
-
 # ----------------------------------------------------------------------------- driver
 
 
@@ -556,13 +496,53 @@ def _check_table_spec(out: Path, spec: SweepSpec) -> None:
     info = {"name": spec.name, "scenario": Path(spec.scenario).name, "backend": spec.backend,
             "columns": columns(spec)}
     if meta.exists():
-        old = json.loads(meta.read_text())
-        if old.get("columns") != info["columns"] or old.get("backend") != info["backend"]:
+        try:
+            old = json.loads(meta.read_text())
+        except (OSError, ValueError) as e:
+            raise OutputError(f"{meta}: cannot be read ({e}); fix or remove it") from None
+        if (not isinstance(old, dict) or old.get("columns") != info["columns"]
+                or old.get("backend") != info["backend"]):
+            name = old.get("name") if isinstance(old, dict) else None
             raise ScenarioError("--out", f"{out} holds the results of another sweep "
-                                         f"({old.get('name')!r}, other parameters or backend); "
+                                         f"({name!r}, other parameters or backend); "
                                          "use a new directory")
     else:
-        _atomic_write(meta, json.dumps(info, indent=2) + "\n")
+        atomic_write_text(meta, dumps_json(info), fsync=True)
+
+
+def _run_label(r: SweepRun) -> str:
+    vals = ", ".join(f"{k}={_literal(v)}" for k, v in r.values)
+    return f"run {r.run_id} ({vals}, seed {r.seed})"
+
+
+def validate_runs(spec: SweepSpec, runs: list[SweepRun]) -> None:
+    """Resolve and validate the scenario of every run before any of them starts.
+
+    Raises:
+      ScenarioError: the first run whose scenario is refused (the message names the
+        run's parameter values and seed, then the field and its valid range), or
+        whose size is above the run limits (rendezvous.run.backends.check_run_size).
+    """
+    from ..run.backends import check_run_size
+    from ..scenario import load_scenario
+
+    for r in runs:
+        try:
+            sc = load_scenario(spec.scenario, overrides=list(r.overrides),
+                               seed=r.seed).for_backend(spec.backend)
+            check_run_size(sc, spec.backend)
+        except ScenarioError as e:
+            message = str(e)[len(e.field) + 2:] if str(e).startswith(f"{e.field}: ") else str(e)
+            raise ScenarioError(f"sweep {_run_label(r)}: {e.field}", message) from None
+
+
+def _check_runs_folder(out: Path) -> None:
+    from ..run.outdir import check_output_file
+
+    runs = out / "runs"
+    if runs.exists() and not runs.is_dir():
+        raise OutputError(f"--keep-runs: {runs} is a file, not a folder")
+    check_output_file(runs / ".probe", flag="--keep-runs")
 
 
 @dataclass(frozen=True)
@@ -572,6 +552,9 @@ class SweepReport:
     Attributes:
       total: runs in the spec. skipped: already in the table. ran: finished now.
       wall_s: wall-clock time of this call (runs only), s. rows: the whole table.
+      retried: rows of the table that were run again (status in RETRY_STATUSES).
+      failed: rows of this call whose status is in RETRY_STATUSES (the next run
+        retries them).
     """
 
     total: int
@@ -579,12 +562,20 @@ class SweepReport:
     ran: int
     wall_s: float
     rows: list
+    retried: int = 0
+    failed: int = 0
 
 
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
               max_runs: int | None = None) -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
+
+    Before any run starts: ``out`` is checked (a folder holding another kind of
+    output is refused) and locked (one writer per folder: rendezvous.lab.lock),
+    the table is read and compacted (rows that failed for a reason outside their
+    scenario, status in :data:`RETRY_STATUSES`, are dropped to be run again), and
+    the scenario of every run left is resolved and validated (:func:`validate_runs`).
 
     Args:
       spec: the sweep.
@@ -596,23 +587,42 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
       max_runs: stop after this many new runs (None = all).
 
     Raises:
-      KeyboardInterrupt: after cancelling what had not started; every finished
-        row is in the table.
+      FolderLockedError: another live process writes to ``out``.
+      OutputError: ``out`` (or ``out/runs`` with ``keep_runs``) cannot be written or
+        holds another kind of output.
+      ScenarioError: a run's scenario is invalid (nothing has run).
+      KeyboardInterrupt: after stopping the workers; every finished row is in the table.
     """
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ScenarioError("workers", f"must be an integer >= 1, got {workers!r}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out, "sweep")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"--out {out}: cannot be written ({e.strerror})") from None
+    with folder_lock(out, command=f"rendezvous sweep {spec.name}"):
+        return _run_locked(spec, out, workers=workers, keep_runs=keep_runs,
+                           progress=progress, max_runs=max_runs)
+
+
+def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
+                max_runs) -> SweepReport:
     _check_table_spec(out, spec)
     cols = columns(spec)
-    done_rows = read_results(out, repair=True)
-    _write_csv(out, done_rows, cols)
+    table, dirty, _ = read_table(out)
+    done_rows = [r for r in table if r.get("status") not in RETRY_STATUSES]
+    retry = {r["run_id"] for r in table} - {r["run_id"] for r in done_rows}
+    rewrite_table(out, done_rows, cols, jsonl=dirty or bool(retry))
     done = {r["run_id"] for r in done_rows}
     runs = expand_runs(spec)
     todo = [r for r in runs if r.run_id not in done]
     if max_runs is not None:
         todo = todo[:max_runs]
+    validate_runs(spec, todo)
+    if keep_runs and todo:
+        _check_runs_folder(out)
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
     tasks = [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
                   seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
@@ -626,11 +636,13 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         bar = tqdm(total=len(runs), initial=skipped, unit="run", desc=spec.name,
                    dynamic_ncols=True)
     rows = list(done_rows)
+    failed = []
 
     def finish(row: dict) -> None:
-        _fsync_append(out / RESULTS_JSONL, json.dumps(row, allow_nan=False) + "\n")
-        _fsync_append(out / RESULTS_CSV, _csv_line(row, cols))
+        append_row(out, row, cols)
         rows.append(row)
+        if row["status"] in RETRY_STATUSES:
+            failed.append(row)
         if bar is not None:
             bar.update(1)
 
@@ -643,7 +655,8 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
-    return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows)
+    return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows,
+                       retried=len(retry & {r.run_id for r in todo}), failed=len(failed))
 
 
 def _sanitize(row: dict) -> dict:

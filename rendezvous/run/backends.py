@@ -13,16 +13,76 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import UnknownNameError
+from ..errors import ScenarioError, UnknownNameError
 from ..scenario import BACKEND_NAMES, Scenario
 from ..scenario.perturb import plant_perturbation
 from ..sim.plants.kinematic import KinematicPlant
 
-__all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts"]
+__all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts",
+           "check_run_size", "RUN_LIMITS"]
+
+RUN_LIMITS = {
+    "control_steps": 10_000_000,
+    "physics_steps": 200_000_000,
+    "recorded_values": 400_000_000,
+    "robots_kinematic": 100_000,
+    "robots_mujoco": 1_000,
+}
+"""The largest run :func:`check_run_size` lets start: control steps (duration_s /
+control_dt_s; 10^7 is 55 h simulated at 50 Hz), MuJoCo physics steps (duration_s /
+physics_dt_s; 2e8 is about 2 h of wall time for six robots), recorded values
+(records x robots x 10 floats, about 3.2 GB; record less often with ``log_every``),
+robots per backend (the MuJoCo model of 500 robots takes about 30 s to build)."""
+
+
+def _values_per_record(n: int, backend: str) -> float:
+    """About how many 8-byte values one record holds (rendezvous.run.loop, Plant.record)."""
+    per = 10.0 * n + (n * n / 8.0 if n <= 64 else 0.0)  # pose, commands, phi; adjacency
+    if backend == "mujoco":
+        per += 25.0 * n + float(n) * n  # wheel signals, qpos; contact_force (N, N)
+    return per
+
+
+def check_run_size(scenario: Scenario, backend: str, *, log_every: int = 1) -> None:
+    """Refuse a run too large to finish or to hold in memory, naming the limit.
+
+    Raises:
+      ScenarioError: ``log_every`` < 1, or a size above :data:`RUN_LIMITS` (the
+        message names the field, the size and the limit).
+    """
+    if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
+        raise ScenarioError("log_every", f"must be an integer >= 1, got {log_every!r}")
+    lim = RUN_LIMITS
+    n = scenario.n
+    key = f"robots_{backend}"
+    if key in lim and n > lim[key]:
+        raise ScenarioError("robots", f"{n} robots; the {backend} backend runs at most "
+                                      f"{lim[key]:,} (RUN_LIMITS)")
+    t = scenario.timing
+    steps = scenario.duration_s / t.control_dt_s
+    if steps > lim["control_steps"]:
+        raise ScenarioError("duration_s", f"duration_s / timing.control_dt_s = {steps:.3g} "
+                                          f"control steps; at most {lim['control_steps']:.0e}")
+    if backend == "mujoco":
+        phys = scenario.duration_s / t.physics_dt_s
+        if phys > lim["physics_steps"]:
+            raise ScenarioError("timing.physics_dt_s",
+                                f"duration_s / timing.physics_dt_s = {phys:.3g} physics steps; "
+                                f"at most {lim['physics_steps']:.0e}")
+    records = steps // log_every + 2
+    values = records * _values_per_record(n, backend)
+    if values > lim["recorded_values"]:
+        raise ScenarioError("log_every", f"{records:.0f} records x {n} robots "
+                                         f"would hold {values:.3g} values (about "
+                                         f"{values * 8 / 1e9:.0f} GB); at most "
+                                         f"{lim['recorded_values']:.0e}: record every K-th "
+                                         f"step (--log-every K) or shorten duration_s")
 
 
 def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
-    return KinematicPlant(initial_pose=scenario.poses(), control_dt_s=scenario.timing.control_dt_s)
+    return KinematicPlant(initial_pose=scenario.poses(), control_dt_s=scenario.timing.control_dt_s,
+                          workspace_radius_m=scenario.constants.workspace_radius_m,
+                          names=[r.name for r in scenario.robots])
 
 
 def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,

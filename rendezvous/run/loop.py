@@ -14,9 +14,15 @@ period; the loop records both. The result is a run directory
     connectivity of the graph in use (NaN between samples for N > 64),
     body_radius (N,), goal (3,), plus the plant's signals (Plant.record)
 
-A fault mid-run (NaN, physics warning) ends the loop: what was recorded up to it
-is written, and :func:`run` raises SimulationError with the simulated time and
-the run directory.
+A fault mid-run (NaN, physics warning, a robot leaving the arena) ends the loop:
+what was recorded up to it is written, and :func:`run` raises SimulationError
+with the simulated time and the run directory. SIGINT or SIGTERM during
+:func:`run` end the loop the same way (:mod:`rendezvous.run.interrupt`): the run
+directory is written with what was recorded, ``run.json`` says
+``status: "interrupted"``, and :func:`run` raises
+:class:`rendezvous.errors.Interrupted`. The run directory is built beside its
+folder and swapped in as a whole (:mod:`rendezvous.run.outdir`), and the folder is
+checked before anything is simulated.
 
 Perturbations (rendezvous.scenario.perturb) enter in two places and nowhere in
 the policies: the plant factory (:mod:`rendezvous.run.backends`) builds the model
@@ -38,12 +44,20 @@ from ..core.diagnostics import compute_diagnostics, lambda2_series
 from ..core.graph import algebraic_connectivity
 from ..core.kernels import all_finite
 from ..core.metrics import compute_metrics
-from ..errors import SimulationError, UnknownNameError
+from ..errors import Interrupted, SimulationError, UnknownNameError
 from ..policies import DEFAULT_POLICY, check_policy_names
 from ..scenario import Scenario
-from .backends import BACKENDS, build_scenario_model, make_plant
+from .backends import BACKENDS, build_scenario_model, check_run_size, make_plant
+from .interrupt import catch_stop_signals, stop_requested
+from .outdir import staged_dir
 from .pipeline import Pipeline
-from .rundir import atomic_savez, atomic_write_bytes, atomic_write_text, write_run_dir
+from .rundir import (
+    atomic_savez,
+    atomic_write_bytes,
+    atomic_write_text,
+    write_run_dir,
+    write_run_files,
+)
 
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory",
            "RunResult", "metrics_of", "build_scenario_model", "atomic_write_bytes",
@@ -56,13 +70,28 @@ LAMBDA2_SAMPLES_LARGE_N = 50
 
 @dataclass
 class Trajectory:
-    """Recorded arrays (see the module docstring) and the fault, if any."""
+    """Recorded arrays (see the module docstring), the fault if any, and the signal
+    that ended the loop early if any (``interrupted``, a signal number)."""
 
     arrays: dict[str, np.ndarray]
     fault: SimulationError | None
     wall_time_s: float
     fast_path: bool = True
     policy: str = DEFAULT_POLICY
+    interrupted: int | None = None
+
+    @property
+    def end(self) -> str | None:
+        """``"fault"``, ``"interrupted"`` or None (the run reached its duration)."""
+        if self.interrupted is not None:
+            return "interrupted"
+        return None if self.fault is None else "fault"
+
+    @property
+    def end_time_s(self) -> float:
+        """The last recorded time, s."""
+        t = self.arrays.get("t")
+        return float(t[-1]) if t is not None and len(t) else 0.0
 
 
 def simulate(
@@ -89,7 +118,9 @@ def simulate(
         the paper's law) or a policy object.
 
     A SimulationError in the plant or the controller ends the loop; what was
-    recorded is returned with the fault (never raised here).
+    recorded is returned with the fault (never raised here). So does a stop
+    signal caught by :func:`rendezvous.run.interrupt.catch_stop_signals` (checked
+    once per control step; the step is recorded, ``interrupted`` is set).
     """
     if log_every < 1:
         raise ValueError(f"log_every must be >= 1, got {log_every}")
@@ -118,12 +149,14 @@ def simulate(
 
         bar = tqdm(total=steps, unit="step", desc=f"{scenario.name}", leave=False)
     t0 = time.perf_counter()
+    interrupted = None
     for k in range(steps + 1):
+        interrupted = stop_requested()
         t = k * dt
         pose = plant.pose()
         step = pipe.step(pose, t)
         applied = step.cmd_applied
-        if k % log_every == 0 or k == steps:
+        if k % log_every == 0 or k == steps or interrupted is not None:
             rec["t"].append(t)
             rec["pose"].append(pose)
             rec["cmd"].append(step.cmd)
@@ -143,7 +176,7 @@ def simulate(
                 n_logged += 1
             for key, val in plant.record().items():  # fresh arrays (Plant.record)
                 extra.setdefault(key, []).append(val)
-        if k == steps:
+        if k == steps or interrupted is not None:
             break
         if not all_finite(applied):
             bad = np.flatnonzero(~np.all(np.isfinite(applied), axis=1)).tolist()
@@ -172,7 +205,7 @@ def simulate(
     arrays["body_radius"] = scenario.body_radii()
     arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
     return Trajectory(arrays=arrays, fault=fault, wall_time_s=wall, fast_path=fast_path,
-                      policy=policy_name)
+                      policy=policy_name, interrupted=interrupted)
 
 
 def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
@@ -207,6 +240,8 @@ def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
         lambda2=a.get("lambda2"),
         slip=a.get("slip"),
         torque_saturated=a.get("torque_saturated"),
+        end=traj.end,
+        end_time_s=traj.end_time_s,
     )
     return m | diag
 
@@ -237,24 +272,41 @@ def run(
     which). ``policy`` names any policy of :data:`rendezvous.policies.POLICIES`
     (default ``"nf"``, the paper's law).
 
+    The folder ``out`` is checked first (a run directory there is replaced, a
+    folder holding anything else is refused), and the sizes of the run
+    (:func:`rendezvous.run.backends.check_run_size`), before anything is simulated.
+
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
+      Interrupted: SIGINT/SIGTERM, after writing what was recorded (``run_dir``,
+        ``time_s`` set); a second signal raises it at once, without writing.
+      OutputError: ``out`` cannot be written or holds another kind of output.
+      ScenarioError: ``log_every`` < 1, or a run larger than the limits.
       UnknownNameError: an unknown backend or policy (the message lists them).
     """
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
     check_policy_names([policy])
     scenario = scenario.for_backend(backend)
-    rng = np.random.default_rng(scenario.seed)
-    plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
-    traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
-                    fast_path=fast_path, policy=policy)
-    metrics = metrics_of(scenario, traj)
-    built = getattr(plant, "built", None)
-    xml = built.xml if built is not None else None
-    write_run_dir(Path(out), scenario, traj, metrics, backend=backend, model_xml=xml,
-                  policy=policy)
+    check_run_size(scenario, backend, log_every=log_every)
+    out = Path(out)
+    with catch_stop_signals() as guard:
+        with staged_dir(out, kind="run") as stage:
+            rng = np.random.default_rng(scenario.seed)
+            plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
+            traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
+                            fast_path=fast_path, policy=policy)
+            metrics = metrics_of(scenario, traj)
+            built = getattr(plant, "built", None)
+            xml = built.xml if built is not None else None
+            write_run_files(stage.path, scenario, traj, metrics, backend=backend,
+                            model_xml=xml, policy=policy)
+        late = guard.signum if traj.interrupted is None else None
+    if traj.interrupted is not None:
+        raise Interrupted(traj.interrupted, time_s=traj.end_time_s, run_dir=out)
+    if late is not None:  # the signal came after the loop: the run is complete and written
+        raise Interrupted(late, run_dir=out)
     if traj.fault is not None:
-        traj.fault.run_dir = Path(out)
+        traj.fault.run_dir = out
         raise traj.fault
-    return RunResult(Path(out), metrics, traj)
+    return RunResult(out, metrics, traj)

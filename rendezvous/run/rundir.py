@@ -10,19 +10,28 @@ A run writes::
     DIR/model.xml         the compiled MuJoCo model (MuJoCo backend)
 
 :func:`write_run_dir` writes it; :func:`read_run` reads it back (figures, video
-replay, the lab). Every file is written atomically (a temporary file in the same
-folder, then a rename): a crash leaves the last complete file, never a
-truncated one. :func:`atomic_write_bytes` / :func:`atomic_write_text` /
-:func:`atomic_savez` are the package's one atomic writer.
+replay, the lab). The directory is written as a whole (:mod:`rendezvous.run.outdir`):
+built in a hidden sibling, then swapped in, so a folder always holds exactly one
+run; a folder that holds anything but a run is refused. Single files are written
+atomically (a temporary file in the same folder, then a rename): a crash leaves
+the last complete file, never a truncated one. :func:`atomic_write_bytes` /
+:func:`atomic_write_text` / :func:`atomic_savez` are the package's one atomic
+writer, :func:`dumps_json` its one JSON encoder (strict JSON: NaN and infinities
+are written as null).
+
+``run.json`` ``status``: ``ok`` (the run reached ``duration_s``), ``fault`` (the
+plant or the controller stopped it: ``fault``, ``fault_time_s``) or
+``interrupted`` (SIGINT/SIGTERM: ``interrupted_by``); ``simulated_time_s`` is the
+last recorded time in every case.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import tempfile
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,9 +41,11 @@ import numpy as np
 from .. import __version__
 from ..errors import RendezvousError
 from ..scenario import Scenario, load_scenario
+from .outdir import UMASK, staged_dir
 
-__all__ = ["RUN_FILES", "RunData", "read_run", "write_run_dir", "atomic_write",
-           "atomic_write_bytes", "atomic_write_text", "atomic_savez"]
+__all__ = ["RUN_FILES", "RunData", "read_run", "write_run_dir", "write_run_files", "atomic_write",
+           "atomic_write_bytes", "atomic_write_text", "atomic_savez", "dumps_json", "strict_json",
+           "RunDirError"]
 
 RUN_FILES = ("scenario.toml", "trajectory.npz", "metrics.json", "run.json", "model.xml")
 """The files of the run contract (model.xml for the MuJoCo backend only)."""
@@ -55,6 +66,7 @@ def atomic_write(path: Path | str, write: Callable, *, fsync: bool = False) -> N
             if fsync:
                 f.flush()
                 os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes 0600; a file gets the usual mode
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -77,7 +89,36 @@ def atomic_savez(path: Path | str, arrays: dict[str, np.ndarray]) -> None:
     atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
 
+def strict_json(obj):
+    """``obj`` with numpy scalars and arrays as Python values and every non-finite
+    float (NaN, +-inf) as None: what :func:`json.dumps` can write as strict JSON."""
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def dumps_json(obj, *, indent: int | None = 2) -> str:
+    """Strict JSON of ``obj`` (:func:`strict_json`; never NaN or Infinity), with a
+    final newline when indented."""
+    text = json.dumps(strict_json(obj), indent=indent, allow_nan=False)
+    return text + "\n" if indent is not None else text
+
+
 # ----------------------------------------------------------------------------- write
+
+
+def _status(traj) -> str:
+    if getattr(traj, "interrupted", None) is not None:
+        return "interrupted"
+    return "ok" if traj.fault is None else "fault"
 
 
 def write_run_dir(
@@ -89,11 +130,35 @@ def write_run_dir(
     backend: str,
     model_xml: str | None = None,
     policy: str = "nf",
+) -> Path:
+    """Write the run directory ``out`` as a whole (arguments of :func:`write_run_files`).
+
+    ``out`` is built beside and swapped in (:mod:`rendezvous.run.outdir`): a run
+    directory already there is replaced, a folder holding anything else is refused.
+
+    Raises:
+      OutputError: ``out`` cannot be written or holds another kind of output.
+    """
+    with staged_dir(out, kind="run") as stage:
+        write_run_files(stage.path, scenario, traj, metrics, backend=backend,
+                        model_xml=model_xml, policy=policy)
+    return Path(out)
+
+
+def write_run_files(
+    out: Path,
+    scenario: Scenario,
+    traj,
+    metrics: dict,
+    *,
+    backend: str,
+    model_xml: str | None = None,
+    policy: str = "nf",
 ) -> None:
-    """Write the run directory ``out`` (every file atomically).
+    """Write the files of a run directory into the (new, empty) folder ``out``.
 
     Args:
-      out: the directory (created).
+      out: the folder (created).
       scenario: the resolved scenario of the run.
       traj: the :class:`rendezvous.run.loop.Trajectory` (arrays, fault, fast_path).
       metrics: the metrics (``metrics.json``).
@@ -106,16 +171,20 @@ def write_run_dir(
     if model_xml is not None:
         atomic_write_text(out / "model.xml", model_xml)
     atomic_savez(out / "trajectory.npz", traj.arrays)
-    atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    atomic_write_text(out / "metrics.json", dumps_json(metrics))
+    t = traj.arrays.get("t")
     info = {
         "scenario": scenario.name,
         "backend": backend,
         "policy": policy,
         "seed": scenario.seed,
         "n_robots": scenario.n,
-        "status": "ok" if traj.fault is None else "fault",
+        "status": _status(traj),
         "fault": None if traj.fault is None else str(traj.fault),
         "fault_time_s": None if traj.fault is None else traj.fault.time_s,
+        "interrupted_by": _signal_name(getattr(traj, "interrupted", None)),
+        "simulated_time_s": float(t[-1]) if t is not None and len(t) else 0.0,
+        "duration_s": scenario.duration_s,
         "fast_path": bool(traj.fast_path),
         "rendezvous_version": __version__,
         "python": platform.python_version(),
@@ -128,7 +197,18 @@ def write_run_dir(
         import mujoco
 
         info["mujoco"] = mujoco.__version__
-    atomic_write_text(out / "run.json", json.dumps(info, indent=2) + "\n")
+    atomic_write_text(out / "run.json", dumps_json(info))
+
+
+def _signal_name(signum) -> str | None:
+    if signum is None:
+        return None
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return str(signum)
 
 
 # ----------------------------------------------------------------------------- read
@@ -259,7 +339,7 @@ def read_run(run_dir: Path | str, *, need: tuple[str, ...] = ("t", "pose")) -> R
     try:
         with np.load(traj) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:  # truncated, not an npz
+    except Exception as e:  # noqa: BLE001 - truncated, corrupt (zlib, CRC), not an npz
         raise RunDirError(f"{traj}: cannot be read ({type(e).__name__}: {e})") from None
     absent = [k for k in need if k not in arrays]
     if absent:

@@ -34,9 +34,22 @@ def read_document(name_or_path: str | Path) -> tuple[dict, str]:
     elif not path.exists():
         raise UnknownNameError("scenario (shipped name or existing .toml path)",
                                str(name_or_path), shipped)
+    if path.is_dir():
+        raise ScenarioError(str(path), "is a folder; give a scenario .toml file or a shipped "
+                                       f"name ({', '.join(sorted(shipped))})")
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f), str(path)
+            data = f.read()
+    except OSError as e:
+        raise ScenarioError(str(path), f"cannot be read ({e.strerror or e})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ScenarioError(str(path), f"is not UTF-8 text (byte {e.start}: "
+                                       f"{data[e.start:e.start + 1]!r}); a scenario is a TOML "
+                                       "file") from None
+    try:
+        return tomllib.loads(text), str(path)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(str(path), f"not valid TOML: {e}") from None
 

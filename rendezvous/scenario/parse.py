@@ -271,6 +271,10 @@ _SWARM = {
 }
 
 
+MAX_SWARM_N = 100_000
+"""The largest generated team (rendezvous.run.backends.RUN_LIMITS caps each backend)."""
+
+
 def _expand_swarm(doc: dict) -> dict:
     """Replace a ``[swarm]`` table by generated ``[[robots]]`` (see rendezvous.scenario.swarm).
 
@@ -283,8 +287,8 @@ def _expand_swarm(doc: dict) -> dict:
     if "robots" in doc:
         raise ScenarioError("swarm", "give either [swarm] or [[robots]], not both")
     sw = _table(doc, "swarm", _SWARM, "swarm")
-    if sw["n"] < 1:
-        raise ScenarioError("swarm.n", f"must be >= 1, got {sw['n']}")
+    if not 1 <= sw["n"] <= MAX_SWARM_N:
+        raise ScenarioError("swarm.n", f"must be in [1, {MAX_SWARM_N:,}], got {sw['n']}")
     doc = copy.deepcopy(doc)
     del doc["swarm"]
     consts = doc.setdefault("constants", {})

@@ -3,12 +3,19 @@
 Pure numpy. A swarm is grown one robot at a time: each new robot picks a random
 existing robot as its parent and is placed at a random bearing and a distance in
 [spacing_min_m, spacing_max_m] (< R) from it, rejecting places that overlap any
-robot already placed. The result has a directed spanning tree rooted at robot 0
-(the informed robot) whose every edge is shorter than R, so Assumption 1 holds
-in both topologies.
+robot already placed. A parent whose tries failed ``_FULL_AFTER`` times is no
+longer drawn (deep inside a large team almost every place is taken; small teams
+rarely reach that count, and draw exactly as if every robot stayed a candidate).
+Overlaps are found with a spatial hash of cells one clearance wide: only the
+robots in the 3 x 3 cells around a candidate are compared (the same decisions
+as a scan of every robot), so 100,000 robots take seconds. The result has a
+directed spanning tree rooted at robot 0 (the informed robot) whose every edge
+is shorter than R, so Assumption 1 holds in both topologies.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -16,7 +23,8 @@ from ..errors import ScenarioError
 
 __all__ = ["generate_swarm"]
 
-_TRIES = 64
+_FULL_AFTER = 16
+"""A robot stops being drawn as a parent after this many places around it were taken."""
 
 
 def generate_swarm(
@@ -53,21 +61,47 @@ def generate_swarm(
         )
     pos = np.zeros((n, 2))
     parents = np.full(n, -1, dtype=np.int64)
+    clear2 = clear * clear
+    cells: dict[tuple[int, int], list[int]] = {(0, 0): [0]}
+    xs, ys = [0.0], [0.0]  # pos as Python floats, for the neighbour test
+
+    def key(x: float, y: float) -> tuple[int, int]:
+        return math.floor(x / clear), math.floor(y / clear)
+
+    def free(cx: float, cy: float) -> bool:
+        kx, ky = key(cx, cy)
+        for ix in (kx - 1, kx, kx + 1):
+            for iy in (ky - 1, ky, ky + 1):
+                for j in cells.get((ix, iy), ()):
+                    dx, dy = xs[j] - cx, ys[j] - cy
+                    if dx * dx + dy * dy < clear2:
+                        return False
+        return True
+
+    open_ids = [0]  # robots that may still take a child
+    fails = [0] * n
     placed = 1
     while placed < n:
-        for _ in range(_TRIES):
-            par = int(rng.integers(placed))
-            ang = rng.uniform(-np.pi, np.pi)
-            dist = rng.uniform(spacing_min_m, spacing_max_m)
-            cand = pos[par] + dist * np.array([np.cos(ang), np.sin(ang)])
-            d2 = np.sum((pos[:placed] - cand) ** 2, axis=1)
-            if d2.min() >= clear * clear:
-                pos[placed] = cand
-                parents[placed] = par
-                placed += 1
-                break
-        else:  # crowded: restart from a random robot on the rim next time
+        j = int(rng.integers(len(open_ids)))
+        par = open_ids[j]
+        ang = rng.uniform(-np.pi, np.pi)
+        dist = rng.uniform(spacing_min_m, spacing_max_m)
+        # pos[par] + dist * (cos, sin), in Python floats (the same IEEE operations)
+        cx = xs[par] + dist * float(np.cos(ang))
+        cy = ys[par] + dist * float(np.sin(ang))
+        if free(cx, cy):
+            pos[placed] = (cx, cy)
+            parents[placed] = par
+            cells.setdefault(key(cx, cy), []).append(placed)
+            xs.append(cx)
+            ys.append(cy)
+            open_ids.append(placed)
+            placed += 1
             continue
+        fails[par] += 1
+        if fails[par] >= _FULL_AFTER and len(open_ids) > 1:  # surrounded: no more draws
+            open_ids[j] = open_ids[-1]
+            open_ids.pop()
     pos += np.asarray(center_xy, dtype=float) - pos.mean(axis=0)
     theta = rng.uniform(-np.pi, np.pi, n)
     return np.column_stack([pos, theta]), parents

@@ -7,6 +7,7 @@ import numpy as np
 
 from ...core.kinematics import unicycle_step, wrap_angle
 from ...errors import SimulationError
+from .base import arena_exit
 
 __all__ = ["KinematicPlant"]
 
@@ -17,9 +18,14 @@ class KinematicPlant:
     Args:
       initial_pose: (N, 3) x (m), y (m), theta (rad).
       control_dt_s: control period, s; each ``step`` advances exactly this.
+      workspace_radius_m: R_w, m: a step that takes a robot's centre beyond it
+        raises SimulationError (:func:`rendezvous.sim.plants.base.arena_exit`);
+        None: no arena.
+      names: (N,) robot names for messages.
     """
 
-    def __init__(self, *, initial_pose, control_dt_s: float):
+    def __init__(self, *, initial_pose, control_dt_s: float,
+                 workspace_radius_m: float | None = None, names=None):
         self._initial = np.array(initial_pose, dtype=float)
         if self._initial.ndim != 2 or self._initial.shape[1] != 3:
             raise ValueError(f"initial_pose must have shape (N, 3), got {self._initial.shape}")
@@ -27,6 +33,8 @@ class KinematicPlant:
             raise ValueError(f"control_dt_s must be > 0, got {control_dt_s}")
         self.n_robots = len(self._initial)
         self.control_dt_s = float(control_dt_s)
+        self.workspace_radius_m = None if workspace_radius_m is None else float(workspace_radius_m)
+        self.names = None if names is None else tuple(names)
         self._steps = 0
         self.reset()
 
@@ -52,6 +60,10 @@ class KinematicPlant:
             raise SimulationError(
                 f"non-finite pose for robots {bad.tolist()}", time_s=self.time_s
             )
+        left = arena_exit(new, self.workspace_radius_m, self.names)
+        if left is not None:
+            raise SimulationError(f"{left} in the step from t = {self.time_s:.4f} s",
+                                  time_s=self.time_s)
         self._pose = new
         self._steps += 1
 

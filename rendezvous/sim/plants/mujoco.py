@@ -85,6 +85,7 @@ from ...errors import ScenarioError, SimulationError
 from ...scenario.robot import RobotPhysics
 from ..model import BuiltModel, calibrate_rolling_radius
 from ..motor import MotorDriver
+from .base import arena_exit
 
 __all__ = ["MujocoPlant", "PhysicsState", "RATE_TOLERANCE", "MODEL_FIELDS",
            "STUCK_ARMATURE_KGM2"]
@@ -468,8 +469,9 @@ class MujocoPlant:
 
         Raises:
           ScenarioError: ``cmd`` has the wrong shape.
-          SimulationError: a non-finite command, a MuJoCo warning or a non-finite
-            state (the message names it; ``time_s`` is the simulated time of the
+          SimulationError: a non-finite command, a MuJoCo warning, a non-finite
+            state or a robot whose centre left the arena (|p| > R_w: through the
+            wall) (the message names it; ``time_s`` is the simulated time of the
             failing step); the plant then holds :attr:`last_good_state` and refuses
             to step until :meth:`reset`.
         """
@@ -484,6 +486,16 @@ class MujocoPlant:
             i = int(np.argwhere(~np.isfinite(cmd))[0, 0])
             raise SimulationError(f"non-finite command for robot {self.built.names[i]}: "
                                   f"{cmd[i].tolist()}", time_s=self.data.time)
+        t_start = float(self.data.time)
+        before = self.last_good_state
+        self._step_period(cmd)
+        left = arena_exit(self.pose(), self.built.workspace_radius_m, self.built.names)
+        if left is not None:  # through the wall: a fault, as on every backend
+            self._good = before
+            self._fail(f"{left} in the control step from t = {t_start:.6f} s", t_start)
+
+    def _step_period(self, cmd: np.ndarray) -> None:
+        """One control period, on the compiled or the numpy path."""
         model, d, driver = self.model, self.data, self.driver
         self._signals_valid = False
         if self.fast_path and self._no_jam_in_period():

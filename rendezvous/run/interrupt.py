@@ -1,0 +1,123 @@
+"""Signals during a run: SIGINT and SIGTERM end the loop cleanly instead of killing it.
+
+Inside :func:`catch_stop_signals` (entered by :func:`rendezvous.run.loop.run`
+around building the plant, the loop and writing the run directory) the first
+SIGINT or SIGTERM only sets a flag; :func:`rendezvous.run.loop.simulate` reads
+it once per control step (:func:`stop_requested`) and ends the loop there, so
+what was recorded is written and ``run.json`` says ``status: "interrupted"``. A
+second signal abandons the run at once (:class:`rendezvous.errors.Interrupted`
+is raised where the program is; the run directory is then not written and the
+previous content of the folder stays as it was).
+
+:func:`signals_deferred` holds every signal back (its handlers only note them)
+for the few system calls that swap a finished folder into place
+(:mod:`rendezvous.run.outdir`), then raises the first one noted.
+
+Outside both, the process's own handlers apply (the CLI turns SIGTERM into
+:class:`~rendezvous.errors.Interrupted` too, so it ends like Ctrl-C). Signal
+handlers can only be installed from the main thread; elsewhere these contexts
+do nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+from ..errors import Interrupted
+
+__all__ = ["STOP_SIGNALS", "catch_stop_signals", "signals_deferred", "stop_requested",
+           "raise_on_signal", "StopGuard"]
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+_state = {"signum": None, "active": 0}
+
+
+def stop_requested() -> int | None:
+    """The signal number that asked the current run to stop, or None."""
+    return _state["signum"]
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+def raise_on_signal(signum, frame) -> None:
+    """A handler that raises :class:`~rendezvous.errors.Interrupted` (the CLI's SIGTERM)."""
+    raise Interrupted(signum)
+
+
+class StopGuard:
+    """What :func:`catch_stop_signals` yields: ``signum``, the first stop signal (or None)."""
+
+    @property
+    def signum(self) -> int | None:
+        return _state["signum"]
+
+
+@contextlib.contextmanager
+def catch_stop_signals() -> Iterator[StopGuard]:
+    """The first SIGINT/SIGTERM sets :func:`stop_requested`; a second raises Interrupted.
+
+    Nested uses share the flag; the outermost restores the previous handlers and
+    clears it. Yields a :class:`StopGuard` (read ``signum`` inside the block).
+    """
+    if not _main_thread():
+        yield StopGuard()
+        return
+
+    def handler(signum, frame):
+        if _state["signum"] is None:
+            _state["signum"] = signum
+            return
+        raise Interrupted(signum)
+
+    old = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    outer = _state["active"] == 0
+    if outer:
+        _state["signum"] = None
+    _state["active"] += 1
+    for s in STOP_SIGNALS:
+        signal.signal(s, handler)
+    try:
+        yield StopGuard()
+    finally:
+        _state["active"] -= 1
+        for s, h in old.items():
+            signal.signal(s, h)
+        if outer:
+            _state["signum"] = None
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back for the block; raise Interrupted for the first one after it.
+
+    Inside :func:`catch_stop_signals` a signal noted here only sets the stop flag
+    (the run in progress ends as if it had come a moment later).
+    """
+    if not _main_thread():
+        yield
+        return
+    noted: list[int] = []
+
+    def handler(signum, frame):
+        noted.append(signum)
+
+    old = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    for s in STOP_SIGNALS:
+        signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if noted:
+        if _state["active"]:
+            if _state["signum"] is None:
+                _state["signum"] = noted[0]
+        else:
+            raise Interrupted(noted[0])
