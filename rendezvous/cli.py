@@ -171,6 +171,7 @@ def _cmd_video(args) -> int:
         # MuJoCo reads MUJOCO_GL once, at import: set it before anything imports mujoco
         os.environ["MUJOCO_GL"] = args.gl
     from .errors import RenderError
+    from .run.outdir import check_output_file
     from .viz.render import Style
     from .viz.video import parse_size, render_video
 
@@ -192,6 +193,8 @@ def _cmd_video(args) -> int:
         from .run.loop import run
         from .scenario.files import load_scenario
 
+        if args.out:  # found before the run, not after it
+            check_output_file(args.out)
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"
         run_dir = Path(args.run_dir) if args.run_dir else _default_out("run", sc.name, backend)
@@ -203,7 +206,7 @@ def _cmd_video(args) -> int:
             print(f"rendezvous: fault during the run: {e}; rendering what was recorded",
                   file=sys.stderr)
         print(f"run directory: {run_dir}")
-    out = Path(args.out) if args.out else run_dir / "video.mp4"
+    out = check_output_file(Path(args.out) if args.out else run_dir / "video.mp4")
     cameras = args.cameras if args.cameras else [args.camera or "overview"]
     try:
         res = render_video(run_dir, out, cameras=cameras,

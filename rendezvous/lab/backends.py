@@ -7,13 +7,14 @@ same scenario, same seed.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import Interrupted, SimulationError
 from ..run.loop import atomic_write_text, run
+from ..run.outdir import staged_dir
+from ..run.rundir import dumps_json
 from ..scenario.spec import Scenario
 
 __all__ = ["compare_backends", "format_report", "rms_path_deviation"]
@@ -51,9 +52,16 @@ def compare_backends(scenario: Scenario, *, out: Path | str, progress: bool = Fa
     """Run ``scenario`` on both backends under ``out/<backend>`` and compare.
 
     Returns the report (also written to ``out/report.json``): per-robot RMS path
-    deviation (m) and each metric of both runs.
+    deviation (m) and each metric of both runs. ``out`` is written as a whole
+    (rendezvous.run.outdir): a previous comparison there is replaced once both runs
+    are done; an interrupted comparison leaves it as it was.
     """
-    out = Path(out)
+    with staged_dir(out, kind="compare-backends") as stage:
+        report = _compare(scenario, stage.path, progress=progress)
+    return report
+
+
+def _compare(scenario: Scenario, out: Path, *, progress: bool) -> dict:
     results = {}
     faults = {}
     for b in BACKENDS:
@@ -62,6 +70,8 @@ def compare_backends(scenario: Scenario, *, out: Path | str, progress: bool = Fa
         except SimulationError as e:
             faults[b] = str(e)
             results[b] = None
+        except Interrupted as e:  # the comparison is abandoned: nothing of it is kept
+            raise Interrupted(e.signum, time_s=e.time_s) from None
     report: dict = {"scenario": scenario.name, "robots": [r.name for r in scenario.robots],
                     "faults": faults}
     if all(results.values()):
@@ -70,7 +80,7 @@ def compare_backends(scenario: Scenario, *, out: Path | str, progress: bool = Fa
         rms = rms_path_deviation(ta["t"], ta["pose"], tb["t"], tb["pose"])
         report["rms_path_deviation_m"] = dict(zip(report["robots"], rms.tolist(), strict=True))
     report["metrics"] = {b: (r.metrics if r else None) for b, r in results.items()}
-    atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
+    atomic_write_text(out / "report.json", dumps_json(report))
     return report
 
 

@@ -56,6 +56,7 @@ from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
 from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
+from ..run.rundir import dumps_json
 from ..scenario.files import load_scenario
 from ..scenario.spec import Scenario
 
@@ -325,6 +326,10 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
             progress: bool = True, keep_runs: bool = False) -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
 
+    ``out`` is written as a whole (rendezvous.run.outdir: a previous comparison there
+    is replaced when this one is complete, a folder holding anything else is
+    refused before anything runs); an interrupted comparison leaves ``out`` as it was.
+
     Each episode is a run (:func:`rendezvous.run.loop.simulate` with the policy,
     on the MuJoCo plant, every perturbation of the scenario applied), executed by
     the lab's executor (:func:`rendezvous.lab.executor.make_executor`, ``jobs``
@@ -341,18 +346,35 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
       UnknownNameError: a policy name is not known (the message lists them).
       ScenarioError: a bad argument.
     """
-    from .executor import make_executor
+    from ..run.outdir import StagedDir
 
     cfg = _check_config(config)
     scenario = load_scenario(cfg.scenario, overrides=list(cfg.overrides))
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     if keep_runs and out is None:
         raise ScenarioError("keep_runs", "needs out (where the run directories go)")
-    jobs = [(cfg, name, e, s,
-             str(Path(out) / "runs" / f"{name}-{e:03d}") if keep_runs else None)
-            for name in cfg.policies for e, s in enumerate(seeds)]
-    for s in seeds[:1]:  # a bad override or layout is found before anything runs
+    for s in seeds:  # a bad override or layout is found before anything runs
         episode_scenario(cfg, s)
+    stage = None if out is None else StagedDir(out, kind="compare")
+    try:
+        res = _compare(cfg, scenario, seeds, stage, progress=progress, keep_runs=keep_runs)
+        if stage is not None:
+            write_outputs(res, stage.path)
+            stage.commit()
+    except BaseException:
+        if stage is not None:
+            stage.discard()
+        raise
+    return res
+
+
+def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: bool,
+             keep_runs: bool) -> CompareResult:
+    from .executor import make_executor
+
+    jobs = [(cfg, name, e, s,
+             str(stage.path / "runs" / f"{name}-{e:03d}") if keep_runs else None)
+            for name in cfg.policies for e, s in enumerate(seeds)]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -374,9 +396,7 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
     summary = summarize(results, cfg.policies)
     res = CompareResult(cfg, tuple(results), tuple(summary), time.perf_counter() - t0,
                         2.0 * float(scenario.body_radii().max()),
-                        scenario.constants.sensing_radius_m, None if out is None else Path(out))
-    if out is not None:
-        write_outputs(res, Path(out))
+                        scenario.constants.sensing_radius_m, None if stage is None else stage.out)
     return res
 
 
@@ -566,5 +586,5 @@ def write_outputs(res: CompareResult, out: Path) -> list[Path]:
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
     }
-    atomic_write_text(paths[4], json.dumps(info, indent=2) + "\n")
+    atomic_write_text(paths[4], dumps_json(info))
     return paths

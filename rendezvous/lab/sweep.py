@@ -61,7 +61,6 @@ import hashlib
 import itertools
 import json
 import math
-import os
 import time
 import tomllib
 from dataclasses import dataclass

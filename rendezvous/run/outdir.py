@@ -14,7 +14,8 @@ The one convention of every command that writes a folder (``run``, ``figures``,
   rendezvous did not write) is **refused** with an :class:`OutputError` (exit
   2) and left untouched.
 
-The kind of a folder is read from the file that marks it (:data:`KIND_MARKERS`).
+The kind of a folder is read from the file that marks it (:data:`KIND_MARKERS`);
+a figures folder is one that holds only the figure files (rendezvous.viz.figures).
 The staging sibling is made before any work starts, so an output location that
 cannot be written is reported at once, not after the simulation. A staging
 sibling left by a killed process is removed by the next writer of that folder.
@@ -43,7 +44,6 @@ KIND_MARKERS: dict[str, tuple[str, ...]] = {
     "sweep": ("sweep.json", "results.jsonl"),
     "compare": ("episodes.csv",),
     "compare-backends": ("report.json",),
-    "figures": ("figures.json",),
 }
 """Output kinds and the files that mark a folder as one (any of them)."""
 

@@ -130,11 +130,13 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
         row["name"] = row["name"] if row["name"] is not None else f"robot{i}"
         rows.append(row)
     names = [r["name"] for r in rows]
+    index: dict[str, int] = {}  # name -> robot (a dict: large teams)
     for i, nm in enumerate(names):
         if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", nm):
             raise ScenarioError(f"robots[{i}].name", f"must be an identifier, got {nm!r}")
-        if names.index(nm) != i:
+        if nm in index:
             raise ScenarioError(f"robots[{i}].name", f"duplicate robot name {nm!r}")
+        index[nm] = i
 
     c = tables["constants"]
     for k in ("sensing_radius_m", "delta1_m", "delta2_m", "workspace_radius_m",
@@ -192,7 +194,7 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
             if row[k] is None:
                 row[k] = gains[k]
             _check_range(f"{where}.{k}", row[k], lo=0.0)
-        parents = _parents(row["parents"], names, i, where)
+        parents = _parents(row["parents"], names, i, where, index)
         robots.append(
             RobotConfig(
                 name=row["name"],
@@ -288,7 +290,8 @@ def _expand_swarm(doc: dict) -> dict:
         raise ScenarioError("swarm", "give either [swarm] or [[robots]], not both")
     sw = _table(doc, "swarm", _SWARM, "swarm")
     if not 1 <= sw["n"] <= MAX_SWARM_N:
-        raise ScenarioError("swarm.n", f"must be in [1, {MAX_SWARM_N:,}], got {sw['n']}")
+        raise ScenarioError("swarm.n", f"must be >= 1 and at most {MAX_SWARM_N:,} robots, "
+                                       f"got {sw['n']}")
     doc = copy.deepcopy(doc)
     del doc["swarm"]
     consts = doc.setdefault("constants", {})
@@ -372,7 +375,8 @@ def _physics(values: dict, base: RobotPhysics, where: str) -> RobotPhysics:
     return phys
 
 
-def _parents(value, names: list[str], i: int, where: str) -> tuple[int, ...]:
+def _parents(value, names: list[str], i: int, where: str, index: dict[str, int]
+             ) -> tuple[int, ...]:
     if value is None:
         return ()
     field = f"{where}.parents"
@@ -383,9 +387,10 @@ def _parents(value, names: list[str], i: int, where: str) -> tuple[int, ...]:
         if isinstance(v, bool) or not isinstance(v, int | str):
             raise ScenarioError(field, f"must list robot names or indices, got {v!r}")
         if isinstance(v, str):
-            if v not in names:
-                raise ScenarioError(field, f"unknown parent {v!r}; robots: {', '.join(names)}")
-            k = names.index(v)
+            if v not in index:
+                shown = ", ".join(names[:20]) + (", ..." if len(names) > 20 else "")
+                raise ScenarioError(field, f"unknown parent {v!r}; robots: {shown}")
+            k = index[v]
         else:
             if not 0 <= v < len(names):
                 raise ScenarioError(

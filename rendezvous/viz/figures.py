@@ -42,6 +42,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch
 
 from ..errors import RendezvousError
+from ..run.outdir import staged_dir
 from ..run.rundir import RunData, atomic_write, read_run
 from .fields import WEIGHT_FIGURE_PARAMS, dipolar_field, weights  # noqa: E402
 from .plotting import (  # noqa: E402
@@ -191,11 +192,12 @@ def _draw_trajectories(ax: Axes, run: _Run) -> None:
                             ec="#444444", zorder=1))
         extra_handles.append(Line2D([], [], color="#444444", lw=1.2))
         extra_labels.append(rf"workspace boundary $R_w$ = {c.workspace_radius_m:g} m")
-    extra_handles.append(Line2D([], [], ls=":", color=_GREY, lw=0.9, marker="o", mfc="#F2F2F2",
-                                ms=7, mec=_GREY))
-    extra_labels.append(f"avoidance-off disk ({c.switch_radius_m:g} m)")
-    ax.add_patch(Circle((gx, gy), c.switch_radius_m, fill=True, fc="#F2F2F2", ls=":",
-                        lw=0.9, ec=_GREY, zorder=1))
+    if c.switch_radius_m > 0:  # 0: avoidance never switches off (no disk to draw)
+        extra_handles.append(Line2D([], [], ls=":", color=_GREY, lw=0.9, marker="o",
+                                    mfc="#F2F2F2", ms=7, mec=_GREY))
+        extra_labels.append(f"avoidance-off disk ({c.switch_radius_m:g} m)")
+        ax.add_patch(Circle((gx, gy), c.switch_radius_m, fill=True, fc="#F2F2F2", ls=":",
+                            lw=0.9, ec=_GREY, zorder=1))
 
     # paths
     order = np.argsort(run.informed)  # followers first, informed on top
@@ -273,8 +275,9 @@ def _trajectory_inset(ax: Axes, run: _Run, half_width: float) -> None:
     for i in np.argsort(run.informed):
         ins.plot(xy[:, i, 0], xy[:, i, 1], color=colours[i],
                  lw=1.4 if run.informed[i] else 1.0, ls="-" if run.informed[i] else _FR_STYLE)
-    ins.add_patch(Circle((gx, gy), run.scenario.constants.switch_radius_m, fill=True,
-                         fc="#F2F2F2", ls=":", lw=0.9, ec=_GREY, zorder=0))
+    if run.scenario.constants.switch_radius_m > 0:
+        ins.add_patch(Circle((gx, gy), run.scenario.constants.switch_radius_m, fill=True,
+                             fc="#F2F2F2", ls=":", lw=0.9, ec=_GREY, zorder=0))
     alen = 0.12 * half_width
     for i in range(run.n):
         _heading_arrow(ins, run.pose[-1, i], alen, colours[i], hollow=False)
@@ -556,17 +559,27 @@ def make_figures(run_dir, *, out_dir: Path | str | None = None) -> list[Path]:
 
     Files (see :data:`FIGURE_FILES`): ``trajectories.png``, ``distances.png``,
     ``graph.png``, ``dipolar.png``, ``weights.png``, in ``out_dir`` (default
-    ``run_dir/figures``, created if needed). Each is written to a temporary
-    file in the same directory and renamed, so a crash never leaves a
-    truncated PNG. Every figure is released after saving.
+    ``run_dir/figures``). The folder is written as a whole (rendezvous.run.outdir:
+    built beside, swapped in): the run's own ``figures/`` or a folder holding only
+    these files is replaced, a folder holding anything else is refused. Every figure
+    is released after saving.
 
     Raises:
       RendezvousError: ``run_dir`` lacks trajectory.npz or scenario.toml (the
         message names the missing file).
+      OutputError: ``out_dir`` cannot be written or holds another kind of output.
     """
     run = _load(run_dir)
     out = Path(out_dir) if out_dir is not None else run.path / "figures"
-    out.mkdir(parents=True, exist_ok=True)
+    # the run's own figures/ folder, or a folder that holds only our figure files, is ours
+    owned = out_dir is None or (out.is_dir() and all(
+        p.name in FIGURE_FILES.values() for p in out.iterdir()))
+    with staged_dir(out, kind="figures", owned=owned) as stage:
+        _write_figures(run, stage.path)
+    return [out / FIGURE_FILES[key] for key in FIGURE_FILES]
+
+
+def _write_figures(run: _Run, out: Path) -> None:
     makers: dict[str, Callable[[], Axes]] = {
         "trajectories": lambda: trajectories(run),
         "distances": lambda: distances(run),
@@ -574,7 +587,6 @@ def make_figures(run_dir, *, out_dir: Path | str | None = None) -> list[Path]:
         "dipolar": lambda: dipolar_field(),
         "weights": lambda: weights(),
     }
-    paths = []
     for key, maker in makers.items():
         with _style():
             ax = maker()
@@ -583,6 +595,4 @@ def make_figures(run_dir, *, out_dir: Path | str | None = None) -> list[Path]:
                 _save_atomic(fig, out / FIGURE_FILES[key])
             finally:
                 fig.clear()
-        paths.append(out / FIGURE_FILES[key])
-    return paths
 

@@ -62,7 +62,7 @@ class KinematicPlant:
             )
         left = arena_exit(new, self.workspace_radius_m, self.names)
         if left is not None:
-            raise SimulationError(f"{left} in the step from t = {self.time_s:.4f} s",
+            raise SimulationError(f"{left} (in the control step from this time)",
                                   time_s=self.time_s)
         self._pose = new
         self._steps += 1
