@@ -61,7 +61,7 @@ def test_compare_builds_each_episode_model_once_per_worker():
 
 
 def test_engine_arguments_are_checked():
-    with pytest.raises(UnknownNameError, match="valid: process, ray"):
+    with pytest.raises(UnknownNameError, match="valid: batch, process, ray"):
         make_executor("dask")
     with pytest.raises(ScenarioError) as e:
         make_executor("process", workers=2, address="127.0.0.1:6379")
