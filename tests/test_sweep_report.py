@@ -71,8 +71,8 @@ def test_every_row_status_from_real_runs(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     err = run_one(_task(["duration_s=0.2"], run_dir=str(blocker / "run")))
-    assert err["status"] == "error" and err["success"] is False
-    assert err["message"].startswith(("NotADirectoryError", "FileExistsError"))
+    assert err["status"] == "error" and err["success"] is False  # retried next time
+    assert err["message"].startswith(("OutputError", "NotADirectoryError", "FileExistsError"))
     kept = run_one(_task(["duration_s=0.2"], run_dir=str(tmp_path / "run")))
     assert kept["status"] == "ok" and (tmp_path / "run" / "metrics.json").is_file()
 
@@ -91,28 +91,34 @@ seeds = [0]
 
 
 def test_a_sweep_table_holds_each_status_and_summarizes_them(tmp_path):
+    from rendezvous.errors import ScenarioError
+
     spec = _spec(tmp_path, STATUS_SPEC)
     out = tmp_path / "out"
+    # a combination the scenario refuses is found before anything runs, naming the run
+    with pytest.raises(ScenarioError, match=r"constants.sensing_radius_m=-1.0, seed 0\): "
+                                            r"constants.sensing_radius_m: must be in"):
+        run_sweep(spec, out=out, workers=1, progress=False)
+    assert read_results(out) == []
+    spec = _spec(tmp_path, STATUS_SPEC.replace("[2.0, -1.0]", "[2.0]"))
     rep = run_sweep(spec, out=out, workers=1, progress=False)
-    assert (rep.total, rep.ran, rep.skipped) == (4, 4, 0)
+    assert (rep.total, rep.ran, rep.skipped) == (2, 2, 0)
     rows = {(r["constants.alpha"], r["constants.sensing_radius_m"]): r for r in read_results(out)}
-    assert {k: r["status"] for k, r in rows.items()} == {
-        (1.2, 2.0): "ok", (1000.0, 2.0): "fault", (1.2, -1.0): "invalid",
-        (1000.0, -1.0): "invalid"}
+    assert {k: r["status"] for k, r in rows.items()} == {(1.2, 2.0): "ok", (1000.0, 2.0): "fault"}
     fault = rows[(1000.0, 2.0)]  # the metrics of what was recorded up to the fault
     assert fault["nan_detected"] is True and fault["final_time_s"] == 0.0
     assert "non-finite command" in fault["message"] and fault["success"] is False
     text = (out / RESULTS_CSV).read_text().splitlines()
-    assert text[0].split(",") == columns(spec) and len(text) == 5
+    assert text[0].split(",") == columns(spec) and len(text) == 3
     summarize(spec, out)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == {"ok": 1, "fault": 1, "invalid": 2, "error": 0}
-    # the faulted run stopped at t = 0 ungathered: its first broken guarantee is convergence
-    assert summary["first_broken"] == {"convergence": 2, "fault": 2}
+    assert summary["status"] == {"ok": 1, "fault": 1, "invalid": 0, "error": 0}
+    # the faulted run stopped at t = 0 ungathered: its first broken guarantee is the fault
+    assert summary["first_broken"] == {"convergence": 1, "fault": 1}
     assert summary["success_rate"] == 0.0
     md = (out / "summary.md").read_text()
-    assert "- status: ok 1, fault 1, invalid 2\n" in md
-    assert "- first broken guarantee: convergence 2, fault 2\n" in md
+    assert "- status: ok 1, fault 1\n" in md
+    assert "- first broken guarantee: convergence 1, fault 1\n" in md
     assert _line(md, "- success rate (no guarantee broken): ").startswith("0")
 
 
@@ -198,17 +204,19 @@ def test_summary_of_a_hand_made_table(tmp_path):
     rows = _write_table(spec, out, TABLE)
     summarize(spec, out)
     summary = json.loads((out / "summary.json").read_text())
-    assert (summary["runs"], summary["total"]) == (12, 12)
-    assert summary["success_rate"] == pytest.approx(4 / 12)
-    assert summary["status"] == {"ok": 8, "fault": 2, "invalid": 1, "error": 1}
+    # the error row failed for a reason outside its scenario: it is retried by the next
+    # run of the sweep, so the summary leaves it out (and says so)
+    assert (summary["runs"], summary["total"]) == (11, 12) and summary["to_retry"] == 1
+    assert summary["success_rate"] == pytest.approx(4 / 11)
+    assert summary["status"] == {"ok": 8, "fault": 2, "invalid": 1, "error": 0}
     assert summary["first_broken"] == {"none": 4, "collision": 1, "connectivity": 1,
-                                       "convergence": 2, "fault": 4}
+                                       "convergence": 2, "fault": 3}
     cells = {(c["x"], c["y"]): c for c in summary["cells"]}
     assert {k: (c["success_rate"], c["n"], c["first_broken"]) for k, c in cells.items()} == {
         (0.0, 0.0): (1.0, 3, None),
         (0.05, 0.0): (pytest.approx(1 / 3), 3, "connectivity"),  # tie: connectivity first
         (0.0, 0.3): (0.0, 3, "convergence"),  # 2 convergence beat 1 fault
-        (0.05, 0.3): (0.0, 3, "fault"),  # fault, invalid and error rows count as fault
+        (0.05, 0.3): (0.0, 2, "fault"),  # fault and invalid rows count as fault
     }
     assert len(summary["cells"]) == 4 and {c["facet"] for c in summary["cells"]} == {None}
     md = (out / "summary.md").read_text()
@@ -222,22 +230,25 @@ def test_summary_of_a_hand_made_table(tmp_path):
     assert _cells(table[4]) == ["0.3", ("0%", "(convergence)"), ("0%", "(fault)")]
     assert _cells(table[5]) == ["0", ("100%", ""), ("33%", "(connectivity)")]
     assert "first most often" in table[7]
-    assert "33" in _line(md, "- success rate (no guarantee broken): ")
-    assert "- status: ok 8, fault 2, invalid 1, error 1\n" in md
-    assert ("- first broken guarantee: collision 1, connectivity 1, convergence 2, fault 4, "
+    assert "4/11 = 36 %" in _line(md, "- success rate (no guarantee broken): ")
+    assert "- status: ok 8, fault 2, invalid 1\n" in md
+    assert ("- first broken guarantee: collision 1, connectivity 1, convergence 2, fault 3, "
             "none 4\n") in md
-    walls = [r["wall_time_s"] for r in rows]  # 0.5 .. 11.5: median 6.0
-    assert "- simulation wall time per run: median 6.00 s" in md and np.median(walls) == 6.0
-    # distributions: max_edge_length_m = 1.0 .. 2.1; time_to_rendezvous_s where set
-    edges = np.array([r["max_edge_length_m"] for r in rows])
+    kept = [r for r in rows if r["status"] != "error"]  # the 11 rows the summary counts
+    walls = [r["wall_time_s"] for r in kept]
+    assert f"- simulation wall time per run: median {np.median(walls):.2f} s" in md
+    # distributions: max_edge_length_m over the kept rows; time_to_rendezvous_s where set
+    edges = np.array([r["max_edge_length_m"] for r in kept])
     st = dict(summary["metrics"]["max_edge_length_m"])
-    srt = np.sort(edges)  # n = 12 at 95 %: order statistics 3 and 10 (coverage 0.961)
-    assert st.pop("median_ci95") == pytest.approx([srt[2], srt[9]])
-    assert st == pytest.approx({"n": 12, "median": np.median(edges), "min": 1.0, "max": 2.1,
-                                "p10": np.percentile(edges, 10), "p90": np.percentile(edges, 90)})
-    ttr = [r["time_to_rendezvous_s"] for r in rows if r["time_to_rendezvous_s"] is not None]
-    assert summary["metrics"]["time_to_rendezvous_s"]["n"] == len(ttr) == 8
-    assert (f"| max_edge_length_m | 12 | {np.median(edges):.4g} [{srt[2]:.4g}, {srt[9]:.4g}] |"
+    srt = np.sort(edges)  # n = 11 at 95 %: order statistics 2 and 10 (coverage 0.988;
+    # ranks 3 and 9 cover only 0.935)
+    assert st.pop("median_ci95") == pytest.approx([srt[1], srt[9]])
+    assert st == pytest.approx({"n": 11, "median": np.median(edges), "min": edges.min(),
+                                "max": edges.max(), "p10": np.percentile(edges, 10),
+                                "p90": np.percentile(edges, 90)})
+    ttr = [r["time_to_rendezvous_s"] for r in kept if r["time_to_rendezvous_s"] is not None]
+    assert summary["metrics"]["time_to_rendezvous_s"]["n"] == len(ttr)
+    assert (f"| max_edge_length_m | 11 | {np.median(edges):.4g} [{srt[1]:.4g}, {srt[9]:.4g}] |"
             in md)
     for f in ("heatmap_success.png", "distributions.png"):
         assert (out / f).stat().st_size > 1000
@@ -263,7 +274,7 @@ def test_an_empty_table_gives_a_summary_without_rates(tmp_path):
     (tmp_path / "out").mkdir()
     summarize(spec, tmp_path / "out")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert summary == {"name": "table", "runs": 0, "total": 12}
+    assert summary == {"name": "table", "runs": 0, "total": 12, "to_retry": 0}
 
 
 FACET_SPEC = f"""
@@ -735,12 +746,12 @@ def test_reading_a_table_drops_a_cut_line_repairs_it_and_keeps_first_rows(tmp_pa
     rows = [{"run_id": "a", "v": 1}, {"run_id": "b", "v": 2}, {"run_id": "a", "v": 3}]
     good = "".join(json.dumps(r) + "\n" for r in rows)
     path.write_text(good + '{"run_id": "c", "v"')
-    assert read_results(tmp_path) == rows[:2]  # a repeated id: its first row
+    assert read_results(tmp_path) == [rows[2], rows[1]]  # a repeated id: its last row
     assert path.read_text().endswith('"v"')  # reading alone does not touch the file
-    assert read_results(tmp_path, repair=True) == rows[:2]
+    assert read_results(tmp_path, repair=True) == [rows[2], rows[1]]
     assert path.read_text() == good
     path.write_text(good + "not json\n")  # a complete last line that does not parse
-    assert read_results(tmp_path) == rows[:2]
+    assert read_results(tmp_path) == [rows[2], rows[1]]
     path.write_text('{"run_id": "a"}\nnot json\n{"run_id": "b"}\n')
     with pytest.raises(RendezvousError, match="line 2 is not valid JSON"):
         read_results(tmp_path)
@@ -766,7 +777,7 @@ def test_the_table_files_and_a_resumed_progress_bar(tmp_path, capsys):
     capsys.readouterr()
     rep = run_sweep(spec, out=out, workers=1, progress=True, max_runs=1)
     err = capsys.readouterr().err
-    assert "table:" in err and "5/8" in err and "6/8" in err and "run" in err
+    assert "table [1 CPUs]:" in err and "5/8" in err and "6/8" in err and "run" in err
     assert rep.wall_s > 0.0 and len(rep.rows) == 6
     with open(out / RESULTS_CSV, newline="") as f:
         table = list(csv.reader(f))
@@ -835,7 +846,7 @@ def test_summary_header_timings_and_media_copies(tmp_path):
     assert _line(md, "- parameters (grid): ") == (
         f"`{NOISE}` in ['0', '0.05']; `{DROP}` in ['0', '0.3']")
     assert _line(md, "- seeds: ").startswith("[0, 1, 2]")
-    assert _line(md, "- runs in the table: ") == "12 of 12"
+    assert _line(md, "- runs in the table: ") == "11 of 12"  # the error row is retried
     assert _line(md, "- this call: ") == "4 runs in 10.0 s wall (2.50 s per run)"
     assert "### Metric distributions" in lines
     assert _line(md, "| metric | n | median").endswith("| p10 | p90 | min | max |")

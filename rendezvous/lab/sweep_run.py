@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import RendezvousError, ScenarioError
+from ..errors import OutputError, RendezvousError, ScenarioError
 
 __all__ = ["run_one", "run_batched"]
 
@@ -43,6 +43,9 @@ def _finish_row(task: dict, row: dict, sc, work) -> dict:
             built = getattr(plant, "built", None)
             write_run_dir(Path(task["run_dir"]), sc, traj, metrics, backend=task["backend"],
                           model_xml=built.xml if built is not None else None, policy=policy)
+    except OutputError as e:  # the run directory cannot be written: retried next time
+        row.update(status="error", message=f"{type(e).__name__}: {e}")
+        return row
     except (RendezvousError, SimulationError) as e:
         row.update(status="invalid" if isinstance(e, ScenarioError) else "fault",
                    message=str(e))
