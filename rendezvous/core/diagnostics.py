@@ -171,7 +171,8 @@ def _collision_margin(p, radii, on):
         iu = np.triu_indices(n, 1)
         for s in range(0, idx.size, _CHUNK):
             q = p[idx[s:s + _CHUNK]]
-            d = np.sqrt(np.sum((q[:, :, None] - q[:, None]) ** 2, axis=-1))
+            with np.errstate(invalid="ignore"):  # a lost robot (inf): NaN distances
+                d = np.sqrt(np.sum((q[:, :, None] - q[:, None]) ** 2, axis=-1))
             best = min(best, float(np.min((d - rsum)[:, iu[0], iu[1]])))
         return best
     from scipy.spatial import cKDTree  # exact for equal radii: nearest centre = nearest body

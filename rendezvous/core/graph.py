@@ -38,7 +38,8 @@ def disk_pairs(points, radius: float):
     if n < 2:
         return np.zeros((0, 2), dtype=np.intp)
     if n <= _BRUTE_FORCE_MAX:
-        diff = pts[:, None, :] - pts[None, :, :]
+        with np.errstate(invalid="ignore"):  # non-finite points: NaN differences
+            diff = pts[:, None, :] - pts[None, :, :]
         d2 = np.einsum("ijk,ijk->ij", diff, diff)
         close = d2 < radius * radius
         np.fill_diagonal(close, False)

@@ -58,7 +58,8 @@ def pair_distances_min(p) -> float:
     if len(p) < 2:
         return float("inf")
     if len(p) <= 64:
-        d = np.sqrt(np.sum((p[:, None] - p[None]) ** 2, axis=-1))
+        with np.errstate(invalid="ignore"):  # NaN samples: their distances are NaN
+            d = np.sqrt(np.sum((p[:, None] - p[None]) ** 2, axis=-1))
         np.fill_diagonal(d, np.inf)
         return float(d.min())
     from scipy.spatial import cKDTree
