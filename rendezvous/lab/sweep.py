@@ -31,14 +31,23 @@ and the seed. The table (``DIR/results.jsonl``, one JSON object per line, and
 ``DIR/results.csv``) gets one line per finished run, written with a single
 ``write`` on a file opened for appending, then flushed and fsync'd: a kill leaves
 at most one truncated last line, which the next start drops (the CSV is rebuilt
-from the JSON lines). Rerunning the same SPEC into the same DIR skips every id
-already in the table, so an interrupted sweep loses nothing that finished and
-never duplicates a row. A run is a pure function of its overrides and seed:
-rerunning a row reproduces its metrics exactly (except ``wall_time_s``).
+from the JSON lines; rendezvous.lab.table). Rerunning the same SPEC into the same
+DIR skips every id already in the table, except rows whose status is ``error``
+(a failure outside the scenario), which are run again; so an interrupted sweep
+loses nothing that finished and never duplicates a row. A run is a pure function
+of its overrides and seed: rerunning a row reproduces its metrics exactly (except
+``wall_time_s``).
+
+Before the first run starts, DIR is locked (one sweep per folder: a second one
+is refused with exit 2 naming the holder; rendezvous.lab.lock), and every run's
+scenario is resolved and validated (a bad combination is refused with exit 2,
+naming its values and seed, before anything runs).
 
 A row: ``run_id``, ``seed``, one column per parameter, ``status`` (``ok``;
 ``fault``: the plant stopped, the metrics cover what was recorded; ``invalid``:
-the scenario refused the combination; ``error``: an unexpected exception),
+the scenario refused the combination; ``error``: a failure outside the scenario,
+an I/O error or an unexpected exception, which the next run of the sweep
+retries),
 ``message``, ``success`` (status ok and no guarantee broken), then every key of
 ``metrics.json``.
 
@@ -51,7 +60,8 @@ annotated with the guarantee that broke first most often), and
 Workers are separate processes (``concurrent.futures.ProcessPoolExecutor``,
 spawn start method: nothing of the parent's MuJoCo state is inherited; no
 rendering, ``MUJOCO_GL`` is left as set or defaults to ``egl``); BLAS threads are
-limited to one per worker. ``--workers 1`` runs in the calling process.
+limited to one per worker; they end with the parent however it ends
+(rendezvous.lab.executor). ``--workers 1`` runs in the calling process.
 """
 
 from __future__ import annotations
@@ -473,11 +483,14 @@ def run_one(task: dict) -> dict:
             built = getattr(plant, "built", None)
             write_run_dir(Path(task["run_dir"]), sc, traj, metrics, backend=task["backend"],
                           model_xml=built.xml if built is not None else None, policy=policy)
+    except OutputError as e:  # the run directory could not be written: retried next time
+        row.update(status="error", message=f"OutputError: {e}")
+        return row
     except (RendezvousError, SimulationError) as e:
         row.update(status="invalid" if isinstance(e, ScenarioError) else "fault",
                    message=str(e))
         return row
-    except Exception as e:  # noqa: BLE001 - a row, not a crashed sweep
+    except Exception as e:  # noqa: BLE001 - a row, not a crashed sweep (retried next time)
         row.update(status="error", message=f"{type(e).__name__}: {e}")
         return row
     if traj.fault is not None:

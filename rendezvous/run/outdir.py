@@ -41,7 +41,7 @@ __all__ = ["UMASK", "KIND_MARKERS", "OutputError", "output_kind", "check_output_
 
 KIND_MARKERS: dict[str, tuple[str, ...]] = {
     "run": ("run.json", "trajectory.npz"),
-    "sweep": ("sweep.json", "results.jsonl"),
+    "sweep": ("sweep.json", "results.jsonl", ".lock"),
     "compare": ("episodes.csv",),
     "compare-backends": ("report.json",),
 }
