@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .errors import Interrupted, RendezvousError, SimulationError
+from .errors import Interrupted, RendezvousError, ScenarioError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
@@ -37,6 +37,19 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _until(text: str):
+    if text in ("rendezvous", "end"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 'rendezvous', 'end' or a time in s, got "
+                                         f"{text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a time > 0 s, got {text!r}")
     return value
 
 
@@ -71,12 +84,19 @@ def _cmd_sweep(args) -> int:
     from .lab.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.spec)
+    if args.overrides:
+        import dataclasses
+
+        bad = [o for o in args.overrides if "=" not in o]
+        if bad:
+            raise ScenarioError("--set", f"must be KEY=VALUE, got {bad[0]!r}")
+        spec = dataclasses.replace(spec, fixed=spec.fixed + tuple(args.overrides))
     out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
     report = None
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
-                               progress=not args.quiet)
+                               progress=not args.quiet, max_runs=args.max_runs)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
                   "rerun to go on (the unfinished runs are run again)", file=sys.stderr)
@@ -211,7 +231,7 @@ def _cmd_video(args) -> int:
     try:
         res = render_video(run_dir, out, cameras=cameras,
                            size=parse_size(args.size) if args.size else None,
-                           fps=args.fps, speed=args.speed, gl=args.gl,
+                           fps=args.fps, speed=args.speed, gl=args.gl, until=args.until,
                            style=Style(shadows=args.shadows), progress=not args.quiet)
     except (KeyboardInterrupt, RendezvousError) as e:
         for note in getattr(e, "__notes__", []):
@@ -247,6 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                    help="worker processes (default: the CPU count; 1 = in this process)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="an override for every run, after the spec's `set` (repeatable; part "
+                        "of each run's id), e.g. --set duration_s=30 for a quick look")
+    p.add_argument("--max-runs", type=_positive_int, default=None, metavar="N",
+                   help="stop after N new runs (rerun to go on)")
     p.add_argument("--summary-only", action="store_true",
                    help="only (re)write the summary of DIR's table")
     p.add_argument("--no-summary", action="store_true", help="skip the summary step")
@@ -332,7 +357,8 @@ def build_parser() -> argparse.ArgumentParser:
                     ".gif). A run directory is replayed as recorded (no simulation: two "
                     "videos of one run are identical); a SCENARIO is run first (--backend, "
                     "default mujoco) into a run directory, then rendered. Frame k shows "
-                    "simulated time k*SPEED/FPS, k = 0 .. floor(duration*FPS/SPEED)-1. "
+                    "simulated time k*SPEED/FPS, k = 0 .. floor(duration*FPS/SPEED)-1, up to "
+                    "5 s after the team gathered (--until). "
                     "Cameras: overview (top-down, follows the team), arena (fixed, frames "
                     "start, goal and rendezvous region), tracking (oblique, follows the team), "
                     "or any camera of the model.")
@@ -350,6 +376,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, help="frames per second (default 30; GIF 10)")
     p.add_argument("--speed", type=float, metavar="X",
                    help="simulated seconds per video second (default 4; GIF 12)")
+    p.add_argument("--until", type=_until, default="rendezvous", metavar="rendezvous|end|S",
+                   help="where the video ends: 'rendezvous' (default: 5 s of simulated time "
+                        "after the team gathered, the whole run if it never did), 'end' "
+                        "(the whole run) or a simulated time in s")
     p.add_argument("--backend", choices=BACKEND_CHOICES, default=None,
                    help="plant for a SCENARIO (default mujoco)")
     p.add_argument("--seed", type=int, default=None, help="override a SCENARIO's seed")

@@ -51,6 +51,7 @@ from .backends import BACKENDS, build_scenario_model, check_run_size, make_plant
 from .interrupt import catch_stop_signals, stop_requested
 from .outdir import staged_dir
 from .pipeline import Pipeline
+from .progress import RunProgress
 from .rundir import (
     atomic_savez,
     atomic_write_bytes,
@@ -143,11 +144,7 @@ def simulate(
         n_logged = 0
     extra: dict[str, list] = {}
     fault = None
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=steps, unit="step", desc=f"{scenario.name}", leave=False)
+    bar = RunProgress(total=steps, desc=scenario.name) if progress else None
     t0 = time.perf_counter()
     interrupted = None
     for k in range(steps + 1):

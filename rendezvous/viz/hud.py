@@ -29,11 +29,14 @@ class Panels:
       k: frame index.
       images: one (height, width, 3) uint8 image per camera.
       labels: per camera, (N, 2) pixel positions of the robots (for name labels), or None.
+      body_px: per camera, (N,) body radii in pixels (labels keep clear of every
+        body), or None (a default clearance).
     """
 
     k: int
     images: list[np.ndarray]
     labels: list[np.ndarray | None]
+    body_px: list[np.ndarray | None] | None = None
 
 
 def _font(size: int, bold: bool = False):
@@ -243,23 +246,47 @@ class _Hud:
             self._put(frame, label, self.small, self._WHITE, x1 - tw + pad, pad + lh / 2)
             pos = panels.labels[c] if c < len(panels.labels) else None
             if pos is not None:
-                self._labels(frame, pos, c)
+                radii = panels.body_px[c] if panels.body_px and c < len(panels.body_px) else None
+                self._labels(frame, pos, c, radii)
         return frame
 
-    def _labels(self, frame: np.ndarray, pos: np.ndarray, c: int) -> None:
+    def _labels(self, frame: np.ndarray, pos: np.ndarray, c: int, radii=None) -> None:
+        """Robot names beside the robots: each label takes the first of four places
+        around its robot (upper right, upper left, lower right, lower left, just
+        clear of the body) that covers no robot, no other label and stays in the
+        panel; a robot with no such place goes unlabelled."""
         W, H, size = self.sr.width, self.sr.height, self.size
+        pos = np.asarray(pos, dtype=float)
+        r = (np.full(len(pos), 0.5 * size) if radii is None
+             else np.maximum(np.asarray(radii, dtype=float), 2.0))
+        ok = np.isfinite(pos).all(axis=1)
+        bodies = [(u + c * W, v, rj) for (u, v), rj, good in zip(pos, r, ok, strict=True)
+                  if good]
         taken: list[tuple[float, float, float, float]] = []
+
+        def free(box) -> bool:
+            if not (c * W <= box[0] and box[2] < (c + 1) * W and 0 <= box[1] and box[3] < H):
+                return False
+            for bu, bv, br in bodies:  # the box's nearest point to the body's centre
+                nu, nv = min(max(bu, box[0]), box[2]), min(max(bv, box[1]), box[3])
+                if (nu - bu) ** 2 + (nv - bv) ** 2 < br * br:
+                    return False
+            return not any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3]
+                           for b in taken)
+
+        gap = 2.0
         for j, (u, v) in enumerate(pos):
-            if not (np.isfinite(u) and np.isfinite(v)):
+            if not ok[j]:
                 continue
             u += c * W
-            if not (c * W <= u < (c + 1) * W - size and size <= v < H):
-                continue
             sp = self._text(self.names[j], self.small, (30, 30, 30, 255), stroke=True)
-            x, y = u + size * 0.5, v - size * 1.1
-            box = (x, y - size / 2, x + sp.width, y + size / 2)
-            if any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3]
-                   for b in taken):
-                continue  # would overlap a label already drawn
-            taken.append(box)
-            sp.blit(frame, round(x + sp.offset[0]), round(y + sp.offset[1]))
+            w, h = sp.width, size
+            d = r[j] * 0.75 + gap  # corner of the body's bounding square, nearly
+            for dx, dy in ((1, -1), (-1, -1), (1, 1), (-1, 1)):
+                x0 = u + d if dx > 0 else u - d - w
+                y0 = v - d - h if dy < 0 else v + d
+                box = (x0, y0, x0 + w, y0 + h)
+                if free(box):
+                    taken.append(box)
+                    sp.blit(frame, round(x0 + sp.offset[0]), round(y0 + h / 2 + sp.offset[1]))
+                    break

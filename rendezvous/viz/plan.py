@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import RenderError
 
-__all__ = ["FramePlan", "plan_frames"]
+__all__ = ["FramePlan", "plan_frames", "video_end_time", "AFTER_RENDEZVOUS_S"]
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class FramePlan:
 
     Frame k shows simulated time ``times[k] = t0 + k * speed / fps`` for
     k = 0 .. n - 1 with ``n = max(1, floor(duration * fps / speed + 1e-6))``,
-    ``duration = t[-1] - t[0]`` (the recorded span); the state is the last
+    ``duration = end - t[0]`` (end: the last record, or an earlier end time); the state is the last
     recorded sample at or before that time (``sample[k]``). The video then lasts
     ``n / fps`` s = duration / speed (to within one frame).
 
@@ -57,14 +57,45 @@ def _check_positive(field: str, value) -> float:
     return v
 
 
-def plan_frames(t: np.ndarray, *, fps: float, speed: float) -> FramePlan:
-    """The :class:`FramePlan` of recorded times ``t`` (T,) s at ``fps`` and ``speed``."""
+AFTER_RENDEZVOUS_S = 5.0
+"""A video ends this long (simulated) after the team gathered, by default."""
+
+
+def video_end_time(t: np.ndarray, until, *, rendezvous_s: float | None) -> float:
+    """The simulated time a video ends at, s.
+
+    Args:
+      t: (T,) recorded times, s.
+      until: ``"rendezvous"`` (default of the videos: :data:`AFTER_RENDEZVOUS_S`
+        after ``rendezvous_s``, or the end of the record when the team never
+        gathered), ``"end"`` (the whole record) or a time in s (capped at the record).
+      rendezvous_s: when the team gathered (metrics ``time_to_rendezvous_s``), or None.
+    """
+    t = np.asarray(t, dtype=float)
+    last = float(t[-1])
+    if until == "end":
+        return last
+    if until == "rendezvous":
+        if rendezvous_s is None or not math.isfinite(float(rendezvous_s)):
+            return last
+        return min(last, float(rendezvous_s) + AFTER_RENDEZVOUS_S)
+    end = _check_positive("until", until)
+    if end <= float(t[0]):
+        raise RenderError(f"until: must be after the first record (t = {float(t[0]):g} s), "
+                          f"got {until!r}")
+    return min(last, end)
+
+
+def plan_frames(t: np.ndarray, *, fps: float, speed: float,
+                end_s: float | None = None) -> FramePlan:
+    """The :class:`FramePlan` of recorded times ``t`` (T,) s at ``fps`` and ``speed``,
+    up to ``end_s`` (default: the last record; :func:`video_end_time`)."""
     fps = _check_positive("fps", fps)
     speed = _check_positive("speed", speed)
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or len(t) == 0:
         raise RenderError(f"t: must be a non-empty 1-D array of times, got shape {t.shape}")
-    duration = float(t[-1] - t[0])
+    duration = float((t[-1] if end_s is None else min(float(end_s), t[-1])) - t[0])
     n = max(1, math.floor(duration * fps / speed + 1e-6))
     times = t[0] + np.arange(n) * (speed / fps)
     tol = 1e-9 * max(1.0, abs(float(t[-1])))

@@ -27,8 +27,8 @@ Cameras
 -------
 * ``overview`` (default): a top-down free camera (``mujoco.MjvCamera``, type
   FREE) that follows the team: it looks at the centre of the robots' bounding
-  box and zooms to fit the box plus a margin (at least
-  ``Style.min_view_half_m``), smoothed over ``Style.camera_smooth_s`` of
+  box and zooms to fit the box plus a margin (0.3 R plus a body radius, at
+  least ``Style.min_view_half_m``), smoothed over ``Style.camera_smooth_s`` of
   simulated time (moving max of the zoom, then a centred moving average).
 * ``arena``: the model's fixed top-down camera (named ``overview`` in the
   MJCF), framed by the builder on the start poses, p* and the rendezvous ring.
@@ -91,6 +91,10 @@ CAMERA_ALIASES = {
 """Camera names this module provides besides the model's own cameras."""
 
 _MODEL_OVERVIEW = "overview"  # the MJCF camera that the `arena` alias shows
+VIEW_MARGIN_OF_R = 0.3
+"""Default margin of the overview camera around the team, as a fraction of R: close
+enough that bodies and headings read (the paper team at its widest: ~17 px bodies at
+360 px), the sensing disks partly in view."""
 _MARKER_GROUP = 1  # the builder's goal / ring markers; replaced by overlays
 _FOVY_FREE_DEG = 45.0
 
@@ -339,7 +343,8 @@ class SceneRenderer:
         s, r = self.style, self.replay
         xy = r.pose[self.plan.sample, :, :2]  # (K, N, 2)
         lo, hi = xy.min(axis=1), xy.max(axis=1)
-        margin = r.nav.sensing_radius_m if s.view_margin_m is None else s.view_margin_m
+        margin = (VIEW_MARGIN_OF_R * r.nav.sensing_radius_m if s.view_margin_m is None
+                  else s.view_margin_m)
         margin += float(r.body_radius.max())
         aspect = self.width / self.height
         half = np.maximum((hi[:, 1] - lo[:, 1]) / 2.0, (hi[:, 0] - lo[:, 0]) / (2.0 * aspect))
@@ -478,12 +483,12 @@ class SceneRenderer:
         """Frame ``k``'s panels before the HUD (call on the GL thread)."""
         i = int(self.plan.sample[k])
         self.replay.set_state(self.data, i)
-        images, labels = [], []
+        images, labels, body_px = [], [], []
         r = self._renderer
         want_labels = self._hud is not None and self.style.labels and self.replay.n <= 8
         records = self._records(k)
         for cam, rec in zip(self._cameras, records, strict=True):
-            view, _ = self._view(cam, k)
+            view, mpp = self._view(cam, k)
             r.update_scene(self.data, camera=view, scene_option=self._option)
             g = _Geoms(r.scene, self._bulk)
             g.commit(rec)
@@ -493,9 +498,11 @@ class SceneRenderer:
                 pts = np.column_stack([self.replay.pose[i, :, :2],
                                        np.full(self.replay.n, 0.2)])
                 labels.append(self.project(pts))
+                body_px.append(np.asarray(self.replay.body_radius, dtype=float) / mpp)
             else:
                 labels.append(None)
-        return Panels(k=k, images=images, labels=labels)
+                body_px.append(None)
+        return Panels(k=k, images=images, labels=labels, body_px=body_px)
 
     def compose(self, panels: Panels) -> np.ndarray:
         """The frame: panels side by side, HUD drawn; (height, n * width, 3) uint8.

@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import RenderError, RendezvousError
 from ..run.rundir import read_run
 from ..scenario import Scenario
-from .plan import FramePlan, plan_frames
+from .plan import FramePlan, plan_frames, video_end_time
 from .style import _FOLLOWER_CYCLE, _NAMED_FOLLOWERS, _OKABE_ITO, _hex
 
 __all__ = ["RunReplay"]
@@ -152,8 +152,17 @@ class RunReplay:
     def duration_s(self) -> float:
         return float(self.t[-1] - self.t[0])
 
-    def plan(self, *, fps: float, speed: float) -> FramePlan:
-        return plan_frames(self.t, fps=fps, speed=speed)
+    @property
+    def rendezvous_s(self) -> float | None:
+        """When the team gathered (metrics.json ``time_to_rendezvous_s``), or None."""
+        m = self.data.metrics or {}
+        v = m.get("time_to_rendezvous_s")
+        return float(v) if isinstance(v, int | float) else None
+
+    def plan(self, *, fps: float, speed: float, until="end") -> FramePlan:
+        """Frames up to ``until`` (:func:`rendezvous.viz.plan.video_end_time`)."""
+        end = video_end_time(self.t, until, rendezvous_s=self.rendezvous_s)
+        return plan_frames(self.t, fps=fps, speed=speed, end_s=end)
 
     def set_state(self, data: mujoco.MjData, i: int) -> None:
         """Write sample ``i`` into ``data`` and compute what rendering reads (no dynamics)."""

@@ -54,7 +54,7 @@ class Style:
       goal_arrow_px: length of the theta* arrow, px (at least 0.5 m).
       min_view_half_m: the overview camera shows at least this half-height, m.
       view_margin_m: margin around the team's bounding box in the overview camera, m
-        (None: the sensing radius R).
+        (None: 0.3 R, rendezvous.viz.renderer.VIEW_MARGIN_OF_R).
       camera_smooth_s: smoothing window of the overview camera, s.
       camera_elevation_deg: elevation of the overview camera (-90 = straight down).
       hud: draw the HUD.
@@ -79,7 +79,7 @@ class Style:
     ring_segments: int = 144
     ring_px: float = 2.5
     goal_arrow_px: float = 60.0
-    min_view_half_m: float = 2.5
+    min_view_half_m: float = 1.2
     view_margin_m: float | None = None
     camera_smooth_s: float = 3.0
     camera_elevation_deg: float = -90.0

@@ -5,10 +5,12 @@ simulates: two videos of one run are identical) with
 :class:`rendezvous.viz.renderer.SceneRenderer` and streams the frames to ffmpeg.
 
 Frames: frame k shows simulated time t_k = t0 + k * speed / fps for
-k = 0 .. n - 1, n = max(1, floor(duration * fps / speed)), duration = the
-recorded span t[-1] - t[0]; the state shown is the last recorded sample at or
-before t_k (:func:`rendezvous.viz.plan.plan_frames`). A 120 s run at 30 fps and
-speed 4 gives 900 frames, a 30 s video.
+k = 0 .. n - 1, n = max(1, floor(duration * fps / speed)), duration = end - t0,
+where the video ends 5 s after the team gathered (metrics
+``time_to_rendezvous_s``; the end of the record when it never did; ``until``
+chooses another end); the state shown is the last recorded sample at or before
+t_k (:func:`rendezvous.viz.plan.plan_frames`). The ``paper`` run on MuJoCo
+(gathered at 97.5 s) at 30 fps and speed 4 gives 769 frames, a 25.6 s video.
 
 Pipeline: the calling thread owns the GL context and renders the MuJoCo scene
 with its overlays; a writer thread draws the HUD and feeds ffmpeg, which
@@ -330,6 +332,7 @@ def render_video(
     on_frame: Callable[[int, float], None] | None = None,
     queue_frames: int = 6,
     max_frames: int | None = None,
+    until="rendezvous",
 ) -> VideoResult:
     """Render the video of the run directory ``run_dir`` into ``out`` (.mp4 or .gif).
 
@@ -351,6 +354,9 @@ def render_video(
         (what was rendered is kept).
       queue_frames: frames buffered between rendering and encoding (>= 1).
       max_frames: render only the first this many frames of the plan (None: all).
+      until: where the video ends: ``"rendezvous"`` (default: 5 s of simulated time
+        after the team gathered, the whole run when it never did), ``"end"`` (the
+        whole run) or a simulated time, s (:func:`rendezvous.viz.plan.video_end_time`).
 
     Returns:
       A :class:`VideoResult`.
@@ -371,7 +377,7 @@ def render_video(
     if int(queue_frames) < 1:
         raise RenderError(f"queue_frames: must be >= 1, got {queue_frames!r}")
     replay = RunReplay(run_dir)
-    plan: FramePlan = replay.plan(fps=fps, speed=speed)
+    plan: FramePlan = replay.plan(fps=fps, speed=speed, until=until)
     n = plan.n_frames
     if max_frames is not None:
         if int(max_frames) < 1:
