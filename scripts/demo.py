@@ -25,8 +25,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-video", action="store_true", help="skip the MP4")
     args = ap.parse_args(argv)
 
+    import signal
+
     from rendezvous.errors import RendezvousError, SimulationError
+    from rendezvous.run.interrupt import raise_on_signal
     from rendezvous.run.loop import run
+
+    signal.signal(signal.SIGTERM, raise_on_signal)  # SIGTERM ends the demo like Ctrl-C
     from rendezvous.scenario import load_scenario
     from rendezvous.viz.figures import make_figures
 
@@ -58,6 +63,11 @@ def main(argv=None) -> int:
     except RendezvousError as e:
         print(f"[demo] error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (below): what was recorded is kept
+        where = getattr(e, "run_dir", None)
+        print(f"[demo] {e or 'interrupted'}" + (f"; recorded data in {where}" if where else ""),
+              file=sys.stderr)
+        return getattr(e, "exit_code", 130)
     m = res.metrics
     keys = ("converged", "time_to_rendezvous_s", "final_max_distance_to_goal_m",
             "connectivity_preserved", "max_edge_length_m", "collisions",
