@@ -149,6 +149,13 @@ def _wait_for(cond, proc: subprocess.Popen, what: str, timeout: float = 120) -> 
         time.sleep(0.05)
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system) of process ``pid``, s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_ends_the_run_and_keeps_what_was_recorded(tmp_path, sig, code):
     """SIGINT / SIGTERM a few seconds into a run: the run directory holds what was
@@ -157,8 +164,8 @@ def test_a_signal_ends_the_run_and_keeps_what_was_recorded(tmp_path, sig, code):
     p = start("run", "paper", "--backend", "kinematic", "--set", LONG, "--quiet",
               "--out", str(d))
     try:
-        _wait_for(lambda: any(tmp_path.glob(".run.staging-*")), p, "staging folder")
-        time.sleep(2.0)  # into the loop (any moment after the start would do)
+        # into the loop: 3 s of CPU are past the imports (any moment after them would do)
+        _wait_for(lambda: _cpu_s(p.pid) >= 3.0, p, "3 s of CPU time")
         os.killpg(p.pid, sig)
         _, err = p.communicate(timeout=120)
     finally:
