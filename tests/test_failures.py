@@ -300,3 +300,8 @@ def test_bad_inputs_give_one_line_and_exit_2(tmp_path, capsys):
     npz = d / "trajectory.npz"
     npz.write_bytes(npz.read_bytes()[: npz.stat().st_size // 2])  # a copy cut short
     assert "trajectory.npz" in _error_of(capsys, ["figures", str(d)])
+    table = tmp_path / "sweep"
+    table.mkdir()
+    (table / "results.jsonl").write_text('{"run_id": "a", "status": "ok"}\n[1, 2]\n{}\n')
+    line = _error_of(capsys, ["sweep", "slip_vs_torque", "--out", str(table), "--summary-only"])
+    assert "results.jsonl: line 2 is not a row" in line

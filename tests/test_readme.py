@@ -75,6 +75,8 @@ def test_the_readme_lists_the_commands_it_should():
            "--out runs/x" in cmds
     assert sum(c.startswith("rendezvous sweep") for c in cmds) >= 3
     assert len(cmds) >= 15
+    quick = README.read_text().split("## Commands")[0]  # how the command is reached
+    assert "`.venv/bin/rendezvous`" in quick and "source .venv/bin/activate" in quick
 
 
 @pytest.mark.slow
