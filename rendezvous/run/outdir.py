@@ -30,6 +30,7 @@ import os
 import re
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -95,6 +96,9 @@ def check_output_dir(path: Path | str, kind: str, *, flag: str = "--out",
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise OutputError(f"{flag} {path}: is a file, not a folder")
+    if path.is_dir() and os.path.ismount(path):
+        raise OutputError(f"{flag} {path}: is a mount point, which cannot be swapped out as a "
+                          "whole; give a folder inside it")
     found = output_kind(path)
     if found is None or found == kind or owned:
         return path
@@ -211,9 +215,15 @@ class StagedDir:
             try:
                 _swap_in(self.path, self.out)
             except OSError as e:
-                self.discard()
-                raise OutputError(f"{self.out}: cannot be replaced ({e.strerror}); "
-                                  "the previous content is unchanged") from None
+                self.done = True  # keep the new output, under a name no cleanup removes
+                kept = self.out.with_name(f"{self.out.name}.new-{time.strftime('%Y%m%d-%H%M%S')}")
+                try:
+                    os.rename(self.path, kept)
+                except OSError:
+                    kept = self.path
+                raise OutputError(f"{self.out}: cannot be replaced ({e.strerror}); the "
+                                  f"previous content is unchanged and the new output is in "
+                                  f"{kept}") from None
             self.done = True
         return self.out
 
