@@ -408,10 +408,14 @@ def _interrupted(e: KeyboardInterrupt) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import os
     import signal
 
     from .run.interrupt import raise_on_signal
 
+    # off-screen rendering unless asked otherwise, before anything imports mujoco (else
+    # dm_control's import tries GLFW and warns about a missing X11 DISPLAY)
+    os.environ.setdefault("MUJOCO_GL", "egl")
     parser = build_parser()
     args = parser.parse_args(argv)
     previous = None

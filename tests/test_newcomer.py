@@ -47,12 +47,17 @@ def test_the_first_compile_says_so_and_later_runs_do_not(tmp_path):
     assert second.returncode == 0 and "compiling" not in second.stderr
 
 
-def test_the_cli_prints_no_warning_of_ours():
-    env = dict(ENV, PYTHONWARNINGS="default")  # every warning shown, none silenced
-    res = subprocess.run([sys.executable, "-W", "default", "-m", "rendezvous.cli", "scenarios"],
-                         env=env, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0 and res.stderr == "", res.stderr
-    assert "paper" in res.stdout
+def test_the_cli_prints_no_warning_of_ours(tmp_path):
+    """Headless, MUJOCO_GL unset: dm_control's import used to try GLFW and warn about a
+    missing X11 DISPLAY."""
+    env = {k: v for k, v in ENV.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    env["PYTHONWARNINGS"] = "default"  # every warning shown, none silenced
+    for args in (["scenarios"],
+                 ["compare", "--policies", "nf", "--episodes", "1", "--time-limit", "0.2",
+                  "--quiet", "--out", str(tmp_path / "c")]):
+        res = subprocess.run([sys.executable, "-W", "default", "-m", "rendezvous.cli", *args],
+                             env=env, capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0 and res.stderr == "", res.stderr
 
 
 def test_the_package_metadata_uses_no_deprecated_form():
