@@ -31,14 +31,23 @@ and the seed. The table (``DIR/results.jsonl``, one JSON object per line, and
 ``DIR/results.csv``) gets one line per finished run, written with a single
 ``write`` on a file opened for appending, then flushed and fsync'd: a kill leaves
 at most one truncated last line, which the next start drops (the CSV is rebuilt
-from the JSON lines). Rerunning the same SPEC into the same DIR skips every id
-already in the table, so an interrupted sweep loses nothing that finished and
-never duplicates a row. A run is a pure function of its overrides and seed:
-rerunning a row reproduces its metrics exactly (except ``wall_time_s``).
+from the JSON lines; rendezvous.lab.table). Rerunning the same SPEC into the same
+DIR skips every id already in the table, except rows whose status is ``error``
+(a failure outside the scenario), which are run again; so an interrupted sweep
+loses nothing that finished and never duplicates a row. A run is a pure function
+of its overrides and seed: rerunning a row reproduces its metrics exactly (except
+``wall_time_s``).
+
+Before the first run starts, DIR is locked (one sweep per folder: a second one
+is refused with exit 2 naming the holder; rendezvous.lab.lock), and every run's
+scenario is resolved and validated (a bad combination is refused with exit 2,
+naming its values and seed, before anything runs).
 
 A row: ``run_id``, ``seed``, one column per parameter, ``status`` (``ok``;
 ``fault``: the plant stopped, the metrics cover what was recorded; ``invalid``:
-the scenario refused the combination; ``error``: an unexpected exception),
+the scenario refused the combination; ``error``: a failure outside the scenario,
+an I/O error or an unexpected exception, which the next run of the sweep
+retries),
 ``message``, ``success`` (status ok and no guarantee broken), then every key of
 ``metrics.json``.
 
