@@ -52,6 +52,9 @@ Workers are separate processes (``concurrent.futures.ProcessPoolExecutor``,
 spawn start method: nothing of the parent's MuJoCo state is inherited; no
 rendering, ``MUJOCO_GL`` is left as set or defaults to ``egl``); BLAS threads are
 limited to one per worker. ``--workers 1`` runs in the calling process.
+``--engine batch`` runs the runs that step in lockstep as batches of worlds in
+the calling process instead, on ``--workers`` threads (:mod:`rendezvous.lab.batch`):
+the same rows, written a batch at a time.
 """
 
 from __future__ import annotations
