@@ -17,6 +17,7 @@ from .errors import RendezvousError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
+ENGINE_CHOICES = ("process", "batch")  # rendezvous.lab.executor.ENGINES
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
@@ -220,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes, or threads with --engine batch (default: the CPU "
                         "count; 1 = in this process)")
-    p.add_argument("--engine", choices=("process", "batch"), default="process",
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="process",
                    help="process: a pool of worker processes; batch: runs that step in "
                         "lockstep as batches of worlds in this process, on N threads (the "
                         "same rows; see README, 'Many worlds at once')")
@@ -301,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "behind it as seen from the goal (the paper's layout)")
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes, or threads with --engine batch (default 1)")
-    p.add_argument("--engine", choices=("process", "batch"), default="process",
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="process",
                    help="process: worker processes; batch: the episodes as batches of worlds "
                         "in this process (the same episodes; README, 'Many worlds at once')")
     p.add_argument("--keep-runs", action="store_true",

@@ -299,3 +299,10 @@ def test_run_batch_writes_the_run_directories_of_run(tmp_path):
         assert ma == mb
         assert (tmp_path / f"b{s}" / "model.xml").read_text() == \
             (tmp_path / f"r{s}" / "model.xml").read_text()
+
+
+def test_cli_engine_choices_are_the_executor_engines():
+    from rendezvous.cli import ENGINE_CHOICES
+    from rendezvous.lab.executor import ENGINES
+
+    assert tuple(ENGINE_CHOICES) == tuple(ENGINES)
