@@ -65,6 +65,9 @@ limited to one per worker. ``--workers 1`` runs in the calling process.
 :mod:`rendezvous.lab.ray_engine`) with the same rows: the driver stays the one
 writer of the table; a run whose worker or node is lost past Ray's retries gets
 a row with status ``error`` (:func:`lost_row`).
+``--engine batch`` runs the runs that step in lockstep as batches of worlds in
+the calling process instead, on ``--workers`` threads (:mod:`rendezvous.lab.batch`):
+the same rows, written a batch at a time.
 """
 
 from __future__ import annotations
