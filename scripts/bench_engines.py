@@ -21,7 +21,9 @@ start-up. The rows of every pass are checked equal (every metric per run id,
 except wall_time_s). The load average of the machine (other users' jobs) is
 printed before and after each pass: other load only ever adds time, and moves
 the ratio when it changes between passes, so an order like
-``process,ray,ray,process`` shows the drift.
+``process,ray,ray,process`` shows the drift. So does the mean wall time of one
+run's closed loop inside its worker (``wall_time_s`` of the rows), which leaves
+out what an engine adds around the runs.
 """
 
 from __future__ import annotations
@@ -38,11 +40,14 @@ def _load() -> str:
     return "/".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def _rows(out: Path) -> dict:
+def _rows(out: Path) -> tuple[dict, float]:
+    """The rows by run id (wall_time_s aside) and the mean wall time of a run's loop, s."""
     from rendezvous.lab.sweep import read_results
 
-    return {r["run_id"]: {k: v for k, v in r.items() if k != "wall_time_s"}
-            for r in read_results(out)}
+    rows = read_results(out)
+    walls = [r["wall_time_s"] for r in rows if r.get("wall_time_s") is not None]
+    return ({r["run_id"]: {k: v for k, v in r.items() if k != "wall_time_s"} for r in rows},
+            sum(walls) / max(1, len(walls)))
 
 
 def main(argv=None) -> int:
@@ -85,12 +90,13 @@ def main(argv=None) -> int:
                 ray.shutdown()
                 shutdown = time.perf_counter() - t0
             results.append((engine, startup, rep.wall_s, rep.ran, shutdown))
-            tables.append(_rows(out))
+            table, per_run = _rows(out)
+            tables.append(table)
             extra = f", start-up {startup:.1f} s, shutdown {shutdown:.1f} s" if engine == "ray" \
                 else ""
             print(f"  {engine:8s} {rep.ran} runs in {rep.wall_s:7.1f} s "
-                  f"({rep.ran / rep.wall_s:.3f} runs/s){extra}; load {before} -> {_load()}",
-                  flush=True)
+                  f"({rep.ran / rep.wall_s:.3f} runs/s, {per_run:.1f} s per run in its "
+                  f"worker){extra}; load {before} -> {_load()}", flush=True)
     same = all(t == tables[0] for t in tables[1:])
     print(f"rows identical across passes (every metric per run id, wall_time_s aside): {same}")
     proc = [r for r in results if r[0] == "process"]

@@ -3,6 +3,7 @@ Ray engine picks what to join, and its node-local check of a run-directory path.
 
 from __future__ import annotations
 
+import os
 import socket
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from rendezvous.errors import ScenarioError, UnknownNameError
 from rendezvous.lab.compare import HarnessConfig, compare
-from rendezvous.lab.executor import InlineExecutor, make_executor
+from rendezvous.lab.executor import InlineExecutor, ProcessExecutor, make_executor
 from rendezvous.lab.ray_engine import probe_dir, resolve_address
 from rendezvous.run.backends import active_model_cache, model_cache
 from rendezvous.run.loop import make_plant, simulate
@@ -95,3 +96,18 @@ def test_node_local_directory_check(tmp_path):
     (tmp_path / token).write_bytes(b"")
     assert probe_dir(str(tmp_path), token) is None
     assert sorted(p.name for p in tmp_path.iterdir()) == [token]  # the probe cleans up
+
+
+def _worker_env(_):
+    return {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                           "MUJOCO_GL")}
+
+
+def test_pool_workers_start_with_one_blas_thread_and_mujoco_gl(monkeypatch):
+    """The pool spawns its workers when jobs are submitted, not when it is made: the
+    environment must hold then (BLAS threads spin on a shared machine otherwise)."""
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    seen = list(ProcessExecutor(2).map_unordered(_worker_env, range(4)))
+    assert seen == [{"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MUJOCO_GL": "egl"}] * 4
+    assert "OPENBLAS_NUM_THREADS" not in os.environ  # the driver's is left as it was

@@ -226,3 +226,19 @@ def test_compare_on_ray_gives_the_process_summary(cluster, tmp_path):
     assert table("ray", "summary.csv") == table("process", "summary.csv")
     assert table("ray", "episodes.csv") == table("process", "episodes.csv")
     assert len(table("ray", "episodes.csv")) == 4
+
+
+def test_without_a_cluster_a_local_ray_with_the_workers_cpus(cluster, tmp_path):
+    """``--address local`` (what no address means when no cluster is named or recorded,
+    test_engines.py): the CLI starts its own Ray with --workers CPUs, same rows."""
+    spec_path = write_spec(tmp_path, "local", seeds="[1]")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    done = subprocess.run([sys.executable, "-m", "rendezvous.cli", "sweep", str(spec_path),
+                           "--out", str(tmp_path / "ray"), "--engine", "ray", "--address",
+                           "local", "--workers", "1", "--quiet", "--no-summary"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "started a local Ray with 1 CPU in" in done.stderr
+    ref = run_sweep(load_sweep(spec_path), out=tmp_path / "inline", workers=1, progress=False)
+    assert ref.ran == 4
+    assert by_id(read_results(tmp_path / "ray")) == by_id(read_results(tmp_path / "inline"))

@@ -129,15 +129,14 @@ class ProcessExecutor:
         import multiprocessing as mp
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        with worker_env():
-            pool = ProcessPoolExecutor(max_workers=self.workers,
-                                       mp_context=mp.get_context("spawn"),
-                                       initializer=worker_setup)
+        pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
+                                   initializer=worker_setup)
         try:
             pending = set()
             it = iter(tasks)
-            for task in itertools.islice(it, 2 * self.workers):
-                pending.add(pool.submit(fn, task))
+            with worker_env():  # the pool spawns a worker per submit, up to `workers`
+                for task in itertools.islice(it, 2 * self.workers):
+                    pending.add(pool.submit(fn, task))
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:

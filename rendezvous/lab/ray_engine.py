@@ -156,7 +156,7 @@ def connect(address: str | None = None, *, workers: int | None = None) -> tuple[
         ray.init(address="local", num_cpus=n, include_dashboard=False,
                  object_store_memory=OBJECT_STORE_BYTES,
                  _system_config={"worker_niceness": 0}, **common)
-        how = f"started a local Ray with {n} CPUs"
+        how = f"started a local Ray with {n} CPU{'s' if n != 1 else ''}"
     else:
         field = "RAY_ADDRESS" if not address and os.environ.get("RAY_ADDRESS") else "address"
         if not _answers(target):
@@ -271,7 +271,7 @@ class RayExecutor:
         text = str(exc).strip().splitlines()
         first = text[0][:300] if text else ""
         return (f"lost on the Ray cluster after {self.max_retries} retries "
-                f"({type(exc).__name__}: {first}); run the sweep again to retry it")
+                f"({type(exc).__name__}: {first})")
 
     def map_unordered(self, fn: Callable, tasks: Iterable, *,
                       on_lost: Callable | None = None) -> Iterator:
