@@ -340,3 +340,41 @@ def test_collision_margin_over_many_samples_and_late_starts():
     g = _diag(t, _line(x), control_dt_s=0.02, torque_saturated=sat)
     assert g["torque_saturation_max_wheel_fraction"] == pytest.approx(1.0)
     assert g["torque_saturation_fraction"] == pytest.approx(0.25)
+
+
+def test_collisions_with_bodies_of_different_sizes():
+    """Radii 0.1, 0.1 and 0.5: the small pair 0.5 m apart is clear (0.3 m), a small and the
+    big one 0.55 m apart overlap (0.6 m), whichever index comes first."""
+    t = np.array([0.0])
+    for order in ([0, 1, 2], [2, 0, 1]):
+        x = np.array([0.0, 0.5, -0.55])[order]
+        radii = np.array([0.1, 0.1, 0.5])[order]
+        m = _metrics(t, _line(x[None]), body_radii=radii)
+        assert m["collisions"] == 1 and m["first_collision_time_s"] == 0.0
+    m = _metrics(t, _line(np.array([[0.0, 0.5, -2.0]])), body_radii=[0.1, 0.1, 0.5])
+    assert m["collisions"] == 0  # only the small pair within 2 r_max: not touching
+
+
+def test_touching_bodies_never_collide_and_the_tolerance_is_inclusive():
+    t = np.array([0.0, 1.0])
+    pose = _line(np.array([[0.0, 0.5], [0.0, 0.25]]))  # radii 0.125: touch at t = 1
+    m = _metrics(t, pose, body_radii=[0.125, 0.125], rendezvous_tolerance_m=0.25)
+    assert m["collisions"] == 0 and m["first_collision_time_s"] is None
+    assert m["min_pair_distance_collision_phase_m"] == 0.25
+    assert m["final_max_distance_to_goal_m"] == 0.25  # exactly the tolerance: gathered
+    assert m["converged"] is True and m["time_to_rendezvous_s"] == 1.0
+
+
+def test_flags_given_as_numbers_are_read_as_flags():
+    t = np.arange(4) * DT
+    pose = _line(np.array([[0.0, 1.0, 3.0], [0.0, 0.5, 3.0], [0.0, 0.15, 3.0],
+                           [0.0, 0.1, 3.0]]))
+    pose[-1, :, 2] = [0.5, 1.0, -1.0]
+    flags = dict(informed=[True, False, False],
+                 collision_avoidance=np.array([True, True, True, False]))
+    numbers = dict(informed=[1, 0, 0], collision_avoidance=np.array([1, 1, 1, 0]))
+    a, b = _metrics(t, pose, **flags), _metrics(t, pose, **numbers)
+    assert a == b
+    assert a["collision_avoidance_off_time_s"] == 1.5 and a["first_collision_time_s"] == 1.0
+    assert a["leader_final_heading_error_rad"] == 0.5
+    assert a["follower_final_heading_error_rad"] == 1.0
