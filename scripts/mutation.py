@@ -63,9 +63,9 @@ def detected(code) -> bool:
     return code not in SURVIVED | NO_TESTS | NOT_RUN
 
 
-def _mutmut() -> str:
-    exe = Path(sys.executable).with_name("mutmut")
-    return str(exe) if exe.exists() else "mutmut"
+def _mutmut() -> list[str]:
+    """mutmut's command line, on this interpreter (whatever its name)."""
+    return [sys.executable, "-c", "import sys; from mutmut.__main__ import cli; sys.exit(cli())"]
 
 
 def survivors(modules: list[str]) -> list[str]:
@@ -91,7 +91,7 @@ def run(modules: list[str], max_children: int, *, only_survivors: bool = False
                 continue
         t0 = time.monotonic()
         print(f"== mutmut run: {name}", flush=True)
-        subprocess.run([_mutmut(), "run", "--max-children", str(max_children), *patterns],
+        subprocess.run([*_mutmut(), "run", "--max-children", str(max_children), *patterns],
                        cwd=ROOT, check=False, stdout=subprocess.DEVNULL)
         walls[name] = time.monotonic() - t0
         print(f"   {walls[name]:.0f} s wall", flush=True)
