@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rendezvous.core.diagnostics import compute_diagnostics
+from rendezvous.core.kinematics import unicycle_step
 from rendezvous.core.metrics import METRIC_KEYS, compute_metrics, pair_distances_min
 
 DT = 0.5  # s between samples: the times below are exact in binary
@@ -378,3 +379,54 @@ def test_flags_given_as_numbers_are_read_as_flags():
     assert a["collision_avoidance_off_time_s"] == 1.5 and a["first_collision_time_s"] == 1.0
     assert a["leader_final_heading_error_rad"] == 0.5
     assert a["follower_final_heading_error_rad"] == 1.0
+
+
+def test_collision_margin_of_64_bodies_of_two_sizes_is_exact():
+    """Up to 64 robots every pair is compared: the closest bodies here are two big ones
+    (gap 0.05 m) whose nearest centres are small robots (gap 0.09 m)."""
+    x = [0.0, 1.05, 0.0, 1.05] + [10.0 + 5.0 * k for k in range(60)]
+    y = [0.0, 0.0, 0.6, -0.6] + [0.0] * 60
+    pose = np.zeros((1, 64, 3))
+    pose[0, :, 0], pose[0, :, 1] = x, y
+    radii = np.array([0.5, 0.5, 0.01, 0.01] + [0.01] * 60)
+    g = _diag(np.array([0.0]), pose, body_radii=radii)
+    assert g["collision_margin_m"] == pytest.approx(0.05)
+
+
+def test_tracking_of_an_arc_is_the_chord_over_the_period():
+    """On an arc the pose difference over a period is the chord, along the heading at
+    mid-period, of length v dt sinc(w dt / 2): the tracking error of an ideal unicycle is
+    exactly v (1 - sinc); two samples are enough."""
+    dt = 0.02
+    v, w = np.array([0.2, 0.15]), np.array([3.0, -2.0])
+    pose = np.zeros((2, 2, 3))
+    pose[0, :, 2] = [0.3, -1.0]
+    pose[1] = unicycle_step(pose[0], v, w, dt)
+    cmd = np.tile(np.stack([v, w], axis=1), (2, 1, 1))
+    g = _diag(np.array([0.0, dt]), pose, cmd_applied=cmd, control_dt_s=dt)
+    half = w * dt / 2
+    want = v * (1 - np.sin(half) / half)
+    assert g["tracking_v_rms_mps"] == pytest.approx(np.sqrt(np.mean(want ** 2)), rel=1e-6)
+    assert g["tracking_omega_rms_radps"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_torque_saturation_needs_a_period_and_a_duration():
+    pose1 = _line(np.zeros((1, 1)))
+    assert _diag(np.array([0.0]), pose1, torque_saturated=np.ones((1, 1, 2)))[
+        "torque_saturation_time_s"] is None  # one sample: no period
+    pose2 = _line(np.zeros((2, 1)))
+    sat = np.ones((2, 1, 2))
+    g = _diag(np.array([0.0, 0.5]), pose2, torque_saturated=sat)
+    assert g["torque_saturation_time_s"] == 0.5 and g["torque_saturation_fraction"] == 1.0
+    g = _diag(np.array([1.0, 1.0]), pose2, torque_saturated=sat)  # two records, no time
+    assert g["torque_saturation_time_s"] == 0.0
+    assert g["torque_saturation_fraction"] == 0.0
+    assert g["torque_saturation_max_wheel_fraction"] == 0.0
+
+
+def test_lambda2_of_two_robots():
+    from rendezvous.core.diagnostics import lambda2_series
+
+    adj = np.zeros((2, 2, 2), bool)
+    adj[1, 0, 1] = True  # sample 1: one directed edge, symmetrized: lambda2 = 2
+    np.testing.assert_array_equal(lambda2_series(adj), [0.0, 2.0])
