@@ -846,3 +846,31 @@ def test_summary_header_timings_and_media_copies(tmp_path):
     plain = _spec(tmp_path, TABLE_SPEC, name="plain.toml")
     summarize(plain, out)
     assert _line((out / "summary.md").read_text(), "- fixed overrides: ") == "none"
+
+
+def test_run_sweep_defaults_nested_folders_and_a_repaired_table(tmp_path, capsys):
+    """Defaults: a progress bar, no run directories kept; the results folder may be
+    nested; a table whose last line a kill cut is repaired before new rows follow."""
+    spec = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
+                                              'seeds = [0]\nset = ["duration_s=0.1"]'))
+    out = tmp_path / "a" / "b" / "out"
+    capsys.readouterr()
+    run_sweep(spec, out=out, workers=1, max_runs=2)
+    assert "table" in capsys.readouterr().err  # the bar
+    assert not (out / "runs").exists()
+    with open(out / RESULTS_JSONL, "ab") as f:
+        f.write(b'{"run_id": "cut", "se')
+    rep = run_sweep(spec, out=out, workers=1, progress=False)
+    assert (rep.ran, rep.skipped) == (2, 2)
+    lines = (out / RESULTS_JSONL).read_bytes().splitlines()
+    assert len(lines) == 4 and all(json.loads(x)["run_id"] != "cut" for x in lines)
+    assert b"\r" not in (out / RESULTS_CSV).read_bytes()  # one line ending, as the JSON lines
+
+
+def test_a_refused_argument_leaves_nothing_behind(tmp_path):
+    spec = _spec(tmp_path, TABLE_SPEC)
+    out = tmp_path / "never"
+    for bad in (0, 2.0, False):
+        with pytest.raises(ScenarioError, match="workers: must be an integer >= 1"):
+            run_sweep(spec, out=out, workers=bad, progress=False)
+        assert not out.exists()
