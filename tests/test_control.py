@@ -660,3 +660,22 @@ def test_hessians_at_the_minima_are_the_finite_differences_of_the_gradient():
     fd = np.stack([(grad(e) - grad(-e)) / 2e-6
                    for e in (np.array([1e-6, 0.0]), np.array([0.0, 1e-6]))], axis=1)
     np.testing.assert_allclose(h[0], fd, rtol=1e-5, atol=1e-8)
+
+
+def test_law_kernel_constants_are_the_params_scalars():
+    """The 14 scalars after the gains, in the kernel's order, from hand-set params."""
+    from rendezvous.core.control import law_kernel_constants
+    from rendezvous.core.navigation import NavParams
+
+    nav = NavParams(sensing_radius_m=2.5, delta1_m=0.4, delta2_m=0.2, alpha=1.5,
+                    epsilon=0.01, epsilon_nh=0.2, workspace_radius_m=30.0)
+    lg = math.log(99.0)  # log((1 - eps) / eps)
+    got = law_kernel_constants(ControlParams(nav=nav, goal_xy=(1.5, -2.0), goal_theta_rad=0.3,
+                                             heading_mode="dipole_side", step_dt_s=0.02,
+                                             goal_deadband_m=0.1))
+    want = (1.5, -2.0, 0.3, 2.5, 0.4, 0.2, 1.5, 0.2, 30.0, 2 / 0.4 * lg, 2 / 0.2 * lg, True,
+            0.02, 0.1)
+    assert len(got) == 14
+    np.testing.assert_allclose(np.array(got, float), np.array(want, float), rtol=1e-15)
+    assert law_kernel_constants(ControlParams())[11:13] == (False, -1.0)  # paper, no cap
+

@@ -45,6 +45,28 @@ def test_first_broken_guarantee_order():
              final_time_s=10.0) == ("connectivity", 3.0)
 
 
+def test_a_run_that_ended_early_reports_how_unless_a_guarantee_broke_strictly_before():
+    """end = "fault" / "interrupted": reported at end_time_s (default: the final time);
+    a connectivity or collision event strictly before it wins, one at that instant or
+    later does not; convergence is not judged."""
+    f = first_broken_guarantee
+    base = dict(connectivity_lost_time_s=None, first_collision_time_s=None, converged=False,
+                final_time_s=10.0)
+    assert f(**base, end="fault") == ("fault", 10.0)
+    assert f(**base, end="interrupted", end_time_s=4) == ("interrupted", 4.0)
+    assert f(**(base | {"converged": True}), end="fault", end_time_s=2.5) == ("fault", 2.5)
+    assert f(**(base | {"connectivity_lost_time_s": 3.0}), end="fault",
+             end_time_s=4.0) == ("connectivity", 3.0)
+    assert f(**(base | {"connectivity_lost_time_s": 3.5, "first_collision_time_s": 2.0}),
+             end="interrupted", end_time_s=4.0) == ("collision", 2.0)
+    assert f(**(base | {"first_collision_time_s": 4.0}), end="fault",
+             end_time_s=4.0) == ("fault", 4.0)
+    assert f(**(base | {"connectivity_lost_time_s": 5.0}), end="interrupted",
+             end_time_s=4.0) == ("interrupted", 4.0)
+    with pytest.raises(ValueError, match="end must be one of"):
+        f(**base, end="crashed")
+
+
 def _two_robots(d0: float, d1: float, steps: int = 11, dt: float = 0.1):
     t = np.arange(steps) * dt
     x = np.linspace(d0, d1, steps)

@@ -430,3 +430,18 @@ def test_lambda2_of_two_robots():
     adj = np.zeros((2, 2, 2), bool)
     adj[1, 0, 1] = True  # sample 1: one directed edge, symmetrized: lambda2 = 2
     np.testing.assert_array_equal(lambda2_series(adj), [0.0, 2.0])
+
+
+def test_pair_distances_min_computes_in_double_precision_and_quietly_with_nan():
+    """float32 points are measured in float64 (sqrt 2 to the last bit, not float32's); a NaN
+    robot lost at infinity (inf - inf = NaN against itself) is measured without a
+    RuntimeWarning, and a NaN sample gives a NaN minimum."""
+    import warnings
+
+    assert pair_distances_min(np.array([[0, 0], [1, 1]], np.float32)) == math.sqrt(2.0)
+    assert pair_distances_min([[0, 0], [3, 4]]) == 5.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert pair_distances_min([[0.0, 0.0], [np.inf, 0.0], [0.0, 2.0]]) == 2.0
+        assert math.isnan(pair_distances_min([[0.0, 0.0], [np.nan, 0.0], [0.0, 2.0]]))
+
