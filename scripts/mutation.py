@@ -38,13 +38,21 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
     "motor": ("rendezvous/sim/motor.py", ("rendezvous.sim.motor.*",)),
     "metrics": ("rendezvous/core/metrics.py", ("rendezvous.core.metrics.*",)),
     "diagnostics": ("rendezvous/core/diagnostics.py", ("rendezvous.core.diagnostics.*",)),
-    "sweep": ("rendezvous/lab/sweep.py", ("rendezvous.lab.sweep.*",)),
-    # the summary's bookkeeping; its two figures (_heatmaps, _distributions) draw the
-    # same cells and columns with matplotlib and are left out
+    # the sweep's bookkeeping: run ids and the expansion of a spec into runs (sweep.py),
+    # the results table (table.py) and the summary's cell statistics (summary.py). Left
+    # out: spec parsing and validation (load_sweep, _check_*), the driver and the engines
+    # (run_sweep, _run_locked, executor, sweep_run: they start worker processes, which
+    # mutmut's in-process switch cannot reach), the file plumbing (fsync, atomic writes),
+    # the summary's report text and its two matplotlib figures
+    "sweep": ("rendezvous/lab/sweep.py", tuple(
+        f"rendezvous.lab.sweep.x_{f}__mutmut_*" for f in (
+            "run_id", "_literal", "columns", "expand_runs"))),
+    "table": ("rendezvous/lab/table.py", tuple(
+        f"rendezvous.lab.table.x_{f}__mutmut_*" for f in (
+            "csv_line", "read_table", "read_results"))),
     "summary": ("rendezvous/lab/summary.py", tuple(
         f"rendezvous.lab.summary.x_{f}__mutmut_*" for f in (
-            "summarize", "_cell_table", "_stats", "_values_of", "_fmt", "_short",
-            "wilson_interval", "_rate_text", "_atomic_write"))),
+            "_cell_table", "_stats", "_values_of", "_fmt"))),
     "env_actions": ("rendezvous/env/dmc.py", (
         "rendezvous.env.dmc.xǁRendezvousTaskǁaction_to_command__mutmut_*",
         "rendezvous.env.dmc.xǁRendezvousTaskǁcommand_to_action__mutmut_*")),

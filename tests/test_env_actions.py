@@ -100,6 +100,26 @@ def test_command_to_action_inverts_and_clips(mode):
                                   task.action_to_command(np.clip(3.0 * a, -1, 1), ph))
 
 
+def test_command_actions_are_the_commands_clipped_to_each_robots_limits():
+    """action="command": (v m/s, omega rad/s) as given inside [-0.22, 0.22] x [-2.84, 2.84]
+    (the paper robots' limits), clipped to that box outside it, both ways; one step hands
+    the command to the robots bit for bit."""
+    env = renv.load("paper", time_limit=0.2, action="command")
+    env.reset()
+    task, ph = env.task, env.physics
+    cmd = np.array([[0.1, 0.5], [-0.05, -1.0], [0.3, 2.0], [-0.4, 0.0], [0.02, 3.5],
+                    [-0.021, -9.0]])
+    want = np.array([[0.1, 0.5], [-0.05, -1.0], [0.22, 2.0], [-0.22, 0.0], [0.02, 2.84],
+                     [-0.021, -2.84]])
+    np.testing.assert_array_equal(task.action_to_command(cmd, ph), want)
+    np.testing.assert_array_equal(task.command_to_action(cmd, ph), want)
+    spec = task.action_spec(ph)
+    np.testing.assert_array_equal(spec.maximum, np.tile([0.22, 2.84], (6, 1)))
+    np.testing.assert_array_equal(spec.minimum, -spec.maximum)
+    env.step(cmd)
+    np.testing.assert_array_equal(task.last_command, want)
+
+
 # ----------------------------------------------------------------------------- reward terms
 
 
