@@ -270,3 +270,21 @@ def test_no_neighbour_in_the_set_gives_zero_even_when_the_barriers_underflow():
     phi, g, h = follower(np.zeros((1, 2)), nbr[:, :3] + 0.5, np.zeros((1, 3), bool), cm[:, :3],
                          P)
     assert phi[0] == 0.0 and not g.any() and not h.any()
+
+
+def test_a_follower_without_neighbours_has_a_flat_zero_field_whatever_its_collision_set():
+    """No neighbour: gamma = 0, so phi, its gradient and Hessian are 0, even with 200 robots
+    in the collision set 1 mm away (beta = 0.01^200 underflows to 0: 0 / 0 unguarded)."""
+    from rendezvous.core.navigation import NavParams, follower
+
+    m = 200
+    ang = np.arange(m)
+    nbr = 1e-3 * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        phi, grad, hess = follower(np.zeros((1, 2)), nbr, np.zeros((1, m), bool),
+                                   np.ones((1, m), bool), NavParams())
+    assert phi.tolist() == [0.0]
+    assert grad.tolist() == [[0.0, 0.0]]
+    assert hess.tolist() == [[[0.0, 0.0], [0.0, 0.0]]]
+
