@@ -452,3 +452,23 @@ def test_the_driver_state_is_exposed_read_only_with_its_types():
     assert driver.saturated.dtype == bool and driver.saturated.shape == (2, 2)
     driver.reset()
     assert driver.saturated.dtype == bool and not driver.saturated.any()
+
+
+def test_driver_state_is_read_only_and_a_bad_command_names_its_robot():
+    """The driver's arrays are read-only views (saturated: booleans); a non-finite command
+    names the first robot that has one (row-major: robot 1's omega before robot 2's v)."""
+    driver = MotorDriver([TB3, TB3, TB3], dt_s=DT)
+    assert driver.saturated.dtype == bool and driver.saturated.shape == (3, 2)
+    for name in ("wheel_target", "wheel_ref", "measured_speed", "torque", "torque_low",
+                 "torque_high", "saturated"):
+        view = getattr(driver, name)
+        with pytest.raises(ValueError, match="read-only"):
+            view[0, 0] = 1
+    cmd = np.zeros((3, 2))
+    cmd[2, 0] = np.nan
+    with pytest.raises(ScenarioError, match=r"cmd: must be finite; robot 2 has \[nan, 0.0\]"):
+        driver.set_command(cmd)
+    cmd[1, 1] = -np.inf
+    with pytest.raises(ScenarioError, match=r"robot 1 has \[0.0, -inf\]"):
+        driver.set_command(cmd)
+
