@@ -445,3 +445,13 @@ def test_pair_distances_min_computes_in_double_precision_and_quietly_with_nan():
         assert pair_distances_min([[0.0, 0.0], [np.inf, 0.0], [0.0, 2.0]]) == 2.0
         assert math.isnan(pair_distances_min([[0.0, 0.0], [np.nan, 0.0], [0.0, 2.0]]))
 
+
+def test_unequal_bodies_that_touch_do_not_collide():
+    """Radii 1/8 and 1/4 (a third body of 1/4 sets the candidate radius 1/2): centres
+    exactly 3/8 apart touch, they do not overlap."""
+    x = np.array([[0.0, 3.0, 10.0], [0.0, 0.375, 10.0], [0.0, 0.37, 10.0]])
+    m = _metrics(np.array([0.0, 1.0, 2.0]), _line(x), body_radii=[0.125, 0.25, 0.25])
+    assert m["collisions"] == 1 and m["first_collision_time_s"] == 2.0
+    m = _metrics(np.array([0.0, 1.0]), _line(x[:2]), body_radii=[0.125, 0.25, 0.25])
+    assert m["collisions"] == 0 and m["first_collision_time_s"] is None
+

@@ -2,6 +2,7 @@
 differences at >= 500 random valid states; stability far out and with many
 neighbours."""
 
+import math
 import warnings
 
 import numpy as np
@@ -275,8 +276,6 @@ def test_no_neighbour_in_the_set_gives_zero_even_when_the_barriers_underflow():
 def test_a_follower_without_neighbours_has_a_flat_zero_field_whatever_its_collision_set():
     """No neighbour: gamma = 0, so phi, its gradient and Hessian are 0, even with 200 robots
     in the collision set 1 mm away (beta = 0.01^200 underflows to 0: 0 / 0 unguarded)."""
-    from rendezvous.core.navigation import NavParams, follower
-
     m = 200
     ang = np.arange(m)
     nbr = 1e-3 * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None]
@@ -287,4 +286,33 @@ def test_a_follower_without_neighbours_has_a_flat_zero_field_whatever_its_collis
     assert phi.tolist() == [0.0]
     assert grad.tolist() == [[0.0, 0.0]]
     assert hess.tolist() == [[[0.0, 0.0], [0.0, 0.0]]]
+
+
+def test_navigation_computes_in_double_precision_whatever_the_input():
+    """float32 (and integer) inputs give the float64 results bit for bit: the functions
+    convert their inputs, they do not compute in the input's precision."""
+    z32 = np.array([-3.3, -0.7, 0.0, 0.3, 12.1], np.float32)
+    z = z32.astype(np.float64)
+    want = np.array([1.0 / (1.0 + math.exp(-float(v))) for v in z])
+    np.testing.assert_allclose(sigmoid(z32), want, rtol=1e-15)
+    assert sigmoid(z32).dtype == np.float64 and log_sigmoid(z32).dtype == np.float64
+    np.testing.assert_allclose(log_sigmoid(z32), [-math.log1p(math.exp(-float(v))) for v in z],
+                               rtol=1e-15)
+    nav = NavParams()
+    p32 = np.array([[0.7, -1.3], [2.2, 0.4]], np.float32)
+    goal32 = np.array([0.1, 0.2], np.float32)
+    for a, b in zip(dipolar(p32, goal32, 0.3, nav), dipolar(p32.astype(float),
+                                                           goal32.astype(float), 0.3, nav),
+                    strict=True):
+        assert a.dtype == np.float64
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(dipolar_value(p32, (0.1, 0.2), 0.3, nav),
+                                  dipolar_value(p32.astype(float), (0.1, 0.2), 0.3, nav))
+    nbr32 = np.array([[[1.1, 0.3], [0.2, -0.9]], [[1.9, 0.1], [2.6, 1.0]]], np.float32)
+    mask, col = np.ones((2, 2), bool), np.array([[False, True], [True, False]])
+    for a, b in zip(follower(p32, nbr32, mask, col, nav),
+                    follower(p32.astype(float), nbr32.astype(float), mask, col, nav),
+                    strict=True):
+        assert a.dtype == np.float64
+        np.testing.assert_array_equal(a, b)
 
