@@ -161,3 +161,35 @@ def test_a_broken_guarantee_is_reported_with_its_time(tmp_path):
     assert m["first_broken_guarantee"] == "connectivity"
     assert m["first_broken_time_s"] == m["connectivity_lost_time_s"] < 40.0
     assert m["connectivity_margin_m"] < 0
+
+
+def test_collision_margin_of_a_large_team_a_lost_robot_and_an_early_end():
+    """100 robots (the k-d tree path) on a 1 m grid, radii 0.1, two of them 0.5 m apart at
+    t = 0.1: margin 0.5 - 0.2; a NaN sample in a small team is measured without an
+    "invalid value" warning (its NaN distances are left out); a fault at 0.05 s is the
+    first broken guarantee then."""
+    import warnings
+
+    t = np.array([0.0, 0.1])
+    grid = np.stack(np.meshgrid(np.arange(10.0), np.arange(10.0)), axis=-1).reshape(100, 2)
+    pose = np.zeros((2, 100, 3))
+    pose[:, :, :2] = grid
+    pose[1, 1, 0] = 0.5  # robot 1 moves from (1, 0) to (0.5, 0)
+    d = compute_diagnostics(t=t, pose=pose, cmd_applied=None,
+                            collision_avoidance=np.ones(2, bool), edges=[[1, 0]],
+                            body_radii=np.full(100, 0.1), sensing_radius_m=2.0,
+                            control_dt_s=0.1, converged=False, end="fault", end_time_s=0.05)
+    assert d["collision_margin_m"] == pytest.approx(0.5 - 0.2, abs=1e-12)
+    assert (d["first_broken_guarantee"], d["first_broken_time_s"]) == ("fault", 0.05)
+    small = np.zeros((2, 3, 3))
+    small[:, 1, 0], small[:, 2, 0] = 3.0, 1.0
+    small[1, 2, 0] = np.nan  # robot 2's sample at t = 0.1 is unknown
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        warnings.filterwarnings("error", message="invalid value", category=RuntimeWarning)
+        d = compute_diagnostics(t=t, pose=small, cmd_applied=None,
+                                collision_avoidance=np.ones(2, bool), edges=[[1, 0]],
+                                body_radii=[0.1, 0.1, 0.1], sensing_radius_m=5.0,
+                                control_dt_s=0.1, converged=False)
+    assert d["collision_margin_m"] == pytest.approx(1.0 - 0.2, abs=1e-12)
+
