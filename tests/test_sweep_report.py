@@ -888,3 +888,33 @@ def test_a_refused_argument_leaves_nothing_behind(tmp_path):
         with pytest.raises(ScenarioError, match="workers: must be an integer >= 1"):
             run_sweep(spec, out=out, workers=bad, progress=False)
         assert not out.exists()
+
+
+def test_bookkeeping_details_against_hand_worked_answers(tmp_path):
+    """The policy enters the hashed document under "policy"; a spec with flip seeds has
+    the three flip columns last; a cell's most frequent first broken guarantee wins over
+    the order (ties only go by the order); parameter values sort numbers before text."""
+    import dataclasses
+    import hashlib
+
+    from rendezvous.lab.summary import _cell_table, _values_of
+    from rendezvous.lab.sweep import run_id
+
+    doc = json.dumps({"scenario": "paper", "backend": "kinematic", "overrides": ["a=1"],
+                      "seed": 3, "policy": "barrier"}, sort_keys=True)
+    assert run_id(scenario="paper", backend="kinematic", overrides=["a=1"], seed=3,
+                  policy="barrier") == hashlib.sha256(doc.encode()).hexdigest()[:16]
+    spec = _spec(tmp_path, 'name = "f"\nscenario = "paper"\nbackend = "kinematic"\n'
+                           'seeds = [0]\n[parameters]\n"gains.k_v" = [3.0]\n')
+    flip = dataclasses.replace(spec, flip_seeds=1)
+    assert columns(flip) == columns(spec) + ["success_shifted", "success_reference",
+                                             "outcome_flipped"]
+    assert "success_shifted" not in columns(spec)
+    rows = [dict(x=1, y=2, status="ok", success=False, first_broken_guarantee=g)
+            for g in ("convergence", "convergence", "connectivity")]
+    assert _cell_table(rows, "x", "y") == {(1, 2): (0.0, 3, "convergence")}
+    tie = rows[1:] + [dict(x=1, y=2, status="fault", success=False)]
+    assert _cell_table(tie, "x", "y") == {(1, 2): (0.0, 3, "connectivity")}
+    assert _values_of([{"k": "b"}, {"k": 2}, {"j": 0}, {"k": 1.5}, {"k": "a"}, {"k": 2}],
+                      "k") == [1.5, 2, "a", "b"]
+
