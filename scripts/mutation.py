@@ -42,14 +42,15 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
     # the results table (table.py) and the summary's cell statistics (summary.py). Left
     # out: spec parsing and validation (load_sweep, _check_*), the driver and the engines
     # (run_sweep, _run_locked, executor, sweep_run: they start worker processes, which
-    # mutmut's in-process switch cannot reach), the file plumbing (fsync, atomic writes),
+    # mutmut's in-process switch cannot reach), the file plumbing (fsync, appends),
     # the summary's report text and its two matplotlib figures
     "sweep": ("rendezvous/lab/sweep.py", tuple(
         f"rendezvous.lab.sweep.x_{f}__mutmut_*" for f in (
-            "run_id", "_literal", "columns", "expand_runs"))),
+            "run_id", "_literal", "columns", "expand_runs", "_points", "_round",
+            "lost_row"))),
     "table": ("rendezvous/lab/table.py", tuple(
         f"rendezvous.lab.table.x_{f}__mutmut_*" for f in (
-            "csv_line", "read_table", "read_results"))),
+            "csv_line", "read_table", "read_results", "rewrite_table"))),
     "summary": ("rendezvous/lab/summary.py", tuple(
         f"rendezvous.lab.summary.x_{f}__mutmut_*" for f in (
             "_cell_table", "_stats", "_values_of", "_fmt"))),

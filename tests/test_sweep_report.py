@@ -918,3 +918,12 @@ def test_bookkeeping_details_against_hand_worked_answers(tmp_path):
     assert _values_of([{"k": "b"}, {"k": 2}, {"j": 0}, {"k": 1.5}, {"k": "a"}, {"k": 2}],
                       "k") == [1.5, 2, "a", "b"]
 
+
+def test_a_lost_run_is_an_error_row_with_its_values_and_no_metrics():
+    from rendezvous.lab.sweep import lost_row
+
+    task = _task(["gains.k_v=2.0"], seed=7, values=[("gains.k_v", 2.0), ("policy", "nf")])
+    assert lost_row(task, "worker died twice") == {
+        "run_id": "r", "seed": 7, "gains.k_v": 2.0, "policy": "nf", "status": "error",
+        "message": "worker died twice", "success": False}
+
