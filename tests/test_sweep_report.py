@@ -927,3 +927,35 @@ def test_a_lost_run_is_an_error_row_with_its_values_and_no_metrics():
         "run_id": "r", "seed": 7, "gains.k_v": 2.0, "policy": "nf", "status": "error",
         "message": "worker died twice", "success": False}
 
+
+def test_read_table_reports_rows_whether_to_compact_and_the_end_of_the_good_lines(tmp_path):
+    """(rows, dirty, offset after the last complete line) of hand-written tables."""
+    from rendezvous.lab.table import TableError, read_table
+
+    path = tmp_path / RESULTS_JSONL
+    assert read_table(tmp_path) == ([], False, 0)  # no table yet
+    a, b = '{"run_id": "a", "x": 1}\n', '{"run_id": "b", "x": 2}\n'
+    path.write_text(a + b)
+    assert read_table(tmp_path) == ([{"run_id": "a", "x": 1}, {"run_id": "b", "x": 2}],
+                                    False, len(a + b))
+    path.write_text('{"run_id": "a"')  # only a cut line
+    assert read_table(tmp_path) == ([], True, 0)
+    path.write_text(a + '{"run_id": "b", "x\n')  # a last line that ends but does not parse
+    assert read_table(tmp_path) == ([{"run_id": "a", "x": 1}], True, len(a))
+    for bad in ("[1, 2]\n", '{"x": 1}\n', '{"run_id": 3}\n'):
+        path.write_text(bad + a)
+        with pytest.raises(TableError, match="line 1 is not a row"):
+            read_table(tmp_path)
+
+
+def test_metric_distributions_of_flags_and_integers():
+    """A flag metric (converged) counts as 0 / 1, an integer one as its floats."""
+    from rendezvous.lab.summary import _stats
+
+    st = _stats([True, False, True, None])
+    assert {k: st[k] for k in ("n", "median", "p10", "p90", "min", "max")} == {
+        "n": 3, "median": 1.0, "p10": 0.2, "p90": 1.0, "min": 0.0, "max": 1.0}
+    st = _stats([4, None, 1, 3, 2])
+    assert (st["n"], st["median"], st["min"], st["max"]) == (4, 2.5, 1.0, 4.0)
+    assert _stats([None, None]) is None
+
