@@ -942,6 +942,10 @@ def test_read_table_reports_rows_whether_to_compact_and_the_end_of_the_good_line
     assert read_table(tmp_path) == ([], True, 0)
     path.write_text(a + '{"run_id": "b", "x\n')  # a last line that ends but does not parse
     assert read_table(tmp_path) == ([{"run_id": "a", "x": 1}], True, len(a))
+    a2 = '{"run_id": "a", "x": 3}\n'
+    path.write_text(a + b + a2)  # a retried run: its last line is its row
+    assert read_table(tmp_path) == ([{"run_id": "a", "x": 3}, {"run_id": "b", "x": 2}],
+                                    True, len(a + b + a2))
     for bad in ("[1, 2]\n", '{"x": 1}\n', '{"run_id": 3}\n'):
         path.write_text(bad + a)
         with pytest.raises(TableError, match="line 1 is not a row"):
@@ -958,4 +962,34 @@ def test_metric_distributions_of_flags_and_integers():
     st = _stats([4, None, 1, 3, 2])
     assert (st["n"], st["median"], st["min"], st["max"]) == (4, 2.5, 1.0, 4.0)
     assert _stats([None, None]) is None
+
+
+def test_expand_runs_ids_seeds_and_a_scenario_file(tmp_path):
+    """Each run's id is run_id of (scenario, backend, fixed overrides + the point's,
+    seed), computed here by hand; seeds= replaces the spec's (a repeated seed is one run,
+    the seeds after it still run); a scenario file is named by its file name."""
+    import shutil
+
+    from rendezvous.lab.sweep import run_id
+    from rendezvous.scenario import shipped_scenarios
+
+    spec = _spec(tmp_path, 'name = "e"\nscenario = "paper"\nbackend = "kinematic"\n'
+                           'set = ["duration_s=2.0"]\nseeds = [0, 1]\n'
+                           '[parameters]\n"gains.k_v" = [3.0, 4.0]\n')
+    runs = expand_runs(spec)
+    want = [(run_id(scenario="paper", backend="kinematic",
+                    overrides=["duration_s=2.0", f"gains.k_v={kv}"], seed=s), s)
+            for kv in ("3.0", "4.0") for s in (0, 1)]
+    assert [(r.run_id, r.seed) for r in runs] == want
+    assert [r.overrides for r in runs] == [("duration_s=2.0", "gains.k_v=3.0")] * 2 + [
+        ("duration_s=2.0", "gains.k_v=4.0")] * 2
+    assert [(r.seed, dict(r.values)["gains.k_v"]) for r in expand_runs(spec, seeds=[5, 5, 6])
+            ] == [(5, 3.0), (6, 3.0), (5, 4.0), (6, 4.0)]
+    shutil.copy(shipped_scenarios()["paper"], tmp_path / "mine.toml")
+    own = _spec(tmp_path, 'name = "f"\nscenario = "mine.toml"\nbackend = "kinematic"\n'
+                          'seeds = [0]\n[parameters]\n"gains.k_v" = [3.0]\n', name="f.toml")
+    assert Path(own.scenario).is_absolute()
+    assert [r.run_id for r in expand_runs(own)] == [
+        run_id(scenario="mine.toml", backend="kinematic", overrides=["gains.k_v=3.0"],
+               seed=0)]
 
