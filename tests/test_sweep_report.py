@@ -993,3 +993,15 @@ def test_expand_runs_ids_seeds_and_a_scenario_file(tmp_path):
         run_id(scenario="mine.toml", backend="kinematic", overrides=["gains.k_v=3.0"],
                seed=0)]
 
+
+def test_rewrite_table_writes_both_files_by_default_and_the_csv_alone_on_request(tmp_path):
+    from rendezvous.lab.table import read_table, rewrite_table
+
+    rows = [{"run_id": "a", "seed": 0, "x": None}, {"run_id": "b", "seed": 1, "x": 2.5}]
+    rewrite_table(tmp_path, rows, ["run_id", "seed", "x"])
+    assert (tmp_path / RESULTS_CSV).read_text() == "run_id,seed,x\na,0,\nb,1,2.5\n"
+    assert read_table(tmp_path)[0] == rows
+    rewrite_table(tmp_path, rows[:1], ["run_id", "x"], jsonl=False)
+    assert (tmp_path / RESULTS_CSV).read_text() == "run_id,x\na,\n"
+    assert read_table(tmp_path)[0] == rows  # the record is left alone
+
