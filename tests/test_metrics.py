@@ -455,3 +455,31 @@ def test_unequal_bodies_that_touch_do_not_collide():
     m = _metrics(np.array([0.0, 1.0]), _line(x[:2]), body_radii=[0.125, 0.25, 0.25])
     assert m["collisions"] == 0 and m["first_collision_time_s"] is None
 
+
+def test_metrics_and_diagnostics_compute_in_double_precision_whatever_the_input():
+    """float32 times, poses, radii, commands, slip, saturation and lambda2 give the float64
+    results exactly: the functions convert their inputs."""
+    rng = np.random.default_rng(4)
+    t = (np.arange(30) * 0.1).astype(np.float32)
+    pose = np.zeros((30, 4, 3), np.float32)
+    pose[..., :2] = rng.normal(0.0, 0.7, (30, 4, 2))
+    pose[..., 2] = rng.uniform(-3, 3, (30, 4))
+    cmd = rng.normal(0.0, 0.2, (30, 4, 2)).astype(np.float32)
+    radii = np.array([0.1, 0.15, 0.1, 0.2], np.float32)
+    kw = dict(collision_avoidance=np.arange(30) < 20, edges=[[1, 0], [2, 1], [3, 0]])
+    m32 = _metrics(t, pose, cmd=cmd, body_radii=radii, **kw)
+    m64 = _metrics(t.astype(float), pose.astype(float), cmd=cmd.astype(float),
+                   body_radii=radii.astype(float), **kw)
+    assert m32 == m64
+    extra = dict(slip=rng.normal(0.0, 0.1, (30, 4, 2)).astype(np.float32),
+                 torque_saturated=rng.uniform(0, 1, (30, 4, 2)).astype(np.float32),
+                 lambda2=rng.uniform(0, 1, 30).astype(np.float32))
+    d32 = compute_diagnostics(t=t, pose=pose, cmd_applied=cmd, body_radii=radii,
+                              sensing_radius_m=2.0, control_dt_s=0.1, converged=False,
+                              **kw, **extra)
+    d64 = compute_diagnostics(t=t.astype(float), pose=pose.astype(float),
+                              cmd_applied=cmd.astype(float), body_radii=radii.astype(float),
+                              sensing_radius_m=2.0, control_dt_s=0.1, converged=False, **kw,
+                              **{k: v.astype(float) for k, v in extra.items()})
+    assert d32 == d64
+
