@@ -679,3 +679,32 @@ def test_law_kernel_constants_are_the_params_scalars():
     np.testing.assert_allclose(np.array(got, float), np.array(want, float), rtol=1e-15)
     assert law_kernel_constants(ControlParams())[11:13] == (False, -1.0)  # paper, no cap
 
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_law_computes_in_double_precision_whatever_the_input(rng, compiled):
+    """float32 poses, gains, positions and relative positions give the float64 outputs
+    exactly (the numpy law and its compiled twin convert their inputs)."""
+    pose, informed, nbr_idx, nbr_mask, col_mask = _team_of(rng, 12)
+    f32 = pose.astype(np.float32)
+    kv, kw = np.full(12, 3.3, np.float32), np.full(12, 1.7, np.float32)
+    args = dict(informed=informed, nbr_idx=nbr_idx, nbr_mask=nbr_mask, col_mask=col_mask,
+                params=PARAMS, compiled=compiled)
+    a = control_batch(f32, k_v=kv, k_w=kw, **args)
+    b = control_batch(f32.astype(float), k_v=kv.astype(float), k_w=kw.astype(float), **args)
+    for field in ("cmd", "phi", "grad", "theta_d", "theta_err", "theta_d_dot"):
+        assert getattr(a, field).dtype == np.float64, field
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    law = batch_law(PARAMS, informed=informed, k_v=kv, k_w=kw, compiled=compiled)
+    law64 = batch_law(PARAMS, informed=informed, k_v=kv.astype(float), k_w=kw.astype(float),
+                      compiled=compiled)
+    np.testing.assert_array_equal(law(f32, nbr_idx, nbr_mask, col_mask).cmd,
+                                  law64(f32.astype(float), nbr_idx, nbr_mask, col_mask).cmd)
+    p32, rel32 = np.array([0.7, -1.3], np.float32), np.array([[1.1, 0.3], [0.2, -0.9]],
+                                                              np.float32)
+    for kwargs in (dict(informed=True, position=p32), dict(informed=False, rel_positions=rel32)):
+        loc = control_local(heading=np.float32(0.4), k_v=3.3, k_w=1.7, params=PARAMS, **kwargs)
+        ref = control_local(heading=0.4000000059604645, k_v=3.3, k_w=1.7, params=PARAMS,
+                            **{k: (v.astype(float) if isinstance(v, np.ndarray) else v)
+                               for k, v in kwargs.items()})
+        np.testing.assert_array_equal(loc.cmd, ref.cmd)
+
