@@ -472,3 +472,23 @@ def test_driver_state_is_read_only_and_a_bad_command_names_its_robot():
     with pytest.raises(ScenarioError, match=r"robot 1 has \[0.0, -inf\]"):
         driver.set_command(cmd)
 
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_driver_computes_in_double_precision_whatever_the_input(compiled):
+    """float32 commands, wheel angles and speeds give the float64 torques exactly."""
+    robots = [TB3, TB3.with_overrides(encoder_counts=0)]
+    out = []
+    for dtype in (np.float32, np.float64):
+        driver = MotorDriver(robots, dt_s=DT)
+        driver.set_command(np.array([[0.13, 0.7], [-0.05, 1.9]], np.float32).astype(dtype))
+        torques = []
+        for k in range(12):
+            angle = (np.array([[0.3, -0.2], [1.1, 0.4]]) + k * DT * np.array(
+                [[3.3, 2.9], [-1.7, 4.1]])).astype(np.float32).astype(dtype)
+            speed = np.array([[3.3, 2.9], [-1.7, 4.1]], np.float32).astype(dtype)
+            torques.append(driver.step(wheel_angle_rad=angle, wheel_speed_radps=speed,
+                                       compiled=compiled).copy())
+        out.append(np.array(torques))
+    assert out[0].dtype == np.float64
+    np.testing.assert_array_equal(out[0], out[1])
+
