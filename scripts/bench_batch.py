@@ -28,7 +28,8 @@ a warm-up first.
    script checks that every world ends in the closed loop's final state, bit for
    bit. Also ``Batch.step(nstep=k)`` with the torque held over a control period
    (not the same trajectory: the least a Batch call can cost).
-3. The batched ideal-unicycle backend: not on this branch (issue 15 builds it).
+3. The batched ideal-unicycle backend is not timed here (scripts/bench_rl.py times it
+   in the vector environments).
 """
 
 from __future__ import annotations
@@ -179,7 +180,7 @@ def main() -> None:
             (f"bare Batch.step(nstep={k}), torque held over a control period", h_wall, h_cpu)):
         print(f"| {name} | {w:.3f} | {c:.3f} | {b * phys_steps / w:,.0f} | {c_wall / w:.2f} | "
               f"{c_cpu / c:.2f} |")
-    print("\nBatched ideal-unicycle backend: not on this branch (issue 15 builds it).")
+    print("\nThe batched ideal-unicycle backend: timed by scripts/bench_rl.py (vector envs).")
     load = os.getloadavg()
     print(f"\nload average after: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 

@@ -60,7 +60,8 @@ annotated with the guarantee that broke first most often), and
 Workers are separate processes (``concurrent.futures.ProcessPoolExecutor``,
 spawn start method: nothing of the parent's MuJoCo state is inherited; no
 rendering, ``MUJOCO_GL`` is left as set or defaults to ``egl``); BLAS threads are
-limited to one per worker. ``--workers 1`` runs in the calling process.
+limited to one per worker; they end with the parent however it ends
+(rendezvous.lab.executor). ``--workers 1`` runs in the calling process.
 ``engine="ray"`` runs every run as a Ray task on a cluster (or a local Ray;
 :mod:`rendezvous.lab.ray_engine`) with the same rows: the driver stays the one
 writer of the table; a run whose worker or node is lost past Ray's retries gets
