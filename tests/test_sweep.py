@@ -62,7 +62,8 @@ def test_shipped_sweeps_load():
     assert slip.heatmap == ("perturbations.friction.wheel_mu_scale",
                             "perturbations.motor.torque_limit_scale")
     sens = load_sweep("sensing_faults")
-    assert sens.facet == "perturbations.sensing.delay_steps" and len(expand_runs(sens)) == 96
+    assert sens.facet == "perturbations.sensing.delay_steps" and len(expand_runs(sens)) == 480
+    assert sens.flip_seeds == 2 and slip.flip_seeds == 3 and len(expand_runs(slip)) == 500
 
 
 @pytest.mark.parametrize("text, field", [

@@ -803,7 +803,7 @@ def test_spec_as_plain_data_and_shipped_sweeps():
     assert all(p.suffix == ".toml" and p.is_file() for p in ships.values())
     d = spec_as_dict(load_sweep("sensing_faults"))
     assert d["name"] == "sensing_faults" and d["backend"] == "mujoco"
-    assert json.loads(json.dumps(d))["seeds"] == [0, 1]
+    assert json.loads(json.dumps(d))["seeds"] == list(range(20))
 
 
 def test_the_heatmap_figure_colours_each_cell_by_its_success_rate(tmp_path):
