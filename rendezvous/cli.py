@@ -20,7 +20,8 @@ from . import __version__
 from .errors import Interrupted, RendezvousError, ScenarioError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
-POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
+POLICY_CHOICES = ("nf", "consensus", "barrier", "random", "ji_egerstedt",
+                  "nf_robust")  # rendezvous.policies.POLICIES
 ENGINE_CHOICES = ("process", "batch", "ray")  # rendezvous.lab.executor.ENGINES
 
 
@@ -327,7 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "ideal unicycles)")
     p.add_argument("--policy", choices=POLICY_CHOICES, default="nf",
                    help="the controller: 'nf' (the paper's navigation-function law, default), "
-                        "'consensus', 'barrier' or 'random' (rendezvous.policies)")
+                        "'consensus', 'barrier', 'random', 'ji_egerstedt', 'nf_robust' "
+                        "(rendezvous.policies)")
     p.add_argument("--out", help="run directory (default: runs/run/NAME-BACKEND-TIMESTAMP)")
     p.add_argument("--log-every", type=_positive_int, default=1, metavar="K",
                    help="record every K-th control step (default 1)")

@@ -21,14 +21,16 @@ def test_unknown_policy_lists_the_valid_names():
     env = renv.load("paper", time_limit=0.1)
     with pytest.raises(UnknownNameError) as err:
         pol.make_policy("pid", env)
-    assert str(err.value) == "unknown policy 'pid'; valid: barrier, consensus, nf, random"
+    assert str(err.value) == ("unknown policy 'pid'; valid: barrier, consensus, ji_egerstedt, "
+                              "nf, nf_robust, random")
     with pytest.raises(UnknownNameError):
         compare(HarnessConfig(policies=("nf", "pid"), episodes=1))
 
 
 def test_cli_compare_unknown_policy_exits_2(capsys):
     assert main(["compare", "--policies", "nf,bogus", "--episodes", "1", "--quiet"]) == 2
-    assert "valid: barrier, consensus, nf, random" in capsys.readouterr().err
+    valid = "valid: barrier, consensus, ji_egerstedt, nf, nf_robust, random"
+    assert valid in capsys.readouterr().err
 
 
 def test_episode_seeds():

@@ -91,7 +91,8 @@ def test_cli_policy_choices_are_the_registry():
     assert tuple(POLICY_CHOICES) == tuple(POLICIES)
 
 
-@pytest.mark.parametrize("policy", ["barrier", "consensus", "random"])
+@pytest.mark.parametrize("policy", ["barrier", "consensus", "random", "ji_egerstedt",
+                                    "nf_robust"])
 def test_every_policy_writes_a_full_run_directory(tmp_path, policy):
     sc = load_scenario("paper", overrides=["duration_s=3.0"])
     out = tmp_path / policy
@@ -102,7 +103,10 @@ def test_every_policy_writes_a_full_run_directory(tmp_path, policy):
     assert info["policy"] == policy and info["status"] == "ok"
     d = read_run(out)
     assert d.pose.shape == (151, 6, 3)
-    assert np.all(np.isnan(d.arrays["phi"]))  # no navigation function
+    if policy == "nf_robust":  # the paper's functions
+        assert np.all(np.isfinite(d.arrays["phi"]))
+    else:
+        assert np.all(np.isnan(d.arrays["phi"]))  # no navigation function
     assert np.any(d.arrays["cmd_applied"] != 0.0)
     assert res.metrics["final_time_s"] == pytest.approx(3.0)
     assert main(["figures", str(out)]) == 0

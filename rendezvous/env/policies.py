@@ -19,6 +19,11 @@ for robot i, row i of the ``"local"`` observation only.
 ``barrier``    single-integrator consensus with safety and connectivity barrier
                certificates (Wang, Ames, Egerstedt 2017) on a near-identity
                offset point (decentralized).
+``ji_egerstedt``  tension-weighted rendezvous (Ji and Egerstedt 2007) with a leader
+               term, on the offset point (decentralized).
+``nf_robust``  the paper's law with the ingredients of
+               :mod:`rendezvous.policies.robust` (decentralized; follower heading
+               alignment is skipped: the observation has no neighbour headings).
 ``random``     seeded uniform actions in [-1, 1].
 =============  ==================================================================
 """
@@ -159,8 +164,18 @@ def random_policy(env, *, seed: int | None = 0) -> Policy:
     return policy
 
 
+def _local_factory(name: str):
+    def factory(env) -> Policy:
+        task = _check_local(env, name)
+        return _adapter(env, make_core(name, task.scenario))
+
+    factory.__doc__ = f"The {name!r} policy (rendezvous.policies) on the ``\"local\"`` observation."
+    return factory
+
+
 _FACTORIES = {"nf": nf_policy, "consensus": consensus_policy, "barrier": barrier_policy,
-              "random": random_policy}
+              "random": random_policy, "ji_egerstedt": _local_factory("ji_egerstedt"),
+              "nf_robust": _local_factory("nf_robust")}
 
 
 def make_policy(name: str, env, *, seed: int | None = 0) -> Policy:

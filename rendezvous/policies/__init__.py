@@ -14,6 +14,11 @@ directory for each; the dm_control environment's adapters
 ``barrier``    consensus with safety and connectivity barrier certificates
                (Wang, Ames, Egerstedt 2017) on a near-identity offset point
                (:class:`~.baselines.Barrier`).
+``ji_egerstedt``  tension-weighted rendezvous that keeps every edge (Ji and Egerstedt
+               2007) with a leader term toward p*, on the offset point
+               (:class:`~.ji_egerstedt.JiEgerstedt`).
+``nf_robust``  the paper's law with ingredients from its measured failures, each one
+               an option (:class:`~.robust.RobustNavigationFunction`).
 ``random``     seeded uniform commands within the robots' limits.
 =============  ==================================================================
 """
@@ -23,15 +28,19 @@ from __future__ import annotations
 from ..errors import UnknownNameError
 from .base import LocalView, Observation, PolicyOutput, Team, local_view, neighbour_rows
 from .baselines import Barrier, BarrierConfig, Consensus, ConsensusConfig, UniformRandom
+from .ji_egerstedt import JiEgerstedt, JiEgerstedtConfig
 from .nf import NavigationFunction
+from .robust import INGREDIENTS, RobustConfig, RobustNavigationFunction
 
 __all__ = ["POLICIES", "DEFAULT_POLICY", "make", "check_policy_names", "Observation",
            "PolicyOutput", "LocalView", "Team", "local_view", "neighbour_rows",
            "NavigationFunction", "Consensus", "ConsensusConfig", "Barrier", "BarrierConfig",
-           "UniformRandom"]
+           "UniformRandom", "JiEgerstedt", "JiEgerstedtConfig",
+           "RobustNavigationFunction", "RobustConfig", "INGREDIENTS"]
 
 POLICIES = {"nf": NavigationFunction, "consensus": Consensus, "barrier": Barrier,
-            "random": UniformRandom}
+            "random": UniformRandom, "ji_egerstedt": JiEgerstedt,
+            "nf_robust": RobustNavigationFunction}
 """Policy classes by name (``--policy``, ``--policies``, a sweep's ``policy`` parameter)."""
 
 DEFAULT_POLICY = "nf"
@@ -56,7 +65,7 @@ def make(name: str, scenario, *, rng=None, compiled: bool = True):
       name: one of :data:`POLICIES`.
       scenario: the (backend-adapted) scenario.
       rng: ``numpy.random.Generator`` for ``random`` (the run's ``policy.random`` stream).
-      compiled: ``nf`` evaluates the law's compiled twin.
+      compiled: ``nf`` and ``nf_robust`` evaluate the law's compiled twin.
 
     Raises:
       UnknownNameError: ``name`` is not a policy (the message lists them).
@@ -64,6 +73,8 @@ def make(name: str, scenario, *, rng=None, compiled: bool = True):
     check_policy_names([name])
     if name == "nf":
         return NavigationFunction(scenario, compiled=compiled)
+    if name == "nf_robust":
+        return RobustNavigationFunction(scenario, compiled=compiled)
     team = Team.of(scenario)
     if name == "random":
         if rng is None:

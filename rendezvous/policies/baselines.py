@@ -14,10 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.kinematics import wrap_angle
+from ..core.tension import tension_weight
 from ..errors import ScenarioError
 from .base import Observation, PolicyOutput, Team
 
-__all__ = ["ConsensusConfig", "Consensus", "BarrierConfig", "Barrier", "UniformRandom"]
+__all__ = ["ConsensusConfig", "Consensus", "BarrierConfig", "Barrier", "UniformRandom",
+           "offset_point_to_unicycle", "TENSION_CAP"]
 
 
 @dataclass(frozen=True)
@@ -174,10 +176,27 @@ def _qp_plane(u0: np.ndarray, a: np.ndarray, b: np.ndarray, active: np.ndarray) 
     return cand[np.arange(n), best]
 
 
+TENSION_CAP = 0.95
+"""The edge length at which the tension weight stops growing, as a fraction of R: a
+sampled robot can measure an edge at or past R (hysteresis), where w is infinite or
+negative, so the weight is held at w(0.95 R) = 420 / R there."""
+
+
+def offset_point_to_unicycle(u: np.ndarray, h: np.ndarray, offset_m: float) -> np.ndarray:
+    """(N, 2) (v, omega) that move the offset point p + l h with velocity ``u`` (N, 2).
+
+    The near-identity diffeomorphism of the offset point p~ = p + l (cos theta, sin theta):
+    p~_dot = v h + l omega h_perp, so v = h . u and omega = h_perp . u / l, with
+    h = (cos theta, sin theta) (``h``, (N, 2)) and h_perp = (-sin theta, cos theta).
+    """
+    v = np.einsum("ij,ij->i", h, u)
+    w = (-h[:, 1] * u[:, 0] + h[:, 0] * u[:, 1]) / offset_m
+    return np.stack([v, w], axis=1)
+
+
 def _tension(d: np.ndarray, radius: float) -> np.ndarray:
     """Edge-tension weight (2R - d) / (R - d)^2 of Ji and Egerstedt (2007), d capped at 0.95 R."""
-    d = np.minimum(d, 0.95 * radius)
-    return (2.0 * radius - d) / (radius - d) ** 2
+    return tension_weight(np.minimum(d, TENSION_CAP * radius), radius)
 
 
 class Barrier:
@@ -253,9 +272,7 @@ class Barrier:
         u = _qp_plane(u0, a, b, np.concatenate([mask, mask], axis=1))
         speed = np.linalg.norm(u, axis=1)
         u *= np.minimum(1.0, v_max / np.maximum(speed, 1e-300))[:, None]
-        v = np.einsum("ij,ij->i", h, u)
-        w = (-h[:, 1] * u[:, 0] + h[:, 0] * u[:, 1]) / l_off
-        return PolicyOutput(np.stack([v, w], axis=1))
+        return PolicyOutput(offset_point_to_unicycle(u, h, l_off))
 
 
 class UniformRandom:

@@ -1,0 +1,215 @@
+"""``nf_robust``: the paper's law with ingredients designed from its measured failures.
+
+The paper's law (:class:`~.nf.NavigationFunction`, ``nf``, the default, as
+printed) breaks on wheeled robots in measured ways (README, "What the paper's
+controller does, measured" and "Comparing controllers"); each ingredient here
+answers one of them and can be turned off (:class:`RobustConfig`), so a study
+can show what each buys:
+
+* ``leader_yield`` — an edge breaks at 4-13 s while the followers turn in place
+  and the informed robot drives off at v_max: the informed robot senses the
+  robots around it (as every robot does) and scales its speed by the margin of
+  its longest sensed edge, 1 at or below ``yield_full_m``, 0 at or above
+  ``yield_stop_m`` (linear between).
+* ``leader_clearance`` — followers anywhere around the informed robot, which
+  in the paper senses nobody, are hit by it: its speed is also scaled by the
+  distance to the nearest sensed robot ahead (in its direction of travel), 0 at
+  ``clearance_stop_m``, 1 at ``clearance_free_m``.
+* ``turn_first`` — a follower whose heading error is above pi/2 reverses
+  along its heading (v = k_v |grad phi| cos e < 0) while it turns: with this
+  option v is multiplied by max(cos e, 0) as well, so it turns (almost) in
+  place before it drives.
+* ``always_avoid`` — the paper's switch (avoidance off within 1.5 m of p*)
+  jams bodies about 3 m from p*: B_ij stays in whatever the broadcast bit says
+  (so the policy needs no broadcast at all).
+* ``dipole_side`` — the informed robot arrives facing theta* + pi from ahead of
+  the dipole line: the documented heading mode ``"dipole_side"`` (after
+  Tanner and Loizou; :mod:`rendezvous.core.control`).
+* ``leader_final_turn`` — within ``final_turn_radius_m`` of p* the informed
+  robot stops and turns to theta* (omega = k_w wrap(theta* - theta)): a wheeled
+  robot stops within the goal deadband facing wherever it was.
+* ``follower_align`` — followers end facing wherever they last moved (2.8 rad
+  from theta* on MuJoCo), and, pressed against each other's bodies, their law
+  never comes to rest (|grad phi_i| stays finite, theta_d chatters; measured:
+  omega commands of 5-60 rad/s at the end). Once the informed robot has
+  arrived (within ``final_turn_radius_m`` of p*: the one broadcast bit, the
+  same kind of bit as the paper's avoidance switch, latched), a follower
+  whose own function is at rest (k_v |grad phi_i| < ``align_speed_mps``), or
+  every follower ``settle_s`` after the bit, turns toward the circular mean of
+  the headings of its neighbours (the paper's followers sense their
+  neighbours' states, position and orientation: Problem Formulation) while it
+  keeps driving with the law's v = k_v |grad phi_i| cos(theta_i - theta_d), the
+  descent of phi_i projected on its heading, so it still packs along theta*
+  (the team trails the informed robot, which arrives along theta*).
+  The informed robot holds theta*, so over a connected graph the headings
+  reach theta* (consensus with one fixed agent). Needs the neighbours'
+  headings and the time: from the measured poses in the closed loop; on a
+  ready local view (the dm_control environment, which observes neither) it is
+  skipped.
+
+Decentralized: robot i uses its own heading, what it senses (relative
+positions, its neighbours' headings), its own clock and, if informed,
+p* - p_i and theta*; with ``follower_align`` the followers also receive the
+one bit "the informed robot has arrived". Numpy only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.kinematics import wrap_angle
+from ..errors import ScenarioError
+from .base import Observation, PolicyOutput
+from .nf import NavigationFunction
+
+__all__ = ["RobustConfig", "RobustNavigationFunction", "INGREDIENTS"]
+
+INGREDIENTS = ("leader_yield", "leader_clearance", "turn_first", "always_avoid",
+               "dipole_side", "leader_final_turn", "follower_align")
+"""The boolean options of :class:`RobustConfig`, each one ingredient."""
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """The ingredients of ``nf_robust`` (booleans) and their constants.
+
+    Attributes:
+      leader_yield, leader_clearance, turn_first, always_avoid, dipole_side,
+        leader_final_turn, follower_align: the ingredients (module docstring).
+      yield_full_m: the informed robot drives at full speed while its longest
+        sensed edge is at most this, m (0.75 R for R = 2 m).
+      yield_stop_m: it stops when its longest sensed edge reaches this, m (R - 0.15 m).
+      clearance_stop_m: it stops when a sensed robot ahead is this close (centres), m
+        (two TurtleBot3 bodies of radius 0.1 m touch at 0.2 m).
+      clearance_free_m: no slow-down beyond this, m.
+      final_turn_radius_m: within this distance of p* the informed robot turns to theta*, m.
+      align_speed_mps: after the arrival bit, a follower aligns when k_v |grad phi_i| is
+        below this, m/s.
+      settle_s: every follower aligns this long after the arrival bit, s.
+      k_align: heading-consensus gain, 1/s (omega = k_align wrap(mean - theta)).
+    """
+
+    leader_yield: bool = True
+    leader_clearance: bool = True
+    turn_first: bool = True
+    always_avoid: bool = True
+    dipole_side: bool = True
+    leader_final_turn: bool = True
+    follower_align: bool = True
+    yield_full_m: float = 1.5
+    yield_stop_m: float = 1.85
+    clearance_stop_m: float = 0.25
+    clearance_free_m: float = 0.5
+    final_turn_radius_m: float = 0.03
+    align_speed_mps: float = 0.01
+    settle_s: float = 10.0
+    k_align: float = 1.0
+
+    def check(self, sensing_radius_m: float) -> RobustConfig:
+        for name in ("yield_full_m", "yield_stop_m", "clearance_stop_m", "clearance_free_m",
+                     "final_turn_radius_m", "align_speed_mps", "settle_s", "k_align"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ScenarioError(f"config.{name}", f"must be a finite number > 0, got {value!r}")
+        if not self.yield_full_m < self.yield_stop_m:
+            raise ScenarioError("config.yield_stop_m", "must exceed yield_full_m")
+        if not self.clearance_stop_m < self.clearance_free_m:
+            raise ScenarioError("config.clearance_free_m", "must exceed clearance_stop_m")
+        if self.yield_stop_m > sensing_radius_m:
+            raise ScenarioError("config.yield_stop_m",
+                                f"must be at most R = {sensing_radius_m:g} m")
+        return self
+
+    def without(self, *names: str) -> RobustConfig:
+        """This configuration with the ingredients ``names`` turned off (an ablation)."""
+        for name in names:
+            if name not in INGREDIENTS:
+                from ..errors import UnknownNameError
+
+                raise UnknownNameError("ingredient", name, INGREDIENTS)
+        return dataclasses.replace(self, **{n: False for n in names})
+
+
+def _ramp(x, lo, hi):
+    """0 at or below lo, 1 at or above hi, linear between."""
+    return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+
+
+class RobustNavigationFunction:
+    """The paper's law (its functions, gains, limits) with the ingredients of :class:`RobustConfig`.
+
+    Args:
+      scenario: the scenario (gains, controller options, informed robots).
+      config: the ingredients (default all on).
+      compiled: evaluate the law with its compiled twin.
+    """
+
+    name = "nf_robust"
+    senses_informed = True  # the informed robot senses its neighbours (yield, clearance)
+
+    def __init__(self, scenario, *, config: RobustConfig | None = None, compiled: bool = True):
+        params = scenario.control_params()
+        self.config = (RobustConfig() if config is None else config).check(
+            scenario.constants.sensing_radius_m)
+        if self.config.dipole_side:
+            params = dataclasses.replace(params, heading_mode="dipole_side")
+        self.law = NavigationFunction(scenario, compiled=compiled, params=params)
+        self.team = self.law.team
+        self.reset()
+
+    def reset(self) -> None:
+        self._arrived_s = None  # when the arrival bit was set (latched)
+
+    def __call__(self, obs: Observation) -> PolicyOutput:
+        cfg, team, law = self.config, self.team, self.law
+        informed = team.informed
+        out = law.law_output(obs, always_avoid=cfg.always_avoid)
+        cmd = out.cmd.copy()
+        view = obs.local()
+        th = view.heading
+        follower = ~informed
+        if cfg.turn_first:
+            cmd[follower, 0] *= np.maximum(np.cos(out.theta_err[follower]), 0.0)
+        dist = np.linalg.norm(view.rel, axis=-1)
+        scale = np.ones(team.n)
+        if cfg.leader_yield:
+            longest = np.where(view.mask, dist, 0.0).max(axis=1, initial=0.0)
+            scale *= 1.0 - _ramp(longest, cfg.yield_full_m, cfg.yield_stop_m)
+        if cfg.leader_clearance:
+            travel = np.sign(cmd[:, 0])[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
+            ahead = view.mask & (np.einsum("ikj,ij->ik", view.rel, travel) > 0.0)
+            nearest = np.where(ahead, dist, np.inf).min(axis=1, initial=np.inf)
+            scale *= _ramp(nearest, cfg.clearance_stop_m, cfg.clearance_free_m)
+        cmd[informed, 0] *= scale[informed]
+        near = informed & (np.linalg.norm(view.goal_rel[:, :2], axis=1)
+                           < cfg.final_turn_radius_m)
+        if cfg.leader_final_turn:
+            cmd[near, 0] = 0.0
+            cmd[near, 1] = law.k_w[near] * view.goal_rel[near, 2]
+        if self._arrived_s is None and near.any() and np.isfinite(obs.t_s):
+            self._arrived_s = float(obs.t_s)  # the broadcast bit
+        if cfg.follower_align and obs.view is None and self._arrived_s is not None:
+            heads = self._neighbour_headings(obs)
+            if heads is not None:
+                sin_m = np.where(obs.graph.nbr_mask, np.sin(heads), 0.0).sum(axis=1)
+                cos_m = np.where(obs.graph.nbr_mask, np.cos(heads), 0.0).sum(axis=1)
+                has = obs.graph.nbr_mask.any(axis=1) & (np.hypot(sin_m, cos_m) > 1e-9)
+                rest = (law.k_v * np.linalg.norm(out.grad, axis=1) < cfg.align_speed_mps) \
+                    | (obs.t_s - self._arrived_s >= cfg.settle_s)
+                align = follower & has & rest
+                target = np.arctan2(sin_m, cos_m)
+                cmd[align, 0] = out.cmd[align, 0]  # -k_v grad(phi_i) projected on h_i
+                cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
+        return PolicyOutput(cmd, out.phi)
+
+    @staticmethod
+    def _neighbour_headings(obs: Observation):
+        """(N, M) the measured headings of the robots in each row's N_i slots (the graph's)."""
+        g = obs.graph
+        if g is None or g.nbr_idx.size == 0:
+            return None
+        return obs.pose[g.nbr_idx, 2]
