@@ -25,9 +25,16 @@ can show what each buys:
 * ``dipole_side`` — the informed robot arrives facing theta* + pi from ahead of
   the dipole line: the documented heading mode ``"dipole_side"`` (after
   Tanner and Loizou; :mod:`rendezvous.core.control`).
-* ``leader_final_turn`` — within ``final_turn_radius_m`` of p* the informed
-  robot stops and turns to theta* (omega = k_w wrap(theta* - theta)): a wheeled
-  robot stops within the goal deadband facing wherever it was.
+* ``leader_final_turn`` — once within ``final_turn_radius_m`` of p* (latched)
+  the informed robot stops and turns to theta* (omega = k_w wrap(theta* -
+  theta)): a wheeled robot stops within the goal deadband facing wherever it was.
+* ``leader_pack`` — the followers pack behind the informed robot (it arrives
+  first, along theta*), so the farthest body ends 0.54 m from p* (measured,
+  ``nf`` on MuJoCo, against a tolerance of 0.6 m): after its arrival the
+  informed robot, heading held at theta*, drives along theta* (at most
+  ``pack_speed_mps``, gain ``k_pack``) until the centroid of itself and the
+  robots it senses is on p* (the offset capped at ``pack_offset_max_m``), and
+  the followers follow it. Needs ``leader_final_turn``.
 * ``follower_align`` — followers end facing wherever they last moved (2.8 rad
   from theta* on MuJoCo), and, pressed against each other's bodies, their law
   never comes to rest (|grad phi_i| stays finite, theta_d chatters; measured:
@@ -69,7 +76,7 @@ from .nf import NavigationFunction
 __all__ = ["RobustConfig", "RobustNavigationFunction", "INGREDIENTS"]
 
 INGREDIENTS = ("leader_yield", "leader_clearance", "turn_first", "always_avoid",
-               "dipole_side", "leader_final_turn", "follower_align")
+               "dipole_side", "leader_final_turn", "leader_pack", "follower_align")
 """The boolean options of :class:`RobustConfig`, each one ingredient."""
 
 
@@ -86,7 +93,11 @@ class RobustConfig:
       clearance_stop_m: it stops when a sensed robot ahead is this close (centres), m
         (two TurtleBot3 bodies of radius 0.1 m touch at 0.2 m).
       clearance_free_m: no slow-down beyond this, m.
-      final_turn_radius_m: within this distance of p* the informed robot turns to theta*, m.
+      final_turn_radius_m: within this distance of p* the informed robot has arrived
+        (the arrival bit, latched) and turns to theta*, m.
+      k_pack: gain of the informed robot's packing motion, 1/s.
+      pack_speed_mps: its speed limit while packing, m/s.
+      pack_offset_max_m: it moves at most this far from p* to centre the team, m.
       align_speed_mps: after the arrival bit, a follower aligns when k_v |grad phi_i| is
         below this, m/s.
       settle_s: every follower aligns this long after the arrival bit, s.
@@ -99,6 +110,7 @@ class RobustConfig:
     always_avoid: bool = True
     dipole_side: bool = True
     leader_final_turn: bool = True
+    leader_pack: bool = True
     follower_align: bool = True
     yield_full_m: float = 1.5
     yield_stop_m: float = 1.85
@@ -108,10 +120,14 @@ class RobustConfig:
     align_speed_mps: float = 0.01
     settle_s: float = 10.0
     k_align: float = 1.0
+    k_pack: float = 0.5
+    pack_speed_mps: float = 0.05
+    pack_offset_max_m: float = 0.4
 
     def check(self, sensing_radius_m: float) -> RobustConfig:
         for name in ("yield_full_m", "yield_stop_m", "clearance_stop_m", "clearance_free_m",
-                     "final_turn_radius_m", "align_speed_mps", "settle_s", "k_align"):
+                     "final_turn_radius_m", "align_speed_mps", "settle_s", "k_align", "k_pack",
+                     "pack_speed_mps", "pack_offset_max_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ScenarioError(f"config.{name}", f"must be a finite number > 0, got {value!r}")
@@ -187,11 +203,25 @@ class RobustNavigationFunction:
         cmd[informed, 0] *= scale[informed]
         near = informed & (np.linalg.norm(view.goal_rel[:, :2], axis=1)
                            < cfg.final_turn_radius_m)
-        if cfg.leader_final_turn:
-            cmd[near, 0] = 0.0
-            cmd[near, 1] = law.k_w[near] * view.goal_rel[near, 2]
-        if self._arrived_s is None and near.any() and np.isfinite(obs.t_s):
-            self._arrived_s = float(obs.t_s)  # the broadcast bit
+        if self._arrived_s is None and near.any():
+            self._arrived_s = float(obs.t_s)  # the broadcast bit (latched)
+        if cfg.leader_final_turn and self._arrived_s is not None:
+            final = informed
+            cmd[final, 0] = 0.0
+            cmd[final, 1] = law.k_w[final] * view.goal_rel[final, 2]
+            if cfg.leader_pack:
+                # drive along h (held at theta*) until the centroid of the robot and
+                # what it senses is on p*: e = p* - centroid = goal_rel - sum rel / (n + 1)
+                cnt = view.mask.sum(axis=1)
+                off = np.einsum("ik,ikj->ij", view.mask.astype(float), view.rel) \
+                    / (cnt + 1.0)[:, None]
+                on = np.linalg.norm(off, axis=1)
+                off *= np.minimum(1.0, cfg.pack_offset_max_m / np.maximum(on, 1e-300))[:, None]
+                err = view.goal_rel[:, :2] - off
+                h = np.stack([np.cos(th), np.sin(th)], axis=1)
+                v = np.clip(cfg.k_pack * np.einsum("ij,ij->i", err, h), -cfg.pack_speed_mps,
+                            cfg.pack_speed_mps)
+                cmd[final, 0] = v[final]
         if cfg.follower_align and obs.view is None and self._arrived_s is not None:
             heads = self._neighbour_headings(obs)
             if heads is not None:
