@@ -124,13 +124,20 @@ MODES = ("grid", "random")
 STATUSES = ("ok", "fault", "invalid", "error")
 _SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "target_ci",
               "max_seeds", "flip_seeds", "flip_shift_m", "mode", "samples",
-              "sample_seed", "parameters", "summary")
+              "sample_seed", "parameters", "summary", "conditions")
 _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
                     "slip_p95_abs", "torque_saturation_fraction", "tracking_v_rms_mps")
 _MAX_RUNS = 100_000
 POLICY_KEY = "policy"
 """The parameter that names the policy (rendezvous.policies) instead of a scenario field."""
+LAYOUT_KEY = "init"
+"""The parameter that names the start: ``"scenario"`` (its poses) or a random layout,
+``"behind"`` or ``"anywhere"``, drawn from the run's seed as ``rendezvous compare --init``
+draws episode starts (:func:`rendezvous.lab.compare.episode_scenario`)."""
+LAYOUTS = ("scenario", "behind", "anywhere")
+CONDITION_KEY = "condition"
+"""The parameter that names a bundle of overrides of the spec's ``[conditions]`` table."""
 _SIG_DIGITS = 6
 
 
@@ -182,6 +189,7 @@ class SweepSpec:
     max_seeds: int | None = None
     flip_seeds: int = 0
     flip_shift_m: float = 1e-9
+    conditions: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
     @property
     def keys(self) -> tuple[str, ...]:
@@ -206,6 +214,7 @@ class SweepRun:
     values: tuple[tuple[str, object], ...]
     overrides: tuple[str, ...]
     policy: str = "nf"
+    init: str = "scenario"
 
 
 def shipped_sweeps() -> dict[str, Path]:
@@ -247,12 +256,15 @@ def _check_bounds(field: str, value, *, positive: bool) -> tuple[float, float]:
 
 def _check_parameter(key: str, value, mode: str):
     field = _where(f"parameters.{key}")
-    if key == POLICY_KEY:
+    if key in (POLICY_KEY, LAYOUT_KEY, CONDITION_KEY):
         from ..policies import POLICIES
 
-        if not isinstance(value, list) or not value or any(v not in POLICIES for v in value):
-            raise ScenarioError(field, f"must list policy names (valid: {', '.join(POLICIES)}), "
-                                       f"got {value!r}")
+        valid = {POLICY_KEY: POLICIES, LAYOUT_KEY: LAYOUTS}.get(key)
+        if not isinstance(value, list) or not value or any(
+                not isinstance(v, str) or (valid is not None and v not in valid) for v in value):
+            what = "condition names" if valid is None else f"{key} names (valid: " \
+                f"{', '.join(valid)})"
+            raise ScenarioError(field, f"must list {what}, got {value!r}")
         if len(set(value)) != len(value):
             raise ScenarioError(field, f"lists a value twice: {value!r}")
         return tuple(value)
@@ -372,6 +384,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
                                                   "override key = values")
     parameters = tuple((k, _check_parameter(k, v, mode)) for k, v in params.items())
     keys = [k for k, _ in parameters]
+    conditions = _check_conditions(doc.get("conditions"), dict(parameters).get(CONDITION_KEY))
     summ = doc.get("summary", {})
     if not isinstance(summ, dict):
         raise ScenarioError(_where("summary"), "must be a table")
@@ -406,11 +419,28 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         backend=backend, fixed=tuple(fixed), seeds=tuple(seeds), mode=mode, samples=samples,
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
         metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
-        flip_seeds=flip_seeds, flip_shift_m=float(flip_shift))
+        flip_seeds=flip_seeds, flip_shift_m=float(flip_shift), conditions=conditions)
     n = len(expand_runs(spec))
     if n > _MAX_RUNS:
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
+
+
+def _check_conditions(table, names) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """The ``[conditions]`` table (name = ["key=value", ...]) and the names the
+    ``condition`` parameter lists (each must be in it)."""
+    if table is None and names is None:
+        return ()
+    if not isinstance(table, dict) or not table or any(
+            not isinstance(v, list) or not all(isinstance(x, str) and "=" in x for x in v)
+            for v in table.values()):
+        raise ScenarioError(_where("conditions"), 'must be a table of name = ["key=value", '
+                                                  '...] (the condition parameter needs it)')
+    missing = [n for n in names or () if n not in table]
+    if missing:
+        raise ScenarioError(_where(f"parameters.{CONDITION_KEY}"), f"names {missing[0]!r}, "
+                            f"not in [conditions] ({', '.join(table)})")
+    return tuple((k, tuple(v)) for k, v in table.items())
 
 
 def check_adaptive(target_ci, max_seeds) -> tuple[float | None, int | None]:
@@ -471,14 +501,17 @@ def _points(spec: SweepSpec) -> list[tuple[tuple[str, object], ...]]:
     return pts
 
 
-def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | None = None
-           ) -> str:
+def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | None = None,
+           init: str | None = None) -> str:
     """Stable id of one run: sha256 of scenario, backend, overrides (in order), seed and,
-    when the sweep names it, the policy (ids of sweeps without a policy are unchanged)."""
+    when the sweep names them, the policy and the layout (ids of sweeps without them are
+    unchanged)."""
     doc = {"scenario": scenario, "backend": backend, "overrides": list(overrides),
            "seed": int(seed)}
     if policy is not None:
         doc["policy"] = policy
+    if init is not None:
+        doc["init"] = init
     key = json.dumps(doc, sort_keys=True)
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
@@ -489,17 +522,21 @@ def expand_runs(spec: SweepSpec, *, seeds=None) -> list[SweepRun]:
     seeds = spec.seeds if seeds is None else tuple(seeds)
     out, seen = [], set()
     scen = Path(spec.scenario).name if Path(spec.scenario).is_absolute() else spec.scenario
+    bundles = dict(spec.conditions)
     for pt in _points(spec):
-        overrides = tuple(spec.fixed) + tuple(f"{k}={_literal(v)}" for k, v in pt
-                                              if k != POLICY_KEY)
-        policy = dict(pt).get(POLICY_KEY)
+        named = dict(pt)
+        overrides = (tuple(spec.fixed) + bundles.get(named.get(CONDITION_KEY), ())
+                     + tuple(f"{k}={_literal(v)}" for k, v in pt
+                             if k not in (POLICY_KEY, LAYOUT_KEY, CONDITION_KEY)))
+        policy, init = named.get(POLICY_KEY), named.get(LAYOUT_KEY)
         for seed in seeds:
             rid = run_id(scenario=scen, backend=spec.backend, overrides=overrides, seed=seed,
-                         policy=policy)
+                         policy=policy, init=init)
             if rid in seen:  # a random sample may draw one point twice
                 continue
             seen.add(rid)
-            out.append(SweepRun(rid, int(seed), pt, overrides, policy or "nf"))
+            out.append(SweepRun(rid, int(seed), pt, overrides, policy or "nf",
+                                init or "scenario"))
     return out
 
 
@@ -676,7 +713,7 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
     tasks = [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
                   seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
-                  policy=r.policy,
+                  policy=r.policy, init=r.init,
                   flip_shift_m=(spec.flip_shift_m if spec.flip_seeds
                                 and spec.seed_universe.index(r.seed) < spec.flip_seeds
                                 else None),

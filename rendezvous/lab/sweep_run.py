@@ -22,7 +22,18 @@ def _task_row(task: dict):
     row.update(status="ok", message="", success=False)
     try:
         sc = load_scenario(task["scenario"], overrides=list(task["overrides"]),
-                           seed=task["seed"]).for_backend(task["backend"])
+                           seed=task["seed"])
+        if task.get("init", "scenario") != "scenario":  # the start of `compare --init`
+            from ..env import InitConfig, sample_initial_poses
+
+            poses = sample_initial_poses(
+                sc.for_backend("mujoco"), rng=np.random.RandomState(task["seed"]),
+                config=InitConfig(followers_behind=task["init"] == "behind"))
+            task["overrides"] = list(task["overrides"]) + [
+                f"robots[{i}].{k}={float(v)!r}" for i, pose in enumerate(poses)
+                for k, v in zip(("x_m", "y_m", "theta_rad"), pose, strict=True)]
+            sc = load_scenario(task["scenario"], overrides=task["overrides"], seed=task["seed"])
+        sc = sc.for_backend(task["backend"])
     except RendezvousError as e:
         row.update(status="invalid", message=str(e))
         return row, None
