@@ -40,7 +40,7 @@ def test_episode_seeds():
     assert a != episode_seeds(4, 5)
 
 
-@pytest.mark.parametrize("name", ["nf", "consensus", "barrier"])
+@pytest.mark.parametrize("name", ["nf", "consensus", "barrier", "ji_egerstedt", "nf_robust"])
 def test_decentralized_policies_read_only_their_row(name):
     """Row i of the action depends on row i of the local observation only."""
     env = renv.load("paper", seed=4, random_init=True, time_limit=1.0)
