@@ -19,6 +19,13 @@ A sweep SPEC is a TOML file (shipped ones in ``rendezvous/lab/sweeps/``)::
     # grid: {range = [lo, hi], num = k} (linspace), {log_range = [lo, hi], num = k}
     # random: a list (uniform choice), {range = [lo, hi]} (uniform),
     #         {log_range = [lo, hi]} (log-uniform), {int_range = [lo, hi]} (integers)
+    policy = ["nf", "barrier"]    # not a field: the policy (rendezvous.policies)
+    init = ["behind", "anywhere"] # not a field: random starts drawn from the seed, as
+                                  # `rendezvous compare --init`; "scenario": its poses
+    condition = ["nominal", "slip"]  # not a field: a bundle of the [conditions] table
+    [conditions]
+    nominal = []
+    slip = ["perturbations.friction.wheel_mu_scale=0.1"]
 
     [summary]
     heatmap = ["perturbations.friction.wheel_mu_scale",
