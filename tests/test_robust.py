@@ -161,12 +161,21 @@ def test_followers_align_to_the_circular_mean_after_the_arrival_bit(sc):
     law = ref.law.law_output(obs)
     got = pol(obs).cmd
     heads = np.array(pose)[:, 2]
+    xy = np.array(pose)[:, :2]
     for i in range(1, 6):  # every robot senses every other here (all within 2 m)
         others = np.delete(heads, i)
         mean = math.atan2(np.sin(others).sum(), np.cos(others).sum())
         err = (mean - heads[i] + math.pi) % (2 * math.pi) - math.pi
-        assert got[i, 1] == pytest.approx(1.0 * err, abs=1e-12)
-        assert got[i, 0] == law.cmd[i, 0]  # the law's v, along the heading
+        assert got[i, 1] == pytest.approx(2.0 * err, abs=1e-12)  # k_align = 2 1/s
+        # the law's v along the heading, times the clearance ramp of the nearest robot
+        # ahead (in the direction of travel): 0 at 0.25 m, 1 at 0.5 m
+        travel = math.copysign(1.0, law.cmd[i, 0]) * np.array([math.cos(heads[i]),
+                                                                math.sin(heads[i])])
+        rel = np.delete(xy, i, axis=0) - xy[i]
+        ahead = np.linalg.norm(rel[rel @ travel > 0.0], axis=1)
+        near = ahead.min() if ahead.size else math.inf
+        ramp = min(1.0, max(0.0, (near - 0.25) / 0.25))
+        assert got[i, 0] == pytest.approx(law.cmd[i, 0] * ramp, rel=1e-12, abs=1e-300)
     pol.reset()  # the bit is cleared: the law again
     np.testing.assert_array_equal(pol(_obs(sc, POSE, t_s=20.0)).cmd[1:],
                                   ref(_obs(sc, POSE, t_s=20.0)).cmd[1:])

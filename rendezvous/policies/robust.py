@@ -44,10 +44,13 @@ can show what each buys:
   whose own function is at rest (k_v |grad phi_i| < ``align_speed_mps``), or
   every follower ``settle_s`` after the bit, turns toward the circular mean of
   the headings of its neighbours (the paper's followers sense their
-  neighbours' states, position and orientation: Problem Formulation) while it
-  keeps driving with the law's v = k_v |grad phi_i| cos(theta_i - theta_d), the
-  descent of phi_i projected on its heading, so it still packs along theta*
-  (the team trails the informed robot, which arrives along theta*).
+  neighbours' states, position and orientation: Problem Formulation) at gain
+  ``k_align`` while it keeps driving with the law's v = k_v |grad phi_i|
+  cos(theta_i - theta_d), the descent of phi_i projected on its heading (so it
+  still follows along theta*), slowed as the informed robot's is by
+  ``leader_clearance`` behind a sensed robot ahead: bodies pressed together
+  push each other's headings off (measured: followers ending 0.1-0.3 rad from
+  theta*, all together, without it).
   The informed robot holds theta*, so over a connected graph the headings
   reach theta* (consensus with one fixed agent). Needs the neighbours'
   headings and the time: from the measured poses in the closed loop; on a
@@ -119,7 +122,7 @@ class RobustConfig:
     final_turn_radius_m: float = 0.03
     align_speed_mps: float = 0.01
     settle_s: float = 10.0
-    k_align: float = 1.0
+    k_align: float = 2.0
     k_pack: float = 0.5
     pack_speed_mps: float = 0.05
     pack_offset_max_m: float = 0.4
@@ -232,7 +235,13 @@ class RobustNavigationFunction:
                     | (obs.t_s - self._arrived_s >= cfg.settle_s)
                 align = follower & has & rest
                 target = np.arctan2(sin_m, cos_m)
-                cmd[align, 0] = out.cmd[align, 0]  # -k_v grad(phi_i) projected on h_i
+                # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot
+                # (bodies pressed together push each other's headings off)
+                travel = np.sign(out.cmd[:, 0])[:, None] * np.stack([np.cos(th), np.sin(th)], 1)
+                ahead = view.mask & (np.einsum("ikj,ij->ik", view.rel, travel) > 0.0)
+                nearest = np.where(ahead, dist, np.inf).min(axis=1, initial=np.inf)
+                free = _ramp(nearest, cfg.clearance_stop_m, cfg.clearance_free_m)
+                cmd[align, 0] = out.cmd[align, 0] * free[align]
                 cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
         return PolicyOutput(cmd, out.phi)
 
