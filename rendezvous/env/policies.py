@@ -9,23 +9,23 @@ gives (v, omega), the robots' limits apply, and the task normalizes it into the
 action box. A policy is reset by a FIRST time step. The decentralized ones read,
 for robot i, row i of the ``"local"`` observation only.
 
-=============  ==================================================================
-``nf``         the paper's navigation-function law (Kan et al.) with the
-               scenario's gains, sensing and command limits, as ``rendezvous run``
-               (decentralized on ``"local"``; on ``"global"`` the run's own
-               sensing and switch on the observed poses).
-``consensus``  informed robots go to p*; followers to the centroid of what they
-               sense; no connectivity or collision terms (decentralized).
-``barrier``    single-integrator consensus with safety and connectivity barrier
-               certificates (Wang, Ames, Egerstedt 2017) on a near-identity
-               offset point (decentralized).
+================  ===============================================================
+``nf``            the paper's navigation-function law (Kan et al.) with the
+                  scenario's gains, sensing and command limits, as ``rendezvous run``
+                  (decentralized on ``"local"``; on ``"global"`` the run's own
+                  sensing and switch on the observed poses).
+``consensus``     informed robots go to p*; followers to the centroid of what they
+                  sense; no connectivity or collision terms (decentralized).
+``barrier``       single-integrator consensus with safety and connectivity barrier
+                  certificates (Wang, Ames, Egerstedt 2017) on a near-identity
+                  offset point (decentralized).
 ``ji_egerstedt``  tension-weighted rendezvous (Ji and Egerstedt 2007) with a leader
-               term, on the offset point (decentralized).
-``nf_robust``  the paper's law with the ingredients of
-               :mod:`rendezvous.policies.robust` (decentralized; follower heading
-               alignment is skipped: the observation has no neighbour headings).
-``random``     seeded uniform actions in [-1, 1].
-=============  ==================================================================
+                  term, on the offset point (decentralized).
+``nf_robust``     the paper's law with the ingredients of
+                  :mod:`rendezvous.policies.robust` (decentralized; follower heading
+                  alignment is skipped: the observation has no neighbour headings).
+``random``        seeded uniform actions in [-1, 1].
+================  ===============================================================
 """
 
 from __future__ import annotations

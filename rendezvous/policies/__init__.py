@@ -6,21 +6,21 @@ Numpy only (no MuJoCo, no dm_control). Every policy runs in the one closed loop
 directory for each; the dm_control environment's adapters
 (:mod:`rendezvous.env.policies`) drive the same objects from its observations.
 
-=============  ==================================================================
-``nf``         the paper's navigation-function law (Kan et al.), the default
-               (:class:`~.nf.NavigationFunction`).
-``consensus``  informed robots go to p*; followers to the centroid of what they
-               sense; no connectivity or collision terms (:class:`~.baselines.Consensus`).
-``barrier``    consensus with safety and connectivity barrier certificates
-               (Wang, Ames, Egerstedt 2017) on a near-identity offset point
-               (:class:`~.baselines.Barrier`).
+================  ===============================================================
+``nf``            the paper's navigation-function law (Kan et al.), the default
+                  (:class:`~.nf.NavigationFunction`).
+``consensus``     informed robots go to p*; followers to the centroid of what they
+                  sense; no connectivity or collision terms (:class:`~.baselines.Consensus`).
+``barrier``       consensus with safety and connectivity barrier certificates
+                  (Wang, Ames, Egerstedt 2017) on a near-identity offset point
+                  (:class:`~.baselines.Barrier`).
 ``ji_egerstedt``  tension-weighted rendezvous that keeps every edge (Ji and Egerstedt
-               2007) with a leader term toward p*, on the offset point
-               (:class:`~.ji_egerstedt.JiEgerstedt`).
-``nf_robust``  the paper's law with ingredients from its measured failures, each one
-               an option (:class:`~.robust.RobustNavigationFunction`).
-``random``     seeded uniform commands within the robots' limits.
-=============  ==================================================================
+                  2007) with a leader term toward p*, on the offset point
+                  (:class:`~.ji_egerstedt.JiEgerstedt`).
+``nf_robust``     the paper's law with ingredients from its measured failures, each one
+                  an option (:class:`~.robust.RobustNavigationFunction`).
+``random``        seeded uniform commands within the robots' limits.
+================  ===============================================================
 """
 
 from __future__ import annotations
