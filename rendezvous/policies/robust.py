@@ -158,6 +158,16 @@ def _ramp(x, lo, hi):
     return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
 
 
+def _clearance(view, dist, v, cfg) -> np.ndarray:
+    """(N,) the ramp of the nearest sensed robot ahead in the direction of travel of v:
+    0 at ``clearance_stop_m``, 1 at ``clearance_free_m`` (and with nobody ahead)."""
+    th = view.heading
+    travel = np.sign(v)[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
+    ahead = view.mask & (np.einsum("ikj,ij->ik", view.rel, travel) > 0.0)
+    nearest = np.where(ahead, dist, np.inf).min(axis=1, initial=np.inf)
+    return _ramp(nearest, cfg.clearance_stop_m, cfg.clearance_free_m)
+
+
 class RobustNavigationFunction:
     """The paper's law (its functions, gains, limits) with the ingredients of :class:`RobustConfig`.
 
@@ -199,10 +209,7 @@ class RobustNavigationFunction:
             longest = np.where(view.mask, dist, 0.0).max(axis=1, initial=0.0)
             scale *= 1.0 - _ramp(longest, cfg.yield_full_m, cfg.yield_stop_m)
         if cfg.leader_clearance:
-            travel = np.sign(cmd[:, 0])[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
-            ahead = view.mask & (np.einsum("ikj,ij->ik", view.rel, travel) > 0.0)
-            nearest = np.where(ahead, dist, np.inf).min(axis=1, initial=np.inf)
-            scale *= _ramp(nearest, cfg.clearance_stop_m, cfg.clearance_free_m)
+            scale *= _clearance(view, dist, cmd[:, 0], cfg)
         cmd[informed, 0] *= scale[informed]
         near = informed & (np.linalg.norm(view.goal_rel[:, :2], axis=1)
                            < cfg.final_turn_radius_m)
@@ -237,10 +244,7 @@ class RobustNavigationFunction:
                 target = np.arctan2(sin_m, cos_m)
                 # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot
                 # (bodies pressed together push each other's headings off)
-                travel = np.sign(out.cmd[:, 0])[:, None] * np.stack([np.cos(th), np.sin(th)], 1)
-                ahead = view.mask & (np.einsum("ikj,ij->ik", view.rel, travel) > 0.0)
-                nearest = np.where(ahead, dist, np.inf).min(axis=1, initial=np.inf)
-                free = _ramp(nearest, cfg.clearance_stop_m, cfg.clearance_free_m)
+                free = _clearance(view, dist, out.cmd[:, 0], cfg)
                 cmd[align, 0] = out.cmd[align, 0] * free[align]
                 cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
         return PolicyOutput(cmd, out.phi)
