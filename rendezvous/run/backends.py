@@ -26,13 +26,14 @@ def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = T
 
 
 def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
-                         chassis_inertia_scale=None):
+                         chassis_inertia_scale=None, visuals: bool = True):
     """The MuJoCo model of ``scenario`` (the one builder, as every part calls it).
 
     Args:
       scenario: the scenario (already adapted with ``for_backend`` if wanted).
       robots: physical figures per robot; default ``scenario.physics()``.
-      patches, chassis_inertia_scale: passed to :func:`rendezvous.sim.model.build_model`.
+      patches, chassis_inertia_scale, visuals: passed to
+        :func:`rendezvous.sim.model.build_model` (``visuals=False``: the physics model).
     """
     from ..sim.model import build_model
 
@@ -48,14 +49,18 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
         names=[r.name for r in scenario.robots],
         patches=patches,
         chassis_inertia_scale=chassis_inertia_scale,
+        visuals=visuals,
     )
 
 
-def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator):
+def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
+                       visuals: bool = False):
     """The perturbed model and the MujocoPlant keyword arguments of ``scenario``.
 
     Draws the plant perturbations (:func:`rendezvous.scenario.perturb.plant_perturbation`)
-    from ``rng`` and builds the model from the perturbed figures.
+    from ``rng`` and builds the model from the perturbed figures: the physics model
+    (no visual geoms: compiled faster, stepped faster, bit for bit the same
+    trajectories), or with ``visuals`` the whole scene (for a plant that renders).
 
     Returns:
       (built, kwargs): the :class:`~rendezvous.sim.model.BuiltModel` and the keyword
@@ -69,6 +74,7 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator):
         robots=pp.model_robots,
         patches=pp.patches if len(pp.patches) else None,
         chassis_inertia_scale=pp.inertia_scale if np.any(pp.inertia_scale != 1.0) else None,
+        visuals=visuals,
     )
     extra: dict = {}
     if np.any(pp.wheel_radius_scale != 1.0):

@@ -2,14 +2,19 @@
 
 Every part that needs a MuJoCo model (the MuJoCo plant, video rendering, the
 dm_control environment) calls :func:`build_model`. It composes
-``models/arena.xml`` and N copies of ``models/turtlebot3_burger.xml`` with
-:class:`mujoco.MjSpec` (one frame per robot, ``frame.attach_body`` with the
-prefix ``"<name>/"``), writes each robot's physical figures from its
-:class:`~rendezvous.scenario.robot.RobotPhysics`, adds the scenario-dependent parts
-(wall ring, goal marker with its theta* arrow, rendezvous-region ring, camera
-framing), compiles, and returns a :class:`BuiltModel`: the ``MjModel``, the
+``models/arena.xml`` and N copies of ``models/turtlebot3_burger.xml``
+(:mod:`rendezvous.sim.compose`: the arena through :class:`mujoco.MjSpec`, the
+robots from one template, each robot's elements prefixed ``"<name>/"`` and its
+physical figures written from its :class:`~rendezvous.scenario.robot.RobotPhysics`;
+wall ring, goal marker with its theta* arrow, rendezvous-region ring, camera
+framing), compiles it once, and returns a :class:`BuiltModel`: the ``MjModel``, the
 composed XML and integer id/address arrays looked up by name. Nothing
 downstream uses hard-coded indices.
+
+``visuals=False`` compiles the physics model: the scene without the robots'
+visual geoms, the sites no sensor reads and the accelerometer. It steps bit for
+bit like the whole scene (what the MuJoCo plant of a run uses, rendezvous.run.backends);
+its ``xml`` is still the whole scene (what videos render).
 
 Conventions: world z is up; the workspace disk is centred on the world origin;
 a robot's pose (x, y, theta) is the pose of its ``chassis`` body, whose origin
@@ -22,13 +27,21 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from ..errors import ScenarioError, SimulationError
 from ..scenario.robot import RobotPhysics
+from .compose import (
+    ARENA_XML,
+    MODELS_DIR,
+    ROBOT_XML,
+    SCENE_ROBOT_XML,
+    WHEELS,
+    compose,
+    wheel_mass_kg,
+)
 
 __all__ = [
     "MODELS_DIR",
@@ -42,35 +55,8 @@ __all__ = [
     "calibrate_rolling_radius",
 ]
 
-def _models_dir() -> Path:
-    """models/ of the source tree, or its copy shipped in the wheel (rendezvous._models)."""
-    tree = Path(__file__).resolve().parents[2] / "models"
-    if (tree / "arena.xml").is_file():
-        return tree
-    from importlib import resources
-
-    return Path(str(resources.files("rendezvous._models") / "arena.xml")).parent
-
-
-MODELS_DIR = _models_dir()
-ROBOT_XML = MODELS_DIR / "turtlebot3_burger.xml"
-ARENA_XML = MODELS_DIR / "arena.xml"
-SCENE_ROBOT_XML = MODELS_DIR / "scene_robot.xml"
-
-WHEELS = ("left_wheel", "right_wheel")
-"""Wheel order of every (..., 2) array: column 0 = left (+y side), 1 = right."""
-
 CAMERAS = ("overview", "tracking")
 """Cameras of the arena: top-down view framing the scenario; view following the team."""
-
-_WALL_THICKNESS_M = 0.10
-_WALL_HEIGHT_M = 0.30
-_WALL_MAX_GAP_M = 0.01  # polygon vertices lie at most this far outside the circle R_w
-_RING_SEGMENTS = 96
-_RING_TUBE_M = 0.012
-_ARROW_LENGTH_M = 0.30
-_ASPECT = 16.0 / 9.0  # of offwidth x offheight in arena.xml, used to frame `overview`
-
 
 @dataclass(frozen=True, eq=False)
 class BuiltModel:
@@ -80,8 +66,10 @@ class BuiltModel:
     arrays); (N, 2) arrays are ordered [left, right] (see :data:`WHEELS`).
 
     Attributes:
-      model: the compiled ``mujoco.MjModel``.
-      xml: the composed model as MJCF; self-contained (builtin textures only),
+      model: the compiled ``mujoco.MjModel`` (the whole scene, or the physics model:
+        ``visuals``).
+      xml: the whole scene as MJCF (robots with their visual geoms: what videos and
+        a run directory's model.xml hold); self-contained (builtin textures only),
         loads with ``mujoco.MjModel.from_xml_string`` and
         ``dm_control.mujoco.Physics.from_xml_string``.
       names: (N,) robot names; robot i's elements are named ``f"{names[i]}/..."``.
@@ -115,6 +103,10 @@ class BuiltModel:
         one (MuJoCo takes the element-wise max of two geoms' mu, so a floor geom of
         lower mu alone changes nothing); the floor's mu is at or below every patch's.
       patch_geom_ids: (P,) the patches' visual disks (no collision).
+      physics_xml: the physics model as MJCF: the scene without the robots' visual
+        geoms, the sites no sensor reads and the accelerometer (rendezvous.sim.compose).
+      visuals: ``model`` is compiled from ``xml`` (True) or from ``physics_xml``
+        (False: the physics model, which steps bit for bit like the whole scene).
     """
 
     model: mujoco.MjModel
@@ -152,10 +144,37 @@ class BuiltModel:
         default_factory=lambda: _frozen(np.zeros((0, 4))))
     patch_geom_ids: np.ndarray = dataclasses.field(
         default_factory=lambda: _frozen(np.zeros(0, dtype=np.int64)))
+    physics_xml: str | None = None
+    visuals: bool = True
 
     @property
     def n_robots(self) -> int:
         return len(self.names)
+
+    def bind(self, model: mujoco.MjModel, *, visuals: bool | None = None) -> BuiltModel:
+        """These handles for ``model``, another compilation of this scene (e.g. of
+        ``xml`` when this is the physics model): ids and addresses looked up by name
+        in ``model``; the rest is kept. ``visuals``: whether ``model`` was compiled from
+        ``xml`` (default: guessed from its geom count).
+
+        Raises:
+          ScenarioError: ``model`` has other joints or actuators (another scene).
+        """
+        if model is self.model:
+            return self
+        if (model.nq, model.nv, model.nu) != (self.model.nq, self.model.nv, self.model.nu):
+            raise ScenarioError("model", f"must be a compilation of this scene: nq, nv, nu = "
+                                         f"{model.nq}, {model.nv}, {model.nu}, the scene has "
+                                         f"{self.model.nq}, {self.model.nv}, {self.model.nu}")
+        geom = mujoco.mjtObj.mjOBJ_GEOM
+        walls = [mujoco.mj_id2name(self.model, geom, int(g)) for g in self.wall_geom_ids]
+        patches = [mujoco.mj_id2name(self.model, geom, int(g)) for g in self.patch_geom_ids]
+        if visuals is None:  # the physics model has fewer geoms than the whole scene
+            visuals = self.visuals if model.ngeom == self.model.ngeom else not self.visuals
+        return _handles(model, self.xml, self.physics_xml, bool(visuals), self.names,
+                        self.robots, self.informed, self.workspace_radius_m, self.goal_xy,
+                        self.goal_theta_rad, self.rendezvous_radius_m, walls, self.patches,
+                        patches)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -269,121 +288,6 @@ def _check_layout(poses: np.ndarray, robots, radius: float, goal_xy: np.ndarray)
 # ----------------------------------------------------------------------------- build
 
 
-def _yaw_quat(theta: float) -> list[float]:
-    return [math.cos(theta / 2.0), 0.0, 0.0, math.sin(theta / 2.0)]
-
-
-def _apply_physics(spec: mujoco.MjSpec, prefix: str, rob: RobotPhysics, informed: bool,
-                   template: mujoco.MjSpec, inertia_scale: float = 1.0) -> None:
-    """Write one robot's figures into its attached (prefixed) copy."""
-    r = rob.wheel_radius_m
-    for side, wheel in zip((1.0, -1.0), WHEELS, strict=True):
-        body = spec.body(prefix + wheel)
-        body.pos = [0.0, side * rob.track_m / 2.0, r]
-        geom = spec.geom(prefix + wheel)
-        geom.size = [r, 0.0, 0.0]
-        geom.friction = [rob.wheel_friction, geom.friction[1], geom.friction[2]]
-        side_name = wheel.split("_")[0]
-        tire = spec.geom(f"{prefix}{side_name}_tire")
-        tire.size = [r, tire.size[1], 0.0]
-        hub = spec.geom(f"{prefix}{side_name}_hub")
-        hub.size = [0.6 * r, hub.size[1], 0.0]
-        spoke = spec.geom(f"{prefix}{side_name}_spoke")
-        spoke.size = [0.8 * r, spoke.size[1], spoke.size[2]]
-        joint = spec.joint(prefix + wheel)
-        joint.armature = rob.armature_kgm2
-        joint.damping = [rob.wheel_damping_nms, 0.0, 0.0]  # [linear, higher-order terms]
-        act = spec.actuator(prefix + wheel)
-        act.ctrlrange = [-rob.stall_torque_nm, rob.stall_torque_nm]
-    # chassis mass: total minus the two wheels of the file; inertia scales with mass
-    wheel_mass = template.body("left_wheel").mass + template.body("right_wheel").mass
-    chassis_mass = rob.mass_kg - wheel_mass
-    ref = template.body("chassis")
-    chassis = spec.body(prefix + "chassis")
-    chassis.mass = chassis_mass
-    chassis.inertia = np.asarray(ref.inertia) * (chassis_mass / ref.mass)
-    if inertia_scale != 1.0:
-        chassis.inertia = np.asarray(chassis.inertia) * inertia_scale
-    bumper = spec.geom(prefix + "bumper")
-    bumper.size = [rob.body_radius_m, 0.0, 0.0]
-    team = "informed" if informed else "uninformed"
-    for name in ("plate_4", "lds_head"):
-        spec.geom(prefix + name).material = team
-
-
-def _add_walls(spec: mujoco.MjSpec, radius: float) -> list[str]:
-    # smallest K with the polygon's vertices at most _WALL_MAX_GAP_M outside the circle
-    k = max(16, math.ceil(math.pi / math.acos(radius / (radius + _WALL_MAX_GAP_M))))
-    k = min(k, 1024)
-    t = _WALL_THICKNESS_M
-    half_len = (radius + 2 * t) * math.tan(math.pi / k)
-    names = []
-    wall_class = spec.find_default("wall")
-    for i in range(k):
-        phi = 2.0 * math.pi * i / k
-        name = f"wall_{i:04d}"
-        spec.worldbody.add_geom(
-            name=name, default=wall_class, type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[t / 2.0, half_len, _WALL_HEIGHT_M / 2.0],
-            pos=[(radius + t / 2.0) * math.cos(phi), (radius + t / 2.0) * math.sin(phi),
-                 _WALL_HEIGHT_M / 2.0],
-            quat=_yaw_quat(phi),
-        )
-        names.append(name)
-    return names
-
-
-def _add_markers(spec: mujoco.MjSpec, goal_xy: np.ndarray, goal_theta: float,
-                 ring_radius: float | None) -> None:
-    marker = spec.find_default("marker")
-    goal = spec.worldbody.add_body(name="goal", pos=[goal_xy[0], goal_xy[1], 0.0],
-                                   quat=_yaw_quat(goal_theta))
-    capsule = mujoco.mjtGeom.mjGEOM_CAPSULE
-    goal.add_geom(name="goal_disk", default=marker, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                  size=[0.06, 0.002, 0.0], pos=[0.0, 0.0, 0.002], material="goal")
-    z = 0.006
-    tip = _ARROW_LENGTH_M
-    goal.add_geom(name="goal_arrow_shaft", default=marker, type=capsule, size=[0.010, 0, 0],
-                  fromto=[0.0, 0.0, z, tip, 0.0, z], material="goal_arrow")
-    for side, name in ((1.0, "goal_arrow_head_left"), (-1.0, "goal_arrow_head_right")):
-        goal.add_geom(name=name, default=marker, type=capsule, size=[0.010, 0, 0],
-                      fromto=[tip, 0.0, z, tip - 0.07, side * 0.05, z], material="goal_arrow")
-    goal.add_site(name="goal", pos=[0.0, 0.0, 0.0], size=[0.01, 0.01, 0.01], group=4)
-    if ring_radius is None:
-        return
-    ring = spec.worldbody.add_body(name="rendezvous_region", pos=[goal_xy[0], goal_xy[1], 0.0])
-    k = _RING_SEGMENTS
-    for i in range(k):
-        a0, a1 = 2 * math.pi * i / k, 2 * math.pi * (i + 1) / k
-        ring.add_geom(
-            name=f"rendezvous_ring_{i:03d}", default=marker, type=capsule,
-            size=[_RING_TUBE_M, 0, 0], material="rendezvous_ring",
-            fromto=[ring_radius * math.cos(a0), ring_radius * math.sin(a0), 0.004,
-                    ring_radius * math.cos(a1), ring_radius * math.sin(a1), 0.004],
-        )
-
-
-def _frame_cameras(spec: mujoco.MjSpec, poses: np.ndarray, goal_xy: np.ndarray,
-                   ring_radius: float | None, body: float) -> None:
-    pts = [poses[:, :2], goal_xy[None, :]]
-    if ring_radius is not None:
-        pts.append(goal_xy[None, :] + ring_radius * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]]))
-    pts = np.concatenate(pts)
-    lo, hi = pts.min(axis=0) - (body + 0.3), pts.max(axis=0) + (body + 0.3)
-    centre = (lo + hi) / 2.0
-    half = (hi - lo) / 2.0
-    cam = spec.camera("overview")
-    tan_half = math.tan(math.radians(cam.fovy) / 2.0)
-    height = max(half[1] / tan_half, half[0] / (tan_half * _ASPECT), 1.0)
-    cam.pos = [centre[0], centre[1], height]
-    # tracking: constant offset from the team's centre of mass, seen from the south
-    com = poses[:, :2].mean(axis=0)
-    spread = float(np.max(np.hypot(*(poses[:, :2] - com).T))) + body
-    scale = max(1.0, spread / 1.5)
-    track = spec.camera("tracking")
-    track.pos = [com[0], com[1] - 2.5 * scale, 2.0 * scale]
-
-
 def build_model(
     *,
     poses: np.ndarray,
@@ -397,6 +301,7 @@ def build_model(
     names: Sequence[str] | None = None,
     patches=None,
     chassis_inertia_scale=None,
+    visuals: bool = True,
 ) -> BuiltModel:
     """Compose the arena and N robots and compile them.
 
@@ -419,6 +324,12 @@ def build_model(
         None = none.
       chassis_inertia_scale: (N,) factor (> 0) on each chassis' rotational inertia
         (on top of the scaling with mass); None = 1.
+      visuals: compile the whole scene (True) or the physics model (False: without
+        what only rendering needs; it steps bit for bit like the whole scene).
+
+    Composition and compilation take time about linear in N, plus MuJoCo's
+    compiler's O(N^2) constants (body_invweight0: a dense solve per body): about
+    1 s for N = 1000 on this machine (README, Performance).
 
     Returns:
       The compiled :class:`BuiltModel`.
@@ -444,46 +355,22 @@ def build_model(
     patch_arr = _check_patches(patches)
     inertia = _check_inertia_scale(chassis_inertia_scale, n)
 
-    spec = mujoco.MjSpec.from_file(str(ARENA_XML))
-    spec.option.timestep = dt
-    template = mujoco.MjSpec.from_file(str(ROBOT_XML))
-    wheel_mass = template.body("left_wheel").mass + template.body("right_wheel").mass
+    wheel_mass = wheel_mass_kg()
     for i, rob in enumerate(robots):
         if rob.mass_kg <= wheel_mass:
             raise ScenarioError(f"robots[{i}].mass_kg", f"must exceed the mass of the two wheels "
                                                         f"({wheel_mass:g} kg), got {rob.mass_kg!r}")
-    for i in range(n):
-        prefix = names[i] + "/"
-        robot_spec = mujoco.MjSpec.from_file(str(ROBOT_XML))
-        frame = spec.worldbody.add_frame(pos=[poses[i, 0], poses[i, 1], 0.0],
-                                         quat=_yaw_quat(poses[i, 2]))
-        frame.attach_body(robot_spec.body("chassis"), prefix, "")
-        _apply_physics(spec, prefix, robots[i], bool(informed[i]), template,
-                       float(inertia[i]))
-    # MuJoCo takes the element-wise max of two geoms' friction: keep the floor's mu
-    # at or below every wheel's so the wheel's mu is the contact's mu.
-    floor = spec.geom("floor")
-    mu_min = min([r.wheel_friction for r in robots] + [float(m) for m in patch_arr[:, 3]])
-    if floor.friction[0] > mu_min:
-        floor.friction = [mu_min, floor.friction[1], floor.friction[2]]
-    walls = _add_walls(spec, radius)
-    patch_names = _add_patches(spec, patch_arr)
-    _add_markers(spec, goal_xy, goal_theta, ring)
-    _frame_cameras(spec, poses, goal_xy, ring, max(r.body_radius_m for r in robots))
-
-    spec.compile()
-    xml = spec.to_xml()
-    # The XML writer keeps 6 significant digits. Compile the model from the XML, so
-    # that the MjModel here and every later reader of `xml` (video, dm_control) hold
-    # one and the same model; the initial poses are read back from it.
-    model = mujoco.MjModel.from_xml_string(xml)
-    built = _handles(model, xml, names, robots, informed, radius, goal_xy, goal_theta, ring,
-                     walls)
-    if len(patch_arr):
-        built = dataclasses.replace(
-            built, patches=_frozen(patch_arr.copy()),
-            patch_geom_ids=_frozen(_ids(model, mujoco.mjtObj.mjOBJ_GEOM, patch_names)))
-    return built
+    scene = compose(poses=poses, informed=informed, robots=robots, names=names, radius=radius,
+                    goal_xy=goal_xy, goal_theta=goal_theta, ring=ring, dt=dt, patches=patch_arr,
+                    inertia=inertia)
+    # Compiled once, from the XML: the MjModel here and every later reader of the XML
+    # (video, dm_control) hold one and the same model (the XML keeps 6 significant
+    # digits); the initial poses are read back from it.
+    model = (mujoco.MjModel.from_xml_string(scene.render_xml) if visuals
+             else scene.compile_physics())
+    return _handles(model, scene.render_xml, scene.physics_xml, visuals, names, robots,
+                    informed, radius, goal_xy, goal_theta, ring, scene.wall_names, patch_arr,
+                    scene.patch_names)
 
 
 def _check_patches(patches) -> np.ndarray:
@@ -513,19 +400,6 @@ def _check_inertia_scale(value, n: int) -> np.ndarray:
     return arr
 
 
-def _add_patches(spec: mujoco.MjSpec, patches: np.ndarray) -> list[str]:
-    """Translucent disks marking the low-friction patches (visual only)."""
-    marker = spec.find_default("marker")
-    names = []
-    for k, (x, y, r, _) in enumerate(patches):
-        name = f"patch_{k:03d}"
-        spec.worldbody.add_geom(name=name, default=marker, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                                size=[r, 0.0005, 0.0], pos=[x, y, 0.0005],
-                                rgba=[0.35, 0.75, 0.95, 0.45])
-        names.append(name)
-    return names
-
-
 def _ids(model: mujoco.MjModel, obj: mujoco.mjtObj, names: Sequence[str]) -> np.ndarray:
     out = np.empty(len(names), dtype=np.int64)
     for k, name in enumerate(names):
@@ -542,8 +416,8 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _handles(model, xml, names, robots, informed, radius, goal_xy, goal_theta, ring,
-             walls) -> BuiltModel:
+def _handles(model, xml, physics_xml, visuals, names, robots, informed, radius, goal_xy,
+             goal_theta, ring, walls, patches, patch_names) -> BuiltModel:
     O = mujoco.mjtObj
 
     def per_robot(obj, suffix):
@@ -597,6 +471,10 @@ def _handles(model, xml, names, robots, informed, radius, goal_xy, goal_theta, r
                                        .astype(np.int64)),
         chassis_quat_sensor_adr=_frozen(
             model.sensor_adr[per_robot(O.mjOBJ_SENSOR, "chassis_quat")].astype(np.int64)),
+        patches=_frozen(np.asarray(patches, dtype=float).reshape(-1, 4).copy()),
+        patch_geom_ids=_frozen(_ids(model, O.mjOBJ_GEOM, list(patch_names))),
+        physics_xml=physics_xml,
+        visuals=bool(visuals),
     )
 
 

@@ -14,6 +14,10 @@ Robot-robot and robot-wall contact forces are summed per physics step as in the
 numpy loop: the kernel reads ``ncon`` and each contact's geoms from the MjData
 struct (field offsets learnt once, at import, from a probe model and checked
 against the bindings' values: :func:`data_layout`) and calls ``mj_contactForce``.
+Robot-robot sums go to a small open-addressing table keyed by the pair
+(:func:`pair_add`), so a period costs O(contacts), never O(N^2); the period's
+means come out sorted by pair, as the numpy loop sorts its dict. A period
+stepped with ``record=False`` computes neither the contact forces nor the slip.
 
 MuJoCo errors (``mju_error``: an arena overflow, say) raise a Python exception in
 the bindings; inside compiled code there is no Python frame to raise into, so
@@ -36,11 +40,11 @@ from numba.extending import intrinsic
 
 from ...core.kernels import chassis_poses, driver_command, driver_tick, free_quat, njit
 
-__all__ = ["run_period", "pose_and_slip", "data_layout", "libmujoco_path", "LAYOUT", "OK",
-           "WARNING", "NONFINITE"]
+__all__ = ["run_period", "pose_and_slip", "pair_add", "pair_means", "pair_table_size",
+           "data_layout", "libmujoco_path", "LAYOUT", "OK", "WARNING", "NONFINITE", "FULL"]
 
-OK, WARNING, NONFINITE = 0, 1, 2
-"""Status codes of :func:`run_period`."""
+OK, WARNING, NONFINITE, FULL = 0, 1, 2, 3
+"""Status codes of :func:`run_period` (FULL: more touching pairs than the pair table holds)."""
 
 
 def libmujoco_path() -> Path:
@@ -159,13 +163,64 @@ def _apply_patches(xpos, friction, wheel_bodies, wheel_geoms, nominal_mu, patche
             friction[wheel_geoms[i, w], 0] = mu if mu < math.inf else nominal_mu[i, w]
 
 
+def pair_table_size(n: int) -> int:
+    """Slots of the pair table for N robots: a power of two >= 2 (4 N + 64) (the contact
+    graph of disks is planar: at most 3 N - 6 touching pairs)."""
+    return 1 << int(2 * (4 * n + 64) - 1).bit_length()
+
+
+@njit
+def pair_add(tab_key, tab_val, used, nused, key, fn):
+    """tab[key] += fn (open addressing, linear probing, key >= 0; empty slots hold -1);
+    False when the table is half full."""
+    mask = tab_key.shape[0] - 1
+    s = (key * 2654435761) & mask
+    for _ in range(tab_key.shape[0]):
+        k = tab_key[s]
+        if k == key:
+            tab_val[s] += fn
+            return True
+        if k < 0:
+            if 2 * nused[0] >= tab_key.shape[0]:
+                return False
+            tab_key[s] = key
+            tab_val[s] = 0.0
+            tab_val[s] += fn
+            used[nused[0]] = s
+            nused[0] += 1
+            return True
+        s = (s + 1) & mask
+    return False
+
+
+@njit
+def pair_means(tab_key, tab_val, used, nused, n, n_sum, out_pairs, out_vals):
+    """The table's pairs (i, j) = divmod(key, n), sorted, and sums / n_sum; empties the
+    table. Returns the number of pairs."""
+    k = nused[0]
+    keys = np.empty(k, dtype=np.int64)
+    for a in range(k):
+        keys[a] = tab_key[used[a]]
+    order = np.argsort(keys)
+    for a in range(k):
+        s = used[order[a]]
+        out_pairs[a, 0] = tab_key[s] // n
+        out_pairs[a, 1] = tab_key[s] % n
+        out_vals[a] = tab_val[s] / n_sum
+    for a in range(k):
+        tab_key[used[a]] = -1
+    nused[0] = 0
+    return k
+
+
 @njit
 def _add_contact_forces(model_ptr, data_ptr, off_ncon, off_contact, csize, cgeom,
-                        robot_of_geom, is_wall, force6, pair, wall):
+                        robot_of_geom, is_wall, force6, tab_key, tab_val, used, nused, wall):
     """``MujocoPlant._add_contact_forces``, compiled (same contacts, same order)."""
     ncon = _load_i32(data_ptr + off_ncon)
     if ncon <= 0:
-        return
+        return True
+    n = wall.shape[0]
     cbase = _load_u64(data_ptr + off_contact)
     fptr = force6.ctypes.data
     for c in range(ncon):
@@ -181,17 +236,20 @@ def _add_contact_forces(model_ptr, data_ptr, off_ncon, off_contact, csize, cgeom
         _mj_contact_force(model_ptr, data_ptr, c, fptr)
         fn = abs(force6[0])
         if r1 >= 0 and r2 >= 0:
-            pair[r1, r2] += fn
-            pair[r2, r1] += fn
+            if not pair_add(tab_key, tab_val, used, nused, min(r1, r2) * n + max(r1, r2), fn):
+                return False
         else:
             wall[max(r1, r2)] += fn
+    return True
 
 
 @njit
 def pose_and_slip(qpos, qvel, free_qpos, free_qvel, wheel_qvel, wheel_pos, rolling_radius,
-                  slip_floor, pose, slip):
+                  slip_floor, pose, slip, with_slip=True):
     """``MujocoPlant.pose()`` (N, 3) and ``slip()`` (N, 2), compiled (bit-identical)."""
     chassis_poses(qpos, free_qpos, pose)
+    if not with_slip:
+        return
     for i in range(free_qpos.shape[0]):
         w, x, y, z = free_quat(qpos, free_qpos[i])
         h0 = 1.0 - 2.0 * (y * y + z * z)
@@ -209,19 +267,22 @@ def pose_and_slip(qpos, qvel, free_qpos, free_qvel, wheel_qvel, wheel_pos, rolli
 
 
 @njit
-def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ctrl, warning,
-               wheel_qpos, wheel_qvel, actuators, cmd_r, cmd_track, cmd_wmax, saturation,
-               state, saturated, hist, tick, prm, has_accel, any_quantized, all_quantized,
-               has_cap, dt, record_sat, sat_sum, patches, xpos, friction, wheel_bodies,
-               wheel_geoms, nominal_mu, angle, speed, torque, off_ncon, off_contact, csize,
-               cgeom, robot_of_geom, is_wall, force6, pair_sum, wall_sum, free_qpos, free_qvel,
-               wheel_pos, rolling_radius, slip_floor, pose, slip, act, good_qpos, good_qvel,
-               good_act, good_ctrl, pair_mean, wall_mean, sat_mean, effort):
+def run_period(cmd, record, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ctrl,
+               warning, wheel_qpos, wheel_qvel, actuators, cmd_r, cmd_track, cmd_wmax,
+               saturation, state, saturated, hist, tick, prm, has_accel, any_quantized,
+               all_quantized, has_cap, dt, record_sat, sat_sum, patches, xpos, friction,
+               wheel_bodies, wheel_geoms, nominal_mu, angle, speed, torque, off_ncon, off_contact,
+               csize, cgeom, robot_of_geom, is_wall, force6, tab_key, tab_val, tab_used,
+               tab_n, wall_sum, free_qpos, free_qvel, wheel_pos, rolling_radius, slip_floor,
+               pose, slip, act, good_qpos, good_qvel, good_act, good_ctrl, pair_out, pair_vals,
+               pair_k, wall_mean, sat_mean, effort):
     """One control period: the command, then ``n_ticks`` motor ticks of
-    ``steps_per_tick`` physics steps, then the pose and slip signals.
+    ``steps_per_tick`` physics steps, then the pose (and the recorded signals).
 
     Args:
       cmd: (N, 2) v (m/s), omega (rad/s), checked finite by the caller.
+      record: compute the signals only :meth:`MujocoPlant.record` reports (contact
+        forces, slip); False skips them.
       model_ptr, data_ptr: ``MjModel._address``, ``MjData._address``.
       qpos, qvel, ctrl, warning: views of the MjData arrays (``warning`` = its
         ``warning.number``), xpos / geom_xpos / geom_xmat of ``data``, friction of
@@ -235,21 +296,26 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
       angle, speed, torque: (N, 2) scratch arrays.
       off_ncon, off_contact, csize, cgeom: :data:`LAYOUT`.
       robot_of_geom: (ngeom,) robot whose body collider a geom is, -1 if none;
-        is_wall: (ngeom,) bool; force6: (6,) scratch; pair_sum (N, N), wall_sum (N,):
-        the normal contact forces summed over the physics steps (added to).
+        is_wall: (ngeom,) bool; force6: (6,) scratch; tab_key, tab_val, tab_used, tab_n:
+        the pair table (:func:`pair_add`, empty on entry and on return); wall_sum (N,):
+        the robot-wall normal forces summed over the physics steps (added to).
       free_qpos .. slip: :func:`pose_and_slip`.
       act: view of ``data.act``; good_qpos, good_qvel, good_act, good_ctrl: copies of
         the state, written at the end of a period that passed every check.
-      pair_mean, wall_mean, sat_mean: pair_sum and wall_sum over the physics steps,
-        sat_sum over the ticks, written at the end (as the numpy loop divides them).
+      pair_out, pair_vals, pair_k: the period's touching pairs (K, 2), their mean normal
+        force (K,) and K (pair_k[0]); wall_mean, sat_mean: wall_sum over the physics
+        steps, sat_sum over the ticks, written at the end (as the numpy loop divides them).
       effort: (N,) adds sum over the ticks of (tau_L^2 + tau_R^2) dt, N^2 m^2 s.
 
     Returns:
-      (status, step): :data:`OK`, or :data:`WARNING` / :data:`NONFINITE` with the
-      index (from 0) of the physics step of this period after which it was seen.
+      (status, step): :data:`OK`, or :data:`WARNING` / :data:`NONFINITE` / :data:`FULL`
+      with the index (from 0) of the physics step of this period after which it was seen.
     """
     driver_command(cmd, cmd_r, cmd_track, cmd_wmax, state[0], saturation)
     n = wheel_qpos.shape[0]
+    for a in range(tab_n[0]):  # left by a period that stopped early
+        tab_key[tab_used[a]] = -1
+    tab_n[0] = 0
     use_patches = patches.shape[0] > 0
     step = 0
     for _ in range(n_ticks):
@@ -280,20 +346,23 @@ def run_period(cmd, model_ptr, data_ptr, n_ticks, steps_per_tick, qpos, qvel, ct
                 vtotal += qvel[k]
             if not (math.isfinite(total) and math.isfinite(vtotal)):
                 return NONFINITE, step
-            _add_contact_forces(model_ptr, data_ptr, off_ncon, off_contact, csize, cgeom,
-                                robot_of_geom, is_wall, force6, pair_sum, wall_sum)
+            if record and not _add_contact_forces(
+                    model_ptr, data_ptr, off_ncon, off_contact, csize, cgeom, robot_of_geom,
+                    is_wall, force6, tab_key, tab_val, tab_used, tab_n, wall_sum):
+                return FULL, step
             step += 1
     pose_and_slip(qpos, qvel, free_qpos, free_qvel, wheel_qvel, wheel_pos, rolling_radius,
-                  slip_floor, pose, slip)
+                  slip_floor, pose, slip, record)
     good_qpos[:] = qpos
     good_qvel[:] = qvel
     good_act[:] = act
     good_ctrl[:] = ctrl
     n_sum = n_ticks * steps_per_tick
+    if record:
+        pair_k[0] = pair_means(tab_key, tab_val, tab_used, tab_n, n, n_sum, pair_out, pair_vals)
     for i in range(n):
-        wall_mean[i] = wall_sum[i] / n_sum
-        for j in range(n):
-            pair_mean[i, j] = pair_sum[i, j] / n_sum
+        if record:
+            wall_mean[i] = wall_sum[i] / n_sum
         for w in range(2):
             sat_mean[i, w] = sat_sum[i, w] / n_ticks
     return OK, step

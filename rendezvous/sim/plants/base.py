@@ -1,10 +1,56 @@
-"""The contract every plant (backend) implements."""
+"""The contract every plant (backend) implements, and the pairwise signals it records."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+
+__all__ = ["Plant", "PairValues", "DENSE_PAIRS_MAX_N"]
+
+DENSE_PAIRS_MAX_N = 64
+"""Pairwise signals are (N, N) arrays for teams up to this size, :class:`PairValues` above."""
+
+
+@dataclass(frozen=True, eq=False)
+class PairValues:
+    """A pairwise quantity stored sparse: the pairs where it is not zero (or False).
+
+    Attributes:
+      n: team size N.
+      pairs: (K, 2) int32 robot indices (i, j); for a symmetric quantity each pair
+        once, i < j, sorted.
+      values: (K,) float64, the value of each pair; None for a boolean relation
+        (every listed pair is True).
+      symmetric: the value of (i, j) holds for (j, i) as well.
+    """
+
+    n: int
+    pairs: np.ndarray
+    values: np.ndarray | None = None
+    symmetric: bool = True
+
+    def directed(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """((K', 2) int32 pairs, (K',) values or None) with both directions of a
+        symmetric pair, (i, j) then (j, i)."""
+        pairs = np.asarray(self.pairs, dtype=np.int32).reshape(-1, 2)
+        values = None if self.values is None else np.asarray(self.values, dtype=float)
+        if not self.symmetric:
+            return pairs, values
+        both = np.stack([pairs, pairs[:, ::-1]], axis=1).reshape(-1, 2)
+        return both, None if values is None else np.repeat(values, 2)
+
+    def dense(self) -> np.ndarray:
+        """(N, N): float64 values (0 elsewhere), or bool for a boolean relation."""
+        pairs, values = self.directed()
+        if values is None:
+            out = np.zeros((self.n, self.n), dtype=bool)
+            out[pairs[:, 0], pairs[:, 1]] = True
+        else:
+            out = np.zeros((self.n, self.n))
+            out[pairs[:, 0], pairs[:, 1]] = values
+        return out
 
 
 class Plant(Protocol):
@@ -35,6 +81,10 @@ class Plant(Protocol):
 
         Raises SimulationError (with the simulated time) on a NaN/inf state or a
         physics warning; the state before the failing step stays readable.
+
+        A plant with ``selective_signals = True`` also takes ``record=False``: the
+        period's signals will not be recorded, so what only :meth:`record` reports
+        (e.g. the MuJoCo plant's period-mean contact forces and slip) is not computed.
         """
 
     def record(self) -> dict[str, np.ndarray]:
@@ -42,5 +92,7 @@ class Plant(Protocol):
 
         Keys and per-step shapes must not change during a run; the runner stacks
         them into ``trajectory.npz`` with a leading time axis. The arrays must be
-        new on every call (the runner keeps them without copying).
+        new on every call (the runner keeps them without copying). A symmetric
+        pairwise quantity is an (N, N) array for N <= :data:`DENSE_PAIRS_MAX_N`, a
+        :class:`PairValues` above (the runner stores it sparse).
         """

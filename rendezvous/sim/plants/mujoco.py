@@ -33,7 +33,10 @@ Signals of :meth:`MujocoPlant.record` (per control step, at its end):
   i and j, summed over their contacts (symmetric, zero diagonal), averaged over
   the physics steps of the control period (a body pressed against another by
   slipping wheels chatters on and off contact at the physics rate, so a snapshot
-  is mostly 0 or a spike; the mean is the force the wheels push with).
+  is mostly 0 or a spike; the mean is the force the wheels push with). For
+  N > :data:`~rendezvous.sim.plants.base.DENSE_PAIRS_MAX_N` a
+  :class:`~rendezvous.sim.plants.base.PairValues` (the touching pairs and their
+  forces): the plant sums per pair, never over an (N, N) array.
 - ``wall_force`` (N,) N: the same between each robot's body collider and the wall
   ring.
 - ``qpos`` (nq,): the full MuJoCo position state (videos replay it exactly).
@@ -68,6 +71,10 @@ same order as the numpy loop: the two give bit-identical states and signals for
 the same commands (pose and slip to the last bit; rendezvous.sim.plants._fastloop).
 A period in which a wheel jams runs the numpy loop. ``fast_path=False`` runs the
 numpy loop always (the reference).
+
+``step(cmd, record=False)`` (the runner passes it for the periods it does not
+record, ``--log-every``) skips what only :meth:`MujocoPlant.record` reports: the
+period's contact forces and the slip; the state is the same bit for bit.
 """
 
 from __future__ import annotations
@@ -85,6 +92,7 @@ from ...errors import ScenarioError, SimulationError
 from ...scenario.robot import RobotPhysics
 from ..model import BuiltModel, calibrate_rolling_radius
 from ..motor import MotorDriver
+from .base import DENSE_PAIRS_MAX_N, PairValues
 
 __all__ = ["MujocoPlant", "PhysicsState", "RATE_TOLERANCE", "MODEL_FIELDS",
            "STUCK_ARMATURE_KGM2"]
@@ -208,8 +216,9 @@ class MujocoPlant:
       fast_path: run control periods in compiled code (module docstring); False
         runs the numpy reference loop.
       model, data: the ``MjModel`` / ``MjData`` to drive (the dm_control environment
-        passes its Physics' own, compiled from ``built.xml``); default ``built.model``
-        and a new ``MjData``.
+        passes its Physics' own); default ``built.model`` and a new ``MjData``. Another
+        compilation of the scene (of ``built.xml`` or ``built.physics_xml``) is bound by
+        name (:meth:`BuiltModel.bind <rendezvous.sim.model.BuiltModel.bind>`).
 
     Attributes:
       n_robots, control_dt_s, motor_dt_s, physics_dt_s, rolling_radius_m (N,), robots,
@@ -235,13 +244,15 @@ class MujocoPlant:
         model: mujoco.MjModel | None = None,
         data: mujoco.MjData | None = None,
     ):
-        self.built = built
-        self.fast_path = bool(fast_path)
-        self._record_sat = bool(record_torque_saturation)
-        self.model = built.model if model is None else model
         if model is not None and (model.nq, model.nv, model.nu) != (
                 built.model.nq, built.model.nv, built.model.nu):
             raise ScenarioError("model", "must be compiled from built.xml (sizes differ)")
+        if model is not None:  # e.g. of built.xml while built.model is the physics model
+            built = built.bind(model)
+        self.built = built
+        self.fast_path = bool(fast_path)
+        self._record_sat = bool(record_torque_saturation)
+        self.model = built.model
         self.data = mujoco.MjData(self.model) if data is None else data
         self.n_robots = built.n_robots
         self.physics_dt_s = float(self.model.opt.timestep)
@@ -304,7 +315,6 @@ class MujocoPlant:
         self._is_wall = np.zeros(self.model.ngeom, dtype=bool)
         self._is_wall[built.wall_geom_ids] = True
         self._force6 = np.zeros(6)
-        self._pair_sum = np.zeros((self.n_robots, self.n_robots))
         self._wall_sum = np.zeros(self.n_robots)
         self._init_fast_path()
         self.reset()
@@ -315,15 +325,22 @@ class MujocoPlant:
             from . import _fastloop
 
             self._run_period = _fastloop.run_period
-            self._fast_status = (_fastloop.OK, _fastloop.WARNING, _fastloop.NONFINITE)
+            self._fast_status = (_fastloop.OK, _fastloop.WARNING, _fastloop.NONFINITE,
+                                 _fastloop.FULL)
         self._good_buf = (np.zeros(self.model.nq), np.zeros(self.model.nv),
                           np.zeros(self.model.na), np.zeros(self.model.nu))
-        self._pair_mean_buf = np.zeros((self.n_robots, self.n_robots))
+        from ._fastloop import pair_table_size
+
+        size = pair_table_size(self.n_robots)  # the pair table of the compiled loop
+        self._tab = (np.full(size, -1, dtype=np.int64), np.zeros(size),
+                     np.zeros(size, dtype=np.int64), np.zeros(1, dtype=np.int64))
+        self._pair_out = (np.zeros((size // 2, 2), dtype=np.int32), np.zeros(size // 2),
+                          np.zeros(1, dtype=np.int64))
         self._wall_mean_buf = np.zeros(self.n_robots)
         self._sat_mean_buf = np.zeros((self.n_robots, 2))
         self._pose_buf = np.zeros((self.n_robots, 3))
         self._slip_buf = np.zeros((self.n_robots, 2))
-        self._signals_valid = False
+        self._signals_valid = self._slip_valid = False
         # views of the MjData / MjModel buffers (they never move)
         self._qpos_v, self._qvel_v, self._ctrl_v = d.qpos, d.qvel, d.ctrl
         self._warning_v = d.warning.number
@@ -353,12 +370,12 @@ class MujocoPlant:
             self._sat_sum, self._patches_c, self._xpos_v, self._friction_v, self._wb, self._wg,
             self._nominal_mu_c, sc[0], sc[1], sc[2], LAYOUT["ncon"], LAYOUT["contact"],
             LAYOUT["contact_size"], LAYOUT["contact_geom"], self._robot_of_body_geom,
-            self._is_wall, self._force6, self._pair_sum, self._wall_sum,
+            self._is_wall, self._force6, *self._tab, self._wall_sum,
             np.ascontiguousarray(built.free_qpos_adr, dtype=np.int64),
             np.ascontiguousarray(built.free_qvel_adr, dtype=np.int64),
             np.ascontiguousarray(self._wheel_pos), np.ascontiguousarray(self.rolling_radius_m),
             _SLIP_FLOOR_MPS, self._pose_buf, self._slip_buf, d.act, *self._good_buf,
-            self._pair_mean_buf, self._wall_mean_buf, self._sat_mean_buf, self._effort)
+            *self._pair_out, self._wall_mean_buf, self._sat_mean_buf, self._effort)
 
     # -- state
 
@@ -399,7 +416,9 @@ class MujocoPlant:
         self._signals_valid = False
         self._good = self._snapshot()
         self._fault: str | None = None
-        self._pair_mean: np.ndarray | None = None
+        # the last period's signals: None before the first step, False for a period
+        # stepped with record=False
+        self._pair_mean: PairValues | bool | None = None
         self._wall_mean: np.ndarray | None = None
 
     def set_poses(self, poses) -> None:
@@ -463,8 +482,15 @@ class MujocoPlant:
             self._fail(f"non-finite qpos/qvel after the physics step from t = {t_before:.6f} s",
                        t_before)
 
-    def step(self, cmd: np.ndarray) -> None:
+    selective_signals = True
+    """:meth:`step` takes ``record=False`` (rendezvous.sim.plants.base.Plant)."""
+
+    def step(self, cmd: np.ndarray, *, record: bool = True) -> None:
         """Advance one control period holding ``cmd`` (N, 2): v (m/s), omega (rad/s).
+
+        ``record=False``: the period's signals will not be recorded, so the contact
+        forces and the slip are not computed (:meth:`record` then refuses until the
+        next recorded period); the state is the same bit for bit.
 
         Raises:
           ScenarioError: ``cmd`` has the wrong shape.
@@ -485,14 +511,15 @@ class MujocoPlant:
             raise SimulationError(f"non-finite command for robot {self.built.names[i]}: "
                                   f"{cmd[i].tolist()}", time_s=self.data.time)
         model, d, driver = self.model, self.data, self.driver
-        self._signals_valid = False
+        self._signals_valid = self._slip_valid = False
+        record = bool(record)
         if self.fast_path and self._no_jam_in_period():
-            self._step_fast(cmd)
+            self._step_fast(cmd, record)
             return
         driver.set_command(cmd)
         qa, va, act, m = self._wheel_qpos, self._wheel_qvel, self._act, self._m
-        pair_sum, wall_sum = self._pair_sum, self._wall_sum
-        pair_sum[:] = 0.0
+        pair_sum: dict[int, float] = {}
+        wall_sum = self._wall_sum
         wall_sum[:] = 0.0
         sat_sum = self._sat_sum
         sat_sum[:] = 0.0
@@ -513,12 +540,23 @@ class MujocoPlant:
                     self._apply_patches()
                 mujoco.mj_step(model, d)
                 self._check(t_before)
-                if d.ncon:
+                if record and d.ncon:
                     self._add_contact_forces(pair_sum, wall_sum)
         n_sum = self._k * m
-        self._pair_mean, self._wall_mean = pair_sum / n_sum, wall_sum / n_sum
+        if record:
+            self._pair_mean = self._pair_values(pair_sum, n_sum)
+            self._wall_mean = wall_sum / n_sum
+        else:
+            self._pair_mean = False
         self._sat_mean = sat_sum / self._k
         self._good = self._snapshot()
+
+    def _pair_values(self, sums: dict[int, float], n_sum: int) -> PairValues:
+        """The pair sums (keyed i * N + j, i < j) over ``n_sum`` steps, sorted by pair."""
+        keys = np.array(sorted(sums), dtype=np.int64)
+        pairs = np.stack(np.divmod(keys, self.n_robots), axis=1).astype(np.int32)
+        values = np.array([sums[int(k)] for k in keys], dtype=float).reshape(-1) / n_sum
+        return PairValues(self.n_robots, pairs.reshape(-1, 2), values)
 
     def _no_jam_in_period(self) -> bool:
         period = self._k * self._m * self.physics_dt_s
@@ -526,28 +564,37 @@ class MujocoPlant:
                     and self._stuck[self._stuck_next][2] - 1e-9 * self.physics_dt_s
                     <= self.data.time + period)
 
-    def _step_fast(self, cmd: np.ndarray) -> None:
+    def _step_fast(self, cmd: np.ndarray, record: bool) -> None:
         """The control period in compiled code (same work as the numpy loop)."""
         d = self.data
         t_start = d.time
         sat_sum = self._sat_sum
         sat_sum[:] = 0.0
-        self._pair_sum[:] = 0.0
         self._wall_sum[:] = 0.0
-        status, step = self._run_period(cmd, *self._fast_static)
+        status, step = self._run_period(cmd, record, *self._fast_static)
         if status != self._fast_status[0]:
             t_before = t_start
             for _ in range(step):  # the time mj_step had reached (it adds the timestep)
                 t_before += self.model.opt.timestep
             if status == self._fast_status[1]:
                 self._check(t_before)
+            if status == self._fast_status[3]:  # cannot happen with disks (base docstring)
+                raise RuntimeError(f"more touching robot pairs than the pair table holds "
+                                   f"({len(self._tab[0]) // 2}) at t = {t_before:.6f} s")
             self._fail(f"non-finite qpos/qvel after the physics step from t = {t_before:.6f} s",
                        t_before)
-        self._pair_mean, self._wall_mean = self._pair_mean_buf, self._wall_mean_buf
+        if record:
+            pairs, values, k = self._pair_out
+            kk = int(k[0])
+            self._pair_mean = PairValues(self.n_robots, pairs[:kk], values[:kk])
+            self._wall_mean = self._wall_mean_buf
+        else:
+            self._pair_mean = False
         self._sat_mean = self._sat_mean_buf
         self._good = None
         self._good_time = d.time
         self._signals_valid = True
+        self._slip_valid = record
 
     def _apply_stuck(self, t: float) -> None:
         """Jam every stuck wheel whose time has come (before the physics step at t)."""
@@ -580,7 +627,7 @@ class MujocoPlant:
 
     def slip(self) -> np.ndarray:
         """(N, 2) longitudinal slip ratio of each wheel (definition in the module doc)."""
-        if self._signals_valid:
+        if self._slip_valid:
             return self._slip_buf.copy()
         d = self.data
         q = d.qpos[self._qpos_free]
@@ -598,8 +645,9 @@ class MujocoPlant:
         scale = np.maximum(np.maximum(np.abs(v_w), np.abs(v_c)), _SLIP_FLOOR_MPS)
         return (v_w - v_c) / scale
 
-    def _add_contact_forces(self, pair: np.ndarray, wall: np.ndarray) -> None:
-        """Add the current robot-robot (N, N) and robot-wall (N,) normal forces, N."""
+    def _add_contact_forces(self, pair: dict[int, float], wall: np.ndarray) -> None:
+        """Add the current robot-robot (keyed i * N + j, i < j) and robot-wall (N,) normal
+        forces, N."""
         d = self.data
         geom = d.contact.geom
         rob = self._robot_of_body_geom[geom]  # (ncon, 2), -1 where not a body collider
@@ -612,26 +660,32 @@ class MujocoPlant:
             fn = abs(self._force6[0])
             i, j = int(rob[c, 0]), int(rob[c, 1])
             if i >= 0 and j >= 0:
-                pair[i, j] += fn
-                pair[j, i] += fn
+                key = min(i, j) * self.n_robots + max(i, j)
+                pair[key] = pair.get(key, 0.0) + fn
             else:
                 wall[max(i, j)] += fn
 
-    def contact_forces(self) -> tuple[np.ndarray, np.ndarray]:
-        """Normal contact forces now: (N, N) robot-robot and (N,) robot-wall, N."""
-        pair = np.zeros((self.n_robots, self.n_robots))
+    def contact_forces(self) -> tuple[PairValues, np.ndarray]:
+        """Normal contact forces now: robot-robot pairs and (N,) robot-wall, N
+        (``PairValues.dense()`` gives the (N, N) array)."""
+        pair: dict[int, float] = {}
         wall = np.zeros(self.n_robots)
         if self.data.ncon:
             self._add_contact_forces(pair, wall)
-        return pair, wall
+        return self._pair_values(pair, 1), wall
 
     def record(self) -> dict[str, np.ndarray]:
         """Signals of this control step (keys and shapes in the module doc)."""
         d = self.data
+        if self._pair_mean is False:
+            raise RuntimeError("record(): the last period was stepped with record=False "
+                               "(its contact forces were not computed)")
         if self._pair_mean is not None:
-            pair, wall = self._pair_mean.copy(), self._wall_mean.copy()
+            pv, wall = self._pair_mean, self._wall_mean.copy()
+            pv = PairValues(pv.n, pv.pairs.copy(), pv.values.copy())
         else:  # before the first step: the forces now
-            pair, wall = self.contact_forces()
+            pv, wall = self.contact_forces()
+        pair = pv.dense() if self.n_robots <= DENSE_PAIRS_MAX_N else pv
         out = {
             "wheel_ref": self.driver.wheel_ref.copy(),
             "wheel_speed": d.qvel[self._wheel_qvel].copy(),
