@@ -2,6 +2,7 @@
 """Closed-loop and controller benchmarks; prints ratios, side by side in one run.
 
     .venv/bin/python scripts/bench.py [--sim-s 10] [--quick] [--reps 3]
+    nice -n 10 .venv/bin/python scripts/bench.py --large [--large-ns 500,1000,2000]
 
 1. MuJoCo backend (rendering off) at N in {6, 24, 100, 200} (``paper`` for N = 6,
    ``swarm`` otherwise): wall time per simulated second, real-time factor, and the
@@ -18,6 +19,14 @@
    numpy reference, against a per-robot reference loop (``control_local`` once per
    robot); the fitted scaling exponent of the compiled path.
 3. The ``paper`` scenario, 120 s simulated, headless: real-time factor.
+4. (``--large``, alone) ``swarm`` on MuJoCo at N in {500, 1000, 2000}, each N in a
+   fresh process: set-up from the scenario to the first step (load + generate the
+   scenario, compose + compile the physics model, calibrate the rolling radius and
+   make the plant, the pipeline and the first control step), wall and CPU time;
+   the closed loop (recording every step, and every 10th) against bare ``mj_step``
+   on the same trajectory (``mujoco.rollout`` of the replayed torques, checked bit
+   for bit); the process's peak RSS after set-up and the closed loop (before the
+   bare replay). The machine's load average is printed with the table.
 
 Every timing is the best of ``--reps`` repetitions (the machine's other load only
 ever adds time). Compilation happens in a warm-up run first (cached on disk).
@@ -26,6 +35,10 @@ ever adds time). Compilation happens in a warm-up run first (cached on disk).
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import subprocess
 import sys
 import time
 
@@ -195,12 +208,99 @@ def bench_paper(reps: int) -> None:
           f"{sc.duration_s / wall:.1f}x real time (best of {reps})")
 
 
+def _large_child(n: int, sim_s: float) -> dict:
+    """One row of the large table, in this (fresh) process."""
+    from rendezvous.run.backends import mujoco_plant_parts
+    from rendezvous.sim.plants.mujoco import MujocoPlant
+
+    warm = _scenario(6, 0.02)  # compile / load the kernels once (not set-up of any N)
+    simulate(warm, make_plant(warm, "mujoco", rng=np.random.default_rng(0)),
+             rng=np.random.default_rng(0))
+    w0, c0 = time.perf_counter(), time.process_time()
+    sc = load_scenario("swarm", overrides=[f"swarm.n={n}", f"duration_s={sim_s}"])
+    sc = sc.for_backend("mujoco")
+    w1 = time.perf_counter()
+    rng = np.random.default_rng(sc.seed)
+    built, kwargs = mujoco_plant_parts(sc, rng)
+    w2 = time.perf_counter()
+    plant = MujocoPlant(built=built, **kwargs)  # calibrates the rolling radius
+    w3 = time.perf_counter()
+    first = load_scenario("swarm", overrides=[f"swarm.n={n}",
+                                              f"duration_s={sc.timing.control_dt_s}"])
+    simulate(first.for_backend("mujoco"), plant, rng=rng)  # the pipeline, the first step
+    w4, c4 = time.perf_counter(), time.process_time()
+    loops, ends = {}, {}
+    for every in (10, 1):  # every 1 last: its trajectory is replayed below
+        t = time.perf_counter()
+        traj = simulate(sc, plant, rng=np.random.default_rng(sc.seed), log_every=every)
+        loops[every] = time.perf_counter() - t
+        ends[every] = plant.data.qpos.copy()
+    np.testing.assert_array_equal(ends[10], ends[1])  # recording does not change the run
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    steps = int(round(sim_s / plant.physics_dt_s))
+    qpos_end = plant.data.qpos.copy()
+    ctrl, qpos_ref = _torques_per_step(sc, traj)
+    np.testing.assert_array_equal(qpos_ref, qpos_end)  # the same trajectory
+    import mujoco.rollout
+
+    d = mujoco.MjData(plant.model)
+    mujoco.mj_forward(plant.model, d)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.zeros(mujoco.mj_stateSize(plant.model, spec))
+    mujoco.mj_getState(plant.model, d, state0, spec)
+    t = time.perf_counter()
+    mujoco.rollout.rollout(plant.model, d, state0, ctrl[None])  # d ends in the last state
+    bare = time.perf_counter() - t
+    np.testing.assert_array_equal(d.qpos, qpos_end)
+    return {"n": n, "setup_s": w4 - w0, "setup_cpu_s": c4 - c0, "scenario_s": w1 - w0,
+            "model_s": w2 - w1, "plant_s": w3 - w2, "first_step_s": w4 - w3,
+            "loop_ms": 1e3 * loops[1] / steps, "loop10_ms": 1e3 * loops[10] / steps,
+            "bare_ms": 1e3 * bare / steps, "peak_mb": peak_mb, "ngeom": plant.model.ngeom,
+            "nbody": plant.model.nbody}
+
+
+def bench_large(ns, sim_s: float) -> None:
+    load0 = os.getloadavg()
+    print(f"## MuJoCo, large teams (`swarm`, {sim_s:g} s simulated, each N in a fresh "
+          f"process; load average at start {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
+          f"on {os.cpu_count()} cores)\n")
+    print("| N | set-up s (CPU s) | scenario / model / plant + calibration / first step s | "
+          "closed loop ms per physics step | bare mj_step, same trajectory, ms | closed "
+          "loop / bare | --log-every 10 / bare | peak RSS MB |")
+    print("|---|---|---|---|---|---|---|---|")
+    for n in ns:
+        out = subprocess.run([sys.executable, __file__, "--large-child", str(n), "--sim-s",
+                              str(sim_s)], capture_output=True, text=True, check=False)
+        if out.returncode != 0:
+            print(f"| {n} | failed: {out.stderr.strip().splitlines()[-1:]} |", flush=True)
+            continue
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"| {n} | {r['setup_s']:.2f} ({r['setup_cpu_s']:.2f}) | {r['scenario_s']:.2f} / "
+              f"{r['model_s']:.2f} / {r['plant_s']:.2f} / {r['first_step_s']:.2f} | "
+              f"{r['loop_ms']:.2f} | {r['bare_ms']:.2f} | {r['loop_ms'] / r['bare_ms']:.2f} | "
+              f"{r['loop10_ms'] / r['bare_ms']:.2f} | {r['peak_mb']:.0f} |", flush=True)
+    load1 = os.getloadavg()
+    print(f"\nload average at the end {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=10.0, help="simulated seconds per N")
     ap.add_argument("--quick", action="store_true", help="small sizes only")
     ap.add_argument("--reps", type=int, default=3, help="repetitions (the best is kept)")
+    ap.add_argument("--large", action="store_true",
+                    help="only the large-team MuJoCo table (N = --large-ns; default 2 s "
+                         "simulated)")
+    ap.add_argument("--large-ns", default="500,1000,2000", help="team sizes of --large")
+    ap.add_argument("--large-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.large_child is not None:
+        print(json.dumps(_large_child(args.large_child, args.sim_s)))
+        return 0
+    if args.large:
+        sim_s = args.sim_s if "--sim-s" in (argv if argv is not None else sys.argv) else 2.0
+        bench_large([int(x) for x in args.large_ns.split(",")], sim_s)
+        return 0
     bench_mujoco([6, 24] if args.quick else [6, 24, 100, 200], args.sim_s, args.reps)
     bench_controller([6, 100] if args.quick else [6, 100, 1000, 5000])
     if not args.quick:

@@ -10,9 +10,15 @@ period; the loop records both. The result is a run directory
     cmd_limited (T,N,2) after the robots' limits, cmd_applied (T,N,2) what the robots
     got (after any actuation delay), phi (T,N) (NaN for policies without one),
     informed (N,), k_v (N,), k_w (N,), edges (E,2) initial edges (child, parent),
-    collision_avoidance (T,), adjacency (T,N,N) for N <= 64, lambda2 (T,) algebraic
-    connectivity of the graph in use (NaN between samples for N > 64),
-    body_radius (N,), goal (3,), plus the plant's signals (Plant.record)
+    collision_avoidance (T,), adjacency (T,N,N) for N <= 64 (sparse above:
+    adjacency_pairs, adjacency_offsets), lambda2 (T,) algebraic connectivity of the
+    graph in use (NaN between samples for N > 64), body_radius (N,), goal (3,), plus
+    the plant's signals (Plant.record; pairwise ones sparse for N > 64:
+    contact_force_pairs, contact_force_values, contact_force_offsets)
+
+The recorder (:mod:`rendezvous.run.record`) keeps them in bounded memory: a long
+run's recording is streamed to disk in chunks, and a run whose recording would not
+fit is refused before it starts (with the ``--log-every`` that would fit).
 
 A fault mid-run (NaN, physics warning) ends the loop: what was recorded up to it
 is written, and :func:`run` raises SimulationError with the simulated time and
@@ -41,15 +47,18 @@ from ..core.metrics import compute_metrics
 from ..errors import SimulationError, UnknownNameError
 from ..policies import DEFAULT_POLICY, check_policy_names
 from ..scenario import Scenario
+from ..sim.plants.base import DENSE_PAIRS_MAX_N, PairValues
 from .backends import BACKENDS, build_scenario_model, make_plant
 from .pipeline import Pipeline
+from .record import Recorder, check_recording, samples_of
 from .rundir import atomic_savez, atomic_write_bytes, atomic_write_text, write_run_dir
 
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory",
            "RunResult", "metrics_of", "build_scenario_model", "atomic_write_bytes",
            "atomic_write_text", "atomic_savez"]
 
-ADJACENCY_MAX_N = 64
+ADJACENCY_MAX_N = DENSE_PAIRS_MAX_N
+"""Pairwise arrays (adjacency, contact_force) are dense (T, N, N) up to this N, sparse above."""
 LAMBDA2_SAMPLES_LARGE_N = 50
 """For N > ADJACENCY_MAX_N, lambda2 is computed at about this many records per run."""
 
@@ -74,6 +83,7 @@ def simulate(
     progress: bool = False,
     fast_path: bool = True,
     policy=DEFAULT_POLICY,
+    spool_dir: Path | str | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``scenario.duration_s`` on ``plant``.
 
@@ -87,6 +97,8 @@ def simulate(
         plant's own fast path is chosen when it is made: :func:`make_plant`).
       policy: a name of :data:`rendezvous.policies.POLICIES` (default ``"nf"``,
         the paper's law) or a policy object.
+      spool_dir: where a recording too large for memory is streamed
+        (:class:`~rendezvous.run.record.Recorder`; default the temporary folder).
 
     A SimulationError in the plant or the controller ends the loop; what was
     recorded is returned with the fault (never raised here).
@@ -102,15 +114,15 @@ def simulate(
     policy_name = policy if isinstance(policy, str) else getattr(policy, "name", "custom")
     plant.reset()
     keep_adj = n <= ADJACENCY_MAX_N
-    rec: dict[str, list] = {k: [] for k in ("t", "pose", "cmd", "cmd_limited", "cmd_applied",
-                                             "phi", "collision_avoidance")}
-    if keep_adj:
-        rec["adjacency"] = []
-    else:
-        rec["lambda2"] = []
+    recorder = Recorder(n=n, samples=samples_of(steps, log_every), spool_dir=spool_dir)
+    if not keep_adj:
         lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
         n_logged = 0
-    extra: dict[str, list] = {}
+    selective = getattr(plant, "selective_signals", False)
+
+    def logged(k: int) -> bool:
+        return k % log_every == 0 or k == steps
+
     fault = None
     bar = None
     if progress:
@@ -123,26 +135,18 @@ def simulate(
         pose = plant.pose()
         step = pipe.step(pose, t)
         applied = step.cmd_applied
-        if k % log_every == 0 or k == steps:
-            rec["t"].append(t)
-            rec["pose"].append(pose)
-            rec["cmd"].append(step.cmd)
-            rec["cmd_limited"].append(step.cmd_limited)
-            rec["cmd_applied"].append(applied)
-            rec["phi"].append(step.phi)
-            rec["collision_avoidance"].append(step.avoidance_on)
+        if logged(k):
             graph = step.graph
-            if keep_adj:
-                a = np.zeros((n, n), dtype=bool)
-                nb = graph.neighbour_pairs()
-                a[nb[:, 0], nb[:, 1]] = True
-                rec["adjacency"].append(a)
-            else:
-                rec["lambda2"].append(algebraic_connectivity(n, graph.neighbour_pairs())
-                                      if n_logged % lam_every == 0 or k == steps else np.nan)
+            sample = {"t": t, "pose": pose, "cmd": step.cmd, "cmd_limited": step.cmd_limited,
+                      "cmd_applied": applied, "phi": step.phi,
+                      "collision_avoidance": bool(step.avoidance_on),
+                      "adjacency": PairValues(n, graph.neighbour_pairs(), symmetric=False)}
+            if not keep_adj:
+                sample["lambda2"] = (algebraic_connectivity(n, graph.neighbour_pairs())
+                                     if n_logged % lam_every == 0 or k == steps else np.nan)
                 n_logged += 1
-            for key, val in plant.record().items():  # fresh arrays (Plant.record)
-                extra.setdefault(key, []).append(val)
+            sample.update(plant.record())  # fresh arrays (Plant.record)
+            recorder.add(sample)
         if k == steps:
             break
         if not all_finite(applied):
@@ -150,7 +154,10 @@ def simulate(
             fault = SimulationError(f"non-finite command for robots {bad}", time_s=t)
             break
         try:
-            plant.step(applied)
+            if selective and not logged(k + 1):  # skip what only record() reports
+                plant.step(applied, record=False)
+            else:
+                plant.step(applied)
         except SimulationError as e:
             fault = e
             break
@@ -159,10 +166,7 @@ def simulate(
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
-    arrays = {k: np.asarray(v) for k, v in rec.items()}
-    arrays["collision_avoidance"] = arrays["collision_avoidance"].astype(bool)
-    for k, v in extra.items():
-        arrays[k] = np.asarray(v)
+    arrays = recorder.finish()
     if keep_adj:
         arrays["lambda2"] = lambda2_series(arrays["adjacency"].reshape(-1, n, n))
     arrays["informed"] = scenario.informed()
@@ -240,21 +244,30 @@ def run(
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
       UnknownNameError: an unknown backend or policy (the message lists them).
+      RecordingTooLarge: the recording would not fit (before anything is built; the
+        message gives the estimate and the ``log_every`` that fits).
     """
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
     check_policy_names([policy])
     scenario = scenario.for_backend(backend)
+    out = Path(out)
+    if log_every < 1:
+        raise ValueError(f"log_every must be >= 1, got {log_every}")
+    steps = int(round(scenario.duration_s / scenario.timing.control_dt_s))
+    check_recording(n=scenario.n, steps=steps, log_every=log_every, backend=backend,
+                    spool_dir=out.parent)  # before the model is built
     rng = np.random.default_rng(scenario.seed)
     plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
     traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
-                    fast_path=fast_path, policy=policy)
+                    fast_path=fast_path, policy=policy, spool_dir=out.parent)
     metrics = metrics_of(scenario, traj)
     built = getattr(plant, "built", None)
     xml = built.xml if built is not None else None
-    write_run_dir(Path(out), scenario, traj, metrics, backend=backend, model_xml=xml,
-                  policy=policy)
+    write_run_dir(out, scenario, traj, metrics, backend=backend, model_xml=xml, policy=policy)
+    if hasattr(traj.arrays, "close"):  # the spool is in trajectory.npz now (the mapped
+        traj.arrays.close()            # arrays stay readable)
     if traj.fault is not None:
-        traj.fault.run_dir = Path(out)
+        traj.fault.run_dir = out
         raise traj.fault
-    return RunResult(Path(out), metrics, traj)
+    return RunResult(out, metrics, traj)

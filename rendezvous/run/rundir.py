@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable
@@ -73,8 +74,36 @@ def atomic_write_text(path: Path | str, text: str, *, fsync: bool = False) -> No
 
 
 def atomic_savez(path: Path | str, arrays: dict[str, np.ndarray]) -> None:
-    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically."""
-    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+    """``numpy.savez_compressed`` of ``arrays`` to ``path``, atomically.
+
+    Arrays that a run's recorder streamed to disk (``arrays.spooled_file(key)``,
+    rendezvous.run.record) are copied into the archive from their files in pieces, so
+    writing a large recording takes no more memory than a small one (compressed at
+    zlib level 1: these archives are large, and level 6 takes about 3 times longer).
+    """
+    spooled = getattr(arrays, "spooled_file", None)
+    if spooled is None or not any(spooled(k) for k in arrays):
+        atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+        return
+
+    def write(f) -> None:
+        with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_DEFLATED, allowZip64=True,
+                             compresslevel=1) as zf:
+            for key, value in arrays.items():
+                entry = spooled(key)
+                with zf.open(f"{key}.npy", "w", force_zip64=True) as member:
+                    if entry is None:
+                        np.lib.format.write_array(member, np.asanyarray(value),
+                                                  allow_pickle=False)
+                        continue
+                    file, dtype, shape = entry
+                    np.lib.format.write_array_header_1_0(member, {
+                        "descr": np.lib.format.dtype_to_descr(np.dtype(dtype)),
+                        "fortran_order": False, "shape": tuple(shape)})
+                    with open(file, "rb") as src:
+                        shutil.copyfileobj(src, member, 16 * 2**20)
+
+    atomic_write(path, write)
 
 
 # ----------------------------------------------------------------------------- write
@@ -217,9 +246,57 @@ class RunData:
 
     @property
     def adjacency(self) -> np.ndarray | None:
-        """(T, N, N) bool, j in N_i, or None (runs with N > 64)."""
+        """(T, N, N) bool, j in N_i, or None (runs with N > 64: :meth:`pair_series`)."""
         a = self.arrays.get("adjacency")
         return None if a is None else np.asarray(a, dtype=bool)
+
+    def pair_series(self, key: str):
+        """A pairwise array stored sparse (N > 64; rendezvous.run.record): ``(pairs (M, 2)
+        int32, values (M,) or None for a boolean relation, offsets (T + 1,) int64)``,
+        sample t holding rows offsets[t]:offsets[t + 1]; None when the run has none."""
+        pairs, offsets = self.arrays.get(f"{key}_pairs"), self.arrays.get(f"{key}_offsets")
+        if pairs is None or offsets is None:
+            return None
+        return (np.asarray(pairs).reshape(-1, 2), self.arrays.get(f"{key}_values"),
+                np.asarray(offsets, dtype=np.int64))
+
+    def pairs_at(self, key: str, index: int):
+        """``(pairs (K, 2), values (K,) or None)`` of sample ``index`` of a pairwise array,
+        dense or sparse (a symmetric quantity lists (i, j) and (j, i)); None if absent."""
+        series = self.pair_series(key)
+        if series is None:
+            a = self.arrays.get(key)
+            if a is None:
+                return None
+            m = np.asarray(a[index])
+            pairs = np.argwhere(m).astype(np.int32)
+            return pairs, (None if m.dtype == bool else m[pairs[:, 0], pairs[:, 1]])
+        pairs, values, offsets = series
+        lo, hi = int(offsets[index]), int(offsets[index + 1])
+        return pairs[lo:hi], None if values is None else np.asarray(values[lo:hi])
+
+    def dense_pairs(self, key: str, *, max_bytes: int = 2**30) -> np.ndarray | None:
+        """(T, N, N) of a pairwise array (``contact_force`` float, ``adjacency`` bool),
+        densified from its sparse form for a run with N > 64; None if absent.
+
+        Raises:
+          RunDirError: the dense array would exceed ``max_bytes`` (T N^2 entries).
+        """
+        series = self.pair_series(key)
+        if series is None:
+            a = self.arrays.get(key)
+            return None if a is None else np.asarray(a)
+        pairs, values, offsets = series
+        t, n = len(offsets) - 1, self.n
+        itemsize = 1 if values is None else 8
+        if t * n * n * itemsize > max_bytes:
+            raise RunDirError(f"{self.path}: {key} densified would take "
+                              f"{t * n * n * itemsize / 1e9:.1f} GB ({t} samples of {n} x {n});"
+                              f" read it with pair_series() (pairs and values) instead")
+        out = np.zeros((t, n, n), dtype=bool if values is None else float)
+        rows = np.repeat(np.arange(t), np.diff(offsets))
+        out[rows, pairs[:, 0], pairs[:, 1]] = True if values is None else np.asarray(values)
+        return out
 
     @property
     def names(self) -> tuple[str, ...]:
