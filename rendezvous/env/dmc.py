@@ -2,9 +2,10 @@
 
 :func:`load` returns a :class:`dm_control.rl.control.Environment` made of
 
-* :class:`RendezvousPhysics`, a :class:`dm_control.mujoco.Physics` built with
-  ``Physics.from_xml_string`` from the XML of :func:`rendezvous.sim.model.build_model`
-  (the same model the ``mujoco`` backend runs), that owns the same
+* :class:`RendezvousPhysics`, a :class:`dm_control.mujoco.Physics` of the model
+  :func:`rendezvous.sim.model.build_model` compiled (the whole scene, with its visual
+  geoms; it steps bit for bit like the physics model the ``mujoco`` backend runs),
+  handed over as MJB (``Physics.from_byte_string``: not compiled again), that owns the same
   :class:`~rendezvous.sim.motor.MotorDriver` as :class:`~rendezvous.sim.plants.mujoco.MujocoPlant`:
   :meth:`RendezvousPhysics.step` runs the driver's PI loop at every motor tick
   *inside* the physics sub-steps of one control step (the multi-rate loop of
@@ -176,8 +177,8 @@ class PhysicsFault(SimulationError, control.PhysicsError):
 class RendezvousPhysics(dm_mujoco.Physics):
     """dm_control Physics of N robots, advanced by the same plant as ``rendezvous run``.
 
-    Build with :meth:`from_scenario` (``Physics.from_xml_string`` of the builder's
-    XML for the scenario with its plant perturbations applied, then a
+    Build with :meth:`from_scenario` (the builder's compiled model of the scenario
+    with its plant perturbations applied, as MJB, then a
     :class:`~rendezvous.sim.plants.mujoco.MujocoPlant` bound to this Physics' own
     ``MjModel`` / ``MjData``). :meth:`step` advances whole control periods through
     :meth:`MujocoPlant.step <rendezvous.sim.plants.mujoco.MujocoPlant.step>`: the
@@ -203,7 +204,7 @@ class RendezvousPhysics(dm_mujoco.Physics):
         The same model and plant arguments as ``rendezvous run`` builds
         (:func:`rendezvous.run.backends.mujoco_plant_parts`).
         """
-        built, kwargs = mujoco_plant_parts(scenario, rng)
+        built, kwargs = mujoco_plant_parts(scenario, rng, visuals=True)  # it renders
         return cls.from_built(built, fast_path=fast_path, **kwargs)
 
     @classmethod
@@ -220,7 +221,12 @@ class RendezvousPhysics(dm_mujoco.Physics):
             :class:`~rendezvous.sim.plants.mujoco.MujocoPlant` (``robots``,
             ``motor_dt_s``, ``rolling_radius_m``, ``quantize``, ``torque_limit_nm``, ...).
         """
-        physics = cls.from_xml_string(built.xml)
+        if built.visuals:  # the builder's compiled model, as MJB: not compiled again
+            mjb = np.empty(mujoco.mj_sizeModel(built.model), dtype=np.uint8)
+            mujoco.mj_saveModel(built.model, None, mjb)
+            physics = cls.from_byte_string(mjb.tobytes())
+        else:
+            physics = cls.from_xml_string(built.xml)
         if physics.model.nq != built.model.nq or physics.model.nu != built.model.nu:
             raise RuntimeError("dm_control compiled a different model from the builder's XML")
         if control_dt_s is None:

@@ -114,7 +114,8 @@ def simulate(
     policy_name = policy if isinstance(policy, str) else getattr(policy, "name", "custom")
     plant.reset()
     keep_adj = n <= ADJACENCY_MAX_N
-    recorder = Recorder(n=n, samples=samples_of(steps, log_every), spool_dir=spool_dir)
+    recorder = Recorder(n=n, samples=samples_of(steps, log_every), spool_dir=spool_dir,
+                        dense_max_n=ADJACENCY_MAX_N)
     if not keep_adj:
         lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
         n_logged = 0

@@ -14,7 +14,7 @@ one scene, which compile to the same physics:
   markers, cameras), then the robots as text, each from a template written
   once per process by :func:`compose_reference` for one robot: the same elements,
   attributes and values, with the robot's name prefix, pose and figures filled
-  in (each number as MuJoCo's XML writer prints it, 6 significant digits), the
+  in (each number as MuJoCo's XML writer prints it: :func:`mujoco_vector`), the
   default classes and the robot materials shared by all robots
   (``turtlebot3/...``) instead of copied per robot.
 
@@ -44,7 +44,7 @@ import numpy as np
 from ..scenario.robot import RobotPhysics
 
 __all__ = ["MODELS_DIR", "ROBOT_XML", "ARENA_XML", "SCENE_ROBOT_XML", "WHEELS", "SHARED",
-           "Composed", "compose", "compose_reference", "mujoco_number"]
+           "Composed", "compose", "compose_reference", "mujoco_number", "mujoco_vector"]
 
 
 def _models_dir() -> Path:
@@ -78,9 +78,33 @@ _ASPECT = 16.0 / 9.0  # of offwidth x offheight in arena.xml, used to frame `ove
 _TEMPLATE_PREFIX = "robot0/"
 
 
+_INT_MAX = 2147483647
+
+
 def mujoco_number(value: float) -> str:
-    """``value`` as MuJoCo's XML writer prints it (6 significant digits, like C's %g)."""
-    return format(float(value), "g")
+    """``value`` as MuJoCo's XML writer prints a number (``mjXUtil::WriteAttr``): a
+    whole number (to 1e-12) below INT_MAX without a decimal point (-0 as 0), any
+    other in 6 significant digits (C's %g)."""
+    x = float(value)
+    if -_INT_MAX < x < _INT_MAX:
+        lo, hi = math.floor(x), math.ceil(x)
+        if abs(x - lo) < 1e-12 or abs(x - hi) < 1e-12:
+            whole = lo if abs(x - lo) < abs(x - hi) else hi
+            if whole != 0 or x == 0:
+                return str(int(whole))
+    return format(x, "g")
+
+
+def mujoco_vector(values, *, unit: bool = False) -> str:
+    """An attribute's numbers as MuJoCo's XML writer prints them: a number at most
+    1e-12 of the largest is written 0; ``unit`` normalizes first (as the writer does
+    a quaternion)."""
+    v = [float(x) for x in values]
+    if unit:
+        norm = math.sqrt(sum(x * x for x in v))
+        v = [x / norm for x in v]
+    top = max(abs(x) for x in v)
+    return " ".join(mujoco_number(0.0 if top > 0 and abs(x) <= 1e-12 * top else x) for x in v)
 
 
 # ----------------------------------------------------------------------------- the arena
@@ -338,13 +362,12 @@ def _template() -> _Template:
     # the robot's pose on its chassis body instead of a <frame> around it: MuJoCo
     # adds one element less per robot and compiles the same numbers (tests/test_compose.py)
     chassis = _by_name(frame, "body", "chassis")
-    chassis.attrib = {"name": chassis.get("name"),
-                      "pos": f"{_token('x')} {_token('y')} 0",
-                      "quat": f"{_token('qw')} 0 0 {_token('qz')}",
+    chassis.attrib = {"name": chassis.get("name"), "pos": _token("pos"),
+                      "quat": _token("quat"),
                       **{k: v for k, v in chassis.attrib.items() if k != "name"}}
     inertial = chassis.find("inertial")
     inertial.set("mass", _token("mass"))
-    inertial.set("diaginertia", f"{_token('i0')} {_token('i1')} {_token('i2')}")
+    inertial.set("diaginertia", _token("inertia"))
     bumper = _by_name(frame, "geom", "bumper")
     bumper.set("size", _keep_values(bumper.get("size"), _token("body_r")))
     for part in ("plate_4", "lds_head"):
@@ -352,8 +375,8 @@ def _template() -> _Template:
     model = mujoco.MjModel.from_xml_string(ref.render_xml)
     friction = model.geom_friction[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM,
                                                      p + "left_wheel")]
-    for wheel, side in zip(WHEELS, ("y_left", "y_right"), strict=True):
-        _by_name(frame, "body", wheel).set("pos", f"0 {_token(side)} {_token('r')}")
+    for wheel, side in zip(WHEELS, ("left_pos", "right_pos"), strict=True):
+        _by_name(frame, "body", wheel).set("pos", _token(side))
         joint = _by_name(frame, "joint", wheel)
         joint.set("armature", _token("armature"))
         joint.set("damping", _token("damping"))
@@ -365,7 +388,7 @@ def _template() -> _Template:
             g = _by_name(frame, "geom", f"{s}_{part}")
             g.set("size", _keep_values(g.get("size"), _token(field)))
     for act in actuators:
-        act.set("ctrlrange", f"{_token('ctrl_lo')} {_token('ctrl_hi')}")
+        act.set("ctrlrange", _token("ctrlrange"))
     frame = chassis
     render_body = ET.tostring(frame, encoding="unicode")
     # physics: no visual geoms, no site that no sensor reads, no accelerometer
@@ -400,22 +423,23 @@ def wheel_mass_kg() -> float:
 def _fields(prefix: str, pose, rob: RobotPhysics, informed: bool, inertia_scale: float,
             t: _Template) -> dict[str, str]:
     """The template's fields for one robot: the same arithmetic as the reference."""
-    g = mujoco_number
+    g, vec = mujoco_number, mujoco_vector
     r = rob.wheel_radius_m
     chassis_mass = rob.mass_kg - t.wheel_mass_kg
     inertia = t.chassis_inertia * (chassis_mass / t.chassis_mass_kg)
     if inertia_scale != 1.0:
         inertia = inertia * inertia_scale
-    q = _yaw_quat(pose[2])
     return {
-        "p": prefix, "x": g(pose[0]), "y": g(pose[1]), "qw": g(q[0]), "qz": g(q[3]),
-        "mass": g(chassis_mass), "i0": g(inertia[0]), "i1": g(inertia[1]), "i2": g(inertia[2]),
-        "body_r": g(rob.body_radius_m), "team": "informed" if informed else "uninformed",
-        "y_left": g(1.0 * rob.track_m / 2.0), "y_right": g(-1.0 * rob.track_m / 2.0),
+        "p": prefix, "pos": vec([pose[0], pose[1], 0.0]),
+        "quat": vec(_yaw_quat(pose[2]), unit=True), "mass": g(chassis_mass),
+        "inertia": vec(inertia), "body_r": g(rob.body_radius_m),
+        "team": "informed" if informed else "uninformed",
+        "left_pos": vec([0.0, 1.0 * rob.track_m / 2.0, r]),
+        "right_pos": vec([0.0, -1.0 * rob.track_m / 2.0, r]),
         "r": g(r), "hub_r": g(0.6 * r), "spoke_r": g(0.8 * r),
         "armature": g(rob.armature_kgm2), "damping": g(rob.wheel_damping_nms),
         "mu": g(rob.wheel_friction),
-        "ctrl_lo": g(-rob.stall_torque_nm), "ctrl_hi": g(rob.stall_torque_nm),
+        "ctrlrange": vec([-rob.stall_torque_nm, rob.stall_torque_nm]),
     }
 
 
