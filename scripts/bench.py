@@ -20,7 +20,8 @@
    robot); the fitted scaling exponent of the compiled path.
 3. The ``paper`` scenario, 120 s simulated, headless: real-time factor.
 4. (``--large``, alone) ``swarm`` on MuJoCo at N in {500, 1000, 2000}, each N in a
-   fresh process: set-up from the scenario to the first step (load + generate the
+   fresh process (the package imported, the kernels compiled, once, before):
+   set-up from the scenario to the first step (load + generate the
    scenario, compose + compile the physics model, calibrate the rolling radius and
    make the plant, the pipeline and the first control step), wall and CPU time;
    the closed loop (recording every step, and every 10th) against bare ``mj_step``
@@ -216,6 +217,7 @@ def _large_child(n: int, sim_s: float) -> dict:
     warm = _scenario(6, 0.02)  # compile / load the kernels once (not set-up of any N)
     simulate(warm, make_plant(warm, "mujoco", rng=np.random.default_rng(0)),
              rng=np.random.default_rng(0))
+    _scenario(100, 0.02)  # and import what large teams use (scipy.spatial): not set-up
     w0, c0 = time.perf_counter(), time.process_time()
     sc = load_scenario("swarm", overrides=[f"swarm.n={n}", f"duration_s={sim_s}"])
     sc = sc.for_backend("mujoco")

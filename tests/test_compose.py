@@ -215,3 +215,28 @@ def test_numbers_are_written_as_mujoco_writes_them():
                                                   ).body_quat[1].tolist() == [1, 0, 0, 0], q
         else:
             assert got == mine, q
+
+
+def test_the_whole_scene_looks_as_the_reference_does():
+    """Same pixels from both cameras: shared materials change no colour."""
+    from rendezvous.errors import RenderError
+    from rendezvous.viz import render
+
+    try:
+        render.probe_gl()
+    except RenderError as e:
+        pytest.skip(f"no OpenGL context for off-screen rendering: {e}")
+    args = _scene(np.random.default_rng(8), 5)
+    images = []
+    for xml in (C.compose_reference(**args).render_xml, C.compose(**args).render_xml):
+        m = mujoco.MjModel.from_xml_string(xml)
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        with mujoco.Renderer(m, height=90, width=160) as r:
+            for cam in ("overview", "tracking"):
+                r.update_scene(d, camera=cam)
+                images.append(r.render().copy())
+    ref, got = images[:2], images[2:]
+    for a, b in zip(ref, got, strict=True):
+        assert a.std() > 1.0  # not blank
+        np.testing.assert_array_equal(a, b)

@@ -665,9 +665,12 @@ class MujocoPlant:
             else:
                 wall[max(i, j)] += fn
 
-    def contact_forces(self) -> tuple[PairValues, np.ndarray]:
-        """Normal contact forces now: robot-robot pairs and (N,) robot-wall, N
-        (``PairValues.dense()`` gives the (N, N) array)."""
+    def contact_forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """Normal contact forces now: (N, N) robot-robot and (N,) robot-wall, N."""
+        pairs, wall = self._contact_pairs_now()
+        return pairs.dense(), wall
+
+    def _contact_pairs_now(self) -> tuple[PairValues, np.ndarray]:
         pair: dict[int, float] = {}
         wall = np.zeros(self.n_robots)
         if self.data.ncon:
@@ -684,7 +687,7 @@ class MujocoPlant:
             pv, wall = self._pair_mean, self._wall_mean.copy()
             pv = PairValues(pv.n, pv.pairs.copy(), pv.values.copy())
         else:  # before the first step: the forces now
-            pv, wall = self.contact_forces()
+            pv, wall = self._contact_pairs_now()
         pair = pv.dense() if self.n_robots <= DENSE_PAIRS_MAX_N else pv
         out = {
             "wheel_ref": self.driver.wheel_ref.copy(),
