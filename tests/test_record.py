@@ -237,3 +237,27 @@ def test_unrecorded_periods_keep_the_state_and_skip_the_signals(fast):
         for key, value in rec.items():
             assert np.asarray(value).tobytes() == np.asarray(every[k][key]).tobytes(), key
     assert max(r["contact_force"].max() for _, r in recs[0]) > 0.5  # they touched
+
+
+def test_the_first_sample_is_checked_before_the_first_step(monkeypatch):
+    """A dense neighbour graph holds many more pairs than the N the estimate assumes:
+    the recorder measures its first sample and refuses before the plant moves."""
+    sc = load_scenario("swarm", overrides=["swarm.n=120", "duration_s=40",
+                                           "topology=\"proximity\""])
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, "kinematic", rng=rng)
+    from scipy.spatial import cKDTree
+
+    directed = 2 * len(cKDTree(sc.poses()[:, :2]).query_pairs(sc.constants.sensing_radius_m))
+    assert directed > 3 * sc.n  # a dense graph: the estimate's N rows are far too few
+    steps = int(round(sc.duration_s / sc.timing.control_dt_s))
+    formula = record.estimate_recording(n=sc.n, samples=samples_of(steps, 1),
+                                        backend="kinematic").total_bytes
+    monkeypatch.setattr(record, "IN_MEMORY_MAX_BYTES", 0)
+    free = 2 * formula + 1  # what the estimate from N alone needs: it would pass
+    monkeypatch.setattr(record.shutil, "disk_usage",
+                        lambda path: type("U", (), {"free": free})())
+    record.check_recording(n=sc.n, steps=steps, log_every=1, backend="kinematic")
+    with pytest.raises(RecordingTooLarge, match="--log-every"):
+        loop.simulate(sc, plant, rng=rng)
+    assert plant.time_s == 0.0

@@ -115,7 +115,7 @@ def simulate(
     plant.reset()
     keep_adj = n <= ADJACENCY_MAX_N
     recorder = Recorder(n=n, samples=samples_of(steps, log_every), spool_dir=spool_dir,
-                        dense_max_n=ADJACENCY_MAX_N)
+                        dense_max_n=ADJACENCY_MAX_N, steps=steps, log_every=log_every)
     if not keep_adj:
         lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
         n_logged = 0

@@ -105,7 +105,8 @@ def estimate_recording(*, n: int, samples: int, backend: str,
     and on MuJoCo wheel_ref / wheel_speed / wheel_speed_estimate / torque / slip /
     torque_saturated 12 N, wall_force N, qpos nq (9 N: free joint and two wheels);
     pairwise: (N, N) contact forces and adjacency for N <= DENSE_PAIRS_MAX_N, else
-    about N pairs of each (16 and 8 bytes a pair).
+    about N rows of each (16 and 8 bytes a row; the recorder measures its first
+    sample: a dense neighbour graph has more).
     """
     floats = 10 * n + 4
     mujoco = backend == "mujoco"
@@ -114,7 +115,7 @@ def estimate_recording(*, n: int, samples: int, backend: str,
     if n <= DENSE_PAIRS_MAX_N:
         pair_bytes = n * n * ((8 if mujoco else 0) + 1)
     else:
-        pair_bytes = n * ((16 if mujoco else 0) + 8) + 16
+        pair_bytes = n * ((16 if mujoco else 0) + 8) + 16  # KEY_pairs/_values + _offsets
     per = 8 * floats + pair_bytes
     total = per * samples
     # metrics read pose, cmd, cmd_applied (and slip, torque_saturated) whole, and
@@ -143,19 +144,30 @@ def _gb(b: float) -> str:
 
 
 def check_recording(*, n: int, steps: int, log_every: int, backend: str,
-                    spool_dir: Path | str | None = None,
-                    nq: int | None = None) -> RecordingEstimate:
+                    spool_dir: Path | str | None = None, nq: int | None = None,
+                    bytes_per_sample: int | None = None) -> RecordingEstimate:
     """The estimate of a run's recording; raises if it would not fit.
 
     A streamed recording needs twice its size on the spool directory's disk (the
     spool, then ``trajectory.npz`` beside it, compressed but not always by much); the
     memory must hold the metrics' working set (and an in-memory recording).
+    ``bytes_per_sample`` replaces the estimate's (the recorder measures its first
+    sample: a dense neighbour graph has more than N pairs).
 
     Raises:
       RecordingTooLarge: naming the estimate, what is free, and the smallest
         ``--log-every`` that fits.
     """
-    est = estimate_recording(n=n, samples=samples_of(steps, log_every), backend=backend, nq=nq)
+    def estimate(every: int) -> RecordingEstimate:
+        e = estimate_recording(n=n, samples=samples_of(steps, every), backend=backend, nq=nq)
+        if bytes_per_sample is None:
+            return e
+        total = int(bytes_per_sample) * e.samples
+        return RecordingEstimate(samples=e.samples, bytes_per_sample=int(bytes_per_sample),
+                                 total_bytes=total, metrics_bytes=e.metrics_bytes,
+                                 spooled=total > IN_MEMORY_MAX_BYTES)
+
+    est = estimate(log_every)
     free_mem = _available_memory()
     spool = Path(spool_dir) if spool_dir is not None else Path(tempfile.gettempdir())
     probe = spool
@@ -180,7 +192,7 @@ def check_recording(*, n: int, steps: int, log_every: int, backend: str,
     hint = "no --log-every makes it fit (shorten duration_s)"
     for k in sorted({max(1, log_every * m) for m in (2, 4, 8, 16, 32, 64, 128, 256, 512)}
                     | {steps}):
-        e = estimate_recording(n=n, samples=samples_of(steps, k), backend=backend, nq=nq)
+        e = estimate(k)
         if fits(e) is None:
             hint = (f"--log-every {k} records every {k}-th control step: about "
                     f"{_gb(e.total_bytes)}")
@@ -342,10 +354,14 @@ class Recorder:
       spool_dir: where the spool directory is made (default the system's temporary
         folder; a run puts it beside its run directory).
       dense_max_n: pairwise quantities of teams up to this size are stored dense.
+      steps, log_every: the run's control steps and --log-every: with them, the first
+        sample's size is checked against the machine (:func:`check_recording`) before
+        anything more is recorded.
     """
 
     def __init__(self, *, n: int, samples: int, spool: bool | None = None,
-                 spool_dir: Path | str | None = None, dense_max_n: int = DENSE_PAIRS_MAX_N):
+                 spool_dir: Path | str | None = None, dense_max_n: int = DENSE_PAIRS_MAX_N,
+                 steps: int | None = None, log_every: int = 1):
         if samples < 1:
             raise ValueError(f"samples must be >= 1, got {samples}")
         self.n, self.samples, self.dense_max_n = int(n), int(samples), int(dense_max_n)
@@ -357,6 +373,8 @@ class Recorder:
         self._order: list[str] = []
         self._count = 0
         self._finalizer = None
+        self._steps, self._log_every = steps, int(log_every)
+        self.bytes_per_sample: int | None = None
 
     @property
     def count(self) -> int:
@@ -370,11 +388,18 @@ class Recorder:
     def _start(self, sample: dict) -> None:
         size = 0
         for v in sample.values():
-            if isinstance(v, PairValues):  # sparse: about N pairs a sample (estimate_recording)
-                size += (8 * v.n * v.n if v.n <= self.dense_max_n
-                         else 16 * max(v.n, len(v.pairs)))
+            if isinstance(v, PairValues):  # sparse: at least N rows a sample (estimate)
+                rows = len(v.pairs) * (2 if v.symmetric else 1)
+                row_bytes = 8 + (0 if v.values is None else 8)
+                size += (v.n * v.n * (1 if v.values is None else 8) if v.n <= self.dense_max_n
+                         else row_bytes * max(v.n, rows) + 8)
             else:
                 size += np.asarray(v).nbytes
+        self.bytes_per_sample = size
+        if self._steps is not None:
+            check_recording(n=self.n, steps=self._steps, log_every=self._log_every,
+                            backend="mujoco" if "slip" in sample else "kinematic",
+                            spool_dir=self._spool_parent, bytes_per_sample=size)
         spool = self._spool_choice
         if spool is None:
             spool = size * self.samples > IN_MEMORY_MAX_BYTES
