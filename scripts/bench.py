@@ -231,11 +231,11 @@ def _large_child(n: int, sim_s: float) -> dict:
                                               f"duration_s={sc.timing.control_dt_s}"])
     simulate(first.for_backend("mujoco"), plant, rng=rng)  # the pipeline, the first step
     w4, c4 = time.perf_counter(), time.process_time()
-    loops, ends = {}, {}
+    loops, cpus, ends = {}, {}, {}
     for every in (10, 1):  # every 1 last: its trajectory is replayed below
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         traj = simulate(sc, plant, rng=np.random.default_rng(sc.seed), log_every=every)
-        loops[every] = time.perf_counter() - t
+        loops[every], cpus[every] = time.perf_counter() - t, time.process_time() - c
         ends[every] = plant.data.qpos.copy()
     np.testing.assert_array_equal(ends[10], ends[1])  # recording does not change the run
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -250,15 +250,16 @@ def _large_child(n: int, sim_s: float) -> dict:
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.zeros(mujoco.mj_stateSize(plant.model, spec))
     mujoco.mj_getState(plant.model, d, state0, spec)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     mujoco.rollout.rollout(plant.model, d, state0, ctrl[None])  # d ends in the last state
-    bare = time.perf_counter() - t
+    bare, bare_cpu = time.perf_counter() - t, time.process_time() - c
     np.testing.assert_array_equal(d.qpos, qpos_end)
     return {"n": n, "setup_s": w4 - w0, "setup_cpu_s": c4 - c0, "scenario_s": w1 - w0,
             "model_s": w2 - w1, "plant_s": w3 - w2, "first_step_s": w4 - w3,
             "loop_ms": 1e3 * loops[1] / steps, "loop10_ms": 1e3 * loops[10] / steps,
-            "bare_ms": 1e3 * bare / steps, "peak_mb": peak_mb, "ngeom": plant.model.ngeom,
-            "nbody": plant.model.nbody}
+            "bare_ms": 1e3 * bare / steps, "loop_cpu_ms": 1e3 * cpus[1] / steps,
+            "loop10_cpu_ms": 1e3 * cpus[10] / steps, "bare_cpu_ms": 1e3 * bare_cpu / steps,
+            "peak_mb": peak_mb, "ngeom": plant.model.ngeom, "nbody": plant.model.nbody}
 
 
 def bench_large(ns, sim_s: float) -> None:
@@ -267,8 +268,8 @@ def bench_large(ns, sim_s: float) -> None:
           f"process; load average at start {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
           f"on {os.cpu_count()} cores)\n")
     print("| N | set-up s (CPU s) | scenario / model / plant + calibration / first step s | "
-          "closed loop ms per physics step | bare mj_step, same trajectory, ms | closed "
-          "loop / bare | --log-every 10 / bare | peak RSS MB |")
+          "closed loop ms per physics step (CPU) | bare mj_step, same trajectory, ms (CPU) | "
+          "closed loop / bare (CPU) | --log-every 10 / bare (CPU) | peak RSS MB |")
     print("|---|---|---|---|---|---|---|---|")
     for n in ns:
         out = subprocess.run([sys.executable, __file__, "--large-child", str(n), "--sim-s",
@@ -279,8 +280,11 @@ def bench_large(ns, sim_s: float) -> None:
         r = json.loads(out.stdout.strip().splitlines()[-1])
         print(f"| {n} | {r['setup_s']:.2f} ({r['setup_cpu_s']:.2f}) | {r['scenario_s']:.2f} / "
               f"{r['model_s']:.2f} / {r['plant_s']:.2f} / {r['first_step_s']:.2f} | "
-              f"{r['loop_ms']:.2f} | {r['bare_ms']:.2f} | {r['loop_ms'] / r['bare_ms']:.2f} | "
-              f"{r['loop10_ms'] / r['bare_ms']:.2f} | {r['peak_mb']:.0f} |", flush=True)
+              f"{r['loop_ms']:.2f} ({r['loop_cpu_ms']:.2f}) | {r['bare_ms']:.2f} "
+              f"({r['bare_cpu_ms']:.2f}) | {r['loop_ms'] / r['bare_ms']:.2f} "
+              f"({r['loop_cpu_ms'] / r['bare_cpu_ms']:.2f}) | "
+              f"{r['loop10_ms'] / r['bare_ms']:.2f} ({r['loop10_cpu_ms'] / r['bare_cpu_ms']:.2f})"
+              f" | {r['peak_mb']:.0f} |", flush=True)
     load1 = os.getloadavg()
     print(f"\nload average at the end {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f}")
 

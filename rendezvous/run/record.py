@@ -44,17 +44,14 @@ from ..errors import RendezvousError
 from ..sim.plants.base import DENSE_PAIRS_MAX_N, PairValues
 
 __all__ = ["Recorder", "RecordedArrays", "RecordingTooLarge", "RecordingEstimate",
-           "estimate_recording", "check_recording", "samples_of", "sparse_keys",
-           "IN_MEMORY_MAX_BYTES", "CHUNK_BYTES", "DENSE_PAIRS_MAX_N"]
+           "estimate_recording", "check_recording", "samples_of", "IN_MEMORY_MAX_BYTES",
+           "CHUNK_BYTES", "DENSE_PAIRS_MAX_N", "PairValues"]
 
 IN_MEMORY_MAX_BYTES = 256 * 2**20
 """A recording estimated larger than this is streamed to a spool directory."""
 
 CHUNK_BYTES = 16 * 2**20
 """Samples are written to the spool about this many bytes at a time."""
-
-_SPARSE_SUFFIXES = ("_pairs", "_values", "_offsets")
-
 
 class RecordingTooLarge(RendezvousError):
     """A run whose recording would not fit on this machine (the message says how
@@ -65,12 +62,6 @@ def samples_of(steps: int, log_every: int) -> int:
     """Number of recorded samples of a run of ``steps`` control steps (every
     ``log_every``-th from step 0, and the last)."""
     return steps // log_every + 1 + (1 if steps % log_every else 0)
-
-
-def sparse_keys(arrays) -> list[str]:
-    """Names KEY of the sparse pairwise series in ``arrays`` (KEY_pairs + KEY_offsets)."""
-    return sorted(k[: -len("_offsets")] for k in arrays
-                  if k.endswith("_offsets") and k[: -len("_offsets")] + "_pairs" in arrays)
 
 
 # ----------------------------------------------------------------------------- estimate

@@ -44,7 +44,8 @@ import numpy as np
 from ..scenario.robot import RobotPhysics
 
 __all__ = ["MODELS_DIR", "ROBOT_XML", "ARENA_XML", "SCENE_ROBOT_XML", "WHEELS", "SHARED",
-           "Composed", "compose", "compose_reference", "mujoco_number", "mujoco_vector"]
+           "Composed", "compose", "compose_reference", "mujoco_number", "mujoco_vector",
+           "wheel_mass_kg"]
 
 
 def _models_dir() -> Path:
@@ -292,7 +293,7 @@ def compose_reference(*, poses: np.ndarray, informed: np.ndarray,
 class _Template:
     defaults: ET.Element       # the robots' default classes (SHARED prefix)
     materials: list            # their materials (SHARED prefix)
-    render_body: str           # str.format template of <frame><body chassis ...></frame>
+    render_body: str           # str.format template of <body name="{p}chassis" ...>
     physics_body: str          # the same without what only rendering needs
     render_actuators: str
     render_sensors: str
@@ -389,17 +390,16 @@ def _template() -> _Template:
             g.set("size", _keep_values(g.get("size"), _token(field)))
     for act in actuators:
         act.set("ctrlrange", _token("ctrlrange"))
-    frame = chassis
-    render_body = ET.tostring(frame, encoding="unicode")
+    render_body = ET.tostring(chassis, encoding="unicode")
     # physics: no visual geoms, no site that no sensor reads, no accelerometer
     physics_sensors = [s for s in sensors if s.tag != "accelerometer"]
     read_sites = {s.get("site") for s in physics_sensors if s.get("site")}
-    for body in frame.iter("body"):
+    for body in chassis.iter("body"):
         for child in list(body):
             if ((child.tag == "geom" and child.get("class") == SHARED + "visual")
                     or (child.tag == "site" and child.get("name") not in read_sites)):
                 body.remove(child)
-    physics_body = ET.tostring(frame, encoding="unicode")
+    physics_body = ET.tostring(chassis, encoding="unicode")
     spec = mujoco.MjSpec.from_file(str(ROBOT_XML))
     return _Template(
         defaults=defaults, materials=materials,
