@@ -209,8 +209,8 @@ def bench_paper(reps: int) -> None:
           f"{sc.duration_s / wall:.1f}x real time (best of {reps})")
 
 
-def _large_child(n: int, sim_s: float) -> dict:
-    """One row of the large table, in this (fresh) process."""
+def _large_child(n: int, sim_s: float, reps: int) -> dict:
+    """One row of the large table, in this (fresh) process (loops: best of ``reps``)."""
     from rendezvous.run.backends import mujoco_plant_parts
     from rendezvous.sim.plants.mujoco import MujocoPlant
 
@@ -231,11 +231,12 @@ def _large_child(n: int, sim_s: float) -> dict:
                                               f"duration_s={sc.timing.control_dt_s}"])
     simulate(first.for_backend("mujoco"), plant, rng=rng)  # the pipeline, the first step
     w4, c4 = time.perf_counter(), time.process_time()
-    loops, cpus, ends = {}, {}, {}
-    for every in (10, 1):  # every 1 last: its trajectory is replayed below
+    loops, cpus, ends = {1: np.inf, 10: np.inf}, {1: np.inf, 10: np.inf}, {}
+    for every in (10, 1) * reps:  # every 1 last: its trajectory is replayed below
         t, c = time.perf_counter(), time.process_time()
         traj = simulate(sc, plant, rng=np.random.default_rng(sc.seed), log_every=every)
-        loops[every], cpus[every] = time.perf_counter() - t, time.process_time() - c
+        loops[every] = min(loops[every], time.perf_counter() - t)
+        cpus[every] = min(cpus[every], time.process_time() - c)
         ends[every] = plant.data.qpos.copy()
     np.testing.assert_array_equal(ends[10], ends[1])  # recording does not change the run
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -245,15 +246,18 @@ def _large_child(n: int, sim_s: float) -> dict:
     np.testing.assert_array_equal(qpos_ref, qpos_end)  # the same trajectory
     import mujoco.rollout
 
-    d = mujoco.MjData(plant.model)
-    mujoco.mj_forward(plant.model, d)
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state0 = np.zeros(mujoco.mj_stateSize(plant.model, spec))
-    mujoco.mj_getState(plant.model, d, state0, spec)
-    t, c = time.perf_counter(), time.process_time()
-    mujoco.rollout.rollout(plant.model, d, state0, ctrl[None])  # d ends in the last state
-    bare, bare_cpu = time.perf_counter() - t, time.process_time() - c
-    np.testing.assert_array_equal(d.qpos, qpos_end)
+    bare = bare_cpu = np.inf
+    for _ in range(reps):
+        d = mujoco.MjData(plant.model)
+        mujoco.mj_forward(plant.model, d)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        state0 = np.zeros(mujoco.mj_stateSize(plant.model, spec))
+        mujoco.mj_getState(plant.model, d, state0, spec)
+        t, c = time.perf_counter(), time.process_time()
+        mujoco.rollout.rollout(plant.model, d, state0, ctrl[None])  # d ends in the last state
+        bare = min(bare, time.perf_counter() - t)
+        bare_cpu = min(bare_cpu, time.process_time() - c)
+        np.testing.assert_array_equal(d.qpos, qpos_end)
     return {"n": n, "setup_s": w4 - w0, "setup_cpu_s": c4 - c0, "scenario_s": w1 - w0,
             "model_s": w2 - w1, "plant_s": w3 - w2, "first_step_s": w4 - w3,
             "loop_ms": 1e3 * loops[1] / steps, "loop10_ms": 1e3 * loops[10] / steps,
@@ -262,18 +266,19 @@ def _large_child(n: int, sim_s: float) -> dict:
             "peak_mb": peak_mb, "ngeom": plant.model.ngeom, "nbody": plant.model.nbody}
 
 
-def bench_large(ns, sim_s: float) -> None:
+def bench_large(ns, sim_s: float, reps: int) -> None:
     load0 = os.getloadavg()
     print(f"## MuJoCo, large teams (`swarm`, {sim_s:g} s simulated, each N in a fresh "
-          f"process; load average at start {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
-          f"on {os.cpu_count()} cores)\n")
+          f"process, loops best of {reps}; load average at start {load0[0]:.2f} / "
+          f"{load0[1]:.2f} / {load0[2]:.2f} on {os.cpu_count()} cores)\n")
     print("| N | set-up s (CPU s) | scenario / model / plant + calibration / first step s | "
           "closed loop ms per physics step (CPU) | bare mj_step, same trajectory, ms (CPU) | "
           "closed loop / bare (CPU) | --log-every 10 / bare (CPU) | peak RSS MB |")
     print("|---|---|---|---|---|---|---|---|")
     for n in ns:
         out = subprocess.run([sys.executable, __file__, "--large-child", str(n), "--sim-s",
-                              str(sim_s)], capture_output=True, text=True, check=False)
+                              str(sim_s), "--reps", str(reps)],
+                             capture_output=True, text=True, check=False)
         if out.returncode != 0:
             print(f"| {n} | failed: {out.stderr.strip().splitlines()[-1:]} |", flush=True)
             continue
@@ -296,16 +301,18 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=3, help="repetitions (the best is kept)")
     ap.add_argument("--large", action="store_true",
                     help="only the large-team MuJoCo table (N = --large-ns; default 2 s "
-                         "simulated)")
+                         "simulated, best of 2)")
     ap.add_argument("--large-ns", default="500,1000,2000", help="team sizes of --large")
     ap.add_argument("--large-child", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.large_child is not None:
-        print(json.dumps(_large_child(args.large_child, args.sim_s)))
+        print(json.dumps(_large_child(args.large_child, args.sim_s, args.reps)))
         return 0
     if args.large:
-        sim_s = args.sim_s if "--sim-s" in (argv if argv is not None else sys.argv) else 2.0
-        bench_large([int(x) for x in args.large_ns.split(",")], sim_s)
+        given = argv if argv is not None else sys.argv
+        sim_s = args.sim_s if "--sim-s" in given else 2.0
+        bench_large([int(x) for x in args.large_ns.split(",")], sim_s,
+                    args.reps if "--reps" in given else 2)
         return 0
     bench_mujoco([6, 24] if args.quick else [6, 24, 100, 200], args.sim_s, args.reps)
     bench_controller([6, 100] if args.quick else [6, 100, 1000, 5000])
