@@ -1,7 +1,10 @@
 """The ``rendezvous`` command line.
 
-Exit status: 0 success, 1 a fault during a run (what was recorded is kept),
-2 a user error (bad scenario, unknown name); no Python traceback for either.
+Exit status: 0 success; 1 a fault during a run (what was recorded is kept) or
+sweep runs that failed for a reason outside their scenario (rerun to retry them);
+2 a user error (bad scenario, unknown name, an output folder that cannot be
+used), one line without a traceback; 130 / 143 interrupted by SIGINT / SIGTERM
+(what was recorded is kept).
 """
 
 from __future__ import annotations
@@ -9,14 +12,46 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 
 from . import __version__
-from .errors import RendezvousError, SimulationError
+from .errors import Interrupted, RendezvousError, ScenarioError, SimulationError
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random")  # rendezvous.policies.POLICIES
+ENGINE_CHOICES = ("process", "batch", "ray")  # rendezvous.lab.executor.ENGINES
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2): ``rendezvous COMMAND: error: ... (see --help)``."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _until(text: str):
+    if text in ("rendezvous", "end"):
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be 'rendezvous', 'end' or a time in s, got "
+                                         f"{text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a time > 0 s, got {text!r}")
+    return value
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
@@ -32,6 +67,19 @@ def _add_scenario_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario field, e.g. --set gains.k_v=2 "
                         "--set robots[0].x_m=-10 (repeatable; values are TOML literals)")
+
+
+def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
+    p.add_argument("--engine", choices=ENGINE_CHOICES, default="process",
+                   help="where the jobs run: 'process' (worker processes on this machine, "
+                        "default), 'batch' (runs that step in lockstep as batches of worlds in "
+                        "this process, on N threads; README 'Many worlds at once') or 'ray' "
+                        "(Ray tasks on a cluster; pip install 'rendezvous[ray]')")
+    p.add_argument("--address", metavar="ADDR", default=None,
+                   help="with --engine ray: the cluster's head, HOST:PORT as `ray start "
+                        "--head` prints it, or 'local' to start a local Ray (default: the "
+                        "cluster named by RAY_ADDRESS or started here with `ray start`, "
+                        f"else a local Ray with {workers} CPUs)")
 
 
 def _cmd_scenarios(args) -> int:
@@ -50,22 +98,54 @@ def _cmd_sweep(args) -> int:
     from .lab.sweep import load_sweep, run_sweep
 
     spec = load_sweep(args.spec)
+    if args.target_ci is not None or args.max_seeds is not None:
+        import dataclasses
+
+        from .lab.sweep import check_adaptive
+
+        target, most = check_adaptive(args.target_ci if args.target_ci is not None
+                                      else spec.target_ci,
+                                      args.max_seeds if args.max_seeds is not None
+                                      else spec.max_seeds)
+        spec = dataclasses.replace(spec, target_ci=target, max_seeds=most)
+    if args.overrides:
+        import dataclasses
+
+        bad = [o for o in args.overrides if "=" not in o]
+        if bad:
+            raise ScenarioError("--set", f"must be KEY=VALUE, got {bad[0]!r}")
+        spec = dataclasses.replace(spec, fixed=spec.fixed + tuple(args.overrides))
     out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
     report = None
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
-                               progress=not args.quiet)
+                               progress=not args.quiet, engine=args.engine,
+                               address=args.address, max_runs=args.max_runs)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
-                  "rerun to go on", file=sys.stderr)
+                  "rerun to go on (the unfinished runs are run again)", file=sys.stderr)
             return 1
+        except KeyboardInterrupt:
+            from .lab.sweep import read_results
+
+            rows = len(read_results(out)) if (out / "results.jsonl").exists() else 0
+            print(f"rendezvous: sweep {spec.name} stopped; {rows} finished rows are kept in "
+                  f"{out}; rerun the same command to go on", file=sys.stderr)
+            raise
         print(f"sweep {spec.name}: {report.ran} runs in {report.wall_s:.1f} s wall, "
-              f"{report.skipped} already done, {len(report.rows)} of {report.total} in the table")
+              f"{report.skipped} already done, {len(report.rows)} of {report.total} in the table"
+              + (f", {report.retried} retried" if report.retried else ""))
     if not args.no_summary:
         path = summarize(spec, out, report=report,
                          media_prefix=Path(args.media) / spec.name if args.media else None)
         print(f"summary: {path}")
+    if report is not None and report.failed:
+        first = next(r for r in report.rows if r["status"] == "error")
+        print(f"rendezvous: {report.failed} runs failed for a reason outside their scenario "
+              f"(status error; first: {first['message']}); they are not counted in the summary; "
+              "rerun the same command to retry them", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -123,7 +203,8 @@ def _cmd_compare(args) -> int:
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
     out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs)
+    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
+                  engine=args.engine, address=args.address)
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -136,6 +217,7 @@ def _cmd_video(args) -> int:
         # MuJoCo reads MUJOCO_GL once, at import: set it before anything imports mujoco
         os.environ["MUJOCO_GL"] = args.gl
     from .errors import RenderError
+    from .run.outdir import check_output_file
     from .viz.render import Style
     from .viz.video import parse_size, render_video
 
@@ -157,6 +239,8 @@ def _cmd_video(args) -> int:
         from .run.loop import run
         from .scenario.files import load_scenario
 
+        if args.out:  # found before the run, not after it
+            check_output_file(args.out)
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"
         run_dir = Path(args.run_dir) if args.run_dir else _default_out("run", sc.name, backend)
@@ -168,12 +252,12 @@ def _cmd_video(args) -> int:
             print(f"rendezvous: fault during the run: {e}; rendering what was recorded",
                   file=sys.stderr)
         print(f"run directory: {run_dir}")
-    out = Path(args.out) if args.out else run_dir / "video.mp4"
+    out = check_output_file(Path(args.out) if args.out else run_dir / "video.mp4")
     cameras = args.cameras if args.cameras else [args.camera or "overview"]
     try:
         res = render_video(run_dir, out, cameras=cameras,
                            size=parse_size(args.size) if args.size else None,
-                           fps=args.fps, speed=args.speed, gl=args.gl,
+                           fps=args.fps, speed=args.speed, gl=args.gl, until=args.until,
                            style=Style(shadows=args.shadows), progress=not args.quiet)
     except (KeyboardInterrupt, RendezvousError) as e:
         for note in getattr(e, "__notes__", []):
@@ -186,13 +270,14 @@ def _cmd_video(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rendezvous",
         description="Decentralized rendezvous of nonholonomic robots (Kan et al.) on an ideal "
                     "unicycle backend and on wheeled robots in MuJoCo.",
     )
     parser.add_argument("--version", action="version", version=f"rendezvous {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=_Parser)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_scenarios)
@@ -206,17 +291,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", help="a shipped sweep name (slip_vs_torque, sensing_faults) or a "
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (default: the CPU count; 1 = in this process)")
+    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                   help="worker processes, or threads with --engine batch (default: the CPU "
+                        "count; 1 = in this process); with --engine ray, the CPUs of a local "
+                        "Ray it starts")
+    p.add_argument("--target-ci", type=float, default=None, metavar="W",
+                   help="adaptive seeding: add seeds to each cell until its 95 %% Wilson "
+                        "interval is at most W wide (e.g. 0.15), widest cells first")
+    p.add_argument("--max-seeds", type=int, default=None, metavar="M",
+                   help="with --target-ci: at most M seeds per cell (default 64)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="an override for every run, after the spec's `set` (repeatable; part "
+                        "of each run's id), e.g. --set duration_s=30 for a quick look")
+    p.add_argument("--max-runs", type=_positive_int, default=None, metavar="N",
+                   help="stop after N new runs (rerun to go on)")
     p.add_argument("--summary-only", action="store_true",
                    help="only (re)write the summary of DIR's table")
     p.add_argument("--no-summary", action="store_true", help="skip the summary step")
     p.add_argument("--keep-runs", action="store_true",
-                   help="also keep each run directory in DIR/runs/RUN_ID (off: saves disk)")
+                   help="also keep each run directory in DIR/runs/RUN_ID (off: saves disk; "
+                        "with --engine ray DIR must be a path every node can write)")
     p.add_argument("--media", metavar="FOLDER",
                    help="also copy the summary figures to FOLDER/NAME_heatmap.png and "
                         "FOLDER/NAME_distributions.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_engine_args(p, "--workers")
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("run", help="run a scenario and write a run directory",
@@ -230,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the controller: 'nf' (the paper's navigation-function law, default), "
                         "'consensus', 'barrier' or 'random' (rendezvous.policies)")
     p.add_argument("--out", help="run directory (default: runs/run/NAME-BACKEND-TIMESTAMP)")
-    p.add_argument("--log-every", type=int, default=1, metavar="K",
+    p.add_argument("--log-every", type=_positive_int, default=1, metavar="K",
                    help="record every K-th control step (default 1)")
     p.add_argument("--figures", action="store_true", help="also write the paper's figures")
     p.add_argument("--reference", action="store_true",
@@ -263,7 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "summary.csv, summary.md and compare.png to --out.")
     p.add_argument("--policies", default="nf,consensus,barrier,random", metavar="A,B",
                    help="comma-separated policy names (default nf,consensus,barrier,random)")
-    p.add_argument("--episodes", type=int, default=20, metavar="K",
+    p.add_argument("--episodes", type=_positive_int, default=20, metavar="K",
                    help="episodes per policy (default 20)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument("--scenario", default="paper",
@@ -278,12 +377,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=_positive_int, default=1,
+                   help="worker processes, or threads with --engine batch (default 1); with "
+                        "--engine ray, the CPUs of a local Ray it starts")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
                         "(figures and videos work on them)")
     p.add_argument("--out", help="output folder (default runs/compare-policies/NAME-TIMESTAMP)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_engine_args(p, "--jobs")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
@@ -292,7 +394,8 @@ def build_parser() -> argparse.ArgumentParser:
                     ".gif). A run directory is replayed as recorded (no simulation: two "
                     "videos of one run are identical); a SCENARIO is run first (--backend, "
                     "default mujoco) into a run directory, then rendered. Frame k shows "
-                    "simulated time k*SPEED/FPS, k = 0 .. floor(duration*FPS/SPEED)-1. "
+                    "simulated time k*SPEED/FPS, k = 0 .. floor(duration*FPS/SPEED)-1, up to "
+                    "5 s after the team gathered (--until). "
                     "Cameras: overview (top-down, follows the team), arena (fixed, frames "
                     "start, goal and rendezvous region), tracking (oblique, follows the team), "
                     "or any camera of the model.")
@@ -310,6 +413,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, help="frames per second (default 30; GIF 10)")
     p.add_argument("--speed", type=float, metavar="X",
                    help="simulated seconds per video second (default 4; GIF 12)")
+    p.add_argument("--until", type=_until, default="rendezvous", metavar="rendezvous|end|S",
+                   help="where the video ends: 'rendezvous' (default: 5 s of simulated time "
+                        "after the team gathered, the whole run if it never did), 'end' "
+                        "(the whole run) or a simulated time in s")
     p.add_argument("--backend", choices=BACKEND_CHOICES, default=None,
                    help="plant for a SCENARIO (default mujoco)")
     p.add_argument("--seed", type=int, default=None, help="override a SCENARIO's seed")
@@ -325,17 +432,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted(e: KeyboardInterrupt) -> int:
+    if not isinstance(e, Interrupted):
+        import signal
+
+        e = Interrupted(signal.SIGINT)  # a plain KeyboardInterrupt
+    print(f"rendezvous: {e}", file=sys.stderr)
+    if e.run_dir is not None:
+        print(f"rendezvous: what was recorded is in {e.run_dir} (run.json: status "
+              f"\"interrupted\")", file=sys.stderr)
+    return e.exit_code
+
+
 def main(argv: list[str] | None = None) -> int:
+    import os
+
+    # off-screen rendering unless asked otherwise, before anything imports mujoco (else
+    # dm_control's import tries GLFW and warns about a missing X11 DISPLAY)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import signal
+
+    from .run.interrupt import raise_on_signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # SIGTERM ends like Ctrl-C
+        previous = signal.signal(signal.SIGTERM, raise_on_signal)
     try:
         return args.func(args)
     except RendezvousError as e:
         print(f"rendezvous: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("rendezvous: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        return _interrupted(e)
+    except BrokenPipeError:  # `rendezvous ... | head`: the reader left; no traceback
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -9,10 +9,13 @@ import pytest
 
 from rendezvous.core.navigation import (
     NavParams,
+    barrier_gains,
     collision_weight,
     connectivity_weight,
     dipolar,
+    dipolar_value,
     follower,
+    follower_value,
     log_sigmoid,
     sigmoid,
 )
@@ -179,3 +182,91 @@ def test_shape_errors_name_the_argument():
     with pytest.raises(ValueError, match="nbr must have shape"):
         follower(np.zeros((2, 2)), np.zeros((3, 1, 2)), np.ones((3, 1), bool),
                  np.ones((3, 1), bool), P)
+
+
+def test_shape_errors_of_every_argument():
+    ok = (np.zeros((2, 2)), np.zeros((2, 1, 2)), np.ones((2, 1), bool), np.ones((2, 1), bool))
+    follower(*ok, P)
+    for k, bad, what in ((0, np.zeros((2, 3)), "p must have shape"),
+                         (0, np.zeros(2), "p must have shape"),
+                         (1, np.zeros((2, 1, 3)), "nbr must have shape"),
+                         (1, np.zeros((2, 2)), "nbr must have shape"),
+                         (2, np.ones((2, 2), bool), "nbr_mask and col_mask must have shape"),
+                         (3, np.ones((1, 1), bool), "nbr_mask and col_mask must have shape")):
+        args = list(ok)
+        args[k] = bad
+        with pytest.raises(ValueError, match=what):
+            follower(*args, P)
+
+
+def test_value_helpers_and_unbatched_calls():
+    grid = np.stack(np.meshgrid(np.linspace(-3, 3, 4), np.linspace(-2, 2, 3)), axis=-1)
+    vals = dipolar_value(grid, (0.5, -0.5), 0.3, P)
+    assert vals.shape == (3, 4)
+    for idx in np.ndindex(3, 4):
+        phi, g, h = dipolar(grid[idx], (0.5, -0.5), 0.3, P)
+        assert np.shape(phi) == () and g.shape == (2,) and h.shape == (2, 2)
+        assert vals[idx] == pytest.approx(phi, rel=1e-14)  # (batched: 1 ulp)
+    nbr = np.array([[[1.0, 0.5], [0.2, -0.3]]])
+    nm, cm = np.array([[True, True]]), np.array([[False, True]])
+    assert follower_value(np.zeros((1, 2)), nbr, nm, cm, P)[0] == follower(
+        np.zeros((1, 2)), nbr, nm, cm, P)[0][0]
+    b = dipolar(grid.reshape(-1, 2), (0.5, -0.5), 0.3, P)
+    assert b[0].shape == (12,) and b[1].shape == (12, 2) and b[2].shape == (12, 2, 2)
+
+
+def test_barrier_gains_and_weights_by_hand():
+    """k = (2 / delta) log((1 - eps) / eps); b_ij = eps at R, 1/2 at R - delta2/2;
+    B_ij = 1/2 at delta1/2."""
+    p = NavParams(delta1_m=0.3, delta2_m=0.5, epsilon=0.05, sensing_radius_m=3.0)
+    k1, k2 = barrier_gains(p)
+    assert k1 == pytest.approx(2 / 0.3 * np.log(19)) and k2 == pytest.approx(2 / 0.5 * np.log(19))
+    assert connectivity_weight(3.0 - 0.25, p) == pytest.approx(0.5)
+    assert connectivity_weight(3.0, p) == pytest.approx(0.05)
+    assert collision_weight(0.15, p) == pytest.approx(0.5)
+    assert collision_weight(0.0, p) == pytest.approx(0.05)
+    z = np.array([-800.0, -3.0, 0.0, 2.5, 800.0])
+    np.testing.assert_allclose(sigmoid(z), [0.0, 1 / (1 + np.exp(3.0)), 0.5,
+                                            1 / (1 + np.exp(-2.5)), 1.0], rtol=1e-15)
+    np.testing.assert_allclose(log_sigmoid(z), [-800.0, -np.log1p(np.exp(3.0)), -np.log(2.0),
+                                                -np.log1p(np.exp(-2.5)), 0.0], rtol=1e-15)
+
+
+def test_functions_compute_in_double_precision_whatever_the_input():
+    """Single-precision or integer positions give the float64 values of the same numbers."""
+    p32 = np.array([[-3.3, 1.7], [2.1, -0.4]], dtype=np.float32)
+    for got, want in zip(dipolar(p32, np.float32([0.5, 0.2]), 0.3, P),
+                         dipolar(p32.astype(float), [float(np.float32(0.5)),
+                                                     float(np.float32(0.2))], 0.3, P),
+                         strict=True):
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+    ints = dipolar(np.array([[-3, 1], [2, 0]]), np.array([1, 0]), 0.0, P)
+    floats = dipolar(np.array([[-3.0, 1.0], [2.0, 0.0]]), [1.0, 0.0], 0.0, P)
+    for got, want in zip(ints, floats, strict=True):
+        np.testing.assert_array_equal(got, want)
+    grid = np.float32([[[0.3, -1.1], [2.2, 0.7]]])
+    np.testing.assert_array_equal(dipolar_value(grid, (0, 0), 0.0, P),
+                                  dipolar_value(grid.astype(float), (0, 0), 0.0, P))
+    nbr32 = np.array([[[0.9, 0.3], [-0.4, 1.1]]], dtype=np.float32)
+    own32 = np.float32([[0.1, -0.2]])
+    masks = (np.ones((1, 2), bool), np.array([[False, True]]))
+    for got, want in zip(follower(own32, nbr32, *masks, P),
+                         follower(own32.astype(float), nbr32.astype(float), *masks, P),
+                         strict=True):
+        assert got.dtype == np.float64
+        np.testing.assert_array_equal(got, want)
+
+
+def test_no_neighbour_in_the_set_gives_zero_even_when_the_barriers_underflow():
+    """An empty N_i gives phi = 0 and zero derivatives, also when many robots in the
+    collision set sit on top of the robot (beta underflows to 0: 0 / 0 otherwise)."""
+    m = 200
+    nbr = np.full((1, m, 2), 0.01)
+    cm = np.ones((1, m), bool)
+    with np.errstate(all="ignore"):
+        phi, g, h = follower(np.zeros((1, 2)), nbr, np.zeros((1, m), bool), cm, P)
+    assert phi[0] == 0.0 and not g.any() and not h.any()
+    phi, g, h = follower(np.zeros((1, 2)), nbr[:, :3] + 0.5, np.zeros((1, 3), bool), cm[:, :3],
+                         P)
+    assert phi[0] == 0.0 and not g.any() and not h.any()

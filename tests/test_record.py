@@ -137,9 +137,9 @@ def test_streamed_recording_equals_the_one_in_memory(tmp_path, monkeypatch, stop
     for spool in (False, True):
         rec = Recorder(n=n, samples=total, spool=spool, spool_dir=tmp_path / "spool")
         for sample in _samples(np.random.default_rng(4), stop, n):
-            rec.add(sample)
+            rec.add_sample(sample)
         assert rec.spooled == (spool and stop > 0)
-        results.append(rec.finish())
+        results.append(rec.arrays())
     mem, disk = results
     assert list(mem) == list(disk)
     for key in mem:
@@ -163,11 +163,11 @@ def test_streamed_recording_equals_the_one_in_memory(tmp_path, monkeypatch, stop
 
 def test_recorder_refuses_a_changing_sample():
     rec = Recorder(n=2, samples=3, spool=False)
-    rec.add({"a": np.zeros(2)})
+    rec.add_sample({"a": np.zeros(2)})
     with pytest.raises(ValueError, match="shape"):
-        rec.add({"a": np.zeros(3)})
+        rec.add_sample({"a": np.zeros(3)})
     with pytest.raises(ValueError, match="appeared"):
-        rec.add({"a": np.zeros(2), "b": 1.0})
+        rec.add_sample({"a": np.zeros(2), "b": 1.0})
 
 
 # ----------------------------------------------------------------------------- estimate
@@ -193,15 +193,17 @@ def test_a_recording_that_does_not_fit_is_refused_before_anything_is_built(tmp_p
     built = []
     monkeypatch.setitem(loop.BACKENDS, "kinematic",
                         lambda sc, rng: built.append(1))  # would fail if reached
-    sc = load_scenario("swarm", overrides=["swarm.n=200", "duration_s=1e6"])
+    monkeypatch.setattr(record, "_available_memory", lambda: 10**8)  # a small machine
+    sc = load_scenario("swarm", overrides=["swarm.n=200", "duration_s=1000"])  # in RUN_LIMITS
     with pytest.raises(RecordingTooLarge, match=r"--log-every \d+ records every") as info:
         loop.run(sc, backend="kinematic", out=tmp_path / "x")
     assert "log_every" in str(info.value) and "GB" in str(info.value)
     assert not built and not (tmp_path / "x").exists()
 
 
-def test_cli_says_so_in_one_line(tmp_path, capsys):
-    rc = main(["run", "swarm", "--set", "swarm.n=200", "--set", "duration_s=1e6",
+def test_cli_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(record, "_available_memory", lambda: 10**8)  # a small machine
+    rc = main(["run", "swarm", "--set", "swarm.n=200", "--set", "duration_s=1000",
                "--backend", "kinematic", "--out", str(tmp_path / "x"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "--log-every" in err and "Traceback" not in err

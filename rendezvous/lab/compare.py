@@ -52,10 +52,12 @@ from pathlib import Path
 import numpy as np
 
 from ..core.metrics import compute_metrics, pair_distances_min
+from ..core.stats import format_rate, median_interval, wilson_interval
 from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
 from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
+from ..run.rundir import dumps_json
 from ..scenario.files import load_scenario
 from ..scenario.spec import Scenario
 
@@ -290,14 +292,35 @@ def score_run(scenario: Scenario, arrays: dict, *, reward: RewardConfig | None =
 
 def _episode(job) -> EpisodeResult:
     """One episode (a run of the pipeline on the MuJoCo plant) -> its result."""
-    from ..run.loop import make_plant, metrics_of, simulate
-    from ..run.rundir import write_run_dir
+    from ..run.loop import make_plant, simulate
 
     config, name, episode, seed, run_dir = job
     sc = episode_scenario(config, seed).for_backend("mujoco")
     rng = np.random.default_rng(sc.seed)
     plant = make_plant(sc, "mujoco", rng=rng)
-    traj = simulate(sc, plant, rng=rng, policy=name)
+    return _episode_result(job, sc, plant, simulate(sc, plant, rng=rng, policy=name))
+
+
+def _episodes_batched(jobs, *, threads: int | None = None):
+    """:func:`_episode` of every job, as batches of worlds (the ``batch`` engine's form)."""
+    from .batch import WorldJob, simulate_jobs
+
+    scs = [episode_scenario(job[0], job[3]).for_backend("mujoco") for job in jobs]
+    worlds = [WorldJob(sc, "mujoco", job[1]) for sc, job in zip(scs, jobs, strict=True)]
+    for i, plant, traj, err in simulate_jobs(worlds, threads=threads):
+        if err is not None:
+            raise err
+        yield _episode_result(jobs[i], scs[i], plant, traj)
+
+
+_episode.batched = _episodes_batched
+
+
+def _episode_result(job, sc, plant, traj) -> EpisodeResult:
+    from ..run.loop import metrics_of
+    from ..run.rundir import write_run_dir
+
+    _config, name, episode, seed, run_dir = job
     metrics = metrics_of(sc, traj)
     if run_dir is not None:
         write_run_dir(Path(run_dir), sc, traj, metrics, backend="mujoco",
@@ -322,47 +345,78 @@ def _episode(job) -> EpisodeResult:
 
 
 def compare(config: HarnessConfig, *, out: Path | str | None = None,
-            progress: bool = True, keep_runs: bool = False) -> CompareResult:
+            progress: bool = True, keep_runs: bool = False, engine: str = "process",
+            address: str | None = None) -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
+
+    ``out`` is written as a whole (rendezvous.run.outdir: a previous comparison there
+    is replaced when this one is complete, a folder holding anything else is
+    refused before anything runs); an interrupted comparison leaves ``out`` as it was.
 
     Each episode is a run (:func:`rendezvous.run.loop.simulate` with the policy,
     on the MuJoCo plant, every perturbation of the scenario applied), executed by
     the lab's executor (:func:`rendezvous.lab.executor.make_executor`, ``jobs``
-    workers), so episode e of policy P is reproduced by ``rendezvous run`` with
-    the episode's scenario (:func:`episode_scenario`) and ``--policy P``.
+    workers, or a Ray cluster), so episode e of policy P is reproduced by
+    ``rendezvous run`` with the episode's scenario (:func:`episode_scenario`) and
+    ``--policy P``. The jobs go out episode by episode, so a worker that runs
+    one episode for several policies builds its model once.
 
     Args:
       config: what to run.
       out: where the tables go (and, with ``keep_runs``, ``runs/POLICY-EPISODE``).
       progress: a tqdm bar.
       keep_runs: write each episode's run directory.
+      engine: ``"process"`` (``jobs`` worker processes), ``"batch"`` (batches of
+        worlds on ``jobs`` threads, :mod:`rendezvous.lab.batch`: the same episodes) or
+        ``"ray"``; address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``,
+        ``ray start`` or a local Ray with ``jobs`` CPUs).
 
     Raises:
       UnknownNameError: a policy name is not known (the message lists them).
       ScenarioError: a bad argument.
     """
-    from .executor import make_executor
+    from ..run.outdir import StagedDir
 
     cfg = _check_config(config)
     scenario = load_scenario(cfg.scenario, overrides=list(cfg.overrides))
     seeds = episode_seeds(cfg.seed, cfg.episodes)
     if keep_runs and out is None:
         raise ScenarioError("keep_runs", "needs out (where the run directories go)")
-    jobs = [(cfg, name, e, s,
-             str(Path(out) / "runs" / f"{name}-{e:03d}") if keep_runs else None)
-            for name in cfg.policies for e, s in enumerate(seeds)]
-    for s in seeds[:1]:  # a bad override or layout is found before anything runs
+    for s in seeds:  # a bad override or layout is found before anything runs
         episode_scenario(cfg, s)
+    stage = None if out is None else StagedDir(out, kind="compare")
+    try:
+        res = _compare(cfg, scenario, seeds, stage, progress=progress, keep_runs=keep_runs,
+                       engine=engine, address=address)
+        if stage is not None:
+            write_outputs(res, stage.path)
+            stage.commit()
+    except BaseException:
+        if stage is not None:
+            stage.discard()
+        raise
+    return res
+
+
+def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: bool,
+             keep_runs: bool, engine: str, address: str | None) -> CompareResult:
+    from .executor import make_executor
+
+    jobs = [(cfg, name, e, s,
+             str(stage.path / "runs" / f"{name}-{e:03d}") if keep_runs else None)
+            for e, s in enumerate(seeds) for name in cfg.policies]
+    executor = make_executor(engine, workers=cfg.jobs, jobs=len(jobs), address=address)
+    if keep_runs:
+        executor.check_shared_dir(stage.path / "runs")
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), unit="episode", desc="compare")
+        bar = tqdm(total=len(jobs), unit="episode", desc=f"compare [{executor.workers} CPUs]")
     t0 = time.perf_counter()
     results: list[EpisodeResult] = []
     try:
-        for res in make_executor("process", workers=cfg.jobs,
-                                 jobs=len(jobs)).map_unordered(_episode, jobs):
+        for res in executor.map_unordered(_episode, jobs):
             results.append(res)
             if bar is not None:
                 bar.update(1)
@@ -374,9 +428,7 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
     summary = summarize(results, cfg.policies)
     res = CompareResult(cfg, tuple(results), tuple(summary), time.perf_counter() - t0,
                         2.0 * float(scenario.body_radii().max()),
-                        scenario.constants.sensing_radius_m, None if out is None else Path(out))
-    if out is not None:
-        write_outputs(res, Path(out))
+                        scenario.constants.sensing_radius_m, None if stage is None else stage.out)
     return res
 
 
@@ -405,14 +457,22 @@ def summarize(results: Sequence[EpisodeResult], policies: Sequence[str]) -> list
         eff = _stats(r.effort_torque_sq for r in rs)
         act = _stats(r.mean_sq_action for r in rs)
         ret = _stats(r.episode_return for r in rs)
-        rows.append({
-            "policy": name,
-            "episodes": len(rs),
-            "success_rate": float(np.mean([r.success for r in rs])),
-            "rendezvous_rate": float(np.mean([x["converged"] for x in m])),
-            "connectivity_kept_rate": float(np.mean([x["connectivity_preserved"] for x in m])),
-            "collision_free_rate": float(np.mean([x["collisions"] == 0 for x in m])),
+        row = {"policy": name, "episodes": len(rs)}
+        n = len(rs)
+        for key, hits in (("success", [r.success for r in rs]),
+                          ("rendezvous", [x["converged"] for x in m]),
+                          ("connectivity_kept", [x["connectivity_preserved"] for x in m]),
+                          ("collision_free", [x["collisions"] == 0 for x in m])):
+            k = int(sum(bool(h) for h in hits))
+            lo, hi = wilson_interval(k, n)
+            row |= {f"{key}_rate": k / n, f"{key}_count": k, f"{key}_ci95_lo": lo,
+                    f"{key}_ci95_hi": hi}
+        med = median_interval(x["time_to_rendezvous_s"] for x in m)
+        rows.append(row | {
             "fault_count": sum(r.fault is not None for r in rs),
+            "time_to_rendezvous_s_median": None if med is None else med[0],
+            "time_to_rendezvous_s_median_ci95_lo": None if med is None else med[1],
+            "time_to_rendezvous_s_median_ci95_hi": None if med is None else med[2],
             "time_to_rendezvous_s_mean": ttr[0],
             "time_to_rendezvous_s_std": ttr[1],
             "time_to_rendezvous_n": ttr[2],
@@ -441,25 +501,32 @@ def _pm(mean, std, fmt: str) -> str:
 
 
 def format_markdown(summary: Sequence[dict]) -> str:
-    """The summary as a markdown table (rates in %, means ± sample std over episodes).
+    """The summary as a markdown table (rates: k/n = % [95 % Wilson interval]; means ±
+    sample std over episodes).
 
-    Time to rendezvous: over the episodes that reached it (n); min separation:
+    Time to rendezvous: median [95 % order-statistics interval] over the episodes
+    that reached it (n); min separation:
     over the whole episode; longest edge: of the initial edges; "worst" is the
     extreme over the episodes.
     """
     head = ("| policy | episodes | success | rendezvous | connectivity kept | collision-free "
-            "| time to rendezvous (s) | final max distance to p* (m) "
+            "| time to rendezvous (s), median | final max distance to p* (m) "
             "| min separation (m), worst | longest edge (m), worst "
             "| effort ∫\\|τ\\|² dt (N² m² s) | return |")
     lines = [head, "|" + "---|" * 12]
     for r in summary:
-        ttr = _pm(r["time_to_rendezvous_s_mean"], r["time_to_rendezvous_s_std"], ".1f")
+        ttr = "–"
         if r["time_to_rendezvous_n"]:
-            ttr += f" (n={r['time_to_rendezvous_n']})"
+            ttr = (f"{r['time_to_rendezvous_s_median']:.1f} "
+                   f"[{r['time_to_rendezvous_s_median_ci95_lo']:.1f}, "
+                   f"{r['time_to_rendezvous_s_median_ci95_hi']:.1f}] "
+                   f"(n={r['time_to_rendezvous_n']})")
+        rate = {k: format_rate(r[f"{k}_count"], r["episodes"])
+                for k in ("success", "rendezvous", "connectivity_kept", "collision_free")}
         lines.append(
-            f"| {r['policy']} | {r['episodes']} | {100 * r['success_rate']:.0f} % "
-            f"| {100 * r['rendezvous_rate']:.0f} % | {100 * r['connectivity_kept_rate']:.0f} % "
-            f"| {100 * r['collision_free_rate']:.0f} % | {ttr} "
+            f"| {r['policy']} | {r['episodes']} | {rate['success']} "
+            f"| {rate['rendezvous']} | {rate['connectivity_kept']} "
+            f"| {rate['collision_free']} | {ttr} "
             f"| {_pm(r['final_max_distance_m_mean'], r['final_max_distance_m_std'], '.2f')} "
             f"| {_pm(r['min_separation_m_mean'], r['min_separation_m_std'], '.3f')}, "
             f"{r['min_separation_m_worst']:.3f} "
@@ -505,10 +572,16 @@ def _figure(res: CompareResult, path: Path) -> None:
     by = {n: [r for r in res.episodes if r.policy == n] for n in names}
     fig, axes = plt.subplots(1, 5, figsize=(18, 3.8), constrained_layout=True)
     x = np.arange(len(names))
-    rates = [np.mean([r.success for r in by[n]]) for n in names]
-    axes[0].bar(x, rates, color="tab:green")
+    ks = [sum(r.success for r in by[n]) for n in names]
+    ns = [len(by[n]) for n in names]
+    rates = [k / max(m, 1) for k, m in zip(ks, ns, strict=True)]
+    ci = np.array([wilson_interval(k, m) for k, m in zip(ks, ns, strict=True)])
+    axes[0].bar(x, rates, color="tab:green",
+                yerr=[np.subtract(rates, ci[:, 0]), ci[:, 1] - rates], capsize=3)
+    for xi, k, m in zip(x, ks, ns, strict=True):
+        axes[0].text(xi, 1.02, f"{k}/{m}", ha="center", fontsize=7)
     axes[0].set_ylim(0, 1)
-    axes[0].set_title("success rate")
+    axes[0].set_title("success rate, 95 % Wilson interval")
     panels = [
         ("time to rendezvous (s)", lambda r: r.metrics["time_to_rendezvous_s"], None),
         ("min separation (m)", lambda r: r.min_separation_m, res.contact_distance_m),
@@ -566,5 +639,5 @@ def write_outputs(res: CompareResult, out: Path) -> list[Path]:
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
     }
-    atomic_write_text(paths[4], json.dumps(info, indent=2) + "\n")
+    atomic_write_text(paths[4], dumps_json(info))
     return paths

@@ -31,14 +31,23 @@ and the seed. The table (``DIR/results.jsonl``, one JSON object per line, and
 ``DIR/results.csv``) gets one line per finished run, written with a single
 ``write`` on a file opened for appending, then flushed and fsync'd: a kill leaves
 at most one truncated last line, which the next start drops (the CSV is rebuilt
-from the JSON lines). Rerunning the same SPEC into the same DIR skips every id
-already in the table, so an interrupted sweep loses nothing that finished and
-never duplicates a row. A run is a pure function of its overrides and seed:
-rerunning a row reproduces its metrics exactly (except ``wall_time_s``).
+from the JSON lines; rendezvous.lab.table). Rerunning the same SPEC into the same
+DIR skips every id already in the table, except rows whose status is ``error``
+(a failure outside the scenario), which are run again; so an interrupted sweep
+loses nothing that finished and never duplicates a row. A run is a pure function
+of its overrides and seed: rerunning a row reproduces its metrics exactly (except
+``wall_time_s``).
+
+Before the first run starts, DIR is locked (one sweep per folder: a second one
+is refused with exit 2 naming the holder; rendezvous.lab.lock), and every run's
+scenario is resolved and validated (a bad combination is refused with exit 2,
+naming its values and seed, before anything runs).
 
 A row: ``run_id``, ``seed``, one column per parameter, ``status`` (``ok``;
 ``fault``: the plant stopped, the metrics cover what was recorded; ``invalid``:
-the scenario refused the combination; ``error``: an unexpected exception),
+the scenario refused the combination; ``error``: a failure outside the scenario,
+an I/O error or an unexpected exception, which the next run of the sweep
+retries),
 ``message``, ``success`` (status ok and no guarantee broken), then every key of
 ``metrics.json``.
 
@@ -52,18 +61,22 @@ Workers are separate processes (``concurrent.futures.ProcessPoolExecutor``,
 spawn start method: nothing of the parent's MuJoCo state is inherited; no
 rendering, ``MUJOCO_GL`` is left as set or defaults to ``egl``); BLAS threads are
 limited to one per worker. ``--workers 1`` runs in the calling process.
+``engine="ray"`` runs every run as a Ray task on a cluster (or a local Ray;
+:mod:`rendezvous.lab.ray_engine`) with the same rows: the driver stays the one
+writer of the table; a run whose worker or node is lost past Ray's retries gets
+a row with status ``error`` (:func:`lost_row`).
+``--engine batch`` runs the runs that step in lockstep as batches of worlds in
+the calling process instead, on ``--workers`` threads (:mod:`rendezvous.lab.batch`):
+the same rows, written a batch at a time.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import itertools
 import json
 import math
-import os
 import time
 import tomllib
 from dataclasses import dataclass
@@ -74,9 +87,22 @@ import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
-from ..errors import RendezvousError, ScenarioError, UnknownNameError
-from ..run.rundir import atomic_write_text
+from ..errors import OutputError, ScenarioError, UnknownNameError
+from ..run.outdir import check_output_dir
+from ..run.rundir import atomic_write_text, dumps_json
+from .adaptive import plan_round
 from .executor import make_executor
+from .lock import folder_lock
+from .sweep_run import run_one
+from .table import (
+    RESULTS_CSV,
+    RESULTS_JSONL,
+    RETRY_STATUSES,
+    append_row,
+    read_results,
+    read_table,
+    rewrite_table,
+)
 
 __all__ = [
     "SweepSpec",
@@ -86,16 +112,18 @@ __all__ = [
     "expand_runs",
     "run_sweep",
     "run_one",
+    "lost_row",
     "read_results",
+    "validate_runs",
     "RESULTS_JSONL",
     "RESULTS_CSV",
+    "RETRY_STATUSES",
 ]
 
-RESULTS_JSONL = "results.jsonl"
-RESULTS_CSV = "results.csv"
 MODES = ("grid", "random")
 STATUSES = ("ok", "fault", "invalid", "error")
-_SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "mode", "samples",
+_SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "target_ci",
+              "max_seeds", "flip_seeds", "flip_shift_m", "mode", "samples",
               "sample_seed", "parameters", "summary")
 _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
@@ -127,6 +155,13 @@ class SweepSpec:
       facet: key of the facet parameter or None.
       metrics: metric names for the distribution plot.
       source: the spec file.
+      target_ci: adaptive seeding (:mod:`rendezvous.lab.adaptive`): add seeds to a
+        cell until its 95 % Wilson interval is at most this wide, in (0, 1]; None = off.
+      max_seeds: the most seeds per cell with ``target_ci`` (``seeds`` are the first).
+      flip_seeds: how chaotic each outcome is: the first ``flip_seeds`` seeds of each
+        cell are run twice more, with every initial x moved by ``flip_shift_m`` and on
+        the numpy reference loop, and the row says whether the outcome flipped; 0 = off.
+      flip_shift_m: the shift of the initial poses, m (default 1e-9).
     """
 
     name: str
@@ -143,10 +178,23 @@ class SweepSpec:
     facet: str | None
     metrics: tuple[str, ...]
     source: str
+    target_ci: float | None = None
+    max_seeds: int | None = None
+    flip_seeds: int = 0
+    flip_shift_m: float = 1e-9
 
     @property
     def keys(self) -> tuple[str, ...]:
         return tuple(k for k, _ in self.parameters)
+
+    @property
+    def seed_universe(self) -> tuple[int, ...]:
+        """Every seed a cell may use: ``seeds``, then (adaptive seeding) the integers
+        after the largest of them, up to ``max_seeds`` in all."""
+        if self.target_ci is None or self.max_seeds is None:
+            return self.seeds
+        extra = range(max(self.seeds) + 1, max(self.seeds) + 1 + self.max_seeds)
+        return (self.seeds + tuple(extra))[: max(self.max_seeds, len(self.seeds))]
 
 
 @dataclass(frozen=True)
@@ -346,15 +394,40 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         bad = [m for m in metrics if m not in valid_metrics] if isinstance(metrics, list) else []
         raise ScenarioError(_where("summary.metrics"), f"unknown metric {bad[:1]!r}; valid: "
                                                        f"{', '.join(sorted(valid_metrics))}")
+    target_ci, max_seeds = check_adaptive(doc.get("target_ci"), doc.get("max_seeds"))
+    flip_seeds = _check_int(_where("flip_seeds"), doc.get("flip_seeds", 0), 0, _MAX_RUNS)
+    flip_shift = doc.get("flip_shift_m", 1e-9)
+    if isinstance(flip_shift, bool) or not isinstance(flip_shift, int | float) or not (
+            0.0 < float(flip_shift) <= 0.01):
+        raise ScenarioError(_where("flip_shift_m"), f"must be a number in (0, 0.01] (m), "
+                                                    f"got {flip_shift!r}")
     spec = SweepSpec(
         name=doc["name"], description=str(doc.get("description", "")), scenario=scenario,
         backend=backend, fixed=tuple(fixed), seeds=tuple(seeds), mode=mode, samples=samples,
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
-        metrics=tuple(metrics), source=str(path))
+        metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
+        flip_seeds=flip_seeds, flip_shift_m=float(flip_shift))
     n = len(expand_runs(spec))
     if n > _MAX_RUNS:
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
+
+
+def check_adaptive(target_ci, max_seeds) -> tuple[float | None, int | None]:
+    """Validated (target_ci, max_seeds) of adaptive seeding (both None: off)."""
+    if target_ci is None:
+        if max_seeds is not None:
+            raise ScenarioError(_where("max_seeds"), "needs target_ci (the interval width "
+                                                     "that stops adding seeds)")
+        return None, None
+    if isinstance(target_ci, bool) or not isinstance(target_ci, int | float) or not (
+            0.0 < float(target_ci) <= 1.0):
+        raise ScenarioError(_where("target_ci"), f"must be a number in (0, 1] (the width of a "
+                                                 f"cell's 95 % interval), got {target_ci!r}")
+    if max_seeds is None:
+        max_seeds = 64
+    max_seeds = _check_int(_where("max_seeds"), max_seeds, 1, 100_000)
+    return float(target_ci), max_seeds
 
 
 # ----------------------------------------------------------------------------- runs
@@ -410,15 +483,17 @@ def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | N
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
-def expand_runs(spec: SweepSpec) -> list[SweepRun]:
-    """Every run of the sweep (parameter points x seeds), without duplicate ids."""
+def expand_runs(spec: SweepSpec, *, seeds=None) -> list[SweepRun]:
+    """Every run of the sweep (parameter points x ``seeds``, default the spec's), without
+    duplicate ids. ``seeds=spec.seed_universe`` gives every run adaptive seeding may add."""
+    seeds = spec.seeds if seeds is None else tuple(seeds)
     out, seen = [], set()
     scen = Path(spec.scenario).name if Path(spec.scenario).is_absolute() else spec.scenario
     for pt in _points(spec):
         overrides = tuple(spec.fixed) + tuple(f"{k}={_literal(v)}" for k, v in pt
                                               if k != POLICY_KEY)
         policy = dict(pt).get(POLICY_KEY)
-        for seed in spec.seeds:
+        for seed in seeds:
             rid = run_id(scenario=scen, backend=spec.backend, overrides=overrides, seed=seed,
                          policy=policy)
             if rid in seen:  # a random sample may draw one point twice
@@ -428,124 +503,26 @@ def expand_runs(spec: SweepSpec) -> list[SweepRun]:
     return out
 
 
+FLIP_COLUMNS = ("success_shifted", "success_reference", "outcome_flipped")
+"""Row fields of the flip check (``flip_seeds``): the outcome with the initial poses
+shifted, on the numpy reference loop, and whether either differs from ``success``."""
+
+
 def columns(spec: SweepSpec) -> list[str]:
     """The CSV columns of the results table."""
     return (["run_id", "seed", *spec.keys, "status", "message", "success"]
-            + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS))
+            + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS)
+            + (list(FLIP_COLUMNS) if spec.flip_seeds else []))
 
 
-def run_one(task: dict) -> dict:
-    """Run one sweep run (in a worker process) and return its row.
-
-    Args:
-      task: ``scenario``, ``backend``, ``overrides`` (list), ``seed``, ``run_id``,
-        ``values`` (list of [key, value]), ``run_dir`` (str or None).
-    """
-    from ..errors import SimulationError
-    from ..run.loop import make_plant, metrics_of, simulate
-    from ..run.rundir import write_run_dir
-    from ..scenario import load_scenario
-
+def lost_row(task: dict, message: str) -> dict:
+    """The row of a run the engine lost (its worker or node died past the retries):
+    status ``error`` with ``message``, no metrics; the same row as :func:`run_one`
+    gives for an unexpected exception."""
     row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
     row.update({k: v for k, v in task["values"]})
-    row.update(status="ok", message="", success=False)
-    try:
-        sc = load_scenario(task["scenario"], overrides=list(task["overrides"]),
-                           seed=task["seed"]).for_backend(task["backend"])
-    except RendezvousError as e:
-        row.update(status="invalid", message=str(e))
-        return row
-    try:
-        rng = np.random.default_rng(sc.seed)
-        plant = make_plant(sc, task["backend"], rng=rng)
-        policy = task.get("policy", "nf")
-        traj = simulate(sc, plant, rng=rng, policy=policy)
-        metrics = metrics_of(sc, traj)
-        if task.get("run_dir"):
-            built = getattr(plant, "built", None)
-            write_run_dir(Path(task["run_dir"]), sc, traj, metrics, backend=task["backend"],
-                          model_xml=built.xml if built is not None else None, policy=policy)
-    except (RendezvousError, SimulationError) as e:
-        row.update(status="invalid" if isinstance(e, ScenarioError) else "fault",
-                   message=str(e))
-        return row
-    except Exception as e:  # noqa: BLE001 - a row, not a crashed sweep
-        row.update(status="error", message=f"{type(e).__name__}: {e}")
-        return row
-    if traj.fault is not None:
-        row.update(status="fault", message=str(traj.fault))
-    row.update(metrics)
-    row["success"] = bool(row["status"] == "ok" and metrics["first_broken_guarantee"] is None)
+    row.update(status="error", message=message, success=False)
     return row
-
-
-# ----------------------------------------------------------------------------- table
-
-
-def _fsync_append(path: Path, text: str) -> None:
-    """Append ``text`` with one write on an O_APPEND descriptor, then fsync."""
-    data = text.encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        n = os.write(fd, data)
-        while n < len(data):  # a short write (rare): finish it
-            n += os.write(fd, data[n:])
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    atomic_write_text(path, text, fsync=True)
-
-
-def read_results(out: Path | str, *, repair: bool = False) -> list[dict]:
-    """The rows of ``DIR/results.jsonl``, first occurrence of each run id.
-
-    A last line that does not parse (a write cut by a kill) is dropped; with
-    ``repair`` the file is truncated after the last complete line.
-    """
-    path = Path(out) / RESULTS_JSONL
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    rows, seen, good_end, pos = [], set(), 0, 0
-    for line in data.splitlines(keepends=True):
-        end = pos + len(line)
-        pos = end
-        if not line.endswith(b"\n"):
-            break  # truncated last line
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if end == len(data):
-                break
-            raise RendezvousError(f"{path}: line {len(rows) + 1} is not valid JSON (only the "
-                                  "last line can be cut by a kill); fix or remove it") from None
-        good_end = end
-        if row.get("run_id") in seen:
-            continue
-        seen.add(row["run_id"])
-        rows.append(row)
-    if repair and good_end < len(data):
-        with open(path, "r+b") as f:
-            f.truncate(good_end)
-            f.flush()
-            os.fsync(f.fileno())
-    return rows
-
-
-def _csv_line(row: dict, cols: list[str]) -> str:
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow(
-        ["" if row.get(c) is None else row.get(c) for c in cols])
-    return buf.getvalue()
-
-
-def _write_csv(out: Path, rows: list[dict], cols: list[str]) -> None:
-    _atomic_write(out / RESULTS_CSV,
-                  _csv_line(dict(zip(cols, cols, strict=True)), cols)
-                  + "".join(_csv_line(r, cols) for r in rows))
 
 
 # ----------------------------------------------------------------------------- driver
@@ -556,13 +533,53 @@ def _check_table_spec(out: Path, spec: SweepSpec) -> None:
     info = {"name": spec.name, "scenario": Path(spec.scenario).name, "backend": spec.backend,
             "columns": columns(spec)}
     if meta.exists():
-        old = json.loads(meta.read_text())
-        if old.get("columns") != info["columns"] or old.get("backend") != info["backend"]:
+        try:
+            old = json.loads(meta.read_text())
+        except (OSError, ValueError) as e:
+            raise OutputError(f"{meta}: cannot be read ({e}); fix or remove it") from None
+        if (not isinstance(old, dict) or old.get("columns") != info["columns"]
+                or old.get("backend") != info["backend"]):
+            name = old.get("name") if isinstance(old, dict) else None
             raise ScenarioError("--out", f"{out} holds the results of another sweep "
-                                         f"({old.get('name')!r}, other parameters or backend); "
+                                         f"({name!r}, other parameters or backend); "
                                          "use a new directory")
     else:
-        _atomic_write(meta, json.dumps(info, indent=2) + "\n")
+        atomic_write_text(meta, dumps_json(info), fsync=True)
+
+
+def _run_label(r: SweepRun) -> str:
+    vals = ", ".join(f"{k}={_literal(v)}" for k, v in r.values)
+    return f"run {r.run_id} ({vals}, seed {r.seed})"
+
+
+def validate_runs(spec: SweepSpec, runs: list[SweepRun]) -> None:
+    """Resolve and validate the scenario of every run before any of them starts.
+
+    Raises:
+      ScenarioError: the first run whose scenario is refused (the message names the
+        run's parameter values and seed, then the field and its valid range), or
+        whose size is above the run limits (rendezvous.run.backends.check_run_size).
+    """
+    from ..run.backends import check_run_size
+    from ..scenario import load_scenario
+
+    for r in runs:
+        try:
+            sc = load_scenario(spec.scenario, overrides=list(r.overrides),
+                               seed=r.seed).for_backend(spec.backend)
+            check_run_size(sc, spec.backend)
+        except ScenarioError as e:
+            message = str(e)[len(e.field) + 2:] if str(e).startswith(f"{e.field}: ") else str(e)
+            raise ScenarioError(f"sweep {_run_label(r)}: {e.field}", message) from None
+
+
+def _check_runs_folder(out: Path) -> None:
+    from ..run.outdir import check_output_file
+
+    runs = out / "runs"
+    if runs.exists() and not runs.is_dir():
+        raise OutputError(f"--keep-runs: {runs} is a file, not a folder")
+    check_output_file(runs / ".probe", flag="--keep-runs")
 
 
 @dataclass(frozen=True)
@@ -572,6 +589,9 @@ class SweepReport:
     Attributes:
       total: runs in the spec. skipped: already in the table. ran: finished now.
       wall_s: wall-clock time of this call (runs only), s. rows: the whole table.
+      retried: rows of the table that were run again (status in RETRY_STATUSES).
+      failed: rows of this call whose status is in RETRY_STATUSES (the next run
+        retries them).
     """
 
     total: int
@@ -579,12 +599,21 @@ class SweepReport:
     ran: int
     wall_s: float
     rows: list
+    retried: int = 0
+    failed: int = 0
 
 
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
-              max_runs: int | None = None) -> SweepReport:
+              max_runs: int | None = None, runs: list[SweepRun] | None = None,
+              engine: str = "process", address: str | None = None) -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
+
+    Before any run starts: ``out`` is checked (a folder holding another kind of
+    output is refused) and locked (one writer per folder: rendezvous.lab.lock),
+    the table is read and compacted (rows that failed for a reason outside their
+    scenario, status in :data:`RETRY_STATUSES`, are dropped to be run again), and
+    the scenario of every run left is resolved and validated (:func:`validate_runs`).
 
     Args:
       spec: the sweep.
@@ -594,56 +623,115 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
       keep_runs: also write each run directory to ``out/runs/<run_id>``.
       progress: a tqdm progress bar with ETA.
       max_runs: stop after this many new runs (None = all).
+      runs: the runs to do (default every run of the spec; with ``spec.target_ci``
+        the rounds of adaptive seeding, :func:`rendezvous.lab.adaptive.plan_round`).
+      engine: ``"process"`` (a process pool), ``"batch"`` (batches of worlds on
+        ``workers`` threads, :mod:`rendezvous.lab.batch`; the same rows) or ``"ray"``
+        (:func:`rendezvous.lab.executor.make_executor`).
+      address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``, ``ray start``
+        or a local Ray with ``workers`` CPUs).
 
     Raises:
-      KeyboardInterrupt: after cancelling what had not started; every finished
-        row is in the table.
+      FolderLockedError: another live process writes to ``out``.
+      OutputError: ``out`` (or ``out/runs`` with ``keep_runs``) cannot be written or
+        holds another kind of output.
+      ScenarioError: a run's scenario is invalid (nothing has run).
+      KeyboardInterrupt: after stopping the workers; every finished row is in the table.
     """
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ScenarioError("workers", f"must be an integer >= 1, got {workers!r}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out, "sweep")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"--out {out}: cannot be written ({e.strerror})") from None
+    with folder_lock(out, command=f"rendezvous sweep {spec.name}"):
+        if runs is None and spec.target_ci is not None:
+            return _run_adaptive(spec, out=out, workers=workers, keep_runs=keep_runs,
+                                 progress=progress, max_runs=max_runs, engine=engine,
+                                 address=address)
+        return _run_locked(spec, out, workers=workers, keep_runs=keep_runs,
+                           progress=progress, max_runs=max_runs, runs=runs, engine=engine,
+                           address=address)
+
+
+def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
+                max_runs, runs=None, engine="process", address=None) -> SweepReport:
     _check_table_spec(out, spec)
     cols = columns(spec)
-    done_rows = read_results(out, repair=True)
-    _write_csv(out, done_rows, cols)
+    table, dirty, _ = read_table(out)
+    done_rows = [r for r in table if r.get("status") not in RETRY_STATUSES]
+    retry = {r["run_id"] for r in table} - {r["run_id"] for r in done_rows}
+    rewrite_table(out, done_rows, cols, jsonl=dirty or bool(retry))
     done = {r["run_id"] for r in done_rows}
-    runs = expand_runs(spec)
+    runs = expand_runs(spec) if runs is None else list(runs)
     todo = [r for r in runs if r.run_id not in done]
     if max_runs is not None:
         todo = todo[:max_runs]
+    validate_runs(spec, todo)
+    if keep_runs and todo:
+        _check_runs_folder(out)
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
     tasks = [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
                   seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
                   policy=r.policy,
+                  flip_shift_m=(spec.flip_shift_m if spec.flip_seeds
+                                and spec.seed_universe.index(r.seed) < spec.flip_seeds
+                                else None),
                   run_dir=str(out / "runs" / r.run_id) if keep_runs else None)
              for r in todo]
+    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address)
+    if keep_runs and tasks:
+        executor.check_shared_dir(out / "runs")
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(runs), initial=skipped, unit="run", desc=spec.name,
-                   dynamic_ncols=True)
+        bar = tqdm(total=len(runs), initial=skipped, unit="run", dynamic_ncols=True,
+                   desc=f"{spec.name} [{executor.workers} CPUs]")
     rows = list(done_rows)
+    failed = []
 
     def finish(row: dict) -> None:
-        _fsync_append(out / RESULTS_JSONL, json.dumps(row, allow_nan=False) + "\n")
-        _fsync_append(out / RESULTS_CSV, _csv_line(row, cols))
+        append_row(out, row, cols)
         rows.append(row)
+        if row["status"] in RETRY_STATUSES:
+            failed.append(row)
         if bar is not None:
+            bar.set_description(f"{spec.name} [{executor.workers} CPUs]", refresh=False)
             bar.update(1)
 
     t0 = time.perf_counter()
-    executor = make_executor("process", workers=workers, jobs=len(tasks) or 1)
     try:
-        for row in executor.map_unordered(run_one, tasks):
+        for row in executor.map_unordered(run_one, tasks, on_lost=lost_row):
             finish(_sanitize(row))
     finally:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
-    return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows)
+    return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows,
+                       retried=len(retry & {r.run_id for r in todo}), failed=len(failed))
+
+
+def _run_adaptive(spec: SweepSpec, *, out: Path, max_runs: int | None, **kw) -> SweepReport:
+    """Rounds of :func:`rendezvous.lab.adaptive.plan_round` until every cell is done."""
+    universe = expand_runs(spec, seeds=spec.seed_universe)
+    skipped = len({r["run_id"] for r in read_results(out)} & {r.run_id for r in universe})
+    ran, wall, rows = 0, 0.0, []
+    while max_runs is None or ran < max_runs:
+        kept = [r for r in read_results(out) if r.get("status") not in RETRY_STATUSES]
+        todo = plan_round(universe, kept, target_ci=spec.target_ci,
+                          max_seeds=spec.max_seeds, initial=len(spec.seeds))
+        if max_runs is not None:
+            todo = todo[: max_runs - ran]
+        if not todo:
+            break
+        rep = _run_locked(spec, out, max_runs=None, runs=todo, **kw)
+        ran, wall, rows = ran + rep.ran, wall + rep.wall_s, rep.rows
+    return SweepReport(total=skipped + ran, skipped=skipped, ran=ran, wall_s=wall,
+                       rows=rows or read_results(out))
 
 
 def _sanitize(row: dict) -> dict:

@@ -5,24 +5,101 @@
 :func:`mujoco_plant_parts` is what the dm_control environment calls (the same
 model and driver figures, perturbations applied, for a plant bound to the
 environment's own ``MjData``).
+
+A process that runs many jobs (a sweep or comparison worker) can keep the
+MuJoCo models it built (:func:`model_cache`, :func:`use_model_cache`): a plant
+asked for again with the same resolved scenario and the same random state (the
+same run with another policy, say) gets a copy of the compiled model, its
+calibrated rolling radii and the random state after the build, so the run is
+bit for bit the one an uncached build gives.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
+import dataclasses
+import json
+from collections import OrderedDict
 from collections.abc import Callable
 
 import numpy as np
 
-from ..errors import UnknownNameError
+from ..errors import ScenarioError, UnknownNameError
 from ..scenario import BACKEND_NAMES, Scenario
 from ..scenario.perturb import plant_perturbation
 from ..sim.plants.kinematic import KinematicPlant
 
-__all__ = ["BACKENDS", "make_plant", "build_scenario_model", "mujoco_plant_parts"]
+__all__ = ["BACKENDS", "make_plant", "make_plants", "build_scenario_model",
+           "mujoco_plant_parts", "ModelCache", "model_cache", "use_model_cache",
+           "active_model_cache", "check_run_size", "RUN_LIMITS"]
+
+RUN_LIMITS = {
+    "control_steps": 10_000_000,
+    "physics_steps": 200_000_000,
+    "recorded_values": 400_000_000,
+    "robots_kinematic": 100_000,
+    "robots_mujoco": 5_000,
+}
+"""The largest run :func:`check_run_size` lets start: control steps (duration_s /
+control_dt_s; 10^7 is 55 h simulated at 50 Hz), MuJoCo physics steps (duration_s /
+physics_dt_s; 2e8 is about 2 h of wall time for six robots), recorded values
+(records x robots x about 10 floats, 38 on MuJoCo, pairwise arrays sparse above 64
+robots: about 3.2 GB; record less often with ``log_every``; whether the recording fits
+this machine's memory and disk is :func:`rendezvous.run.record.check_recording`'s),
+robots per backend (the MuJoCo model of 2,000 robots is built in a few seconds,
+``scripts/bench.py --large``; 5,000 steps at a few times slower than real time)."""
+
+
+def _values_per_record(n: int, backend: str) -> float:
+    """About how many 8-byte values one record holds (rendezvous.run.loop, Plant.record)."""
+    dense = n <= 64  # rendezvous.run.record: pairwise arrays sparse above (about N pairs)
+    per = 10.0 * n + (n * n / 8.0 if dense else float(n))  # pose, commands, phi; adjacency
+    if backend == "mujoco":  # wheel signals, qpos; contact_force (N, N) or pairs and values
+        per += 25.0 * n + (float(n) * n if dense else 2.0 * n)
+    return per
+
+
+def check_run_size(scenario: Scenario, backend: str, *, log_every: int = 1) -> None:
+    """Refuse a run too large to finish or to hold in memory, naming the limit.
+
+    Raises:
+      ScenarioError: ``log_every`` < 1, or a size above :data:`RUN_LIMITS` (the
+        message names the field, the size and the limit).
+    """
+    if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
+        raise ScenarioError("log_every", f"must be an integer >= 1, got {log_every!r}")
+    lim = RUN_LIMITS
+    n = scenario.n
+    key = f"robots_{backend}"
+    if key in lim and n > lim[key]:
+        raise ScenarioError("robots", f"{n} robots; the {backend} backend runs at most "
+                                      f"{lim[key]:,} (RUN_LIMITS)")
+    t = scenario.timing
+    steps = scenario.duration_s / t.control_dt_s
+    if steps > lim["control_steps"]:
+        raise ScenarioError("duration_s", f"duration_s / timing.control_dt_s = {steps:.3g} "
+                                          f"control steps; at most {lim['control_steps']:.0e}")
+    if backend == "mujoco":
+        phys = scenario.duration_s / t.physics_dt_s
+        if phys > lim["physics_steps"]:
+            raise ScenarioError("timing.physics_dt_s",
+                                f"duration_s / timing.physics_dt_s = {phys:.3g} physics steps; "
+                                f"at most {lim['physics_steps']:.0e}")
+    records = steps // log_every + 2
+    values = records * _values_per_record(n, backend)
+    if values > lim["recorded_values"]:
+        raise ScenarioError("log_every", f"{records:.0f} records x {n} robots "
+                                         f"would hold {values:.3g} values (about "
+                                         f"{values * 8 / 1e9:.0f} GB); at most "
+                                         f"{lim['recorded_values']:.0e}: record every K-th "
+                                         f"step (--log-every K) or shorten duration_s")
 
 
 def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
-    return KinematicPlant(initial_pose=scenario.poses(), control_dt_s=scenario.timing.control_dt_s)
+    return KinematicPlant(initial_pose=scenario.poses(), control_dt_s=scenario.timing.control_dt_s,
+                          workspace_radius_m=scenario.constants.workspace_radius_m,
+                          names=[r.name for r in scenario.robots])
 
 
 def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
@@ -54,7 +131,7 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
 
 
 def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
-                       visuals: bool = False):
+                       visuals: bool = False, build=None, calibrate=None):
     """The perturbed model and the MujocoPlant keyword arguments of ``scenario``.
 
     Draws the plant perturbations (:func:`rendezvous.scenario.perturb.plant_perturbation`)
@@ -62,14 +139,21 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
     (no visual geoms: compiled faster, stepped faster, bit for bit the same
     trajectories), or with ``visuals`` the whole scene (for a plant that renders).
 
+    Args:
+      visuals: the whole scene instead of the physics model.
+      build, calibrate: stand-ins for :func:`build_scenario_model` and
+        :func:`rendezvous.sim.model.calibrate_rolling_radius` with their signatures
+        (:func:`make_plants` passes memoized ones).
+
     Returns:
       (built, kwargs): the :class:`~rendezvous.sim.model.BuiltModel` and the keyword
       arguments of :class:`~rendezvous.sim.plants.mujoco.MujocoPlant` besides ``built``.
     """
     from ..sim.model import calibrate_rolling_radius
 
+    calibrate = calibrate_rolling_radius if calibrate is None else calibrate
     pp = plant_perturbation(scenario.physics(), scenario.perturbations, rng=rng)
-    built = build_scenario_model(
+    built = (build_scenario_model if build is None else build)(
         scenario,
         robots=pp.model_robots,
         patches=pp.patches if len(pp.patches) else None,
@@ -78,7 +162,7 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
     )
     extra: dict = {}
     if np.any(pp.wheel_radius_scale != 1.0):
-        r_eff = calibrate_rolling_radius(built)
+        r_eff = calibrate(built)
         extra["rolling_radius_m"] = r_eff
         extra["driver_wheel_radius_m"] = r_eff / pp.wheel_radius_scale
     if np.any(pp.driver_track_m != np.array([r.track_m for r in pp.model_robots])):
@@ -97,11 +181,151 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
     )
 
 
+class ModelCache:
+    """The MuJoCo models one process built, most recently used first (module docstring).
+
+    Keyed by the resolved scenario (:meth:`Scenario.to_toml`) and the state of the
+    run's generator before the build; holds the compiled model (never handed out:
+    each plant gets a copy, since a plant may change its model, e.g. a patch's
+    friction), the plant's keyword arguments with the calibrated rolling radii,
+    and the generator's state after the build.
+
+    Args:
+      maxsize: models kept, >= 1.
+
+    Attributes:
+      hits, misses: lookups that found / did not find a model.
+    """
+
+    def __init__(self, maxsize: int = 8):
+        if isinstance(maxsize, bool) or not isinstance(maxsize, int) or maxsize < 1:
+            raise ScenarioError("maxsize", f"must be an integer >= 1, got {maxsize!r}")
+        self.maxsize = maxsize
+        self.hits = 0
+        self.misses = 0
+        self._entries: OrderedDict = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def parts(self, scenario: Scenario, rng: np.random.Generator):
+        """(built, kwargs) as :func:`mujoco_plant_parts` gives them, from the cache if
+        there, leaving ``rng`` in the state the build leaves it in."""
+        from ..sim.model import calibrate_rolling_radius
+
+        key = (scenario.to_toml(), json.dumps(rng.bit_generator.state, sort_keys=True,
+                                              default=int))
+        entry = self._entries.get(key)
+        if entry is None:
+            self.misses += 1
+            built, kwargs = mujoco_plant_parts(scenario, rng)
+            if "rolling_radius_m" not in kwargs:  # what the plant would calibrate
+                kwargs["rolling_radius_m"] = calibrate_rolling_radius(built)
+            entry = (dataclasses.replace(built, model=copy.copy(built.model)), kwargs,
+                     copy.deepcopy(rng.bit_generator.state))
+            self._entries[key] = entry
+            while len(self._entries) > self.maxsize:
+                self._entries.popitem(last=False)
+            return built, dict(kwargs)
+        self.hits += 1
+        self._entries.move_to_end(key)
+        built, kwargs, state = entry
+        rng.bit_generator.state = copy.deepcopy(state)
+        return dataclasses.replace(built, model=copy.copy(built.model)), dict(kwargs)
+
+
+_CACHE: ModelCache | None = None
+
+
+def active_model_cache() -> ModelCache | None:
+    """The model cache :func:`make_plant` uses in this process, or None."""
+    return _CACHE
+
+
+def use_model_cache(maxsize: int = 8) -> ModelCache:
+    """Keep MuJoCo models in this process from now on (a worker's set-up); idempotent."""
+    global _CACHE
+    if _CACHE is None:
+        _CACHE = ModelCache(maxsize)
+    return _CACHE
+
+
+@contextlib.contextmanager
+def model_cache(maxsize: int = 8):
+    """Keep MuJoCo models while the block runs (yields the :class:`ModelCache`);
+    an already active cache is used and kept."""
+    global _CACHE
+    if _CACHE is not None:
+        yield _CACHE
+        return
+    _CACHE = ModelCache(maxsize)
+    try:
+        yield _CACHE
+    finally:
+        _CACHE = None
+
+
 def _mujoco(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
     from ..sim.plants.mujoco import MujocoPlant
 
-    built, kwargs = mujoco_plant_parts(scenario, rng)
+    if _CACHE is not None:
+        built, kwargs = _CACHE.parts(scenario, rng)
+    else:
+        built, kwargs = mujoco_plant_parts(scenario, rng)
     return MujocoPlant(built=built, fast_path=fast_path, **kwargs)
+
+
+def _model_key(scenario: Scenario, robots, patches, chassis_inertia_scale) -> str:
+    """Everything :func:`build_scenario_model` reads, as an exact string (floats by repr)."""
+    c = scenario.constants
+    return repr((scenario.poses().tolist(), scenario.informed().tolist(), tuple(robots),
+                 c.workspace_radius_m, scenario.goal, c.rendezvous_radius_m,
+                 scenario.timing.physics_dt_s, [r.name for r in scenario.robots],
+                 None if patches is None else np.asarray(patches).tolist(),
+                 None if chassis_inertia_scale is None
+                 else np.asarray(chassis_inertia_scale).tolist()))
+
+
+def make_plants(scenarios, backend: str, *, rngs, fast_path: bool = True) -> list:
+    """:func:`make_plant` for many worlds (``scenarios[b]`` with ``rngs[b]``).
+
+    Each plant is the one :func:`make_plant` gives (same perturbation draws, same
+    model, same figures), but a MuJoCo model is built and calibrated once per
+    distinct model: worlds whose plant never edits its model share it, the others
+    (floor patches, stuck wheels) get a copy of their own.
+    """
+    if backend != "mujoco":
+        return [make_plant(sc, backend, rng=rng, fast_path=fast_path)
+                for sc, rng in zip(scenarios, rngs, strict=True)]
+    import copy
+
+    from ..sim.model import calibrate_rolling_radius
+    from ..sim.plants.mujoco import MujocoPlant
+
+    models: dict[str, object] = {}
+    radii: dict[int, np.ndarray] = {}
+
+    def build(scenario, *, robots, patches, chassis_inertia_scale, visuals=True):
+        key = _model_key(scenario, robots, patches, chassis_inertia_scale) + repr(visuals)
+        if key not in models:
+            models[key] = build_scenario_model(scenario, robots=robots, patches=patches,
+                                               chassis_inertia_scale=chassis_inertia_scale,
+                                               visuals=visuals)
+        return models[key]
+
+    def calibrate(built):
+        if id(built) not in radii:
+            radii[id(built)] = calibrate_rolling_radius(built)
+        return radii[id(built)].copy()
+
+    plants = []
+    for sc, rng in zip(scenarios, rngs, strict=True):
+        built, kwargs = mujoco_plant_parts(sc, rng, build=build, calibrate=calibrate)
+        kwargs.setdefault("rolling_radius_m", calibrate(built))
+        edits = len(built.patches) > 0 or bool(kwargs.get("stuck_wheels"))
+        plants.append(MujocoPlant(built=built, fast_path=fast_path,
+                                  model=copy.copy(built.model) if edits else None, **kwargs))
+    return plants
 
 
 BACKENDS: dict[str, Callable] = {"kinematic": _kinematic, "mujoco": _mujoco}

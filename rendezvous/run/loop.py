@@ -16,13 +16,21 @@ period; the loop records both. The result is a run directory
     the plant's signals (Plant.record; pairwise ones sparse for N > 64:
     contact_force_pairs, contact_force_values, contact_force_offsets)
 
-The recorder (:mod:`rendezvous.run.record`) keeps them in bounded memory: a long
-run's recording is streamed to disk in chunks, and a run whose recording would not
-fit is refused before it starts (with the ``--log-every`` that would fit).
+The recorder (:class:`rendezvous.run.record.Recorder`) keeps them in bounded memory: a
+long run's recording is streamed to disk in chunks, and a run whose recording would
+not fit is refused before it starts (with the ``--log-every`` that would fit). A plant
+with ``selective_signals`` (MuJoCo) steps the periods that are not recorded with
+``record=False``.
 
-A fault mid-run (NaN, physics warning) ends the loop: what was recorded up to it
-is written, and :func:`run` raises SimulationError with the simulated time and
-the run directory.
+A fault mid-run (NaN, physics warning, a robot leaving the arena) ends the loop:
+what was recorded up to it is written, and :func:`run` raises SimulationError
+with the simulated time and the run directory. SIGINT or SIGTERM during
+:func:`run` end the loop the same way (:mod:`rendezvous.run.interrupt`): the run
+directory is written with what was recorded, ``run.json`` says
+``status: "interrupted"``, and :func:`run` raises
+:class:`rendezvous.errors.Interrupted`. The run directory is built beside its
+folder and swapped in as a whole (:mod:`rendezvous.run.outdir`), and the folder is
+checked before anything is simulated.
 
 Perturbations (rendezvous.scenario.perturb) enter in two places and nowhere in
 the policies: the plant factory (:mod:`rendezvous.run.backends`) builds the model
@@ -41,37 +49,88 @@ from pathlib import Path
 import numpy as np
 
 from ..core.diagnostics import compute_diagnostics, lambda2_series
-from ..core.graph import algebraic_connectivity
 from ..core.kernels import all_finite
 from ..core.metrics import compute_metrics
-from ..errors import SimulationError, UnknownNameError
+from ..errors import Interrupted, SimulationError, UnknownNameError
 from ..policies import DEFAULT_POLICY, check_policy_names
 from ..scenario import Scenario
-from ..sim.plants.base import DENSE_PAIRS_MAX_N, PairValues
-from .backends import BACKENDS, build_scenario_model, make_plant
+from ..sim.plants.base import DENSE_PAIRS_MAX_N
+from .backends import BACKENDS, build_scenario_model, check_run_size, make_plant
+from .interrupt import catch_stop_signals, stop_requested
+from .outdir import staged_dir
 from .pipeline import Pipeline
-from .record import Recorder, check_recording, samples_of
-from .rundir import atomic_savez, atomic_write_bytes, atomic_write_text, write_run_dir
+from .progress import RunProgress
+from .record import LAMBDA2_SAMPLES_LARGE_N, Recorder, check_recording
+from .rundir import (
+    atomic_savez,
+    atomic_write_bytes,
+    atomic_write_text,
+    write_run_dir,
+    write_run_files,
+)
 
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory",
            "RunResult", "metrics_of", "build_scenario_model", "atomic_write_bytes",
-           "atomic_write_text", "atomic_savez"]
+           "atomic_write_text", "atomic_savez", "Recorder", "finish_arrays", "command_fault",
+           "control_steps", "ADJACENCY_MAX_N", "LAMBDA2_SAMPLES_LARGE_N"]
 
 ADJACENCY_MAX_N = DENSE_PAIRS_MAX_N
-"""Pairwise arrays (adjacency, contact_force) are dense (T, N, N) up to this N, sparse above."""
-LAMBDA2_SAMPLES_LARGE_N = 50
-"""For N > ADJACENCY_MAX_N, lambda2 is computed at about this many records per run."""
+"""Pairwise arrays (adjacency, contact_force) are dense (T, N, N) up to this N, sparse above
+(rendezvous.run.record); lambda2 is then computed at about LAMBDA2_SAMPLES_LARGE_N records."""
 
 
 @dataclass
 class Trajectory:
-    """Recorded arrays (see the module docstring) and the fault, if any."""
+    """Recorded arrays (see the module docstring), the fault if any, and the signal
+    that ended the loop early if any (``interrupted``, a signal number)."""
 
     arrays: dict[str, np.ndarray]
     fault: SimulationError | None
     wall_time_s: float
     fast_path: bool = True
     policy: str = DEFAULT_POLICY
+    interrupted: int | None = None
+
+    @property
+    def end(self) -> str | None:
+        """``"fault"``, ``"interrupted"`` or None (the run reached its duration)."""
+        if self.interrupted is not None:
+            return "interrupted"
+        return None if self.fault is None else "fault"
+
+    @property
+    def end_time_s(self) -> float:
+        """The last recorded time, s."""
+        t = self.arrays.get("t")
+        return float(t[-1]) if t is not None and len(t) else 0.0
+
+
+def finish_arrays(scenario: Scenario, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The recorded arrays plus what every trajectory carries (module docstring): lambda2
+    from the adjacency, the team's constants, the edges and the goal."""
+    n = scenario.n
+    if "adjacency" in arrays:
+        arrays["lambda2"] = lambda2_series(arrays["adjacency"].reshape(-1, n, n))
+    arrays["informed"] = scenario.informed()
+    arrays["k_v"] = scenario.k_v()
+    arrays["k_w"] = scenario.k_w()
+    arrays["edges"] = scenario.initial_edges().astype(np.int64)
+    arrays["body_radius"] = scenario.body_radii()
+    arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
+    return arrays
+
+
+def command_fault(applied: np.ndarray, t: float) -> SimulationError | None:
+    """The fault of a non-finite command (N, 2) at ``t`` (s), or None."""
+    if all_finite(applied):
+        return None
+    bad = np.flatnonzero(~np.all(np.isfinite(applied), axis=1)).tolist()
+    return SimulationError(f"non-finite command for robots {bad}", time_s=t)
+
+
+def control_steps(scenario: Scenario) -> int:
+    """The number of control periods of a run of ``scenario``."""
+    return int(round(scenario.duration_s / scenario.timing.control_dt_s))
 
 
 def simulate(
@@ -101,62 +160,48 @@ def simulate(
         (:class:`~rendezvous.run.record.Recorder`; default the temporary folder).
 
     A SimulationError in the plant or the controller ends the loop; what was
-    recorded is returned with the fault (never raised here).
+    recorded is returned with the fault (never raised here). So does a stop
+    signal caught by :func:`rendezvous.run.interrupt.catch_stop_signals` (checked
+    once per control step; the step is recorded, ``interrupted`` is set; after a
+    period stepped with ``record=False`` the loop steps one more period, recorded,
+    first, so the stop comes at most one control period later). Many worlds
+    at once: :func:`rendezvous.run.batch.simulate_batch` (the same steps, bit for bit).
     """
     if log_every < 1:
         raise ValueError(f"log_every must be >= 1, got {log_every}")
     if isinstance(policy, str):
         check_policy_names([policy])
-    n = scenario.n
     dt = scenario.timing.control_dt_s
-    steps = int(round(scenario.duration_s / dt))
+    steps = control_steps(scenario)
     pipe = Pipeline(scenario, rng=rng, policy=policy, fast_path=fast_path)
     policy_name = policy if isinstance(policy, str) else getattr(policy, "name", "custom")
     plant.reset()
-    keep_adj = n <= ADJACENCY_MAX_N
-    recorder = Recorder(n=n, samples=samples_of(steps, log_every), spool_dir=spool_dir,
-                        dense_max_n=ADJACENCY_MAX_N, steps=steps, log_every=log_every)
-    if not keep_adj:
-        lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
-        n_logged = 0
+    recorder = Recorder(scenario, steps, log_every, spool_dir=spool_dir,
+                        dense_max_n=ADJACENCY_MAX_N)
     selective = getattr(plant, "selective_signals", False)
-
-    def logged(k: int) -> bool:
-        return k % log_every == 0 or k == steps
-
+    signals = True  # the last period's signals were computed (record=True)
     fault = None
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=steps, unit="step", desc=f"{scenario.name}", leave=False)
+    bar = RunProgress(total=steps, desc=scenario.name) if progress else None
     t0 = time.perf_counter()
+    interrupted = None
     for k in range(steps + 1):
+        interrupted = stop_requested()
+        stop = interrupted is not None and signals
         t = k * dt
         pose = plant.pose()
         step = pipe.step(pose, t)
         applied = step.cmd_applied
-        if logged(k):
-            graph = step.graph
-            sample = {"t": t, "pose": pose, "cmd": step.cmd, "cmd_limited": step.cmd_limited,
-                      "cmd_applied": applied, "phi": step.phi,
-                      "collision_avoidance": bool(step.avoidance_on),
-                      "adjacency": PairValues(n, graph.neighbour_pairs(), symmetric=False)}
-            if not keep_adj:
-                sample["lambda2"] = (algebraic_connectivity(n, graph.neighbour_pairs())
-                                     if n_logged % lam_every == 0 or k == steps else np.nan)
-                n_logged += 1
-            sample.update(plant.record())  # fresh arrays (Plant.record)
-            recorder.add(sample)
-        if k == steps:
+        if recorder.due(k) or stop:
+            recorder.add(k, t, pose, step, plant.record())  # fresh arrays (Plant.record)
+        if k == steps or stop:
             break
-        if not all_finite(applied):
-            bad = np.flatnonzero(~np.all(np.isfinite(applied), axis=1)).tolist()
-            fault = SimulationError(f"non-finite command for robots {bad}", time_s=t)
+        fault = command_fault(applied, t)
+        if fault is not None:
             break
         try:
-            if selective and not logged(k + 1):  # skip what only record() reports
-                plant.step(applied, record=False)
+            if selective:  # skip what only record() reports in periods not recorded
+                signals = recorder.due(k + 1) or interrupted is not None
+                plant.step(applied, record=signals)
             else:
                 plant.step(applied)
         except SimulationError as e:
@@ -167,17 +212,9 @@ def simulate(
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
-    arrays = recorder.finish()
-    if keep_adj:
-        arrays["lambda2"] = lambda2_series(arrays["adjacency"].reshape(-1, n, n))
-    arrays["informed"] = scenario.informed()
-    arrays["k_v"] = scenario.k_v()
-    arrays["k_w"] = scenario.k_w()
-    arrays["edges"] = scenario.initial_edges().astype(np.int64)
-    arrays["body_radius"] = scenario.body_radii()
-    arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
+    arrays = finish_arrays(scenario, recorder.arrays())
     return Trajectory(arrays=arrays, fault=fault, wall_time_s=wall, fast_path=fast_path,
-                      policy=policy_name)
+                      policy=policy_name, interrupted=interrupted)
 
 
 def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
@@ -212,6 +249,8 @@ def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
         lambda2=a.get("lambda2"),
         slip=a.get("slip"),
         torque_saturated=a.get("torque_saturated"),
+        end=traj.end,
+        end_time_s=traj.end_time_s,
     )
     return m | diag
 
@@ -242,32 +281,46 @@ def run(
     which). ``policy`` names any policy of :data:`rendezvous.policies.POLICIES`
     (default ``"nf"``, the paper's law).
 
+    The folder ``out`` is checked first (a run directory there is replaced, a
+    folder holding anything else is refused), and the sizes of the run
+    (:func:`rendezvous.run.backends.check_run_size`), before anything is simulated.
+
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
-      UnknownNameError: an unknown backend or policy (the message lists them).
+      Interrupted: SIGINT/SIGTERM, after writing what was recorded (``run_dir``,
+        ``time_s`` set); a second signal raises it at once, without writing.
+      OutputError: ``out`` cannot be written or holds another kind of output.
+      ScenarioError: ``log_every`` < 1, or a run larger than the limits.
       RecordingTooLarge: the recording would not fit (before anything is built; the
         message gives the estimate and the ``log_every`` that fits).
+      UnknownNameError: an unknown backend or policy (the message lists them).
     """
     if backend not in BACKENDS:
         raise UnknownNameError("backend", backend, BACKENDS)
     check_policy_names([policy])
     scenario = scenario.for_backend(backend)
+    check_run_size(scenario, backend, log_every=log_every)
     out = Path(out)
-    if log_every < 1:
-        raise ValueError(f"log_every must be >= 1, got {log_every}")
-    steps = int(round(scenario.duration_s / scenario.timing.control_dt_s))
-    check_recording(n=scenario.n, steps=steps, log_every=log_every, backend=backend,
-                    spool_dir=out.parent)  # before the model is built
-    rng = np.random.default_rng(scenario.seed)
-    plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
-    traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
-                    fast_path=fast_path, policy=policy, spool_dir=out.parent)
-    metrics = metrics_of(scenario, traj)
-    built = getattr(plant, "built", None)
-    xml = built.xml if built is not None else None
-    write_run_dir(out, scenario, traj, metrics, backend=backend, model_xml=xml, policy=policy)
-    if hasattr(traj.arrays, "close"):  # the spool is in trajectory.npz now (the mapped
-        traj.arrays.close()            # arrays stay readable)
+    check_recording(n=scenario.n, steps=control_steps(scenario), log_every=log_every,
+                    backend=backend, spool_dir=out.parent)  # before the model is built
+    with catch_stop_signals() as guard:
+        with staged_dir(out, kind="run") as stage:
+            rng = np.random.default_rng(scenario.seed)
+            plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
+            traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
+                            fast_path=fast_path, policy=policy, spool_dir=out.parent)
+            metrics = metrics_of(scenario, traj)
+            built = getattr(plant, "built", None)
+            xml = built.xml if built is not None else None
+            write_run_files(stage.path, scenario, traj, metrics, backend=backend,
+                            model_xml=xml, policy=policy)
+            if hasattr(traj.arrays, "close"):  # the spool is in trajectory.npz now (the
+                traj.arrays.close()            # mapped arrays stay readable)
+        late = guard.signum if traj.interrupted is None else None
+    if traj.interrupted is not None:
+        raise Interrupted(traj.interrupted, time_s=traj.end_time_s, run_dir=out)
+    if late is not None:  # the signal came after the loop: the run is complete and written
+        raise Interrupted(late, run_dir=out)
     if traj.fault is not None:
         traj.fault.run_dir = out
         raise traj.fault

@@ -7,7 +7,7 @@ control step (a dict of arrays; a pairwise quantity as a
 - every fixed-shape signal as one (T, ...) array: in memory when the whole
   recording is estimated at most :data:`IN_MEMORY_MAX_BYTES`, else streamed to raw
   files in a spool directory, chunk by chunk (:data:`CHUNK_BYTES` of samples at a
-  time), so the memory it holds stays flat in T; :meth:`Recorder.finish` maps them
+  time), so the memory it holds stays flat in T; :meth:`Recorder.arrays` maps them
   back read-only (``numpy.memmap``) and the run directory's writer copies the files
   into ``trajectory.npz`` in pieces (:func:`rendezvous.run.rundir.atomic_savez`);
 - a pairwise quantity of a team of N <= :data:`DENSE_PAIRS_MAX_N` robots as the
@@ -40,18 +40,22 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.graph import algebraic_connectivity
 from ..errors import RendezvousError
 from ..sim.plants.base import DENSE_PAIRS_MAX_N, PairValues
 
 __all__ = ["Recorder", "RecordedArrays", "RecordingTooLarge", "RecordingEstimate",
            "estimate_recording", "check_recording", "samples_of", "IN_MEMORY_MAX_BYTES",
-           "CHUNK_BYTES", "DENSE_PAIRS_MAX_N", "PairValues"]
+           "CHUNK_BYTES", "DENSE_PAIRS_MAX_N", "LAMBDA2_SAMPLES_LARGE_N", "PairValues"]
 
 IN_MEMORY_MAX_BYTES = 256 * 2**20
 """A recording estimated larger than this is streamed to a spool directory."""
 
 CHUNK_BYTES = 16 * 2**20
 """Samples are written to the spool about this many bytes at a time."""
+
+LAMBDA2_SAMPLES_LARGE_N = 50
+"""For N > DENSE_PAIRS_MAX_N, lambda2 is computed at about this many records per run."""
 
 class RecordingTooLarge(RendezvousError):
     """A run whose recording would not fit on this machine (the message says how
@@ -335,24 +339,43 @@ class _Ragged:
 
 
 class Recorder:
-    """The samples of one run (module docstring).
+    """The samples of one run (module docstring): the one recorder of
+    :func:`rendezvous.run.loop.simulate` and of each world of
+    :func:`rendezvous.run.batch.simulate_batch` run in Python.
+
+    A run's recorder is ``Recorder(scenario, steps, log_every)``: :meth:`due` says which
+    control steps it records, :meth:`add` takes one control step (the pipeline's step
+    and the plant's signals) and :meth:`arrays` gives what was recorded. For
+    N > :data:`DENSE_PAIRS_MAX_N` the adjacency is stored sparse and ``lambda2`` is
+    computed at about :data:`LAMBDA2_SAMPLES_LARGE_N` samples (NaN between). The
+    samples themselves go through :meth:`add_sample` (``Recorder(n=..., samples=...)``
+    records any dict of arrays).
 
     Args:
-      n: team size N.
+      scenario: the run's scenario (gives ``n``).
+      steps, log_every: the run's control steps and --log-every (give ``samples``);
+        with ``steps``, the first sample's size is checked against the machine
+        (:func:`check_recording`) before anything more is recorded.
+      n: team size N (without ``scenario``).
       samples: T, the most samples the run records (:func:`samples_of`).
       spool: stream to disk (True), keep in memory (False), or decide from the size
         of the first sample (None: streamed when T x its size > IN_MEMORY_MAX_BYTES).
       spool_dir: where the spool directory is made (default the system's temporary
         folder; a run puts it beside its run directory).
       dense_max_n: pairwise quantities of teams up to this size are stored dense.
-      steps, log_every: the run's control steps and --log-every: with them, the first
-        sample's size is checked against the machine (:func:`check_recording`) before
-        anything more is recorded.
     """
 
-    def __init__(self, *, n: int, samples: int, spool: bool | None = None,
-                 spool_dir: Path | str | None = None, dense_max_n: int = DENSE_PAIRS_MAX_N,
-                 steps: int | None = None, log_every: int = 1):
+    def __init__(self, scenario=None, steps: int | None = None, log_every: int = 1, *,
+                 n: int | None = None, samples: int | None = None, spool: bool | None = None,
+                 spool_dir: Path | str | None = None, dense_max_n: int = DENSE_PAIRS_MAX_N):
+        if scenario is not None:
+            n = scenario.n
+        if n is None:
+            raise ValueError("Recorder needs a scenario or n")
+        if samples is None:
+            if steps is None:
+                raise ValueError("Recorder needs steps or samples")
+            samples = samples_of(steps, log_every)
         if samples < 1:
             raise ValueError(f"samples must be >= 1, got {samples}")
         self.n, self.samples, self.dense_max_n = int(n), int(samples), int(dense_max_n)
@@ -366,6 +389,41 @@ class Recorder:
         self._finalizer = None
         self._steps, self._log_every = steps, int(log_every)
         self.bytes_per_sample: int | None = None
+        self.keep_adj = self.n <= self.dense_max_n
+        if not self.keep_adj:
+            every = int(log_every)
+            self._lam_every = max(1, -(-((steps or 0) // every + 1) // LAMBDA2_SAMPLES_LARGE_N))
+            self._n_logged = 0
+
+    @property
+    def steps(self) -> int | None:
+        return self._steps
+
+    @property
+    def log_every(self) -> int:
+        return self._log_every
+
+    def due(self, k: int) -> bool:
+        """Control step ``k`` is recorded (every ``log_every``-th and the last)."""
+        return k % self._log_every == 0 or k == self._steps
+
+    def add(self, k: int, t: float, pose: np.ndarray, step, plant_record: dict) -> None:
+        """Record control step ``k`` at ``t`` (s): true poses (N, 3), the pipeline's step
+        (:class:`rendezvous.run.pipeline.Step`), the plant's signals (:meth:`Plant.record`,
+        fresh arrays)."""
+        n = self.n
+        nb = step.graph.neighbour_pairs()
+        sample = {"t": t, "pose": pose, "cmd": step.cmd, "cmd_limited": step.cmd_limited,
+                  "cmd_applied": step.cmd_applied, "phi": step.phi,
+                  "collision_avoidance": bool(step.avoidance_on),
+                  "adjacency": PairValues(n, nb, symmetric=False)}
+        if not self.keep_adj:
+            sample["lambda2"] = (algebraic_connectivity(n, nb)
+                                 if self._n_logged % self._lam_every == 0 or k == self._steps
+                                 else np.nan)
+            self._n_logged += 1
+        sample.update(plant_record)
+        self.add_sample(sample)
 
     @property
     def count(self) -> int:
@@ -401,7 +459,7 @@ class Recorder:
             self._finalizer = weakref.finalize(self, shutil.rmtree, str(self._spool), True)
         self._chunk = max(1, CHUNK_BYTES // max(1, size))
 
-    def add(self, sample: dict) -> None:
+    def add_sample(self, sample: dict) -> None:
         """Record one sample: ``{name: array | scalar | PairValues}``, the same names and
         shapes every time (arrays are copied)."""
         if self._count >= self.samples:
@@ -435,8 +493,9 @@ class Recorder:
             store.add(value)
         self._count += 1
 
-    def finish(self) -> RecordedArrays:
-        """The arrays recorded (the samples so far; the recorder is done)."""
+    def arrays(self) -> RecordedArrays:
+        """The arrays recorded (the samples so far; the recorder is done), before
+        :func:`rendezvous.run.loop.finish_arrays`."""
         spooled = {}
         out = {}
         for key in self._order:

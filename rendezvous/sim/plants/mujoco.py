@@ -92,7 +92,7 @@ from ...errors import ScenarioError, SimulationError
 from ...scenario.robot import RobotPhysics
 from ..model import BuiltModel, calibrate_rolling_radius
 from ..motor import MotorDriver
-from .base import DENSE_PAIRS_MAX_N, PairValues
+from .base import DENSE_PAIRS_MAX_N, PairValues, arena_exit
 
 __all__ = ["MujocoPlant", "PhysicsState", "RATE_TOLERANCE", "MODEL_FIELDS",
            "STUCK_ARMATURE_KGM2"]
@@ -494,8 +494,9 @@ class MujocoPlant:
 
         Raises:
           ScenarioError: ``cmd`` has the wrong shape.
-          SimulationError: a non-finite command, a MuJoCo warning or a non-finite
-            state (the message names it; ``time_s`` is the simulated time of the
+          SimulationError: a non-finite command, a MuJoCo warning, a non-finite
+            state or a robot whose centre left the arena (|p| > R_w: through the
+            wall) (the message names it; ``time_s`` is the simulated time of the
             failing step); the plant then holds :attr:`last_good_state` and refuses
             to step until :meth:`reset`.
         """
@@ -510,9 +511,19 @@ class MujocoPlant:
             i = int(np.argwhere(~np.isfinite(cmd))[0, 0])
             raise SimulationError(f"non-finite command for robot {self.built.names[i]}: "
                                   f"{cmd[i].tolist()}", time_s=self.data.time)
+        t_start = float(self.data.time)
+        before = self.last_good_state
+        self._step_period(cmd, bool(record))
+        left = arena_exit(self.pose(), self.built.workspace_radius_m, self.built.names)
+        if left is not None:  # through the wall: a fault, as on every backend
+            self._good = before
+            self._fail(f"{left} in the control step from t = {t_start:.6f} s", t_start)
+
+    def _step_period(self, cmd: np.ndarray, record: bool) -> None:
+        """One control period, on the compiled or the numpy path (``record``: as
+        :meth:`step`)."""
         model, d, driver = self.model, self.data, self.driver
         self._signals_valid = self._slip_valid = False
-        record = bool(record)
         if self.fast_path and self._no_jam_in_period():
             self._step_fast(cmd, record)
             return
@@ -566,12 +577,15 @@ class MujocoPlant:
 
     def _step_fast(self, cmd: np.ndarray, record: bool) -> None:
         """The control period in compiled code (same work as the numpy loop)."""
-        d = self.data
-        t_start = d.time
-        sat_sum = self._sat_sum
-        sat_sum[:] = 0.0
-        self._wall_sum[:] = 0.0
+        t_start = self.data.time
         status, step = self._run_period(cmd, record, *self._fast_static)
+        self._after_fast(status, step, t_start, record)
+
+    def _after_fast(self, status: int, step: int, t_start: float, record: bool = True) -> None:
+        """Book-keeping after a compiled period that started at ``t_start`` (s) (with
+        ``record``: as :meth:`step`): the signals become the kernel's buffers, or a fault
+        raises (as :meth:`step`)."""
+        d = self.data
         if status != self._fast_status[0]:
             t_before = t_start
             for _ in range(step):  # the time mj_step had reached (it adds the timestep)
@@ -595,6 +609,33 @@ class MujocoPlant:
         self._good_time = d.time
         self._signals_valid = True
         self._slip_valid = record
+
+    def batch_args(self) -> tuple[tuple, tuple]:
+        """What a loop over many worlds needs to run this plant's compiled periods.
+
+        Returns:
+          (period, signals): ``period``, the arguments of
+          :func:`rendezvous.sim.plants._fastloop.run_period` after the command (valid
+          until the next :meth:`reset`); ``signals``, the live arrays :meth:`record`
+          reads after a compiled period, in the order of
+          :data:`rendezvous.sim.plants._fastloop.SIGNAL_ARGS`.
+
+        Raises:
+          ScenarioError: the plant was made with ``fast_path=False``.
+        """
+        if not self.fast_path:
+            raise ScenarioError("fast_path", "a batched loop needs the compiled period "
+                                             "(fast_path=True)")
+        sig = (self._qpos_v, self._qvel_v, self._ctrl_v, self.driver.wheel_ref,
+               self.driver.measured_speed, self._wv, self._wa, self._slip_buf,
+               *self._pair_out, self._wall_mean_buf, self._sat_mean_buf,
+               self._friction_v, self._wg, self._record_sat, len(self._patches) > 0,
+               self._free_qpos_c)
+        return self._fast_static, sig
+
+    def jam_ahead(self) -> bool:
+        """A wheel jams in the next control period (which then runs the numpy loop)."""
+        return self.fast_path and not self._no_jam_in_period()
 
     def _apply_stuck(self, t: float) -> None:
         """Jam every stuck wheel whose time has come (before the physics step at t)."""
