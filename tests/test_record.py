@@ -263,3 +263,24 @@ def test_the_first_sample_is_checked_before_the_first_step(monkeypatch):
     with pytest.raises(RecordingTooLarge, match="--log-every"):
         loop.simulate(sc, plant, rng=rng)
     assert plant.time_s == 0.0
+
+
+def test_an_interrupt_after_an_unrecorded_period_records_one_more_period(monkeypatch):
+    """With --log-every K on MuJoCo the periods between records skip the contact forces
+    (record=False); a stop signal seen after such a period steps one more, recorded,
+    period and records it (the plant refuses record() after an unrecorded period)."""
+    sc = load_scenario("paper", overrides=["duration_s=1"]).for_backend("mujoco")
+    rng = np.random.default_rng(sc.seed)
+    plant = make_plant(sc, "mujoco", rng=rng)
+    calls = {"n": 0}
+
+    def stop():  # the signal arrives before control step 7 (not a recorded one)
+        calls["n"] += 1
+        return 15 if calls["n"] > 7 else None
+
+    monkeypatch.setattr(loop, "stop_requested", stop)
+    traj = loop.simulate(sc, plant, rng=rng, log_every=5)
+    assert traj.interrupted == 15 and traj.fault is None
+    dt = sc.timing.control_dt_s
+    np.testing.assert_allclose(traj.arrays["t"], [0.0, 5 * dt, 8 * dt])  # k = 0, 5, then 8
+    assert traj.arrays["contact_force"].shape[0] == 3
