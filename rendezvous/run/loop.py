@@ -283,7 +283,8 @@ def run(
 
     The folder ``out`` is checked first (a run directory there is replaced, a
     folder holding anything else is refused), and the sizes of the run
-    (:func:`rendezvous.run.backends.check_run_size`), before anything is simulated.
+    (:func:`rendezvous.run.backends.check_run_size`) and whether its recording fits this
+    machine (:func:`rendezvous.run.record.check_recording`), before anything is built.
 
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
@@ -301,10 +302,10 @@ def run(
     scenario = scenario.for_backend(backend)
     check_run_size(scenario, backend, log_every=log_every)
     out = Path(out)
-    check_recording(n=scenario.n, steps=control_steps(scenario), log_every=log_every,
-                    backend=backend, spool_dir=out.parent)  # before the model is built
     with catch_stop_signals() as guard:
         with staged_dir(out, kind="run") as stage:
+            check_recording(n=scenario.n, steps=control_steps(scenario), log_every=log_every,
+                            backend=backend, spool_dir=out.parent)  # before the model is built
             rng = np.random.default_rng(scenario.seed)
             plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
             traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
