@@ -330,7 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "'consensus', 'barrier' or 'random' (rendezvous.policies)")
     p.add_argument("--out", help="run directory (default: runs/run/NAME-BACKEND-TIMESTAMP)")
     p.add_argument("--log-every", type=_positive_int, default=1, metavar="K",
-                   help="record every K-th control step (default 1)")
+                   help="record every K-th control step (default 1); a run whose recording "
+                        "would not fit this machine is refused before it starts, naming the "
+                        "K that fits")
     p.add_argument("--figures", action="store_true", help="also write the paper's figures")
     p.add_argument("--reference", action="store_true",
                    help="run the plain numpy reference of the control law, sensing and MuJoCo "
