@@ -39,20 +39,24 @@ RUN_LIMITS = {
     "physics_steps": 200_000_000,
     "recorded_values": 400_000_000,
     "robots_kinematic": 100_000,
-    "robots_mujoco": 1_000,
+    "robots_mujoco": 5_000,
 }
 """The largest run :func:`check_run_size` lets start: control steps (duration_s /
 control_dt_s; 10^7 is 55 h simulated at 50 Hz), MuJoCo physics steps (duration_s /
 physics_dt_s; 2e8 is about 2 h of wall time for six robots), recorded values
-(records x robots x 10 floats, about 3.2 GB; record less often with ``log_every``),
-robots per backend (the MuJoCo model of 500 robots takes about 30 s to build)."""
+(records x robots x about 10 floats, 38 on MuJoCo, pairwise arrays sparse above 64
+robots: about 3.2 GB; record less often with ``log_every``; whether the recording fits
+this machine's memory and disk is :func:`rendezvous.run.record.check_recording`'s),
+robots per backend (the MuJoCo model of 2,000 robots is built in a few seconds,
+``scripts/bench.py --large``; 5,000 steps at a few times slower than real time)."""
 
 
 def _values_per_record(n: int, backend: str) -> float:
     """About how many 8-byte values one record holds (rendezvous.run.loop, Plant.record)."""
-    per = 10.0 * n + (n * n / 8.0 if n <= 64 else 0.0)  # pose, commands, phi; adjacency
-    if backend == "mujoco":
-        per += 25.0 * n + float(n) * n  # wheel signals, qpos; contact_force (N, N)
+    dense = n <= 64  # rendezvous.run.record: pairwise arrays sparse above (about N pairs)
+    per = 10.0 * n + (n * n / 8.0 if dense else float(n))  # pose, commands, phi; adjacency
+    if backend == "mujoco":  # wheel signals, qpos; contact_force (N, N) or pairs and values
+        per += 25.0 * n + (float(n) * n if dense else 2.0 * n)
     return per
 
 
@@ -99,13 +103,14 @@ def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = T
 
 
 def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
-                         chassis_inertia_scale=None):
+                         chassis_inertia_scale=None, visuals: bool = True):
     """The MuJoCo model of ``scenario`` (the one builder, as every part calls it).
 
     Args:
       scenario: the scenario (already adapted with ``for_backend`` if wanted).
       robots: physical figures per robot; default ``scenario.physics()``.
-      patches, chassis_inertia_scale: passed to :func:`rendezvous.sim.model.build_model`.
+      patches, chassis_inertia_scale, visuals: passed to
+        :func:`rendezvous.sim.model.build_model` (``visuals=False``: the physics model).
     """
     from ..sim.model import build_model
 
@@ -121,17 +126,21 @@ def build_scenario_model(scenario: Scenario, *, robots=None, patches=None,
         names=[r.name for r in scenario.robots],
         patches=patches,
         chassis_inertia_scale=chassis_inertia_scale,
+        visuals=visuals,
     )
 
 
-def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *, build=None,
-                       calibrate=None):
+def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
+                       visuals: bool = False, build=None, calibrate=None):
     """The perturbed model and the MujocoPlant keyword arguments of ``scenario``.
 
     Draws the plant perturbations (:func:`rendezvous.scenario.perturb.plant_perturbation`)
-    from ``rng`` and builds the model from the perturbed figures.
+    from ``rng`` and builds the model from the perturbed figures: the physics model
+    (no visual geoms: compiled faster, stepped faster, bit for bit the same
+    trajectories), or with ``visuals`` the whole scene (for a plant that renders).
 
     Args:
+      visuals: the whole scene instead of the physics model.
       build, calibrate: stand-ins for :func:`build_scenario_model` and
         :func:`rendezvous.sim.model.calibrate_rolling_radius` with their signatures
         (:func:`make_plants` passes memoized ones).
@@ -149,6 +158,7 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *, build=No
         robots=pp.model_robots,
         patches=pp.patches if len(pp.patches) else None,
         chassis_inertia_scale=pp.inertia_scale if np.any(pp.inertia_scale != 1.0) else None,
+        visuals=visuals,
     )
     extra: dict = {}
     if np.any(pp.wheel_radius_scale != 1.0):
@@ -295,11 +305,12 @@ def make_plants(scenarios, backend: str, *, rngs, fast_path: bool = True) -> lis
     models: dict[str, object] = {}
     radii: dict[int, np.ndarray] = {}
 
-    def build(scenario, *, robots, patches, chassis_inertia_scale):
-        key = _model_key(scenario, robots, patches, chassis_inertia_scale)
+    def build(scenario, *, robots, patches, chassis_inertia_scale, visuals=True):
+        key = _model_key(scenario, robots, patches, chassis_inertia_scale) + repr(visuals)
         if key not in models:
             models[key] = build_scenario_model(scenario, robots=robots, patches=patches,
-                                               chassis_inertia_scale=chassis_inertia_scale)
+                                               chassis_inertia_scale=chassis_inertia_scale,
+                                               visuals=visuals)
         return models[key]
 
     def calibrate(built):

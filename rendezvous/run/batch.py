@@ -170,7 +170,8 @@ class _Loop:
                               np.zeros((n_rec, n, n), bool)) for _ in range(nw)]
             self.loop_rec_l = typed_list(self.loop_rec)
         else:
-            self.recorders = [Recorder(sc, steps, log_every) for sc in scenarios]
+            self.recorders = [Recorder(sc, steps, log_every, dense_max_n=ADJACENCY_MAX_N)
+                              for sc in scenarios]
         if self.compiled_plant:
             from ..sim.plants import _fastloop
 
@@ -180,7 +181,8 @@ class _Loop:
             self.signals = typed_list([a[1] for a in args])
             rows = n_rec if compiled_pipeline else 0
             for b, (p, a) in enumerate(zip(plants, args, strict=True)):
-                record_sat, has_patches = a[1][13], a[1][14]  # _fastloop.SIGNAL_ARGS
+                sig_at = _fastloop.SIGNAL_ARGS.index
+                record_sat, has_patches = a[1][sig_at("record_sat")], a[1][sig_at("has_patches")]
                 shapes = {"wheel_ref": (n, 2), "wheel_speed": (n, 2),
                           "wheel_speed_estimate": (n, 2), "torque": (n, 2), "slip": (n, 2),
                           "contact_force": (n, n), "wall_force": (n,), "qpos": (p.model.nq,),

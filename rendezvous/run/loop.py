@@ -10,9 +10,17 @@ period; the loop records both. The result is a run directory
     cmd_limited (T,N,2) after the robots' limits, cmd_applied (T,N,2) what the robots
     got (after any actuation delay), phi (T,N) (NaN for policies without one),
     informed (N,), k_v (N,), k_w (N,), edges (E,2) initial edges (child, parent),
-    collision_avoidance (T,), adjacency (T,N,N) for N <= 64, lambda2 (T,) algebraic
-    connectivity of the graph in use (NaN between samples for N > 64),
-    body_radius (N,), goal (3,), plus the plant's signals (Plant.record)
+    collision_avoidance (T,), adjacency (T,N,N) for N <= 64 (sparse above:
+    adjacency_pairs, adjacency_offsets), lambda2 (T,) algebraic connectivity of the
+    graph in use (NaN between samples for N > 64), body_radius (N,), goal (3,), plus
+    the plant's signals (Plant.record; pairwise ones sparse for N > 64:
+    contact_force_pairs, contact_force_values, contact_force_offsets)
+
+The recorder (:class:`rendezvous.run.record.Recorder`) keeps them in bounded memory: a
+long run's recording is streamed to disk in chunks, and a run whose recording would
+not fit is refused before it starts (with the ``--log-every`` that would fit). A plant
+with ``selective_signals`` (MuJoCo) steps the periods that are not recorded with
+``record=False``.
 
 A fault mid-run (NaN, physics warning, a robot leaving the arena) ends the loop:
 what was recorded up to it is written, and :func:`run` raises SimulationError
@@ -41,17 +49,18 @@ from pathlib import Path
 import numpy as np
 
 from ..core.diagnostics import compute_diagnostics, lambda2_series
-from ..core.graph import algebraic_connectivity
 from ..core.kernels import all_finite
 from ..core.metrics import compute_metrics
 from ..errors import Interrupted, SimulationError, UnknownNameError
 from ..policies import DEFAULT_POLICY, check_policy_names
 from ..scenario import Scenario
+from ..sim.plants.base import DENSE_PAIRS_MAX_N
 from .backends import BACKENDS, build_scenario_model, check_run_size, make_plant
 from .interrupt import catch_stop_signals, stop_requested
 from .outdir import staged_dir
 from .pipeline import Pipeline
 from .progress import RunProgress
+from .record import LAMBDA2_SAMPLES_LARGE_N, Recorder, check_recording
 from .rundir import (
     atomic_savez,
     atomic_write_bytes,
@@ -63,11 +72,11 @@ from .rundir import (
 __all__ = ["BACKENDS", "make_plant", "simulate", "run", "write_run_dir", "Trajectory",
            "RunResult", "metrics_of", "build_scenario_model", "atomic_write_bytes",
            "atomic_write_text", "atomic_savez", "Recorder", "finish_arrays", "command_fault",
-           "control_steps"]
+           "control_steps", "ADJACENCY_MAX_N", "LAMBDA2_SAMPLES_LARGE_N"]
 
-ADJACENCY_MAX_N = 64
-LAMBDA2_SAMPLES_LARGE_N = 50
-"""For N > ADJACENCY_MAX_N, lambda2 is computed at about this many records per run."""
+ADJACENCY_MAX_N = DENSE_PAIRS_MAX_N
+"""Pairwise arrays (adjacency, contact_force) are dense (T, N, N) up to this N, sparse above
+(rendezvous.run.record); lambda2 is then computed at about LAMBDA2_SAMPLES_LARGE_N records."""
 
 
 @dataclass
@@ -94,66 +103,6 @@ class Trajectory:
         """The last recorded time, s."""
         t = self.arrays.get("t")
         return float(t[-1]) if t is not None and len(t) else 0.0
-
-
-class Recorder:
-    """The arrays one run records, one control step at a time (``simulate``'s record).
-
-    Args:
-      scenario: the run's scenario. steps: control steps of the run.
-      log_every: record every K-th control step (and the last).
-    """
-
-    def __init__(self, scenario: Scenario, steps: int, log_every: int):
-        self.n, self.steps, self.log_every = scenario.n, steps, log_every
-        self.keep_adj = self.n <= ADJACENCY_MAX_N
-        self.rec: dict[str, list] = {k: [] for k in ("t", "pose", "cmd", "cmd_limited",
-                                                      "cmd_applied", "phi",
-                                                      "collision_avoidance")}
-        if self.keep_adj:
-            self.rec["adjacency"] = []
-        else:
-            self.rec["lambda2"] = []
-            self._lam_every = max(1, -(-(steps // log_every + 1) // LAMBDA2_SAMPLES_LARGE_N))
-            self._n_logged = 0
-        self.extra: dict[str, list] = {}
-
-    def due(self, k: int) -> bool:
-        """Control step ``k`` is recorded."""
-        return k % self.log_every == 0 or k == self.steps
-
-    def add(self, k: int, t: float, pose: np.ndarray, step, plant_record: dict) -> None:
-        """Record control step ``k`` at ``t`` (s): true poses, the pipeline's step, the
-        plant's signals (:meth:`Plant.record`, fresh arrays)."""
-        rec, n = self.rec, self.n
-        rec["t"].append(t)
-        rec["pose"].append(pose)
-        rec["cmd"].append(step.cmd)
-        rec["cmd_limited"].append(step.cmd_limited)
-        rec["cmd_applied"].append(step.cmd_applied)
-        rec["phi"].append(step.phi)
-        rec["collision_avoidance"].append(step.avoidance_on)
-        graph = step.graph
-        if self.keep_adj:
-            a = np.zeros((n, n), dtype=bool)
-            nb = graph.neighbour_pairs()
-            a[nb[:, 0], nb[:, 1]] = True
-            rec["adjacency"].append(a)
-        else:
-            rec["lambda2"].append(algebraic_connectivity(n, graph.neighbour_pairs())
-                                  if self._n_logged % self._lam_every == 0 or k == self.steps
-                                  else np.nan)
-            self._n_logged += 1
-        for key, val in plant_record.items():
-            self.extra.setdefault(key, []).append(val)
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The recorded arrays (before :func:`finish_arrays`)."""
-        arrays = {k: np.asarray(v) for k, v in self.rec.items()}
-        arrays["collision_avoidance"] = arrays["collision_avoidance"].astype(bool)
-        for k, v in self.extra.items():
-            arrays[k] = np.asarray(v)
-        return arrays
 
 
 def finish_arrays(scenario: Scenario, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -193,6 +142,7 @@ def simulate(
     progress: bool = False,
     fast_path: bool = True,
     policy=DEFAULT_POLICY,
+    spool_dir: Path | str | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``scenario.duration_s`` on ``plant``.
 
@@ -206,11 +156,15 @@ def simulate(
         plant's own fast path is chosen when it is made: :func:`make_plant`).
       policy: a name of :data:`rendezvous.policies.POLICIES` (default ``"nf"``,
         the paper's law) or a policy object.
+      spool_dir: where a recording too large for memory is streamed
+        (:class:`~rendezvous.run.record.Recorder`; default the temporary folder).
 
     A SimulationError in the plant or the controller ends the loop; what was
     recorded is returned with the fault (never raised here). So does a stop
     signal caught by :func:`rendezvous.run.interrupt.catch_stop_signals` (checked
-    once per control step; the step is recorded, ``interrupted`` is set). Many worlds
+    once per control step; the step is recorded, ``interrupted`` is set; after a
+    period stepped with ``record=False`` the loop steps one more period, recorded,
+    first, so the stop comes at most one control period later). Many worlds
     at once: :func:`rendezvous.run.batch.simulate_batch` (the same steps, bit for bit).
     """
     if log_every < 1:
@@ -222,26 +176,34 @@ def simulate(
     pipe = Pipeline(scenario, rng=rng, policy=policy, fast_path=fast_path)
     policy_name = policy if isinstance(policy, str) else getattr(policy, "name", "custom")
     plant.reset()
-    recorder = Recorder(scenario, steps, log_every)
+    recorder = Recorder(scenario, steps, log_every, spool_dir=spool_dir,
+                        dense_max_n=ADJACENCY_MAX_N)
+    selective = getattr(plant, "selective_signals", False)
+    signals = True  # the last period's signals were computed (record=True)
     fault = None
     bar = RunProgress(total=steps, desc=scenario.name) if progress else None
     t0 = time.perf_counter()
     interrupted = None
     for k in range(steps + 1):
         interrupted = stop_requested()
+        stop = interrupted is not None and signals
         t = k * dt
         pose = plant.pose()
         step = pipe.step(pose, t)
         applied = step.cmd_applied
-        if recorder.due(k) or interrupted is not None:
+        if recorder.due(k) or stop:
             recorder.add(k, t, pose, step, plant.record())  # fresh arrays (Plant.record)
-        if k == steps or interrupted is not None:
+        if k == steps or stop:
             break
         fault = command_fault(applied, t)
         if fault is not None:
             break
         try:
-            plant.step(applied)
+            if selective:  # skip what only record() reports in periods not recorded
+                signals = recorder.due(k + 1) or interrupted is not None
+                plant.step(applied, record=signals)
+            else:
+                plant.step(applied)
         except SimulationError as e:
             fault = e
             break
@@ -321,7 +283,8 @@ def run(
 
     The folder ``out`` is checked first (a run directory there is replaced, a
     folder holding anything else is refused), and the sizes of the run
-    (:func:`rendezvous.run.backends.check_run_size`), before anything is simulated.
+    (:func:`rendezvous.run.backends.check_run_size`) and whether its recording fits this
+    machine (:func:`rendezvous.run.record.check_recording`), before anything is built.
 
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
@@ -329,6 +292,8 @@ def run(
         ``time_s`` set); a second signal raises it at once, without writing.
       OutputError: ``out`` cannot be written or holds another kind of output.
       ScenarioError: ``log_every`` < 1, or a run larger than the limits.
+      RecordingTooLarge: the recording would not fit (before anything is built; the
+        message gives the estimate and the ``log_every`` that fits).
       UnknownNameError: an unknown backend or policy (the message lists them).
     """
     if backend not in BACKENDS:
@@ -339,15 +304,19 @@ def run(
     out = Path(out)
     with catch_stop_signals() as guard:
         with staged_dir(out, kind="run") as stage:
+            check_recording(n=scenario.n, steps=control_steps(scenario), log_every=log_every,
+                            backend=backend, spool_dir=out.parent)  # before the model is built
             rng = np.random.default_rng(scenario.seed)
             plant = make_plant(scenario, backend, rng=rng, fast_path=fast_path)
             traj = simulate(scenario, plant, rng=rng, log_every=log_every, progress=progress,
-                            fast_path=fast_path, policy=policy)
+                            fast_path=fast_path, policy=policy, spool_dir=out.parent)
             metrics = metrics_of(scenario, traj)
             built = getattr(plant, "built", None)
             xml = built.xml if built is not None else None
             write_run_files(stage.path, scenario, traj, metrics, backend=backend,
                             model_xml=xml, policy=policy)
+            if hasattr(traj.arrays, "close"):  # the spool is in trajectory.npz now (the
+                traj.arrays.close()            # mapped arrays stay readable)
         late = guard.signum if traj.interrupted is None else None
     if traj.interrupted is not None:
         raise Interrupted(traj.interrupted, time_s=traj.end_time_s, run_dir=out)
