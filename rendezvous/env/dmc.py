@@ -121,6 +121,7 @@ from .reward import (
     reward_terms,
     termination,
 )
+from .vector_base import check_max_neighbours
 
 __all__ = [
     "ACTIONS",
@@ -361,6 +362,19 @@ def free_rendering(physics: dm_mujoco.Physics) -> None:
             physics._free_rendering_contexts()
 
 
+def render_overview(physics: dm_mujoco.Physics, render_mode: str | None,
+                    size: tuple[int, int]) -> np.ndarray | None:
+    """The ``overview`` camera's frame (H, W, 3) uint8 at ``size`` (H, W); None (with
+    Gymnasium's warning) when ``render_mode`` is None."""
+    if render_mode is None:
+        import gymnasium
+
+        gymnasium.logger.warn("render() called without render_mode='rgb_array'")
+        return None
+    h, w = size
+    return physics.render(height=h, width=w, camera_id=CAMERAS[0])
+
+
 # ----------------------------------------------------------------------------- model
 
 
@@ -425,12 +439,7 @@ class RendezvousTask(control.Task):
         self.reward_config = _check_reward_config(RewardConfig() if reward is None else reward)
         n = scenario.n
         self.n_robots = n
-        if max_neighbours is None:
-            max_neighbours = max(1, n - 1)
-        if isinstance(max_neighbours, bool) or not isinstance(max_neighbours, int) \
-                or max_neighbours < 1:
-            raise ScenarioError("max_neighbours",
-                                f"must be an integer >= 1, got {max_neighbours!r}")
+        max_neighbours = check_max_neighbours(max_neighbours, n)
         self.max_neighbours = max_neighbours
         self._random = random if isinstance(random, np.random.RandomState) \
             else np.random.RandomState(random)

@@ -29,8 +29,7 @@ from dm_env import specs
 from gymnasium import spaces
 
 from ..errors import UnknownNameError
-from ..sim.model import CAMERAS
-from .dmc import free_rendering, load
+from .dmc import free_rendering, load, render_overview
 
 __all__ = ["RendezvousGymEnv", "GYM_IDS", "register"]
 
@@ -96,11 +95,7 @@ class RendezvousGymEnv(gymnasium.Env):
         return self._obs(ts), float(ts.reward), terminated, truncated, self._info(reason)
 
     def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without render_mode='rgb_array'")
-            return None
-        h, w = self.render_size
-        return self.dm_env.physics.render(height=h, width=w, camera_id=CAMERAS[0])
+        return render_overview(self.dm_env.physics, self.render_mode, self.render_size)
 
     def close(self):
         """Free the rendering context (made by the first render(); a later one remakes it)."""

@@ -33,7 +33,7 @@ from ..sim.plants.kinematic_batch import KinematicBatchPlant
 from .dmc import _check_reward_config
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import RewardConfig
-from .vector_base import OBS_KEYS, VectorEnv, check_num_envs, seeds_of
+from .vector_base import OBS_KEYS, VectorEnv, check_max_neighbours, check_num_envs, seeds_of
 
 __all__ = ["KinematicVectorEnv"]
 
@@ -70,12 +70,7 @@ class KinematicVectorEnv(VectorEnv):
             raise ScenarioError("time_limit", f"= {limit!r} s is shorter than one control "
                                               f"period {dt!r} s")
         n = sc.n
-        if max_neighbours is None:
-            max_neighbours = max(1, n - 1)
-        if isinstance(max_neighbours, bool) or not isinstance(max_neighbours, int) \
-                or max_neighbours < 1:
-            raise ScenarioError("max_neighbours",
-                                f"must be an integer >= 1, got {max_neighbours!r}")
+        max_neighbours = check_max_neighbours(max_neighbours, n)
         ph = sc.physics()
         arr = np.array
         self._setup(sc, num_envs, action, reward_sharing, max_neighbours, steps,

@@ -60,7 +60,6 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -70,8 +69,7 @@ from ..policies import make as make_core
 from ..policies.base import LocalView, Observation, Team
 from ..run.pipeline import command_limiter
 from ..scenario import Scenario
-from ..sim.model import CAMERAS
-from .dmc import free_rendering, load
+from .dmc import free_rendering, load, render_overview
 from .init import InitConfig
 from .reward import REWARD_SHARING, RewardConfig
 from .vector_base import OBS_KEYS
@@ -256,11 +254,7 @@ class RendezvousParallelEnv(ParallelEnv):
 
     def render(self):
         """The ``overview`` camera's frame (H, W, 3) uint8; None without a render mode."""
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without render_mode='rgb_array'")
-            return None
-        h, w = self.render_size
-        return self.dm_env.physics.render(height=h, width=w, camera_id=CAMERAS[0])
+        return render_overview(self.dm_env.physics, self.render_mode, self.render_size)
 
     def close(self):
         """Free the rendering context (made by the first render(); a later one remakes it)."""

@@ -115,3 +115,16 @@ class VectorEnv:
 
     def close(self) -> None:
         pass
+
+
+def check_max_neighbours(value, n: int) -> int:
+    """K, the neighbour rows of a local observation: ``value``, or N - 1 (at least 1) if None.
+
+    Raises:
+      ScenarioError: ``value`` is not an integer >= 1.
+    """
+    if value is None:
+        return max(1, n - 1)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ScenarioError("max_neighbours", f"must be an integer >= 1, got {value!r}")
+    return value
