@@ -119,6 +119,8 @@ class RobustConfig:
     yield_stop_m: float = 1.85
     clearance_stop_m: float = 0.25
     clearance_free_m: float = 0.5
+    clearance_width_m: float = 0.25
+    k_detour: float = 1.5
     final_turn_radius_m: float = 0.03
     align_speed_mps: float = 0.01
     settle_s: float = 10.0
@@ -129,6 +131,7 @@ class RobustConfig:
 
     def check(self, sensing_radius_m: float) -> RobustConfig:
         for name in ("yield_full_m", "yield_stop_m", "clearance_stop_m", "clearance_free_m",
+                     "clearance_width_m", "k_detour",
                      "final_turn_radius_m", "align_speed_mps", "settle_s", "k_align", "k_pack",
                      "pack_speed_mps", "pack_offset_max_m"):
             value = getattr(self, name)
@@ -158,14 +161,63 @@ def _ramp(x, lo, hi):
     return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
 
 
-def _clearance(view, dist, v, cfg) -> np.ndarray:
-    """(N,) the ramp of the nearest sensed robot ahead in the direction of travel of v:
-    0 at ``clearance_stop_m``, 1 at ``clearance_free_m`` (and with nobody ahead)."""
+def _ahead(view, v, width_m):
+    """(N,) distance to the nearest sensed robot in each robot's path, and (N,) the side
+    it is on (+1 left of the direction of travel, -1 right; +1 if none).
+
+    The path: the robots whose centre is ahead (in the direction of travel of v,
+    along the heading for v = 0) and less than ``width_m`` to either side of the
+    line of travel (the corridor the body sweeps, two body radii plus a margin)."""
     th = view.heading
-    travel = np.sign(v)[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
-    ahead = view.mask & (np.einsum("ikj,ij->ik", view.rel, travel) > 0.0)
-    nearest = np.where(ahead, dist, np.inf).min(axis=1, initial=np.inf)
-    return _ramp(nearest, cfg.clearance_stop_m, cfg.clearance_free_m)
+    travel = np.where(v < 0.0, -1.0, 1.0)[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
+    fwd = np.einsum("ikj,ij->ik", view.rel, travel)
+    lat = view.rel[..., 1] * travel[:, None, 0] - view.rel[..., 0] * travel[:, None, 1]
+    ahead = view.mask & (fwd > 0.0) & (np.abs(lat) < width_m)
+    dist = np.where(ahead, np.hypot(fwd, lat), np.inf)
+    k = np.argmin(dist, axis=1) if dist.shape[1] else np.zeros(dist.shape[0], int)
+    nearest = dist.min(axis=1, initial=np.inf)
+    side = np.ones(dist.shape[0])
+    if dist.shape[1]:
+        side = np.where(np.take_along_axis(lat, k[:, None], axis=1)[:, 0] < 0.0, -1.0, 1.0)
+    return nearest, side
+
+
+def minimax_shift(a, b) -> float:
+    """The shift s along a line minimising max_k (a_k - s)^2 + b_k^2: where to move a
+    group of points (coordinates a along the line, b across it) so that the farthest
+    ends nearest the origin. Exact: the optimum is the minimiser of one parabola or the
+    crossing of two (a convex 1-D problem, max of parabolas); (K,) arrays, K >= 1."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    c = a * a + b * b
+    cand = [a]
+    da = a[:, None] - a[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = (c[:, None] - c[None, :]) / (2.0 * da)
+    cand.append(cross[np.isfinite(cross)])
+    s = np.concatenate(cand)
+    f = ((a[None, :] - s[:, None]) ** 2 + (b * b)[None, :]).max(axis=1)
+    return float(s[np.argmin(f)])
+
+
+def _pack_speed(view, cfg, rows) -> np.ndarray:
+    """(len(rows),) the packing speed along its heading of each robot in ``rows`` (the
+    informed robots): move along h so that the farthest of itself and the robots it senses ends
+    nearest p* (:func:`minimax_shift`), its own offset from p* capped at
+    ``pack_offset_max_m``; v = clip(k_pack x error, +-pack_speed_mps)."""
+    th = view.heading
+    v = np.zeros(len(rows))
+    for r, i in enumerate(rows):
+        h = np.array([math.cos(th[i]), math.sin(th[i])])
+        own = -view.goal_rel[i, :2]  # p_i - p*
+        pts = np.vstack([own[None, :], own[None, :] + view.rel[i][view.mask[i]]])
+        a = pts @ h
+        b = pts[:, 1] * h[0] - pts[:, 0] * h[1]
+        target = float(np.clip(a[0] - minimax_shift(a, b), -cfg.pack_offset_max_m,
+                               cfg.pack_offset_max_m))
+        v[r] = float(np.clip(cfg.k_pack * (target - a[0]), -cfg.pack_speed_mps,
+                             cfg.pack_speed_mps))
+    return v
 
 
 class RobustNavigationFunction:
@@ -209,7 +261,13 @@ class RobustNavigationFunction:
             longest = np.where(view.mask, dist, 0.0).max(axis=1, initial=0.0)
             scale *= 1.0 - _ramp(longest, cfg.yield_full_m, cfg.yield_stop_m)
         if cfg.leader_clearance:
-            scale *= _clearance(view, dist, cmd[:, 0], cfg)
+            near, side = _ahead(view, cmd[:, 0], cfg.clearance_width_m)
+            free = _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m)
+            scale *= free
+            # blocked: turn away from the robot in the path (blended with the law's
+            # omega by the ramp), so that it leaves the corridor and is passed
+            turn = free * cmd[:, 1] - (1.0 - free) * cfg.k_detour * side
+            cmd[informed, 1] = turn[informed]
         cmd[informed, 0] *= scale[informed]
         near = informed & (np.linalg.norm(view.goal_rel[:, :2], axis=1)
                            < cfg.final_turn_radius_m)
@@ -220,18 +278,7 @@ class RobustNavigationFunction:
             cmd[final, 0] = 0.0
             cmd[final, 1] = law.k_w[final] * view.goal_rel[final, 2]
             if cfg.leader_pack:
-                # drive along h (held at theta*) until the centroid of the robot and
-                # what it senses is on p*: e = p* - centroid = goal_rel - sum rel / (n + 1)
-                cnt = view.mask.sum(axis=1)
-                off = np.einsum("ik,ikj->ij", view.mask.astype(float), view.rel) \
-                    / (cnt + 1.0)[:, None]
-                on = np.linalg.norm(off, axis=1)
-                off *= np.minimum(1.0, cfg.pack_offset_max_m / np.maximum(on, 1e-300))[:, None]
-                err = view.goal_rel[:, :2] - off
-                h = np.stack([np.cos(th), np.sin(th)], axis=1)
-                v = np.clip(cfg.k_pack * np.einsum("ij,ij->i", err, h), -cfg.pack_speed_mps,
-                            cfg.pack_speed_mps)
-                cmd[final, 0] = v[final]
+                cmd[final, 0] = _pack_speed(view, cfg, np.flatnonzero(final))
         if cfg.follower_align and obs.view is None and self._arrived_s is not None:
             heads = self._neighbour_headings(obs)
             if heads is not None:
@@ -242,9 +289,10 @@ class RobustNavigationFunction:
                     | (obs.t_s - self._arrived_s >= cfg.settle_s)
                 align = follower & has & rest
                 target = np.arctan2(sin_m, cos_m)
-                # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot
-                # (bodies pressed together push each other's headings off)
-                free = _clearance(view, dist, out.cmd[:, 0], cfg)
+                # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot in
+                # its path (bodies pressed together push each other's headings off)
+                near, _ = _ahead(view, out.cmd[:, 0], cfg.clearance_width_m)
+                free = _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m)
                 cmd[align, 0] = out.cmd[align, 0] * free[align]
                 cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
         return PolicyOutput(cmd, out.phi)
