@@ -123,7 +123,7 @@ class RobustConfig:
     k_detour: float = 1.5
     final_turn_radius_m: float = 0.03
     align_speed_mps: float = 0.01
-    settle_s: float = 10.0
+    settle_s: float = 30.0
     k_align: float = 2.0
     k_pack: float = 0.5
     pack_speed_mps: float = 0.05
@@ -253,9 +253,15 @@ class RobustNavigationFunction:
         view = obs.local()
         th = view.heading
         follower = ~informed
-        if cfg.turn_first:
-            cmd[follower, 0] *= np.maximum(np.cos(out.theta_err[follower]), 0.0)
         dist = np.linalg.norm(view.rel, axis=-1)
+        if cfg.turn_first:
+            # not within clearance_free_m of a sensed robot: there reversing is how the
+            # law backs away from it (and brakes a body gliding toward it)
+            crowded = np.where(view.mask, dist, np.inf).min(axis=1, initial=np.inf) \
+                < cfg.clearance_free_m
+            gate = np.maximum(np.cos(out.theta_err), 0.0)
+            gate = np.where(crowded, 1.0, gate)
+            cmd[follower, 0] *= gate[follower]
         scale = np.ones(team.n)
         if cfg.leader_yield:
             longest = np.where(view.mask, dist, 0.0).max(axis=1, initial=0.0)
