@@ -25,6 +25,19 @@ POLICY_CHOICES = ("nf", "consensus", "barrier", "random", "ji_egerstedt",
 ENGINE_CHOICES = ("process", "batch", "ray")  # rendezvous.lab.executor.ENGINES
 
 
+def _policy_name(text: str) -> str:
+    """argparse type of --policy: a policy name or an ablation nf_robust-INGREDIENT[-...]."""
+    if text in POLICY_CHOICES:
+        return text
+    from .policies import check_policy_names
+
+    try:
+        check_policy_names([text])
+    except RendezvousError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (exit 2): ``rendezvous COMMAND: error: ... (see --help)``."""
 
@@ -289,7 +302,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "path) not yet in DIR/results.jsonl, in parallel worker processes, one row "
                     "per finished run (resumable: rerun to continue after an interruption), "
                     "then write DIR/summary.md with success-rate heatmaps and distributions.")
-    p.add_argument("spec", help="a shipped sweep name (slip_vs_torque, sensing_faults) or a "
+    p.add_argument("spec", help="a shipped sweep name (slip_vs_torque, sensing_faults, "
+                                "beyond_paper, beyond_paper_ablation) or a "
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
@@ -326,10 +340,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKEND_CHOICES, default="mujoco",
                    help="plant: 'mujoco' (wheeled robots, default) or 'kinematic' (the paper's "
                         "ideal unicycles)")
-    p.add_argument("--policy", choices=POLICY_CHOICES, default="nf",
+    p.add_argument("--policy", type=_policy_name, default="nf", metavar="NAME",
                    help="the controller: 'nf' (the paper's navigation-function law, default), "
-                        "'consensus', 'barrier', 'random', 'ji_egerstedt', 'nf_robust' "
-                        "(rendezvous.policies)")
+                        "'consensus', 'barrier', 'random', 'ji_egerstedt', 'nf_robust', or "
+                        "'nf_robust-INGREDIENT[-INGREDIENT...]' (nf_robust with those "
+                        "ingredients off, e.g. nf_robust-leader_yield; rendezvous.policies)")
     p.add_argument("--out", help="run directory (default: runs/run/NAME-BACKEND-TIMESTAMP)")
     p.add_argument("--log-every", type=_positive_int, default=1, metavar="K",
                    help="record every K-th control step (default 1); a run whose recording "

@@ -17,6 +17,7 @@ from rendezvous.policies import (
     RobustNavigationFunction,
     make,
 )
+from rendezvous.policies.robust import minimax_shift
 from rendezvous.run.pipeline import Pipeline
 from rendezvous.scenario import load_scenario
 
@@ -105,27 +106,70 @@ def test_leader_yield_by_hand(sc):
 def test_leader_clearance_by_hand(sc):
     cfg = replace(ALL_OFF, leader_clearance=True)
     # robot 0 at (-1, 0.2) facing 0.3 rad and driving forward (v > 0); a follower 0.375 m
-    # straight ahead (midway between 0.25 and 0.5 m) halves v; one behind does nothing
+    # ahead (midway between 0.25 and 0.5 m), 0.05 m to the left of its line of travel,
+    # halves v, and omega is half the law's plus half the detour turn away from it
+    # (to the right: -k_detour = -1.5 rad/s)
     pose = [list(p) for p in POSE]
-    ahead = (-1.0 + 0.375 * math.cos(0.3), 0.2 + 0.375 * math.sin(0.3))
-    pose[1][:2] = ahead
+    h, left = np.array([math.cos(0.3), math.sin(0.3)]), np.array([-math.sin(0.3), math.cos(0.3)])
+    fwd = math.sqrt(0.375**2 - 0.05**2)
+    pose[1][:2] = np.array([-1.0, 0.2]) + fwd * h + 0.05 * left
     got, ref = _leader_cmd(sc, pose, cfg)
     assert ref[0] > 0.0 and got[0] == pytest.approx(0.5 * ref[0], rel=1e-12)
-    pose[1][:2] = (-1.0 - 0.375 * math.cos(0.3), 0.2 - 0.375 * math.sin(0.3))
+    assert got[1] == pytest.approx(0.5 * ref[1] - 0.5 * 1.5, rel=1e-12)
+    # the same distance on the right: the detour turns left
+    pose[1][:2] = np.array([-1.0, 0.2]) + fwd * h - 0.05 * left
     got, ref = _leader_cmd(sc, pose, cfg)
-    np.testing.assert_array_equal(got, ref)
+    assert got[1] == pytest.approx(0.5 * ref[1] + 0.5 * 1.5, rel=1e-12)
+    # 0.3 m to the side of its line of travel (outside the 0.25 m corridor), or behind:
+    # nothing in its path, the law's command unchanged
+    for at in (np.array([-1.0, 0.2]) + 0.2 * h + 0.3 * left,
+               np.array([-1.0, 0.2]) - 0.375 * h):
+        pose[1][:2] = at
+        got, ref = _leader_cmd(sc, pose, cfg)
+        np.testing.assert_array_equal(got, ref)
+    # touching distance ahead, 1 cm to the left: it stops and turns right at k_detour
+    pose[1][:2] = np.array([-1.0, 0.2]) + 0.24 * h + 0.01 * left
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert got[0] == 0.0 and got[1] == -1.5
 
 
 def test_turn_first_by_hand(sc):
     cfg = replace(ALL_OFF, turn_first=True)
-    obs = _obs(sc, POSE)
+    pose = [list(p) for p in POSE]
+    pose[4][:2] = (-1.4, -0.9)  # 0.4 m from robot 2: both within 0.5 m of a sensed robot
+    obs = _obs(sc, pose)
     ref = RobustNavigationFunction(sc, config=ALL_OFF).law.law_output(obs)
     got = RobustNavigationFunction(sc, config=cfg)(obs).cmd
-    for i in range(1, 6):  # followers: v times max(cos e, 0); omega as the law
-        assert got[i, 0] == pytest.approx(ref.cmd[i, 0] * max(math.cos(ref.theta_err[i]), 0.0),
-                                          rel=1e-12, abs=1e-300)
+    xy = np.array(pose)[:, :2]
+    d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(6) * 9.0
+    crowded = d.min(axis=1) < 0.5
+    assert crowded.tolist() == [False, False, True, False, True, False]
+    for i in range(1, 6):  # followers: v times max(cos e, 0), except near a robot
+        gate = 1.0 if crowded[i] else max(math.cos(ref.theta_err[i]), 0.0)
+        assert got[i, 0] == pytest.approx(ref.cmd[i, 0] * gate, rel=1e-12, abs=1e-300)
         assert got[i, 1] == ref.cmd[i, 1]
     assert got[0, 0] == ref.cmd[0, 0]  # not the informed robot
+    # away from everyone, a follower facing away from its descent direction turns in place
+    far = [i for i in (1, 3, 5) if math.cos(ref.theta_err[i]) < 0.0]
+    for i in far:
+        assert got[i, 0] == 0.0
+
+
+def test_minimax_shift_by_hand():
+    # two points on the line at 0 and 1: the midpoint
+    assert minimax_shift([0.0, 1.0], [0.0, 0.0]) == pytest.approx(0.5)
+    # one of them 0.6 off the line: s^2 + 0.36 = (1 - s)^2 -> s = 0.32
+    assert minimax_shift([0.0, 1.0], [0.6, 0.0]) == pytest.approx(0.32)
+    # one far off the line dominates everywhere: its own foot, a = 0.2
+    assert minimax_shift([0.2, 0.0, 0.3], [2.0, 0.1, -0.1]) == pytest.approx(0.2)
+    # against a brute-force scan
+    rng = np.random.default_rng(7)
+    grid = np.linspace(-4.0, 4.0, 80001)
+    for _ in range(20):
+        a, b = rng.normal(size=5), rng.normal(size=5)
+        f = ((a[None] - grid[:, None]) ** 2 + b**2).max(axis=1)
+        s = minimax_shift(a, b)
+        assert ((a - s) ** 2 + b**2).max() <= f.min() + 1e-12
 
 
 def test_final_turn_and_pack_by_hand(sc):
@@ -134,17 +178,26 @@ def test_final_turn_and_pack_by_hand(sc):
     cfg = replace(ALL_OFF, leader_final_turn=True)
     got = RobustNavigationFunction(sc, config=cfg)(_obs(sc, pose)).cmd[0]
     assert got == pytest.approx([0.0, 2.0 * (0.0 - 0.3)])
-    # with packing: e = (p* - p_0) - sum_j (p_j - p_0) / 6, v = clip(0.5 e . h, +-0.05)
-    cfg = replace(ALL_OFF, leader_final_turn=True, leader_pack=True)
-    p = np.array(pose)
-    rel = p[1:, :2] - p[0, :2]
-    assert np.all(np.linalg.norm(rel, axis=1) < 2.0)  # all sensed
-    off = rel.sum(axis=0) / 6.0
-    off *= min(1.0, 0.4 / np.linalg.norm(off))  # the offset is capped at 0.4 m
-    e = -p[0, :2] - off  # p* = 0
-    v = float(np.clip(0.5 * (e[0] * math.cos(0.3) + e[1] * math.sin(0.3)), -0.05, 0.05))
+    # with packing: move along h by the shift that brings the farthest robot nearest p*
+    # (a brute-force scan here), the robot's own offset along h capped at 0.4 m;
+    # v = clip(0.5 (target - a_0), +-0.05)
+    cfg = replace(ALL_OFF, leader_final_turn=True, leader_pack=True, pack_speed_mps=1.0,
+                  pack_offset_max_m=2.0)
+    p = np.array(pose)[:, :2]  # p* = 0
+    assert np.all(np.linalg.norm(p[1:] - p[0], axis=1) < 2.0)  # all sensed
+    h = np.array([math.cos(0.3), math.sin(0.3)])
+    a, b = p @ h, p[:, 1] * h[0] - p[:, 0] * h[1]
+    grid = np.linspace(-3.0, 3.0, 600001)
+    s = grid[np.argmin(((a[None] - grid[:, None]) ** 2 + b**2).max(axis=1))]
+    v = 0.5 * ((a[0] - s) - a[0])  # no cap binds: -k_pack s
     got = RobustNavigationFunction(sc, config=cfg)(_obs(sc, pose)).cmd[0]
-    assert got == pytest.approx([v, -0.6])
+    assert got == pytest.approx([v, -0.6], abs=1e-5)
+    # the default caps: its offset along h at most 0.4 m (binds here), speed 0.05 m/s
+    assert a[0] - s > 0.4
+    v = float(np.clip(0.5 * (0.4 - a[0]), -0.05, 0.05))
+    got = RobustNavigationFunction(sc, config=replace(ALL_OFF, leader_final_turn=True,
+                                                      leader_pack=True))(_obs(sc, pose)).cmd[0]
+    assert got == pytest.approx([v, -0.6], abs=1e-5)
 
 
 def test_followers_align_to_the_circular_mean_after_the_arrival_bit(sc):
@@ -157,7 +210,7 @@ def test_followers_align_to_the_circular_mean_after_the_arrival_bit(sc):
     first = pol(obs0).cmd  # the bit is set at t = 0; followers not at rest keep the law
     rest = sc.k_v()[1:] * np.linalg.norm(law0.grad[1:], axis=1) < 0.01
     np.testing.assert_array_equal(first[1:][~rest], law0.cmd[1:][~rest])
-    obs = _obs(sc, pose, t_s=10.0)  # settle_s = 10 s later every follower aligns
+    obs = _obs(sc, pose, t_s=30.0)  # settle_s = 30 s later every follower aligns
     law = ref.law.law_output(obs)
     got = pol(obs).cmd
     heads = np.array(pose)[:, 2]
@@ -168,14 +221,50 @@ def test_followers_align_to_the_circular_mean_after_the_arrival_bit(sc):
         err = (mean - heads[i] + math.pi) % (2 * math.pi) - math.pi
         assert got[i, 1] == pytest.approx(2.0 * err, abs=1e-12)  # k_align = 2 1/s
         # the law's v along the heading, times the clearance ramp of the nearest robot
-        # ahead (in the direction of travel): 0 at 0.25 m, 1 at 0.5 m
-        travel = math.copysign(1.0, law.cmd[i, 0]) * np.array([math.cos(heads[i]),
-                                                                math.sin(heads[i])])
+        # in its path (ahead in the direction of travel, within 0.25 m of its line):
+        # 0 at 0.25 m, 1 at 0.5 m
+        travel = (-1.0 if law.cmd[i, 0] < 0.0 else 1.0) * np.array([math.cos(heads[i]),
+                                                                     math.sin(heads[i])])
         rel = np.delete(xy, i, axis=0) - xy[i]
-        ahead = np.linalg.norm(rel[rel @ travel > 0.0], axis=1)
+        lateral = np.abs(rel[:, 1] * travel[0] - rel[:, 0] * travel[1])
+        ahead = np.linalg.norm(rel[(rel @ travel > 0.0) & (lateral < 0.25)], axis=1)
         near = ahead.min() if ahead.size else math.inf
         ramp = min(1.0, max(0.0, (near - 0.25) / 0.25))
         assert got[i, 0] == pytest.approx(law.cmd[i, 0] * ramp, rel=1e-12, abs=1e-300)
     pol.reset()  # the bit is cleared: the law again
     np.testing.assert_array_equal(pol(_obs(sc, POSE, t_s=20.0)).cmd[1:],
                                   ref(_obs(sc, POSE, t_s=20.0)).cmd[1:])
+
+
+def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
+    from rendezvous.cli import build_parser
+    from rendezvous.lab.sweep import expand_runs, load_sweep
+    from rendezvous.policies import ablation_names, check_policy_names
+
+    assert ablation_names() == [f"nf_robust-{n}" for n in INGREDIENTS]
+    pol = make("nf_robust-leader_yield-leader_pack", sc)
+    assert isinstance(pol, RobustNavigationFunction)
+    assert pol.config == RobustConfig().without("leader_yield", "leader_pack")
+    # what an ablation name changes is the ingredient: its commands are the config's
+    obs = _obs(sc, POSE)
+    np.testing.assert_array_equal(
+        make("nf_robust-turn_first", sc)(obs).cmd,
+        RobustNavigationFunction(sc, config=RobustConfig().without("turn_first"))(obs).cmd)
+    with pytest.raises(UnknownNameError, match="valid: always_avoid, dipole_side"):
+        check_policy_names(["nf_robust-magic"])
+    for bad in ("nf_robust-", "nf_robust-turn_first-turn_first", "nf-turn_first"):
+        with pytest.raises(UnknownNameError, match="nf_robust-INGREDIENT"):
+            check_policy_names([bad])
+    args = build_parser().parse_args(["run", "paper", "--policy", "nf_robust-dipole_side"])
+    assert args.policy == "nf_robust-dipole_side"
+    spec = load_sweep("beyond_paper_ablation")
+    runs = expand_runs(spec)
+    assert {r.policy for r in runs} == {"nf_robust", *ablation_names()} and len(runs) == 1080
+    # seed s of a cell is the study's start: the all-on rows are beyond_paper's
+    study = {r.run_id for r in expand_runs(load_sweep("beyond_paper"))}
+    assert sum(r.run_id in study for r in runs) == 2 * 3 * 20
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nscenario = "paper"\nbackend = "kinematic"\nseeds = [0]\n'
+                   'mode = "grid"\n[parameters]\npolicy = ["nf_robust-magic"]\n')
+    with pytest.raises(ScenarioError, match="nf_robust-INGREDIENT"):
+        load_sweep(str(bad))

@@ -799,8 +799,16 @@ def test_spec_as_plain_data_and_shipped_sweeps():
     from rendezvous.lab.sweep import shipped_sweeps, spec_as_dict
 
     ships = shipped_sweeps()
-    assert set(ships) >= {"slip_vs_torque", "sensing_faults"}
+    assert set(ships) >= {"slip_vs_torque", "sensing_faults", "beyond_paper",
+                          "beyond_paper_ablation"}
     assert all(p.suffix == ".toml" and p.is_file() for p in ships.values())
+    import rendezvous.cli as cli
+
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command" or
+               getattr(a, "choices", None) and "sweep" in (a.choices or {}))
+    sweep_help = next(a.help for a in sub.choices["sweep"]._actions if a.dest == "spec")
+    for name in ships:  # the --help text names every shipped sweep
+        assert name in sweep_help
     d = spec_as_dict(load_sweep("sensing_faults"))
     assert d["name"] == "sensing_faults" and d["backend"] == "mujoco"
     assert json.loads(json.dumps(d))["seeds"] == list(range(20))

@@ -95,7 +95,7 @@ import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
-from ..errors import OutputError, ScenarioError, UnknownNameError
+from ..errors import OutputError, RendezvousError, ScenarioError, UnknownNameError
 from ..run.outdir import check_output_dir
 from ..run.rundir import atomic_write_text, dumps_json
 from .adaptive import plan_round
@@ -268,8 +268,23 @@ def _check_parameter(key: str, value, mode: str):
         from ..policies import POLICIES
 
         valid = {POLICY_KEY: POLICIES, LAYOUT_KEY: LAYOUTS}.get(key)
-        if not isinstance(value, list) or not value or any(
-                not isinstance(v, str) or (valid is not None and v not in valid) for v in value):
+
+        def ok(v) -> bool:
+            if not isinstance(v, str):
+                return False
+            if key == POLICY_KEY:
+                from ..policies import check_policy_names
+
+                try:
+                    check_policy_names([v])  # a policy or an ablation nf_robust-INGREDIENT
+                except RendezvousError:
+                    return False
+                return True
+            return valid is None or v in valid
+
+        if key == POLICY_KEY:
+            valid = [*valid, "nf_robust-INGREDIENT"]
+        if not isinstance(value, list) or not value or any(not ok(v) for v in value):
             what = "condition names" if valid is None else f"{key} names (valid: " \
                 f"{', '.join(valid)})"
             raise ScenarioError(field, f"must list {what}, got {value!r}")

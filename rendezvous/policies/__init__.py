@@ -21,6 +21,11 @@ directory for each; the dm_control environment's adapters
                   an option (:class:`~.robust.RobustNavigationFunction`).
 ``random``        seeded uniform commands within the robots' limits.
 ================  ===============================================================
+
+An ablation of ``nf_robust`` is named ``nf_robust-INGREDIENT[-INGREDIENT...]``
+(``nf_robust-leader_yield``: every ingredient but ``leader_yield``;
+:data:`~.robust.INGREDIENTS`), wherever a policy name is taken (``--policy``, a
+sweep's ``policy`` parameter): :func:`ablation_names` lists the single-ingredient ones.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ __all__ = ["POLICIES", "DEFAULT_POLICY", "make", "check_policy_names", "Observat
            "PolicyOutput", "LocalView", "Team", "local_view", "neighbour_rows",
            "NavigationFunction", "Consensus", "ConsensusConfig", "Barrier", "BarrierConfig",
            "UniformRandom", "JiEgerstedt", "JiEgerstedtConfig",
-           "RobustNavigationFunction", "RobustConfig", "INGREDIENTS"]
+           "RobustNavigationFunction", "RobustConfig", "INGREDIENTS", "ablation_names"]
 
 POLICIES = {"nf": NavigationFunction, "consensus": Consensus, "barrier": Barrier,
             "random": UniformRandom, "ji_egerstedt": JiEgerstedt,
@@ -49,12 +54,37 @@ _ENV_ADAPTERS = ("make_policy", "nf_policy", "consensus_policy", "barrier_policy
                  "random_policy", "Policy")
 
 
+ABLATION_PREFIX = "nf_robust-"
+
+
+def ablation_names() -> list[str]:
+    """``nf_robust`` with one ingredient off, each: ``["nf_robust-leader_yield", ...]``."""
+    return [ABLATION_PREFIX + n for n in INGREDIENTS]
+
+
+def _ablated(name: str) -> tuple[str, ...] | None:
+    """The ingredients an ablation name turns off, None if ``name`` is not one."""
+    if not name.startswith(ABLATION_PREFIX):
+        return None
+    off = tuple(name[len(ABLATION_PREFIX):].split("-"))
+    if not all(off) or len(set(off)) != len(off):
+        return None
+    return off
+
+
 def check_policy_names(names) -> list[str]:
-    """The names, each checked against :data:`POLICIES` (raises UnknownNameError)."""
+    """The names, each checked against :data:`POLICIES` or an ablation name
+    ``nf_robust-INGREDIENT[-INGREDIENT...]`` (raises UnknownNameError)."""
     names = list(names)
     for name in names:
-        if name not in POLICIES:
-            raise UnknownNameError("policy", name, POLICIES)
+        if name in POLICIES:
+            continue
+        off = _ablated(name) if isinstance(name, str) else None
+        if off is None:
+            raise UnknownNameError("policy", name, [*POLICIES, "nf_robust-INGREDIENT"])
+        for ing in off:
+            if ing not in INGREDIENTS:
+                raise UnknownNameError(f"ingredient of policy {name!r}", ing, INGREDIENTS)
     return names
 
 
@@ -62,7 +92,7 @@ def make(name: str, scenario, *, rng=None, compiled: bool = True):
     """The policy ``name`` for ``scenario``.
 
     Args:
-      name: one of :data:`POLICIES`.
+      name: one of :data:`POLICIES`, or an ablation ``nf_robust-INGREDIENT[-...]``.
       scenario: the (backend-adapted) scenario.
       rng: ``numpy.random.Generator`` for ``random`` (the run's ``policy.random`` stream).
       compiled: ``nf`` and ``nf_robust`` evaluate the law's compiled twin.
@@ -75,6 +105,10 @@ def make(name: str, scenario, *, rng=None, compiled: bool = True):
         return NavigationFunction(scenario, compiled=compiled)
     if name == "nf_robust":
         return RobustNavigationFunction(scenario, compiled=compiled)
+    off = _ablated(name)
+    if off is not None:
+        return RobustNavigationFunction(scenario, compiled=compiled,
+                                        config=RobustConfig().without(*off))
     team = Team.of(scenario)
     if name == "random":
         if rng is None:
