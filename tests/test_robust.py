@@ -259,7 +259,7 @@ def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
     assert args.policy == "nf_robust-dipole_side"
     spec = load_sweep("beyond_paper_ablation")
     runs = expand_runs(spec)
-    assert {r.policy for r in runs} == {"nf_robust", *ablation_names()} and len(runs) == 1080
+    assert {r.policy for r in runs} == {"nf_robust", *ablation_names()} and len(runs) == 1440
     # seed s of a cell is the study's start: the all-on rows are beyond_paper's
     study = {r.run_id for r in expand_runs(load_sweep("beyond_paper"))}
     assert sum(r.run_id in study for r in runs) == 2 * 3 * 20

@@ -198,3 +198,42 @@ def test_summary_report_and_figures(tmp_path):
     assert (out / "runs" / first / "metrics.json").is_file()
     assert main(["sweep", str(write_spec(tmp_path)), "--out", str(out), "--summary-only"]) == 0
     assert main(["sweep", "no_such_sweep", "--out", str(out)]) == 2
+
+
+def test_effort_column_is_the_integral_of_the_wheel_torques_and_old_tables_resume(tmp_path):
+    """effort_torque_sq = mean over robots of int (tau_L^2 + tau_R^2) dt over the motor
+    ticks: with a control period of one motor tick (2 ms) the recorded torques are every
+    tick's, so the sum of their squares times dt is that integral exactly (at 20 ms
+    the last tick's torque of each period is recorded: the driver's torque moves tick to
+    tick and the sampled sum is 28 % lower on the paper's first 20 s). A table written
+    before the column existed is resumed, its old rows null."""
+    import numpy as np
+
+    spec = tmp_path / "effort.toml"
+    spec.write_text('name = "effort"\nscenario = "paper"\nbackend = "mujoco"\n'
+                    'set = ["duration_s=0.5", "timing.control_dt_s=0.002"]\n'
+                    'seeds = [0, 1]\nmode = "grid"\n'
+                    '[parameters]\npolicy = ["nf"]\n')
+    out = tmp_path / "out"
+    run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False, keep_runs=True)
+    rows = read_results(out)
+    assert len(rows) == 2
+    for r in rows:
+        z = np.load(out / "runs" / r["run_id"] / "trajectory.npz")
+        tau2 = (z["torque"] ** 2).sum(axis=2)  # (T, N)
+        approx = float(np.mean((tau2[1:] * np.diff(z["t"])[:, None]).sum(axis=0)))
+        assert approx > 0.01 and r["effort_torque_sq"] == pytest.approx(approx, rel=1e-9)
+    # the same table as an older version wrote it: no effort column
+    meta = json.loads((out / "sweep.json").read_text())
+    meta["columns"].remove("effort_torque_sq")
+    (out / "sweep.json").write_text(json.dumps(meta))
+    lines = (out / RESULTS_JSONL).read_text().splitlines()
+    old = json.loads(lines[0])
+    del old["effort_torque_sq"]
+    (out / RESULTS_JSONL).write_text(json.dumps(old) + "\n")  # seed 1 to run again
+    run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False)
+    rows = {r["seed"]: r for r in read_results(out)}
+    assert rows[old["seed"]].get("effort_torque_sq") is None and len(rows) == 2
+    assert rows[1 - old["seed"]]["effort_torque_sq"] > 0.01
+    assert "effort_torque_sq" in json.loads((out / "sweep.json").read_text())["columns"]
+    assert (out / RESULTS_CSV).read_text().splitlines()[0].split(",")[-1] == "effort_torque_sq"

@@ -113,6 +113,7 @@ from .table import (
 )
 
 __all__ = [
+    "ROW_KEYS",
     "SweepSpec",
     "SweepRun",
     "load_sweep",
@@ -424,7 +425,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     if facet is not None and facet not in keys:
         raise ScenarioError(_where("summary.facet"), f"must be a parameter key "
                                                      f"(of {', '.join(keys)}), got {facet!r}")
-    valid_metrics = set(METRIC_KEYS) | set(DIAGNOSTIC_KEYS)
+    valid_metrics = set(METRIC_KEYS) | set(DIAGNOSTIC_KEYS) | set(ROW_KEYS)
     metrics = summ.get("metrics", list(_DEFAULT_METRICS))
     if not isinstance(metrics, list) or any(m not in valid_metrics for m in metrics):
         bad = [m for m in metrics if m not in valid_metrics] if isinstance(metrics, list) else []
@@ -568,10 +569,17 @@ FLIP_COLUMNS = ("success_shifted", "success_reference", "outcome_flipped")
 shifted, on the numpy reference loop, and whether either differs from ``success``."""
 
 
+ROW_KEYS = ("effort_torque_sq",)
+"""Row columns after the metrics and diagnostics: ``effort_torque_sq``, the mean over
+robots of the integral of tau_L^2 + tau_R^2 over the run, N^2 m^2 s (MuJoCo; null on the
+kinematic backend; what ``rendezvous compare`` reports as effort). A table written
+before a key was added is resumed with it (its older rows hold null)."""
+
+
 def columns(spec: SweepSpec) -> list[str]:
     """The CSV columns of the results table."""
     return (["run_id", "seed", *spec.keys, "status", "message", "success"]
-            + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS)
+            + list(METRIC_KEYS) + list(DIAGNOSTIC_KEYS) + list(ROW_KEYS)
             + (list(FLIP_COLUMNS) if spec.flip_seeds else []))
 
 
@@ -597,6 +605,11 @@ def _check_table_spec(out: Path, spec: SweepSpec) -> None:
             old = json.loads(meta.read_text())
         except (OSError, ValueError) as e:
             raise OutputError(f"{meta}: cannot be read ({e}); fix or remove it") from None
+        older = [c for c in info["columns"] if c not in ROW_KEYS]
+        if isinstance(old, dict) and old.get("columns") == older \
+                and old.get("backend") == info["backend"]:
+            atomic_write_text(meta, dumps_json({**old, "columns": info["columns"]}), fsync=True)
+            old = {**old, "columns": info["columns"]}  # written before ROW_KEYS: extended
         if (not isinstance(old, dict) or old.get("columns") != info["columns"]
                 or old.get("backend") != info["backend"]):
             name = old.get("name") if isinstance(old, dict) else None

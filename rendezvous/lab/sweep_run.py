@@ -67,6 +67,8 @@ def _finish_row(task: dict, row: dict, sc, work) -> dict:
     if traj.fault is not None:
         row.update(status="fault", message=str(traj.fault))
     row.update(metrics)
+    effort = getattr(plant, "effort", None)  # MuJoCo: the exact integral over motor ticks
+    row["effort_torque_sq"] = float(np.mean(effort())) if callable(effort) else None
     row["success"] = bool(row["status"] == "ok" and metrics["first_broken_guarantee"] is None)
     if task.get("flip_shift_m"):
         row.update(_flip_check(task, sc, row["success"]))
