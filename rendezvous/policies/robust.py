@@ -13,12 +13,19 @@ can show what each buys:
   ``yield_stop_m`` (linear between).
 * ``leader_clearance`` — followers anywhere around the informed robot, which
   in the paper senses nobody, are hit by it: its speed is also scaled by the
-  distance to the nearest sensed robot ahead (in its direction of travel), 0 at
-  ``clearance_stop_m``, 1 at ``clearance_free_m``.
+  distance to the nearest sensed robot in its path (ahead in its direction of
+  travel, centre within ``clearance_width_m`` of its line of travel), 0 at
+  ``clearance_stop_m``, 1 at ``clearance_free_m``; and omega is blended by the
+  same ramp into a detour turn (``k_detour``) away from that robot, so that it
+  goes round a follower at rest instead of waiting behind it for ever
+  (measured: a team still from 20 s to 240 s, 13.8 m from p*, with the speed
+  scaling alone).
 * ``turn_first`` — a follower whose heading error is above pi/2 reverses
   along its heading (v = k_v |grad phi| cos e < 0) while it turns: with this
   option v is multiplied by max(cos e, 0) as well, so it turns (almost) in
-  place before it drives.
+  place before it drives; except within ``clearance_free_m`` of a sensed robot,
+  where reversing is how the law backs away from it (measured on mu = 0.1: a
+  follower turning in place at omega_max glided 0.1-0.17 m/s into a neighbour).
 * ``always_avoid`` — the paper's switch (avoidance off within 1.5 m of p*)
   jams bodies about 3 m from p*: B_ij stays in whatever the broadcast bit says
   (so the policy needs no broadcast at all).
@@ -32,9 +39,10 @@ can show what each buys:
   first, along theta*), so the farthest body ends 0.54 m from p* (measured,
   ``nf`` on MuJoCo, against a tolerance of 0.6 m): after its arrival the
   informed robot, heading held at theta*, drives along theta* (at most
-  ``pack_speed_mps``, gain ``k_pack``) until the centroid of itself and the
-  robots it senses is on p* (the offset capped at ``pack_offset_max_m``), and
-  the followers follow it. Needs ``leader_final_turn``.
+  ``pack_speed_mps``, gain ``k_pack``) to where the farthest of itself and the
+  robots it senses is nearest p* (:func:`minimax_shift`; its own offset from
+  p* capped at ``pack_offset_max_m``), and the followers follow it. Needs
+  ``leader_final_turn``.
 * ``follower_align`` — followers end facing wherever they last moved (2.8 rad
   from theta* on MuJoCo), and, pressed against each other's bodies, their law
   never comes to rest (|grad phi_i| stays finite, theta_d chatters; measured:
@@ -48,7 +56,7 @@ can show what each buys:
   ``k_align`` while it keeps driving with the law's v = k_v |grad phi_i|
   cos(theta_i - theta_d), the descent of phi_i projected on its heading (so it
   still follows along theta*), slowed as the informed robot's is by
-  ``leader_clearance`` behind a sensed robot ahead: bodies pressed together
+  ``leader_clearance`` behind a sensed robot in its path: bodies pressed together
   push each other's headings off (measured: followers ending 0.1-0.3 rad from
   theta*, all together, without it).
   The informed robot holds theta*, so over a connected graph the headings
@@ -93,9 +101,14 @@ class RobustConfig:
       yield_full_m: the informed robot drives at full speed while its longest
         sensed edge is at most this, m (0.75 R for R = 2 m).
       yield_stop_m: it stops when its longest sensed edge reaches this, m (R - 0.15 m).
-      clearance_stop_m: it stops when a sensed robot ahead is this close (centres), m
-        (two TurtleBot3 bodies of radius 0.1 m touch at 0.2 m).
-      clearance_free_m: no slow-down beyond this, m.
+      clearance_stop_m: it stops when a sensed robot in its path is this close (centres),
+        m (two TurtleBot3 bodies of radius 0.1 m touch at 0.2 m).
+      clearance_free_m: no slow-down beyond this, m; also the radius within which
+        ``turn_first`` lets a follower reverse.
+      clearance_width_m: a sensed robot is in the path when its centre is ahead and
+        less than this from the line of travel, m (two body radii plus 5 cm).
+      k_detour: the informed robot's turn away from a robot in its path when stopped
+        by it, rad/s (blended with the law's omega by the clearance ramp).
       final_turn_radius_m: within this distance of p* the informed robot has arrived
         (the arrival bit, latched) and turns to theta*, m.
       k_pack: gain of the informed robot's packing motion, 1/s.
@@ -103,7 +116,9 @@ class RobustConfig:
       pack_offset_max_m: it moves at most this far from p* to centre the team, m.
       align_speed_mps: after the arrival bit, a follower aligns when k_v |grad phi_i| is
         below this, m/s.
-      settle_s: every follower aligns this long after the arrival bit, s.
+      settle_s: every follower aligns this long after the arrival bit, s (10 s left
+        teams 0.64 m wide across theta* under sensing noise: aligned followers move
+        only along theta*).
       k_align: heading-consensus gain, 1/s (omega = k_align wrap(mean - theta)).
     """
 
