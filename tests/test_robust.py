@@ -268,3 +268,22 @@ def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
                    'mode = "grid"\n[parameters]\npolicy = ["nf_robust-magic"]\n')
     with pytest.raises(ScenarioError, match="nf_robust-INGREDIENT"):
         load_sweep(str(bad))
+
+
+def test_packing_in_reverse_stops_for_a_robot_behind(sc):
+    """After the arrival bit the informed robot 0.3 m past p* (theta = theta* = 0) packs in
+    reverse; with leader_clearance a follower 0.375 m behind it halves that speed."""
+    far = [(-9.0, 9.0, 0.0), (-9.0, -9.0, 0.0), (9.0, -9.0, 0.0), (9.0, 9.0, 0.0)]
+    pose = [(0.3, 0.0, 0.0), (0.3 - 0.375, 0.0, 0.0), *far]  # robots 2-5 not sensed
+    on = replace(ALL_OFF, leader_final_turn=True, leader_pack=True, leader_clearance=True)
+    off = replace(on, leader_clearance=False)
+    got = {}
+    for name, cfg in (("on", on), ("off", off)):
+        pol = RobustNavigationFunction(sc, config=cfg)
+        pol(_obs(sc, [(0.01, 0.0, 0.0), *pose[1:]]))  # within 3 cm of p*: the bit
+        got[name] = pol(_obs(sc, pose, t_s=1.0)).cmd[0]
+    # the two robots along theta*: a = (0.3, -0.075), b = 0: s = 0.1125, target 0.1875 m,
+    # v = 0.5 (0.1875 - 0.3) = -0.05625 -> -0.05 m/s; reversing, robot 1 is 0.375 m in
+    # its path (midway between 0.25 and 0.5 m): -0.025 m/s
+    assert got["off"][0] == pytest.approx(-0.05)
+    assert got["on"][0] == pytest.approx(-0.025)

@@ -42,7 +42,10 @@ can show what each buys:
   ``pack_speed_mps``, gain ``k_pack``) to where the farthest of itself and the
   robots it senses is nearest p* (:func:`minimax_shift`; its own offset from
   p* capped at ``pack_offset_max_m``), and the followers follow it. Needs
-  ``leader_final_turn``.
+  ``leader_final_turn``. With ``leader_clearance`` this motion too is slowed by a
+  robot in its path, forward or in reverse (measured without: packing in reverse
+  into a follower, the informed robot was tipped over at 122 s and, upside down,
+  pushed the team 6 m past p*).
 * ``follower_align`` — followers end facing wherever they last moved (2.8 rad
   from theta* on MuJoCo), and, pressed against each other's bodies, their law
   never comes to rest (|grad phi_i| stays finite, theta_d chatters; measured:
@@ -299,7 +302,12 @@ class RobustNavigationFunction:
             cmd[final, 0] = 0.0
             cmd[final, 1] = law.k_w[final] * view.goal_rel[final, 2]
             if cfg.leader_pack:
-                cmd[final, 0] = _pack_speed(view, cfg, np.flatnonzero(final))
+                v = np.zeros(team.n)
+                v[final] = _pack_speed(view, cfg, np.flatnonzero(final))
+                if cfg.leader_clearance:  # forward or in reverse: not into a robot
+                    near, _ = _ahead(view, v, cfg.clearance_width_m)
+                    v *= _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m)
+                cmd[final, 0] = v[final]
         if cfg.follower_align and obs.view is None and self._arrived_s is not None:
             heads = self._neighbour_headings(obs)
             if heads is not None:
