@@ -22,14 +22,15 @@ def test_unknown_policy_lists_the_valid_names():
     with pytest.raises(UnknownNameError) as err:
         pol.make_policy("pid", env)
     assert str(err.value) == ("unknown policy 'pid'; valid: barrier, consensus, ji_egerstedt, "
-                              "nf, nf_robust, random")
+                              "nf, nf_robust, nf_robust-INGREDIENT, random")
     with pytest.raises(UnknownNameError):
         compare(HarnessConfig(policies=("nf", "pid"), episodes=1))
 
 
 def test_cli_compare_unknown_policy_exits_2(capsys):
     assert main(["compare", "--policies", "nf,bogus", "--episodes", "1", "--quiet"]) == 2
-    valid = "valid: barrier, consensus, ji_egerstedt, nf, nf_robust, random"
+    valid = ("valid: barrier, consensus, ji_egerstedt, nf, nf_robust, nf_robust-INGREDIENT, "
+             "random")
     assert valid in capsys.readouterr().err
 
 

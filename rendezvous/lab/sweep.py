@@ -95,13 +95,13 @@ import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
-from ..errors import OutputError, RendezvousError, ScenarioError, UnknownNameError
+from ..errors import OutputError, ScenarioError, UnknownNameError
 from ..run.outdir import check_output_dir
 from ..run.rundir import atomic_write_text, dumps_json
 from .adaptive import plan_round
 from .executor import make_executor
 from .lock import folder_lock
-from .sweep_run import run_one
+from .sweep_run import ROW_KEYS, run_one
 from .table import (
     RESULTS_CSV,
     RESULTS_JSONL,
@@ -112,22 +112,9 @@ from .table import (
     rewrite_table,
 )
 
-__all__ = [
-    "ROW_KEYS",
-    "SweepSpec",
-    "SweepRun",
-    "load_sweep",
-    "shipped_sweeps",
-    "expand_runs",
-    "run_sweep",
-    "run_one",
-    "lost_row",
-    "read_results",
-    "validate_runs",
-    "RESULTS_JSONL",
-    "RESULTS_CSV",
-    "RETRY_STATUSES",
-]
+__all__ = ["ROW_KEYS", "SweepSpec", "SweepRun", "load_sweep", "shipped_sweeps", "expand_runs",
+           "run_sweep", "run_one", "lost_row", "read_results", "validate_runs", "RESULTS_JSONL",
+           "RESULTS_CSV", "RETRY_STATUSES"]
 
 MODES = ("grid", "random")
 STATUSES = ("ok", "fault", "invalid", "error")
@@ -266,26 +253,12 @@ def _check_bounds(field: str, value, *, positive: bool) -> tuple[float, float]:
 def _check_parameter(key: str, value, mode: str):
     field = _where(f"parameters.{key}")
     if key in (POLICY_KEY, LAYOUT_KEY, CONDITION_KEY):
-        from ..policies import POLICIES
+        from ..policies import POLICIES, is_policy_name
 
-        valid = {POLICY_KEY: POLICIES, LAYOUT_KEY: LAYOUTS}.get(key)
-
-        def ok(v) -> bool:
-            if not isinstance(v, str):
-                return False
-            if key == POLICY_KEY:
-                from ..policies import check_policy_names
-
-                try:
-                    check_policy_names([v])  # a policy or an ablation nf_robust-INGREDIENT
-                except RendezvousError:
-                    return False
-                return True
-            return valid is None or v in valid
-
-        if key == POLICY_KEY:
-            valid = [*valid, "nf_robust-INGREDIENT"]
-        if not isinstance(value, list) or not value or any(not ok(v) for v in value):
+        valid = {POLICY_KEY: [*POLICIES, "nf_robust-INGREDIENT"], LAYOUT_KEY: LAYOUTS}.get(key)
+        known = is_policy_name if key == POLICY_KEY else (lambda v: valid is None or v in valid)
+        if not isinstance(value, list) or not value or any(
+                not isinstance(v, str) or not known(v) for v in value):
             what = "condition names" if valid is None else f"{key} names (valid: " \
                 f"{', '.join(valid)})"
             raise ScenarioError(field, f"must list {what}, got {value!r}")
@@ -567,13 +540,6 @@ def expand_runs(spec: SweepSpec, *, seeds=None) -> list[SweepRun]:
 FLIP_COLUMNS = ("success_shifted", "success_reference", "outcome_flipped")
 """Row fields of the flip check (``flip_seeds``): the outcome with the initial poses
 shifted, on the numpy reference loop, and whether either differs from ``success``."""
-
-
-ROW_KEYS = ("effort_torque_sq",)
-"""Row columns after the metrics and diagnostics: ``effort_torque_sq``, the mean over
-robots of the integral of tau_L^2 + tau_R^2 over the run, N^2 m^2 s (MuJoCo; null on the
-kinematic backend; what ``rendezvous compare`` reports as effort). A table written
-before a key was added is resumed with it (its older rows hold null)."""
 
 
 def columns(spec: SweepSpec) -> list[str]:

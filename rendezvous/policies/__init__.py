@@ -41,7 +41,8 @@ __all__ = ["POLICIES", "DEFAULT_POLICY", "make", "check_policy_names", "Observat
            "PolicyOutput", "LocalView", "Team", "local_view", "neighbour_rows",
            "NavigationFunction", "Consensus", "ConsensusConfig", "Barrier", "BarrierConfig",
            "UniformRandom", "JiEgerstedt", "JiEgerstedtConfig",
-           "RobustNavigationFunction", "RobustConfig", "INGREDIENTS", "ablation_names"]
+           "RobustNavigationFunction", "RobustConfig", "INGREDIENTS", "ablation_names",
+           "is_policy_name"]
 
 POLICIES = {"nf": NavigationFunction, "consensus": Consensus, "barrier": Barrier,
             "random": UniformRandom, "ji_egerstedt": JiEgerstedt,
@@ -70,6 +71,14 @@ def _ablated(name: str) -> tuple[str, ...] | None:
     if not all(off) or len(set(off)) != len(off):
         return None
     return off
+
+
+def is_policy_name(name) -> bool:
+    """Whether ``name`` is a policy of :data:`POLICIES` or an ablation name."""
+    if not isinstance(name, str):
+        return False
+    off = () if name in POLICIES else _ablated(name)
+    return off is not None and all(i in INGREDIENTS for i in off)
 
 
 def check_policy_names(names) -> list[str]:
