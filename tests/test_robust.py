@@ -260,6 +260,13 @@ def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
     spec = load_sweep("beyond_paper_ablation")
     runs = expand_runs(spec)
     assert {r.policy for r in runs} == {"nf_robust", *ablation_names()} and len(runs) == 1440
+    # every condition of it makes valid starts (the mirrored one too: Assumption 1 is
+    # checked on the scenario's poses before the layout is drawn)
+    from rendezvous.lab.sweep import validate_runs
+
+    one = {(r.init, dict(r.values)["condition"]): r for r in runs if r.seed == 0}
+    assert len(one) == 8
+    validate_runs(spec, list(one.values()))
     # seed s of a cell is the study's start: the all-on rows are beyond_paper's
     study = {r.run_id for r in expand_runs(load_sweep("beyond_paper"))}
     assert sum(r.run_id in study for r in runs) == 2 * 3 * 20
