@@ -128,6 +128,7 @@ def test_same_rows_on_process_and_ray_and_run_dirs_on_every_node(cluster, tmp_pa
 def test_node_removed_mid_sweep_every_run_exactly_once(cluster, tmp_path):
     spec = load_sweep(write_spec(tmp_path, "removed", duration="[12.0]", seeds="[0, 1]"))
     node = cluster.add_node(**NODE)
+    cluster.wait_for_nodes()  # registered before the sweep sizes its window
     out = tmp_path / "out"
     seen = []
     watcher = when_rows(out, 2, lambda n: (seen.append(n), cluster.remove_node(node)))
@@ -147,6 +148,8 @@ def test_a_run_lost_past_the_retries_is_a_retryable_error_row(cluster, tmp_path)
     spec = load_sweep(write_spec(tmp_path, "lost", duration="[12.0]", seeds="[0, 1]"))
     tasks = sweep_tasks(spec)
     node = cluster.add_node(**NODE)
+    cluster.wait_for_nodes()  # registered (the last test removed one) before the map starts:
+    # otherwise the executor may size its window without it and give it no run to lose
     ex = RayExecutor(max_retries=0)
     rows = []
     for row in ex.map_unordered(run_one, tasks, on_lost=lost_row):

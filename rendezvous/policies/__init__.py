@@ -86,14 +86,13 @@ def check_policy_names(names) -> list[str]:
     ``nf_robust-INGREDIENT[-INGREDIENT...]`` (raises UnknownNameError)."""
     names = list(names)
     for name in names:
-        if name in POLICIES:
+        if is_policy_name(name):
             continue
         off = _ablated(name) if isinstance(name, str) else None
         if off is None:
             raise UnknownNameError("policy", name, [*POLICIES, "nf_robust-INGREDIENT"])
-        for ing in off:
-            if ing not in INGREDIENTS:
-                raise UnknownNameError(f"ingredient of policy {name!r}", ing, INGREDIENTS)
+        bad = next(i for i in off if i not in INGREDIENTS)
+        raise UnknownNameError(f"ingredient of policy {name!r}", bad, INGREDIENTS)
     return names
 
 

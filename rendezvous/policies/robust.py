@@ -192,12 +192,19 @@ def _ahead(view, v, width_m):
     lat = view.rel[..., 1] * travel[:, None, 0] - view.rel[..., 0] * travel[:, None, 1]
     ahead = view.mask & (fwd > 0.0) & (np.abs(lat) < width_m)
     dist = np.where(ahead, np.hypot(fwd, lat), np.inf)
-    k = np.argmin(dist, axis=1) if dist.shape[1] else np.zeros(dist.shape[0], int)
-    nearest = dist.min(axis=1, initial=np.inf)
-    side = np.ones(dist.shape[0])
-    if dist.shape[1]:
-        side = np.where(np.take_along_axis(lat, k[:, None], axis=1)[:, 0] < 0.0, -1.0, 1.0)
-    return nearest, side
+    if dist.shape[1] == 0:  # nobody sensed by anyone
+        return np.full(dist.shape[0], np.inf), np.ones(dist.shape[0])
+    k = np.argmin(dist, axis=1)
+    side = np.where(np.take_along_axis(lat, k[:, None], axis=1)[:, 0] < 0.0, -1.0, 1.0)
+    return dist.min(axis=1), side
+
+
+def _path_ramp(view, v, cfg):
+    """(N,) the clearance ramp of the nearest robot in each robot's path (:func:`_ahead`):
+    0 at ``clearance_stop_m``, 1 at ``clearance_free_m`` and with nobody in it; and (N,)
+    the side that robot is on."""
+    near, side = _ahead(view, v, cfg.clearance_width_m)
+    return _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m), side
 
 
 def minimax_shift(a, b) -> float:
@@ -285,8 +292,7 @@ class RobustNavigationFunction:
             longest = np.where(view.mask, dist, 0.0).max(axis=1, initial=0.0)
             scale *= 1.0 - _ramp(longest, cfg.yield_full_m, cfg.yield_stop_m)
         if cfg.leader_clearance:
-            near, side = _ahead(view, cmd[:, 0], cfg.clearance_width_m)
-            free = _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m)
+            free, side = _path_ramp(view, cmd[:, 0], cfg)
             scale *= free
             # blocked: turn away from the robot in the path (blended with the law's
             # omega by the ramp), so that it leaves the corridor and is passed
@@ -305,8 +311,7 @@ class RobustNavigationFunction:
                 v = np.zeros(team.n)
                 v[final] = _pack_speed(view, cfg, np.flatnonzero(final))
                 if cfg.leader_clearance:  # forward or in reverse: not into a robot
-                    near, _ = _ahead(view, v, cfg.clearance_width_m)
-                    v *= _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m)
+                    v *= _path_ramp(view, v, cfg)[0]
                 cmd[final, 0] = v[final]
         if cfg.follower_align and obs.view is None and self._arrived_s is not None:
             heads = self._neighbour_headings(obs)
@@ -320,8 +325,7 @@ class RobustNavigationFunction:
                 target = np.arctan2(sin_m, cos_m)
                 # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot in
                 # its path (bodies pressed together push each other's headings off)
-                near, _ = _ahead(view, out.cmd[:, 0], cfg.clearance_width_m)
-                free = _ramp(near, cfg.clearance_stop_m, cfg.clearance_free_m)
+                free = _path_ramp(view, out.cmd[:, 0], cfg)[0]
                 cmd[align, 0] = out.cmd[align, 0] * free[align]
                 cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
         return PolicyOutput(cmd, out.phi)
