@@ -17,6 +17,7 @@ from rendezvous.core.graph import unreachable_from
 from rendezvous.env.policies import nf_policy, random_policy
 from rendezvous.errors import ScenarioError, SimulationError, UnknownNameError
 from rendezvous.lab.compare import run_episode
+from rendezvous.policies.base import PolicyOutput
 from rendezvous.scenario import load_scenario
 
 SHORT = 0.2  # s: 10 control steps
@@ -116,6 +117,87 @@ def test_local_observation_contents():
         assert np.all(obs["neighbour_rel"][i, len(sensed):] == 0.0)
     assert np.all(obs["neighbour_in_set"][0] == 0.0)  # the informed robot has no N_i
     np.testing.assert_array_equal(obs["neighbour_in_set"][1:], obs["neighbour_mask"][1:])
+
+
+def test_neighbour_headings_are_an_opt_in_key():
+    plain = renv.load("paper", time_limit=SHORT)
+    env = renv.load("paper", time_limit=SHORT, neighbour_headings=True)
+    assert "neighbour_heading" not in plain.observation_spec()
+    spec = env.observation_spec()["neighbour_heading"]
+    assert spec.shape == (6, 5) and spec.minimum == -math.pi and spec.maximum == math.pi
+    obs = env.reset().observation
+    pose = env.physics.poses()
+    d = env.physics.pair_distances()
+    for i in range(6):  # slot k holds the k-th sensed robot in increasing j
+        sensed = [j for j in range(6) if j != i and d[i, j] < env.task.sensing_radius_m]
+        np.testing.assert_array_equal(obs["neighbour_heading"][i, :len(sensed)], pose[sensed, 2])
+        assert np.all(obs["neighbour_heading"][i, len(sensed):] == 0.0)
+    for key in set(obs) - {"neighbour_heading"}:
+        np.testing.assert_array_equal(obs[key], plain.reset().observation[key])
+    with pytest.raises(ScenarioError, match="neighbour_headings.*observation='local'"):
+        renv.load("paper", observation="global", neighbour_headings=True)
+    with pytest.raises(ScenarioError, match="neighbour_headings.*True or False"):
+        renv.load("paper", neighbour_headings=1)
+
+
+def test_nf_robust_in_the_env_is_the_closed_loop_heading_alignment_included():
+    """With ``neighbour_headings`` the env's ``nf_robust`` (command actions) is `rendezvous
+    run --policy nf_robust` bit for bit, the followers' heading alignment included (here
+    the arrival bit is set at t = 0 and a follower at rest aligns at once); without the
+    headings the alignment is skipped and the commands differ."""
+    from rendezvous.env.policies import make_policy
+    from rendezvous.run.loop import make_plant, simulate
+
+    # POSE of tests/test_robust.py moved so that the informed robot starts 2 cm from p*:
+    # the arrival bit is set at t = 0
+    pose = [(-0.02, 0.0, 0.3), (-0.62, 0.7, -1.0), (-0.42, -0.7, 2.0), (-1.22, -0.1, 0.0),
+            (-0.92, -0.8, -2.5), (-1.12, 0.7, 1.2)]
+    over = ["duration_s=12.0"] + [f"robots[{i}].{k}={v!r}" for i, p in enumerate(pose)
+                                  for k, v in zip(("x_m", "y_m", "theta_rad"), p, strict=True)]
+    sc = load_scenario("paper", overrides=over).for_backend("mujoco")
+    rng = np.random.default_rng(sc.seed)
+    ref = simulate(sc, make_plant(sc, "mujoco", rng=rng), rng=rng, policy="nf_robust").arrays
+    got = {}
+    for heads in (True, False):
+        env = renv.load(sc, action="command", neighbour_headings=heads)
+        policy = make_policy("nf_robust", env)
+        ts, cmds = env.reset(), []
+        while not ts.last():
+            cmds.append(policy(ts))
+            ts = env.step(cmds[-1])
+        got[heads] = np.array(cmds)
+    n = len(got[True])
+    assert n == 600
+    np.testing.assert_array_equal(got[True], ref["cmd_limited"][:n])
+    differ = np.flatnonzero((got[False] != got[True]).any(axis=(1, 2)))
+    assert differ.size and differ[0] > 0  # nobody is at rest at t = 0
+    assert np.abs(got[False][:, 1:, 1] - got[True][:, 1:, 1]).max() > 0.1  # followers' omega
+
+
+def test_the_adapters_clock_counts_control_periods_from_first():
+    """A policy's observation carries t = k x control period, k counted from FIRST (the
+    robots' clock: nf_robust times its alignment with it)."""
+    from rendezvous.env.policies import _adapter
+
+    class Clock:
+        def __init__(self):
+            self.t = []
+
+        def reset(self):
+            self.t.append("reset")
+
+        def __call__(self, obs):
+            self.t.append(obs.t_s)
+            return PolicyOutput(np.zeros((obs.team.n, 2)))
+
+    env = renv.load("paper", time_limit=0.06)
+    core = Clock()
+    policy = _adapter(env, core)
+    for _ in range(2):
+        ts = env.reset()
+        while not ts.last():
+            ts = env.step(policy(ts))
+    assert core.t == ["reset", 0.0, 0.02, 0.04] * 2
 
 
 def test_domain_getters_cameras_and_headless_render():

@@ -59,6 +59,12 @@ Observations (``observation=``), a dict of float64 arrays with fixed shapes
   ``goal_rel``                  (N, 3)      informed: p* - p_i (m, world axes) and
                                             wrap(theta* - theta_i) (rad); followers: 0
   ``collision_avoidance``       (N,)        the broadcast bit: 1 while avoidance is on
+  ``neighbour_heading``         (N, K)      only with ``load(neighbour_headings=True)``:
+                                            the measured heading theta_j of each sensed
+                                            robot, rad, in (-pi, pi] (0 padding); the
+                                            paper's followers sense their neighbours'
+                                            orientation (``nf_robust``'s heading
+                                            alignment reads it)
   ============================  ==========  ==================================================
 
   Informed robots sense too (their rows of ``neighbour_*``); the paper's law
@@ -112,6 +118,7 @@ from ..run.pipeline import Pipeline
 from ..scenario import Scenario, load_scenario
 from ..sim.model import CAMERAS, BuiltModel
 from ..sim.plants.mujoco import MujocoPlant
+from .camera import free_rendering, overview_position, render_overview  # noqa: F401
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import (
     RewardConfig,
@@ -354,27 +361,6 @@ class RendezvousPhysics(dm_mujoco.Physics):
         self.plant.set_poses(poses)
 
 
-def free_rendering(physics: dm_mujoco.Physics) -> None:
-    """Free ``physics``' rendering contexts now (before interpreter exit tears EGL down);
-    the physics stays usable and a later ``render()`` makes a new context."""
-    with physics._contexts_lock:  # dm_control has no public call for the contexts alone
-        if physics._contexts:
-            physics._free_rendering_contexts()
-
-
-def render_overview(physics: dm_mujoco.Physics, render_mode: str | None,
-                    size: tuple[int, int]) -> np.ndarray | None:
-    """The ``overview`` camera's frame (H, W, 3) uint8 at ``size`` (H, W); None (with
-    Gymnasium's warning) when ``render_mode`` is None."""
-    if render_mode is None:
-        import gymnasium
-
-        gymnasium.logger.warn("render() called without render_mode='rgb_array'")
-        return None
-    h, w = size
-    return physics.render(height=h, width=w, camera_id=CAMERAS[0])
-
-
 # ----------------------------------------------------------------------------- model
 
 
@@ -409,12 +395,13 @@ class RendezvousTask(control.Task):
       init: :class:`InitConfig` for ``random_init``.
       reward: :class:`RewardConfig`.
       max_neighbours: K, the slots of the local observation (>= 1); default N - 1.
+      neighbour_headings: add ``neighbour_heading`` (N, K) to the local observation.
 
     Attributes:
       scenario, n_robots, action_mode, observation_mode, informed (N,) bool,
       body_radii (N,) m, v_max (N,) m/s, omega_max (N,) rad/s, wheel_max (N,) rad/s,
-      track (N,) m, max_neighbours, last_command (N, 2) (v, omega) applied at the
-      last step, termination_reason (None, ``"edge"`` or ``"collision"``),
+      track (N,) m, max_neighbours, neighbour_headings, last_command (N, 2) (v, omega)
+      applied at the last step, termination_reason (None, ``"edge"`` or ``"collision"``),
       n_steps (control steps per episode, set by :func:`load`).
     """
 
@@ -429,11 +416,19 @@ class RendezvousTask(control.Task):
         init: InitConfig | None = None,
         reward: RewardConfig | None = None,
         max_neighbours: int | None = None,
+        neighbour_headings: bool = False,
     ):
         self.scenario = scenario
         self.action_mode = action if action == COMMAND_ACTION \
             else _check_name("action", action, ACTIONS)
         self.observation_mode = _check_name("observation", observation, OBSERVATIONS)
+        if not isinstance(neighbour_headings, bool):
+            raise ScenarioError("neighbour_headings",
+                                f"must be True or False, got {neighbour_headings!r}")
+        if neighbour_headings and self.observation_mode != "local":
+            raise ScenarioError("neighbour_headings", "applies to observation='local' only "
+                                                      "(the global observation has every pose)")
+        self.neighbour_headings = neighbour_headings
         self.random_init = bool(random_init)
         self.init_config = _check_init_config(InitConfig() if init is None else init, scenario)
         self.reward_config = _check_reward_config(RewardConfig() if reward is None else reward)
@@ -521,7 +516,7 @@ class RendezvousTask(control.Task):
                 "goal": arr("goal", (3,)),
                 "collision_avoidance": flag("collision_avoidance", (1,)),
             }
-        return {
+        spec = {
             "heading": specs.BoundedArray((n,), np.float64, -math.pi, math.pi, name="heading"),
             "wheel_speeds": arr("wheel_speeds", (n, 2)),
             "neighbour_rel": arr("neighbour_rel", (n, k, 2)),
@@ -531,6 +526,10 @@ class RendezvousTask(control.Task):
             "goal_rel": arr("goal_rel", (n, 3)),
             "collision_avoidance": flag("collision_avoidance", (n,)),
         }
+        if self.neighbour_headings:
+            spec["neighbour_heading"] = specs.BoundedArray(
+                (n, k), np.float64, -math.pi, math.pi, name="neighbour_heading")
+        return spec
 
     # -- actions
 
@@ -594,7 +593,7 @@ class RendezvousTask(control.Task):
             poses = sample_initial_poses(self.scenario, rng=self._random, config=self.init_config)
             physics.set_poses(poses)
             self._edges = initial_edges(self.scenario, poses).astype(np.intp)
-            physics.model.ptr.cam_pos[cam] = _overview_position(physics, poses, self.scenario)
+            physics.model.ptr.cam_pos[cam] = overview_position(physics, poses, self.scenario)
         else:
             self._edges = self.scenario.initial_edges().astype(np.intp)
             physics.model.ptr.cam_pos[cam] = self._overview_pos0
@@ -650,7 +649,7 @@ class RendezvousTask(control.Task):
                 "collision_avoidance": np.array([on]),
             }
         v = self.local_view()
-        return {
+        obs = {
             "heading": v.heading,
             "wheel_speeds": speeds,
             "neighbour_rel": v.rel,
@@ -660,6 +659,9 @@ class RendezvousTask(control.Task):
             "goal_rel": v.goal_rel,
             "collision_avoidance": np.full(n, on),
         }
+        if self.neighbour_headings:
+            obs["neighbour_heading"] = v.nbr_heading.copy()
+        return obs
 
     # -- reward and termination
 
@@ -694,27 +696,6 @@ class RendezvousTask(control.Task):
         return 0.0
 
 
-def _overview_position(physics, poses: np.ndarray, scenario: Scenario) -> np.ndarray:
-    """Position of the top-down ``overview`` camera framing ``poses``, p* and the R_r ring.
-
-    The framing rule of :func:`rendezvous.sim.model.build_model` (bounding box plus
-    body radius + 0.3 m, fovy of the camera, aspect of the offscreen buffer).
-    """
-    model = physics.model.ptr
-    goal = np.array([scenario.goal.x_m, scenario.goal.y_m])
-    ring = scenario.constants.rendezvous_radius_m
-    pts = np.concatenate([poses[:, :2], goal[None, :],
-                          goal[None, :] + ring * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])])
-    pad = float(scenario.body_radii().max()) + 0.3
-    lo, hi = pts.min(axis=0) - pad, pts.max(axis=0) + pad
-    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
-    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERAS[0])
-    tan_half = math.tan(math.radians(float(model.cam_fovy[cam])) / 2.0)
-    aspect = model.vis.global_.offwidth / model.vis.global_.offheight
-    height = max(half[1] / tan_half, half[0] / (tan_half * aspect), 1.0)
-    return np.array([centre[0], centre[1], height])
-
-
 # ----------------------------------------------------------------------------- load
 
 
@@ -732,6 +713,7 @@ def load(
     reward: RewardConfig | None = None,
     max_neighbours: int | None = None,
     fast_path: bool = True,
+    neighbour_headings: bool = False,
 ) -> control.Environment:
     """The rendezvous environment of ``scenario`` on the MuJoCo robots.
 
@@ -754,6 +736,9 @@ def load(
       reward: :class:`RewardConfig`.
       max_neighbours: K slots of the local observation; default N - 1.
       fast_path: the plant's compiled control period (False: its numpy reference).
+      neighbour_headings: add ``neighbour_heading`` (N, K), the measured headings of
+        the sensed robots, to the local observation (default off: the observation
+        keeps its keys and flat size).
 
     Returns:
       A ``dm_control.rl.control.Environment``.
@@ -786,7 +771,7 @@ def load(
     task = RendezvousTask(
         sc, random=sc.seed if seed is None else int(seed), action=action,
         observation=observation, random_init=random_init, init=init, reward=reward,
-        max_neighbours=max_neighbours,
+        max_neighbours=max_neighbours, neighbour_headings=neighbour_headings,
     )
     task.n_steps = steps
     task.flat_observation = bool(kwargs.get("flat_observation", False))

@@ -29,7 +29,8 @@ from dm_env import specs
 from gymnasium import spaces
 
 from ..errors import UnknownNameError
-from .dmc import free_rendering, load, render_overview
+from .camera import free_rendering, render_overview
+from .dmc import load
 
 __all__ = ["RendezvousGymEnv", "GYM_IDS", "register"]
 

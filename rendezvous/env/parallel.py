@@ -69,7 +69,8 @@ from ..policies import make as make_core
 from ..policies.base import LocalView, Observation, Team
 from ..run.pipeline import command_limiter
 from ..scenario import Scenario
-from .dmc import free_rendering, load, render_overview
+from .camera import free_rendering, render_overview
+from .dmc import load
 from .init import InitConfig
 from .reward import REWARD_SHARING, RewardConfig
 from .vector_base import OBS_KEYS

@@ -22,8 +22,9 @@ for robot i, row i of the ``"local"`` observation only.
 ``ji_egerstedt``  tension-weighted rendezvous (Ji and Egerstedt 2007) with a leader
                   term, on the offset point (decentralized).
 ``nf_robust``     the paper's law with the ingredients of
-                  :mod:`rendezvous.policies.robust` (decentralized; follower heading
-                  alignment is skipped: the observation has no neighbour headings).
+                  :mod:`rendezvous.policies.robust` (decentralized; its follower
+                  heading alignment needs the neighbours' headings,
+                  ``load(neighbour_headings=True)``, and is skipped without them).
 ``random``        seeded uniform actions in [-1, 1].
 ================  ===============================================================
 """
@@ -31,6 +32,7 @@ for robot i, row i of the ``"local"`` observation only.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import dm_env
@@ -67,10 +69,21 @@ def _check_local(env, name: str):
     return task
 
 
-def observation_of(time_step: dm_env.TimeStep, team: Team) -> Observation:
-    """The :class:`Observation` of the environment's ``"local"`` observation (a ready view)."""
+def observation_of(time_step: dm_env.TimeStep, team: Team, *,
+                   t_s: float = math.nan) -> Observation:
+    """The :class:`Observation` of the environment's ``"local"`` observation (a ready view).
+
+    Args:
+      time_step: a time step of an environment with ``observation="local"``; its
+        ``neighbour_heading`` (present with ``load(neighbour_headings=True)``) becomes
+        the view's ``nbr_heading``.
+      team: the team's fixed facts.
+      t_s: the robots' clock, s (the adapters count control periods from the FIRST
+        step); NaN if unknown.
+    """
     obs = time_step.observation
     n = team.n
+    heads = obs.get("neighbour_heading")
     view = LocalView(
         heading=np.asarray(obs["heading"], dtype=float),
         rel=np.asarray(obs["neighbour_rel"], dtype=float),
@@ -79,8 +92,9 @@ def observation_of(time_step: dm_env.TimeStep, team: Team) -> Observation:
         goal_rel=np.asarray(obs["goal_rel"], dtype=float),
         avoidance=np.asarray(obs["collision_avoidance"]) > 0.5,
         informed=team.informed,
+        nbr_heading=None if heads is None else np.asarray(heads, dtype=float),
     )
-    return Observation(t_s=np.nan, pose=np.full((n, 3), np.nan), graph=None,
+    return Observation(t_s=float(t_s), pose=np.full((n, 3), np.nan), graph=None,
                        avoidance_on=bool(view.avoidance.any()), team=team, view=view)
 
 
@@ -88,11 +102,15 @@ def _adapter(env, core) -> Policy:
     task = _task(env)
     limits = task.scenario.command_limits()
     team = Team.of(task.scenario)
+    dt = task.scenario.timing.control_dt_s
+    k = [0]  # control periods since the FIRST step: the robots' clock
 
     def policy(time_step: dm_env.TimeStep) -> np.ndarray:
         if time_step.first():
             core.reset()
-        cmd = core(observation_of(time_step, team)).cmd
+            k[0] = 0
+        cmd = core(observation_of(time_step, team, t_s=k[0] * dt)).cmd
+        k[0] += 1
         return task.command_to_action(limit_commands(cmd, limits), env.physics)
 
     return policy

@@ -76,6 +76,9 @@ class LocalView:
       goal_rel: (N, 3) informed: p* - p_i (m) and wrap(theta* - theta_i) (rad); else 0.
       avoidance: (N,) bool, the broadcast avoidance bit.
       informed: (N,) bool.
+      nbr_heading: (N, K) measured headings theta_j of the sensed robots, rad (0
+        padding); None where they are not observed (the dm_control environment
+        without ``neighbour_headings``).
     """
 
     heading: np.ndarray
@@ -85,6 +88,7 @@ class LocalView:
     goal_rel: np.ndarray
     avoidance: np.ndarray
     informed: np.ndarray
+    nbr_heading: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -157,8 +161,9 @@ def local_view(pose: np.ndarray, graph: SensedGraph, avoidance_on: bool, team: T
         rank[order] = np.arange(len(pairs)) - starts[pairs[order, 0]]
         keep = rank < k
         pairs, in_nbr, rel_pairs = pairs[keep], in_nbr[keep], rel_pairs[keep]
-    _, mask, slot = padded_neighbours(n, pairs, min_width=k)
+    idx, mask, slot = padded_neighbours(n, pairs, min_width=k)
     mask = mask[:, :k]
+    nbr_heading = np.where(mask, pose[idx[:, :k], 2], 0.0)
     in_set = np.zeros_like(mask)
     in_set[pairs[:, 0], slot] = in_nbr
     rel = np.zeros((n, k, 2))
@@ -169,7 +174,7 @@ def local_view(pose: np.ndarray, graph: SensedGraph, avoidance_on: bool, team: T
     goal_rel[informed, 2] = wrap_angle(team.goal[2] - pose[informed, 2])
     return LocalView(heading=pose[:, 2].copy(), rel=rel, mask=mask, in_set=in_set,
                      goal_rel=goal_rel, avoidance=np.full(n, bool(avoidance_on)),
-                     informed=informed.copy())
+                     informed=informed.copy(), nbr_heading=nbr_heading)
 
 
 def neighbour_rows(own_xy: np.ndarray, heading: np.ndarray, rel: np.ndarray,

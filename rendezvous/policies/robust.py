@@ -64,9 +64,10 @@ can show what each buys:
   theta*, all together, without it).
   The informed robot holds theta*, so over a connected graph the headings
   reach theta* (consensus with one fixed agent). Needs the neighbours'
-  headings and the time: from the measured poses in the closed loop; on a
-  ready local view (the dm_control environment, which observes neither) it is
-  skipped.
+  headings (the view's ``nbr_heading``: the measured poses in the closed loop, the
+  ``neighbour_heading`` observation of the dm_control environment loaded with
+  ``neighbour_headings=True``, whose adapters also keep the robots' clock) and
+  the time; on a view without them it is skipped.
 
 Decentralized: robot i uses its own heading, what it senses (relative
 positions, its neighbours' headings), its own clock and, if informed,
@@ -313,27 +314,18 @@ class RobustNavigationFunction:
                 if cfg.leader_clearance:  # forward or in reverse: not into a robot
                     v *= _path_ramp(view, v, cfg)[0]
                 cmd[final, 0] = v[final]
-        if cfg.follower_align and obs.view is None and self._arrived_s is not None:
-            heads = self._neighbour_headings(obs)
-            if heads is not None:
-                sin_m = np.where(obs.graph.nbr_mask, np.sin(heads), 0.0).sum(axis=1)
-                cos_m = np.where(obs.graph.nbr_mask, np.cos(heads), 0.0).sum(axis=1)
-                has = obs.graph.nbr_mask.any(axis=1) & (np.hypot(sin_m, cos_m) > 1e-9)
-                rest = (law.k_v * np.linalg.norm(out.grad, axis=1) < cfg.align_speed_mps) \
-                    | (obs.t_s - self._arrived_s >= cfg.settle_s)
-                align = follower & has & rest
-                target = np.arctan2(sin_m, cos_m)
-                # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot in
-                # its path (bodies pressed together push each other's headings off)
-                free = _path_ramp(view, out.cmd[:, 0], cfg)[0]
-                cmd[align, 0] = out.cmd[align, 0] * free[align]
-                cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
+        if cfg.follower_align and self._arrived_s is not None and view.nbr_heading is not None:
+            nbr = view.in_set  # N_i's slots
+            sin_m = np.where(nbr, np.sin(view.nbr_heading), 0.0).sum(axis=1)
+            cos_m = np.where(nbr, np.cos(view.nbr_heading), 0.0).sum(axis=1)
+            has = nbr.any(axis=1) & (np.hypot(sin_m, cos_m) > 1e-9)
+            rest = (law.k_v * np.linalg.norm(out.grad, axis=1) < cfg.align_speed_mps) \
+                | (obs.t_s - self._arrived_s >= cfg.settle_s)
+            align = follower & has & rest
+            target = np.arctan2(sin_m, cos_m)
+            # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot in
+            # its path (bodies pressed together push each other's headings off)
+            free = _path_ramp(view, out.cmd[:, 0], cfg)[0]
+            cmd[align, 0] = out.cmd[align, 0] * free[align]
+            cmd[align, 1] = cfg.k_align * wrap_angle(target[align] - th[align])
         return PolicyOutput(cmd, out.phi)
-
-    @staticmethod
-    def _neighbour_headings(obs: Observation):
-        """(N, M) the measured headings of the robots in each row's N_i slots (the graph's)."""
-        g = obs.graph
-        if g is None or g.nbr_idx.size == 0:
-            return None
-        return obs.pose[g.nbr_idx, 2]
