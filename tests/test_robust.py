@@ -81,6 +81,34 @@ def test_every_ingredient_off_is_the_papers_law_bit_for_bit(sc):
     np.testing.assert_array_equal(got.phi, want.phi)
 
 
+def test_body_margin_widens_the_collision_term_until_the_arrival_bit(sc):
+    """Until the bit the law runs with delta1 = 0.5 m: B_ij = sigma(k1 (d - delta1/2)),
+    k1 = 2 ln 99 / delta1, is 0.5 at d = 0.25 m (a 5 cm gap between two 0.1 m bodies)
+    and 1 / (1 + 99**0.2) = 0.285 at body contact (0.2 m), against 0.5 there with the
+    paper's 0.4 m; after it, the scenario's law."""
+    from rendezvous.core.navigation import collision_weight
+
+    wide = replace(sc.control_params().nav, delta1_m=0.5)
+    assert float(collision_weight(0.25, wide)) == pytest.approx(0.5, abs=1e-15)
+    assert float(collision_weight(0.2, wide)) == pytest.approx(1.0 / (1.0 + 99.0 ** 0.2),
+                                                              rel=1e-12)
+    assert float(collision_weight(0.2, sc.control_params().nav)) == pytest.approx(0.5)
+    cfg = replace(ALL_OFF, body_margin=True)
+    pose = [list(p) for p in POSE]
+    pose[5][:2] = [-1.85, 0.9]  # followers 1 and 5 0.25 m apart
+    obs = _obs(sc, pose, senses_informed=False)
+    before = RobustNavigationFunction(sc, config=cfg)(obs).cmd
+    params = replace(sc.control_params(), nav=wide)
+    np.testing.assert_array_equal(before, NavigationFunction(sc, params=params)(obs).cmd)
+    paper = NavigationFunction(sc)(obs).cmd
+    assert np.abs(before[[1, 5]] - paper[[1, 5]]).max() > 1e-3
+    after_bit = _arrived()  # robot 0 within 3 cm of p*: the bit is set at this step
+    pol = RobustNavigationFunction(sc, config=cfg)
+    pol(_obs(sc, after_bit, senses_informed=False))
+    obs2 = _obs(sc, after_bit, t_s=0.02, senses_informed=False)
+    np.testing.assert_array_equal(pol(obs2).cmd, NavigationFunction(sc)(obs2).cmd)
+
+
 def _leader_cmd(sc, pose, cfg):
     obs = _obs(sc, pose)
     return RobustNavigationFunction(sc, config=cfg)(obs).cmd[0], \
@@ -250,7 +278,7 @@ def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
     np.testing.assert_array_equal(
         make("nf_robust-turn_first", sc)(obs).cmd,
         RobustNavigationFunction(sc, config=RobustConfig().without("turn_first"))(obs).cmd)
-    with pytest.raises(UnknownNameError, match="valid: always_avoid, dipole_side"):
+    with pytest.raises(UnknownNameError, match="valid: always_avoid, body_margin, dipole_side"):
         check_policy_names(["nf_robust-magic"])
     for bad in ("nf_robust-", "nf_robust-turn_first-turn_first", "nf-turn_first"):
         with pytest.raises(UnknownNameError, match="nf_robust-INGREDIENT"):
@@ -259,7 +287,7 @@ def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
     assert args.policy == "nf_robust-dipole_side"
     spec = load_sweep("beyond_paper_ablation")
     runs = expand_runs(spec)
-    assert {r.policy for r in runs} == {"nf_robust", *ablation_names()} and len(runs) == 1440
+    assert {r.policy for r in runs} == {"nf_robust", *ablation_names()} and len(runs) == 1600
     # every condition of it makes valid starts (the mirrored one too: Assumption 1 is
     # checked on the scenario's poses before the layout is drawn)
     from rendezvous.lab.sweep import validate_runs

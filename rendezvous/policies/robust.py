@@ -69,6 +69,16 @@ can show what each buys:
   ``neighbour_headings=True``, whose adapters also keep the robots' clock) and
   the time; on a view without them it is skipped.
 
+* ``body_margin`` — two followers driving side by side at about v_max converge
+  at 3-4 cm/s and touch in the first 5-13 s (measured: 15 of 600 study runs), and
+  followers all around the informed robot ring it and never make way (5 of 600):
+  the paper's B_ij = sigma(k1 (d - delta1/2)) is written for points, and with
+  delta1 = 0.4 m it is 0.5 at d = 0.2 m, where two TurtleBot3 bodies touch. Until
+  the arrival bit the law is evaluated with delta1 = ``approach_delta1_m`` (0.5 m:
+  B_ij = 0.5 at a 5 cm gap between the bodies, its slope k1 = 2 ln((1 - eps) / eps)
+  / delta1 with it), then with the scenario's delta1, so that the followers pack as
+  tightly around p* as before.
+
 Decentralized: robot i uses its own heading, what it senses (relative
 positions, its neighbours' headings), its own clock and, if informed,
 p* - p_i and theta*; with ``follower_align`` the followers also receive the
@@ -91,7 +101,8 @@ from .nf import NavigationFunction
 __all__ = ["RobustConfig", "RobustNavigationFunction", "INGREDIENTS"]
 
 INGREDIENTS = ("leader_yield", "leader_clearance", "turn_first", "always_avoid",
-               "dipole_side", "leader_final_turn", "leader_pack", "follower_align")
+               "dipole_side", "leader_final_turn", "leader_pack", "follower_align",
+               "body_margin")
 """The boolean options of :class:`RobustConfig`, each one ingredient."""
 
 
@@ -101,7 +112,9 @@ class RobustConfig:
 
     Attributes:
       leader_yield, leader_clearance, turn_first, always_avoid, dipole_side,
-        leader_final_turn, follower_align: the ingredients (module docstring).
+        leader_final_turn, follower_align, body_margin: the ingredients (module docstring).
+      approach_delta1_m: with ``body_margin``, the law's delta1 until the arrival bit, m
+        (the scenario's afterwards).
       yield_full_m: the informed robot drives at full speed while its longest
         sensed edge is at most this, m (0.75 R for R = 2 m).
       yield_stop_m: it stops when its longest sensed edge reaches this, m (R - 0.15 m).
@@ -134,6 +147,8 @@ class RobustConfig:
     leader_final_turn: bool = True
     leader_pack: bool = True
     follower_align: bool = True
+    body_margin: bool = True
+    approach_delta1_m: float = 0.5
     yield_full_m: float = 1.5
     yield_stop_m: float = 1.85
     clearance_stop_m: float = 0.25
@@ -149,8 +164,8 @@ class RobustConfig:
     pack_offset_max_m: float = 0.4
 
     def check(self, sensing_radius_m: float) -> RobustConfig:
-        for name in ("yield_full_m", "yield_stop_m", "clearance_stop_m", "clearance_free_m",
-                     "clearance_width_m", "k_detour",
+        for name in ("approach_delta1_m", "yield_full_m", "yield_stop_m", "clearance_stop_m",
+                     "clearance_free_m", "clearance_width_m", "k_detour",
                      "final_turn_radius_m", "align_speed_mps", "settle_s", "k_align", "k_pack",
                      "pack_speed_mps", "pack_offset_max_m"):
             value = getattr(self, name)
@@ -265,6 +280,11 @@ class RobustNavigationFunction:
         if self.config.dipole_side:
             params = dataclasses.replace(params, heading_mode="dipole_side")
         self.law = NavigationFunction(scenario, compiled=compiled, params=params)
+        self.approach_law = self.law
+        if self.config.body_margin:
+            nav = dataclasses.replace(params.nav, delta1_m=self.config.approach_delta1_m)
+            self.approach_law = NavigationFunction(
+                scenario, compiled=compiled, params=dataclasses.replace(params, nav=nav))
         self.team = self.law.team
         self.reset()
 
@@ -272,7 +292,8 @@ class RobustNavigationFunction:
         self._arrived_s = None  # when the arrival bit was set (latched)
 
     def __call__(self, obs: Observation) -> PolicyOutput:
-        cfg, team, law = self.config, self.team, self.law
+        cfg, team = self.config, self.team
+        law = self.law if self._arrived_s is not None else self.approach_law
         informed = team.informed
         out = law.law_output(obs, always_avoid=cfg.always_avoid)
         cmd = out.cmd.copy()
