@@ -133,16 +133,19 @@ def test_leader_yield_by_hand(sc):
 
 def test_leader_clearance_by_hand(sc):
     cfg = replace(ALL_OFF, leader_clearance=True)
-    # robot 0 at (-1, 0.2) facing 0.3 rad and driving forward (v > 0); a follower 0.375 m
-    # ahead (midway between 0.25 and 0.5 m), 0.05 m to the left of its line of travel,
-    # halves v, and omega is half the law's plus half the detour turn away from it
-    # (to the right: -k_detour = -1.5 rad/s)
+    # robot 0 at (-1, 0.2) facing -0.1 rad, where the law drives forward (v > 0) and turns
+    # slower than the detour (|omega| < 1.5 rad/s); a follower 0.375 m ahead (midway
+    # between 0.25 and 0.5 m), 0.05 m to the left of its line of travel, halves v, and
+    # omega is half the law's plus half the detour turn away from it (to the right:
+    # -k_detour = -1.5 rad/s)
     pose = [list(p) for p in POSE]
-    h, left = np.array([math.cos(0.3), math.sin(0.3)]), np.array([-math.sin(0.3), math.cos(0.3)])
+    pose[0][2] = -0.1
+    h, left = np.array([math.cos(-0.1), math.sin(-0.1)]), np.array([math.sin(0.1), math.cos(0.1)])
     fwd = math.sqrt(0.375**2 - 0.05**2)
     pose[1][:2] = np.array([-1.0, 0.2]) + fwd * h + 0.05 * left
     got, ref = _leader_cmd(sc, pose, cfg)
-    assert ref[0] > 0.0 and got[0] == pytest.approx(0.5 * ref[0], rel=1e-12)
+    assert ref[0] > 0.0 and abs(ref[1]) < 1.5
+    assert got[0] == pytest.approx(0.5 * ref[0], rel=1e-12)
     assert got[1] == pytest.approx(0.5 * ref[1] - 0.5 * 1.5, rel=1e-12)
     # the same distance on the right: the detour turns left
     pose[1][:2] = np.array([-1.0, 0.2]) + fwd * h - 0.05 * left
@@ -159,6 +162,19 @@ def test_leader_clearance_by_hand(sc):
     pose[1][:2] = np.array([-1.0, 0.2]) + 0.24 * h + 0.01 * left
     got, ref = _leader_cmd(sc, pose, cfg)
     assert got[0] == 0.0 and got[1] == -1.5
+    # a law that turns at least as fast as the detour keeps its own turn (a detour
+    # against it would cancel it): facing 0.3 rad the law turns right at 7.9 rad/s; the
+    # follower 0.375 m ahead on the left halves v, omega stays the law's, and at touching
+    # distance it turns in place at the law's rate
+    pose = [list(p) for p in POSE]
+    h, left = np.array([math.cos(0.3), math.sin(0.3)]), np.array([-math.sin(0.3), math.cos(0.3)])
+    pose[1][:2] = np.array([-1.0, 0.2]) + fwd * h + 0.05 * left
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert ref[0] > 0.0 and ref[1] <= -1.5
+    assert got[0] == pytest.approx(0.5 * ref[0], rel=1e-12) and got[1] == ref[1]
+    pose[1][:2] = np.array([-1.0, 0.2]) + 0.24 * h + 0.01 * left
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert got[0] == 0.0 and got[1] == ref[1]
 
 
 def test_turn_first_by_hand(sc):

@@ -19,7 +19,10 @@ can show what each buys:
   same ramp into a detour turn (``k_detour``) away from that robot, so that it
   goes round a follower at rest instead of waiting behind it for ever
   (measured: a team still from 20 s to 240 s, 13.8 m from p*, with the speed
-  scaling alone).
+  scaling alone). A law that turns at least as fast as ``k_detour`` keeps its own
+  turn (the turn sweeps the corridor anyway; a detour against it cancelled it:
+  measured, ringed by followers, the informed robot drove straight away from p*
+  for 230 s, 12.6 m to 16.7 m from it).
 * ``turn_first`` — a follower whose heading error is above pi/2 reverses
   along its heading (v = k_v |grad phi| cos e < 0) while it turns: with this
   option v is multiplied by max(cos e, 0) as well, so it turns (almost) in
@@ -125,7 +128,8 @@ class RobustConfig:
       clearance_width_m: a sensed robot is in the path when its centre is ahead and
         less than this from the line of travel, m (two body radii plus 5 cm).
       k_detour: the informed robot's turn away from a robot in its path when stopped
-        by it, rad/s (blended with the law's omega by the clearance ramp).
+        by it, rad/s (blended with the law's omega by the clearance ramp; a law's omega
+        of at least this magnitude is kept instead).
       final_turn_radius_m: within this distance of p* the informed robot has arrived
         (the arrival bit, latched) and turns to theta*, m.
       k_pack: gain of the informed robot's packing motion, 1/s.
@@ -318,7 +322,12 @@ class RobustNavigationFunction:
             scale *= free
             # blocked: turn away from the robot in the path (blended with the law's
             # omega by the ramp), so that it leaves the corridor and is passed
-            turn = free * cmd[:, 1] - (1.0 - free) * cfg.k_detour * side
+            # a law turning at least as fast as the detour keeps its turn: the turn sweeps
+            # the corridor anyway, and a detour against it cancels it (measured: ringed by
+            # followers, the informed robot drove straight away from p* for 230 s)
+            law_w = cmd[:, 1]
+            detour = np.where(np.abs(law_w) >= cfg.k_detour, law_w, -cfg.k_detour * side)
+            turn = free * law_w + (1.0 - free) * detour
             cmd[informed, 1] = turn[informed]
         cmd[informed, 0] *= scale[informed]
         near = informed & (np.linalg.norm(view.goal_rel[:, :2], axis=1)
