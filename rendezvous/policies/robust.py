@@ -73,8 +73,7 @@ can show what each buys:
   the time; on a view without them it is skipped.
 
 * ``body_margin`` — two followers driving side by side at about v_max converge
-  at 3-4 cm/s and touch in the first 5-13 s (measured: 15 of 600 study runs), and
-  followers all around the informed robot ring it and never make way (5 of 600):
+  at 3-4 cm/s and touch in the first 5-13 s (measured: 15 of 600 study runs):
   the paper's B_ij = sigma(k1 (d - delta1/2)) is written for points, and with
   delta1 = 0.4 m it is 0.5 at d = 0.2 m, where two TurtleBot3 bodies touch. Until
   the arrival bit the law is evaluated with delta1 = ``approach_delta1_m`` (0.5 m:
