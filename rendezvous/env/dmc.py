@@ -118,7 +118,7 @@ from ..run.pipeline import Pipeline
 from ..scenario import Scenario, load_scenario
 from ..sim.model import CAMERAS, BuiltModel
 from ..sim.plants.mujoco import MujocoPlant
-from .camera import free_rendering, overview_position, render_overview  # noqa: F401
+from .camera import overview_position
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import (
     RewardConfig,
