@@ -148,7 +148,9 @@ def _cmd_sweep(args) -> int:
                   f"{out}; rerun the same command to go on", file=sys.stderr)
             raise
         print(f"sweep {spec.name}: {report.ran} runs in {report.wall_s:.1f} s wall, "
-              f"{report.skipped} already done, {len(report.rows)} of {report.total} in the table"
+              f"{report.skipped} already done, {report.finished} of {report.total} in the table"
+              + (f" ({len(report.rows)} rows in all)" if len(report.rows) != report.finished
+                 else "")
               + (f", {report.retried} retried" if report.retried else ""))
     if not args.no_summary:
         path = summarize(spec, out, report=report,

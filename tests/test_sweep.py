@@ -130,6 +130,25 @@ def test_parallel_sweep_then_rerun_skips_everything(tmp_path):
     assert strip(json.loads(json.dumps(again))) == strip(row)
 
 
+def test_part_specs_share_a_folder_and_the_report_counts_only_its_own_runs(tmp_path, capsys):
+    """Two parts of one sweep (each one noise level) written into one folder: the second
+    part runs only its own 4 runs, and its report line counts its runs in the table (4 of
+    4), not every row of the folder (8)."""
+    out = tmp_path / "out"
+    first = write_spec(tmp_path, noise="[0.0]", name="a.toml")
+    second = write_spec(tmp_path, noise="[0.05]", name="b.toml")
+    argv = ["--out", str(out), "--workers", "1", "--quiet", "--no-summary"]
+    assert main(["sweep", str(first), *argv]) == 0
+    assert "4 runs in" in capsys.readouterr().out
+    assert main(["sweep", str(second), *argv]) == 0
+    line = capsys.readouterr().out
+    assert "4 runs in" in line and ", 0 already done, 4 of 4 in the table (8 rows in all)" in line
+    assert main(["sweep", str(second), *argv]) == 0
+    assert ", 4 already done, 4 of 4 in the table (8 rows in all)" in capsys.readouterr().out
+    rep = run_sweep(load_sweep(first), out=out, workers=1, progress=False)
+    assert (rep.ran, rep.skipped, rep.finished, len(rep.rows)) == (0, 4, 4, 8)
+
+
 def test_interrupt_keeps_finished_rows_and_resume_completes(tmp_path, monkeypatch):
     spec = load_sweep(write_spec(tmp_path))
     out = tmp_path / "out"

@@ -631,6 +631,8 @@ class SweepReport:
       retried: rows of the table that were run again (status in RETRY_STATUSES).
       failed: rows of this call whose status is in RETRY_STATUSES (the next run
         retries them).
+      finished: the spec's runs with a finished row in the table (``rows`` may also
+        hold rows of other runs written into the same folder); None: not counted.
     """
 
     total: int
@@ -640,6 +642,7 @@ class SweepReport:
     rows: list
     retried: int = 0
     failed: int = 0
+    finished: int | None = None
 
 
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
@@ -751,7 +754,8 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
             bar.close()
     wall = time.perf_counter() - t0
     return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows,
-                       retried=len(retry & {r.run_id for r in todo}), failed=len(failed))
+                       retried=len(retry & {r.run_id for r in todo}), failed=len(failed),
+                       finished=_finished(rows, runs))
 
 
 def _run_adaptive(spec: SweepSpec, *, out: Path, max_runs: int | None, **kw) -> SweepReport:
@@ -769,8 +773,15 @@ def _run_adaptive(spec: SweepSpec, *, out: Path, max_runs: int | None, **kw) -> 
             break
         rep = _run_locked(spec, out, max_runs=None, runs=todo, **kw)
         ran, wall, rows = ran + rep.ran, wall + rep.wall_s, rep.rows
+    rows = rows or read_results(out)
     return SweepReport(total=skipped + ran, skipped=skipped, ran=ran, wall_s=wall,
-                       rows=rows or read_results(out))
+                       rows=rows, finished=_finished(rows, universe))
+
+
+def _finished(rows: list[dict], runs: list[SweepRun]) -> int:
+    """How many of ``runs`` have a row in ``rows`` whose status is not retried."""
+    ids = {r.run_id for r in runs}
+    return len({r["run_id"] for r in rows if r.get("status") not in RETRY_STATUSES} & ids)
 
 
 def _sanitize(row: dict) -> dict:
