@@ -9,9 +9,12 @@ import pytest
 
 from rendezvous.core.diagnostics import (
     DIAGNOSTIC_KEYS,
+    TIP_KEYS,
+    TIP_OVER_RAD,
     compute_diagnostics,
     first_broken_guarantee,
     lambda2_series,
+    tilt_from_quaternion,
 )
 from rendezvous.core.graph import algebraic_connectivity
 from rendezvous.core.kinematics import unicycle_step
@@ -121,7 +124,7 @@ def test_metrics_json_gains_the_diagnostics_and_keeps_every_old_key(tmp_path, ba
     res = run(sc, backend=backend, out=tmp_path)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert list(m)[: len(METRIC_KEYS)] == list(METRIC_KEYS)
-    assert list(m)[len(METRIC_KEYS):] == list(DIAGNOSTIC_KEYS)
+    assert list(m)[len(METRIC_KEYS):] == list(DIAGNOSTIC_KEYS) + list(TIP_KEYS)
     a = np.load(tmp_path / "trajectory.npz")
     assert a["lambda2"].shape == a["t"].shape
     assert m["lambda2_min"] == pytest.approx(a["lambda2"].min())
@@ -140,6 +143,7 @@ def test_metrics_json_gains_the_diagnostics_and_keeps_every_old_key(tmp_path, ba
     assert m["first_broken_time_s"] == pytest.approx(3.0)
     if backend == "kinematic":
         assert m["slip_mean_abs"] is None and m["torque_saturation_fraction"] is None
+        assert all(m[k] is None for k in TIP_KEYS) and "tilt" not in a
         assert m["tracking_v_rms_mps"] < 1e-4 and m["tracking_omega_rms_radps"] < 1e-10
     else:
         # measured over these 3 s: slip mean 0.0043, p95 0.016, 0.6 % of samples above 0.1;
@@ -151,6 +155,10 @@ def test_metrics_json_gains_the_diagnostics_and_keeps_every_old_key(tmp_path, ba
         assert 0.01 < m["tracking_v_rms_mps"] < 0.03
         assert 0.08 < m["tracking_omega_rms_radps"] < 0.3
         assert a["torque_saturated"].shape == a["torque"].shape
+        # upright all the way: the chassis pitches under 0.02 rad as it accelerates
+        assert a["tilt"].shape == a["pose"].shape[:2]
+        assert m["tip_overs"] == 0 and m["first_tip_over_time_s"] is None
+        assert 0.0 < m["max_tilt_rad"] == a["tilt"].max() < 0.02
     assert res.metrics == m
 
 
@@ -192,4 +200,98 @@ def test_collision_margin_of_a_large_team_a_lost_robot_and_an_early_end():
                                 body_radii=[0.1, 0.1, 0.1], sensing_radius_m=5.0,
                                 control_dt_s=0.1, converged=False)
     assert d["collision_margin_m"] == pytest.approx(1.0 - 0.2, abs=1e-12)
+
+
+# ----------------------------------------------------------------------------- tip-overs
+
+
+def _rot(axis: str, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def _quat(axis: str, angle: float) -> np.ndarray:
+    v = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}[axis]
+    return np.array([np.cos(angle / 2), *(np.sin(angle / 2) * np.array(v, dtype=float))])
+
+
+def _mul(a, b):  # Hamilton product, (w, x, y, z)
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def test_tilt_of_hand_worked_rotations():
+    """The tilt is the angle between R e_z and e_z, R from rotation matrices by hand."""
+    cases = [(("z", 1.0),), (("x", np.radians(30)),), (("y", np.pi),), (("y", -0.3),),
+             (("z", 2.0), ("x", np.radians(40))), (("x", 0.5), ("y", 0.5))]
+    for rots in cases:
+        q, m = np.array([1.0, 0, 0, 0]), np.eye(3)
+        for axis, angle in rots:
+            q, m = _mul(q, _quat(axis, angle)), m @ _rot(axis, angle)
+        want = np.arccos(np.clip((m @ [0, 0, 1])[2], -1, 1))
+        assert tilt_from_quaternion(q) == pytest.approx(want, abs=1e-12), rots
+        assert tilt_from_quaternion(3.0 * q) == pytest.approx(want, abs=1e-12)  # not unit
+    assert tilt_from_quaternion(_quat("z", 1.0)) == 0.0  # a heading does not tilt
+    assert tilt_from_quaternion(_quat("x", np.radians(30))) == pytest.approx(np.radians(30))
+    assert tilt_from_quaternion(_quat("y", np.pi)) == pytest.approx(np.pi)  # upside down
+    assert tilt_from_quaternion(np.zeros((2, 3, 4)) + [1, 0, 0, 0]).shape == (2, 3)
+    with pytest.raises(ValueError, match=r"quat must have shape \(\.\.\., 4\), got \(3,\)"):
+        tilt_from_quaternion([1.0, 0.0, 0.0])
+
+
+def test_tip_overs_of_a_hand_made_series():
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    tilt = np.array([[0.0, 0.0, 0.1], [0.5, 0.0, 0.1], [0.9, 0.0, np.nan], [0.2, 0.0, 0.8],
+                     [0.2, 0.0, 3.1]])  # robot 0 over 45 deg at 2 s and back; robot 2 at 3 s
+    pose = np.zeros((5, 3, 3))
+    pose[..., 0] = [0.0, 1.0, 2.0]
+    kw = dict(t=t, pose=pose, cmd_applied=None, collision_avoidance=np.ones(5, bool),
+              edges=np.zeros((0, 2)), body_radii=np.full(3, 0.1), sensing_radius_m=2.0,
+              control_dt_s=1.0, converged=True)
+    d = compute_diagnostics(**kw, tilt=tilt)
+    assert (d["max_tilt_rad"], d["tip_overs"], d["first_tip_over_time_s"]) == (3.1, 2, 2.0)
+    d = compute_diagnostics(**kw, tilt=np.minimum(tilt, TIP_OVER_RAD))  # 45 deg is not over
+    assert (d["tip_overs"], d["first_tip_over_time_s"]) == (0, None)
+    d = compute_diagnostics(**kw)
+    assert all(d[k] is None for k in TIP_KEYS)
+    with pytest.raises(ValueError, match=r"tilt must have shape \(T, N\) = \(5, N\)"):
+        compute_diagnostics(**kw, tilt=tilt[:4])
+
+
+def test_a_robot_laid_on_its_side_is_counted_as_tipped_over(tmp_path):
+    """Robot 2 starts on its side (rotated 90 deg about its forward axis after the
+    plant's reset): the recorded tilt is MuJoCo's own chassis orientation (the z column
+    of xmat), robot 2 tipped over from t = 0 and the others stay upright."""
+    import mujoco
+
+    from rendezvous.run.loop import make_plant, metrics_of, simulate
+
+    sc = load_scenario("paper", overrides=["duration_s=0.5"]).for_backend("mujoco")
+    rng = np.random.default_rng(0)
+    plant = make_plant(sc, "mujoco", rng=rng)
+    reset = plant.reset
+    adr = int(plant.built.free_qpos_adr[2])
+
+    def reset_on_its_side():
+        reset()
+        d = plant.data
+        d.qpos[adr + 2] = 0.1  # the body disk's radius: it lies on its side
+        d.qpos[adr + 3:adr + 7] = _mul(d.qpos[adr + 3:adr + 7].copy(), _quat("x", np.pi / 2))
+        mujoco.mj_forward(plant.model, d)
+
+    plant.reset = reset_on_its_side
+    traj = simulate(sc, plant, rng=rng)
+    tilt = traj.arrays["tilt"]
+    body = plant.built.chassis_body_ids
+    mujoco.mj_kinematics(plant.model, plant.data)  # xmat of the final qpos (mj_step's is older)
+    want = np.arccos(np.clip(plant.data.xmat[body].reshape(-1, 3, 3)[:, 2, 2], -1, 1))
+    np.testing.assert_allclose(tilt[-1], want, atol=1e-9)
+    assert abs(tilt[0, 2] - np.pi / 2) < 1e-9 and tilt[:, 2].min() > np.radians(60)
+    assert np.delete(tilt, 2, axis=1).max() < 0.02
+    m = metrics_of(sc, traj)
+    assert (m["tip_overs"], m["first_tip_over_time_s"]) == (1, 0.0)
 

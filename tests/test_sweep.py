@@ -8,13 +8,14 @@ from pathlib import Path
 import pytest
 
 from rendezvous.cli import main
-from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
+from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS, TIP_KEYS
 from rendezvous.core.metrics import METRIC_KEYS
 from rendezvous.errors import ScenarioError
 from rendezvous.lab.summary import summarize
 from rendezvous.lab.sweep import (
     RESULTS_CSV,
     RESULTS_JSONL,
+    ROW_KEYS,
     expand_runs,
     load_sweep,
     read_results,
@@ -242,17 +243,27 @@ def test_effort_column_is_the_integral_of_the_wheel_torques_and_old_tables_resum
         tau2 = (z["torque"] ** 2).sum(axis=2)  # (T, N)
         approx = float(np.mean((tau2[1:] * np.diff(z["t"])[:, None]).sum(axis=0)))
         assert approx > 0.01 and r["effort_torque_sq"] == pytest.approx(approx, rel=1e-9)
-    # the same table as an older version wrote it: no effort column
-    meta = json.loads((out / "sweep.json").read_text())
-    meta["columns"].remove("effort_torque_sq")
+    assert all(r["tip_overs"] == 0 for r in rows)  # MuJoCo: the tip-over columns too
+    # the same table as older versions wrote it: no effort column and no tip-over columns
+    # (before effort_torque_sq), or effort but no tip-over columns (before TIP_KEYS)
+    first = json.loads((out / RESULTS_JSONL).read_text().splitlines()[0])
+    for dropped in (ROW_KEYS, TIP_KEYS):
+        meta = json.loads((out / "sweep.json").read_text())
+        meta["columns"] = [c for c in meta["columns"] if c not in dropped]
+        (out / "sweep.json").write_text(json.dumps(meta))
+        old = {k: v for k, v in first.items() if k not in dropped}
+        (out / RESULTS_JSONL).write_text(json.dumps(old) + "\n")  # the other seed runs again
+        run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False)
+        rows = {r["seed"]: r for r in read_results(out)}
+        assert len(rows) == 2 and all(rows[old["seed"]].get(k) is None for k in dropped)
+        assert rows[1 - old["seed"]]["effort_torque_sq"] > 0.01
+        assert rows[1 - old["seed"]]["tip_overs"] == 0
+        assert json.loads((out / "sweep.json").read_text())["columns"][-len(ROW_KEYS):] == \
+            list(ROW_KEYS)
+        header = (out / RESULTS_CSV).read_text().splitlines()[0].split(",")
+        assert header[-len(ROW_KEYS):] == list(ROW_KEYS)
+    # a table with other columns is still refused
+    meta["columns"] = meta["columns"][:-1] + ["something_else"]
     (out / "sweep.json").write_text(json.dumps(meta))
-    lines = (out / RESULTS_JSONL).read_text().splitlines()
-    old = json.loads(lines[0])
-    del old["effort_torque_sq"]
-    (out / RESULTS_JSONL).write_text(json.dumps(old) + "\n")  # seed 1 to run again
-    run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False)
-    rows = {r["seed"]: r for r in read_results(out)}
-    assert rows[old["seed"]].get("effort_torque_sq") is None and len(rows) == 2
-    assert rows[1 - old["seed"]]["effort_torque_sq"] > 0.01
-    assert "effort_torque_sq" in json.loads((out / "sweep.json").read_text())["columns"]
-    assert (out / RESULTS_CSV).read_text().splitlines()[0].split(",")[-1] == "effort_torque_sq"
+    with pytest.raises(ScenarioError, match="holds the results of another sweep"):
+        run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False)

@@ -710,7 +710,8 @@ def test_grid_runs_are_every_combination_in_file_order(tmp_path):
                                  'perturbations.sensing.dropout_mode="hold"')
     assert columns(spec)[:7] == ["run_id", "seed", NOISE, "perturbations.sensing.dropout_mode",
                                  "policy", "status", "message"]
-    assert columns(spec)[7:] == ["success", *METRIC_KEYS, *DIAGNOSTIC_KEYS, "effort_torque_sq"]
+    assert columns(spec)[7:] == ["success", *METRIC_KEYS, *DIAGNOSTIC_KEYS, "effort_torque_sq",
+                                 "max_tilt_rad", "tip_overs", "first_tip_over_time_s"]
     plain = expand_runs(_load(tmp_path))
     assert {r.policy for r in plain} == {"nf"}
 

@@ -30,6 +30,18 @@ plant-only diagnostics are null on the kinematic backend.
 ``first_broken_time_s``                     when (convergence: the end of the run), s
 ==========================================  ================================================
 
+Tip-overs (:data:`TIP_KEYS`, after these keys; plant only, null on the kinematic
+backend): a robot has tipped over when its chassis tilts more than
+:data:`TIP_OVER_RAD` (45 deg) from upright; the TurtleBot3 Burger's static tipping
+angles are 19-28 deg (README "The physical robot"), so a robot past 45 deg is on
+its way down, not on a wheelie; a tipped robot drives wherever its wheels push it.
+
+==========================================  ================================================
+``max_tilt_rad``                            largest tilt of any chassis from upright, rad
+``tip_overs``                               robots that tipped over during the run
+``first_tip_over_time_s``                   first time a robot tipped over, s (null: none)
+==========================================  ================================================
+
 Achieved (v, omega) come from the pose over each control period: omega =
 wrap(delta theta) / dt, v = (delta p . heading at mid-period) / dt (exact for an
 arc), compared with the command applied over that period (after the robot's
@@ -44,8 +56,9 @@ import numpy as np
 
 from .kinematics import wrap_angle
 
-__all__ = ["DIAGNOSTIC_KEYS", "GUARANTEES", "ENDS", "compute_diagnostics", "lambda2_series",
-           "first_broken_guarantee"]
+__all__ = ["DIAGNOSTIC_KEYS", "TIP_KEYS", "TIP_OVER_RAD", "GUARANTEES", "ENDS",
+           "compute_diagnostics", "lambda2_series", "first_broken_guarantee",
+           "tilt_from_quaternion"]
 
 DIAGNOSTIC_KEYS = (
     "slip_mean_abs",
@@ -64,12 +77,40 @@ DIAGNOSTIC_KEYS = (
     "first_broken_time_s",
 )
 
+TIP_KEYS = ("max_tilt_rad", "tip_overs", "first_tip_over_time_s")
+"""Keys of :func:`compute_diagnostics` after :data:`DIAGNOSTIC_KEYS` (added later: a
+sweep table holds them after its other columns, so older tables resume)."""
+TIP_OVER_RAD = float(np.pi / 4.0)
+"""Tilt from upright beyond which a robot counts as tipped over, rad (45 deg)."""
+
 GUARANTEES = ("connectivity", "collision", "convergence")
 ENDS = ("fault", "interrupted")
 """How a run can end before its duration (``first_broken_guarantee`` values besides
 :data:`GUARANTEES`)."""
 SLIP_THRESHOLD = 0.1
 _CHUNK = 512
+
+
+def tilt_from_quaternion(quat) -> np.ndarray:
+    """Angle between a body's z-axis and the world's z-axis, rad, in [0, pi].
+
+    Args:
+      quat: (..., 4) orientation quaternions (w, x, y, z), MuJoCo's order; need not
+        be normalized.
+
+    Returns:
+      (...,) tilt, rad: 0 upright, pi/2 on its side, pi upside down. A rotation
+      about the world z-axis (the heading) does not tilt: the body z-axis's world
+      z component is (w^2 - x^2 - y^2 + z^2) / |q|^2.
+    """
+    q = np.asarray(quat, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"quat must have shape (..., 4), got {q.shape}")
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    norm2 = w * w + x * x + y * y + z * z
+    with np.errstate(invalid="ignore", divide="ignore"):
+        up_z = (w * w - x * x - y * y + z * z) / norm2
+    return np.arccos(np.clip(up_z, -1.0, 1.0))
 
 
 def lambda2_series(adjacency) -> np.ndarray:
@@ -199,10 +240,11 @@ def compute_diagnostics(
     lambda2=None,
     slip=None,
     torque_saturated=None,
+    tilt=None,
     end: str | None = None,
     end_time_s: float | None = None,
 ) -> dict:
-    """Diagnostics of one run (keys in the module docstring).
+    """Diagnostics of one run (keys in the module docstring: DIAGNOSTIC_KEYS, TIP_KEYS).
 
     Args:
       t: (T,) recorded times, s.
@@ -221,6 +263,8 @@ def compute_diagnostics(
       slip: (T, N, 2) slip ratios (plant only); None gives null.
       torque_saturated: (T, N, 2) fraction of each control period a wheel's torque
         sat at its limit (plant only; record k covers the period ending at t[k]).
+      tilt: (T, N) each chassis's tilt from upright, rad (plant only:
+        :func:`tilt_from_quaternion`); None gives null.
       end, end_time_s: how the run ended early (``"fault"``, ``"interrupted"``) and
         when, s; None: it reached its duration (:func:`first_broken_guarantee`).
     """
@@ -229,7 +273,7 @@ def compute_diagnostics(
     radii = np.asarray(body_radii, dtype=float)
     edges = np.asarray(edges, dtype=np.intp).reshape(-1, 2)
     p = np.nan_to_num(pose[..., :2], nan=np.inf)
-    out: dict = {k: None for k in DIAGNOSTIC_KEYS}
+    out: dict = {k: None for k in DIAGNOSTIC_KEYS + TIP_KEYS}
 
     if slip is not None:
         s = np.abs(np.asarray(slip, dtype=float)).ravel()
@@ -261,9 +305,24 @@ def compute_diagnostics(
         if fin.size:
             out["lambda2_min"] = float(fin.min())
             out["lambda2_final"] = float(fin[-1])
+    if tilt is not None:
+        out.update(_tip_overs(t, np.asarray(tilt, dtype=float)))
     name, when = first_broken_guarantee(
         connectivity_lost_time_s=connectivity_lost_time_s,
         first_collision_time_s=first_collision_time_s, converged=converged,
         final_time_s=float(t[-1]), end=end, end_time_s=end_time_s)
     out["first_broken_guarantee"], out["first_broken_time_s"] = name, when
     return out
+
+
+def _tip_overs(t: np.ndarray, tilt: np.ndarray) -> dict:
+    """``TIP_KEYS`` of a (T, N) tilt series (rad); non-finite samples are ignored."""
+    if tilt.ndim != 2 or tilt.shape[0] != t.shape[0]:
+        raise ValueError(f"tilt must have shape (T, N) = ({t.shape[0]}, N), got {tilt.shape}")
+    fin = np.isfinite(tilt)
+    if not fin.any():
+        return {}
+    over = fin & (tilt > TIP_OVER_RAD)  # (T, N)
+    rows = np.flatnonzero(over.any(axis=1))
+    return {"max_tilt_rad": float(tilt[fin].max()), "tip_overs": int(over.any(axis=0).sum()),
+            "first_tip_over_time_s": float(t[rows[0]]) if rows.size else None}

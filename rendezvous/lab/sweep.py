@@ -97,7 +97,6 @@ from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
 from ..errors import OutputError, ScenarioError, UnknownNameError
 from ..run.outdir import check_output_dir
-from ..run.rundir import atomic_write_text, dumps_json
 from .adaptive import plan_round
 from .executor import make_executor
 from .lock import folder_lock
@@ -107,6 +106,7 @@ from .table import (
     RESULTS_JSONL,
     RETRY_STATUSES,
     append_row,
+    check_table_meta,
     read_results,
     read_table,
     rewrite_table,
@@ -563,27 +563,8 @@ def lost_row(task: dict, message: str) -> dict:
 
 
 def _check_table_spec(out: Path, spec: SweepSpec) -> None:
-    meta = out / "sweep.json"
-    info = {"name": spec.name, "scenario": Path(spec.scenario).name, "backend": spec.backend,
-            "columns": columns(spec)}
-    if meta.exists():
-        try:
-            old = json.loads(meta.read_text())
-        except (OSError, ValueError) as e:
-            raise OutputError(f"{meta}: cannot be read ({e}); fix or remove it") from None
-        older = [c for c in info["columns"] if c not in ROW_KEYS]
-        if isinstance(old, dict) and old.get("columns") == older \
-                and old.get("backend") == info["backend"]:
-            atomic_write_text(meta, dumps_json({**old, "columns": info["columns"]}), fsync=True)
-            old = {**old, "columns": info["columns"]}  # written before ROW_KEYS: extended
-        if (not isinstance(old, dict) or old.get("columns") != info["columns"]
-                or old.get("backend") != info["backend"]):
-            name = old.get("name") if isinstance(old, dict) else None
-            raise ScenarioError("--out", f"{out} holds the results of another sweep "
-                                         f"({name!r}, other parameters or backend); "
-                                         "use a new directory")
-    else:
-        atomic_write_text(meta, dumps_json(info), fsync=True)
+    check_table_meta(out, name=spec.name, scenario=Path(spec.scenario).name,
+                     backend=spec.backend, columns=columns(spec), row_keys=ROW_KEYS)
 
 
 def _run_label(r: SweepRun) -> str:

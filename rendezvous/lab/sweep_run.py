@@ -8,16 +8,19 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.diagnostics import TIP_KEYS
 from ..errors import OutputError, RendezvousError, ScenarioError
 
 __all__ = ["run_one", "run_batched"]
 
 
-ROW_KEYS = ("effort_torque_sq",)
-"""Row columns after the metrics and diagnostics: ``effort_torque_sq``, the mean over
-robots of the integral of tau_L^2 + tau_R^2 over the run, N^2 m^2 s (MuJoCo; null on the
-kinematic backend; what ``rendezvous compare`` reports as effort). A table written
-before a key was added is resumed with it (its older rows hold null)."""
+ROW_KEYS = ("effort_torque_sq", *TIP_KEYS)
+"""Row columns after the metrics and diagnostics, in the order they were added:
+``effort_torque_sq``, the mean over robots of the integral of tau_L^2 + tau_R^2 over the
+run, N^2 m^2 s (MuJoCo; null on the kinematic backend; what ``rendezvous compare``
+reports as effort); the tip-over keys of :data:`rendezvous.core.diagnostics.TIP_KEYS`
+(MuJoCo; null on the kinematic backend). A table written before a key was added is
+resumed with it (its older rows hold null)."""
 
 
 def _task_row(task: dict):

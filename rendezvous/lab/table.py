@@ -19,11 +19,11 @@ import json
 import os
 from pathlib import Path
 
-from ..errors import RendezvousError
+from ..errors import OutputError, RendezvousError, ScenarioError
 from ..run.rundir import atomic_write_text, dumps_json
 
 __all__ = ["RESULTS_JSONL", "RESULTS_CSV", "RETRY_STATUSES", "read_results", "read_table",
-           "append_row", "rewrite_table", "csv_line"]
+           "append_row", "rewrite_table", "csv_line", "check_table_meta"]
 
 RESULTS_JSONL = "results.jsonl"
 RESULTS_CSV = "results.csv"
@@ -134,3 +134,44 @@ def rewrite_table(out: Path, rows: list[dict], cols: list[str], *, jsonl: bool =
     atomic_write_text(out / RESULTS_CSV,
                       csv_line(dict(zip(cols, cols, strict=True)), cols)
                       + "".join(csv_line(r, cols) for r in rows), fsync=True)
+
+
+def check_table_meta(out: Path, *, name: str, scenario: str, backend: str, columns: list[str],
+                     row_keys: tuple[str, ...]) -> None:
+    """Write ``out/sweep.json`` (the sweep's name, scenario, backend and columns), or
+    check that the one there is this sweep's.
+
+    A table written before some of ``row_keys`` were added (its columns are these less
+    those keys) is extended: it resumes with the new columns, its older rows null.
+
+    Raises:
+      ScenarioError: ``out`` holds the results of another sweep (``--out``).
+      OutputError: ``sweep.json`` cannot be read.
+    """
+    meta = out / "sweep.json"
+    info = {"name": name, "scenario": scenario, "backend": backend, "columns": columns}
+    if not meta.exists():
+        atomic_write_text(meta, dumps_json(info), fsync=True)
+        return
+    try:
+        old = json.loads(meta.read_text())
+    except (OSError, ValueError) as e:
+        raise OutputError(f"{meta}: cannot be read ({e}); fix or remove it") from None
+    if isinstance(old, dict) and _extends(old.get("columns"), columns, row_keys) \
+            and old.get("backend") == backend:
+        old = {**old, "columns": columns}  # written before some row keys: extended
+        atomic_write_text(meta, dumps_json(old), fsync=True)
+    if not isinstance(old, dict) or old.get("columns") != columns or old.get("backend") != backend:
+        other = old.get("name") if isinstance(old, dict) else None
+        raise ScenarioError("--out", f"{out} holds the results of another sweep "
+                                     f"({other!r}, other parameters or backend); "
+                                     "use a new directory")
+
+
+def _extends(old, new: list[str], row_keys: tuple[str, ...]) -> bool:
+    """``new`` is ``old`` with some of ``row_keys`` added (in any place)."""
+    if not isinstance(old, list) or old == new:
+        return False
+    added = [c for c in new if c not in old]
+    return [c for c in new if c in old] == old and all(c in row_keys for c in added)
+

@@ -49,6 +49,7 @@ from .loop import (
     command_fault,
     control_steps,
     finish_arrays,
+    free_qpos_adr,
     metrics_of,
 )
 from .pipeline import Pipeline
@@ -131,7 +132,9 @@ def simulate_batch(scenarios, plants, rngs, *, policy=DEFAULT_POLICY, log_every:
         if pool is not None:
             pool.shutdown()
     wall = (time.perf_counter() - t0) / nw
-    return [Trajectory(arrays=finish_arrays(sc, loop.arrays(b)), fault=loop.faults[b],
+    return [Trajectory(arrays=finish_arrays(sc, loop.arrays(b),
+                                            free_qpos_adr=free_qpos_adr(plants[b])),
+                       fault=loop.faults[b],
                        wall_time_s=wall, fast_path=fast_path, policy=names[b])
             for b, sc in enumerate(scenarios)]
 

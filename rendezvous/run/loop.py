@@ -14,7 +14,8 @@ period; the loop records both. The result is a run directory
     adjacency_pairs, adjacency_offsets), lambda2 (T,) algebraic connectivity of the
     graph in use (NaN between samples for N > 64), body_radius (N,), goal (3,), plus
     the plant's signals (Plant.record; pairwise ones sparse for N > 64:
-    contact_force_pairs, contact_force_values, contact_force_offsets)
+    contact_force_pairs, contact_force_values, contact_force_offsets), and on MuJoCo
+    tilt (T,N), each chassis's tilt from upright (rad, from qpos)
 
 The recorder (:class:`rendezvous.run.record.Recorder`) keeps them in bounded memory: a
 long run's recording is streamed to disk in chunks, and a run whose recording would
@@ -48,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.diagnostics import compute_diagnostics, lambda2_series
+from ..core.diagnostics import compute_diagnostics, lambda2_series, tilt_from_quaternion
 from ..core.kernels import all_finite
 from ..core.metrics import compute_metrics
 from ..errors import Interrupted, SimulationError, UnknownNameError
@@ -105,12 +106,18 @@ class Trajectory:
         return float(t[-1]) if t is not None and len(t) else 0.0
 
 
-def finish_arrays(scenario: Scenario, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def finish_arrays(scenario: Scenario, arrays: dict[str, np.ndarray], *,
+                  free_qpos_adr=None) -> dict[str, np.ndarray]:
     """The recorded arrays plus what every trajectory carries (module docstring): lambda2
-    from the adjacency, the team's constants, the edges and the goal."""
+    from the adjacency, the team's constants, the edges and the goal; and, given the
+    qpos address of each robot's free joint (N,) (MuJoCo), ``tilt`` (T, N), each
+    chassis's tilt from upright (rad) from the recorded ``qpos``."""
     n = scenario.n
     if "adjacency" in arrays:
         arrays["lambda2"] = lambda2_series(arrays["adjacency"].reshape(-1, n, n))
+    if free_qpos_adr is not None and "qpos" in arrays:
+        adr = np.asarray(free_qpos_adr, dtype=np.intp).reshape(n, 1) + np.arange(3, 7)
+        arrays["tilt"] = tilt_from_quaternion(np.asarray(arrays["qpos"])[:, adr])
     arrays["informed"] = scenario.informed()
     arrays["k_v"] = scenario.k_v()
     arrays["k_w"] = scenario.k_w()
@@ -118,6 +125,11 @@ def finish_arrays(scenario: Scenario, arrays: dict[str, np.ndarray]) -> dict[str
     arrays["body_radius"] = scenario.body_radii()
     arrays["goal"] = np.array([scenario.goal.x_m, scenario.goal.y_m, scenario.goal.theta_rad])
     return arrays
+
+
+def free_qpos_adr(plant) -> np.ndarray | None:
+    """The qpos address of each robot's free joint (N,) of a MuJoCo plant, else None."""
+    return getattr(getattr(plant, "built", None), "free_qpos_adr", None)
 
 
 def command_fault(applied: np.ndarray, t: float) -> SimulationError | None:
@@ -212,7 +224,7 @@ def simulate(
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
-    arrays = finish_arrays(scenario, recorder.arrays())
+    arrays = finish_arrays(scenario, recorder.arrays(), free_qpos_adr=free_qpos_adr(plant))
     return Trajectory(arrays=arrays, fault=fault, wall_time_s=wall, fast_path=fast_path,
                       policy=policy_name, interrupted=interrupted)
 
@@ -249,6 +261,7 @@ def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
         lambda2=a.get("lambda2"),
         slip=a.get("slip"),
         torque_saturated=a.get("torque_saturated"),
+        tilt=a.get("tilt"),
         end=traj.end,
         end_time_s=traj.end_time_s,
     )
