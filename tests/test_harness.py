@@ -13,7 +13,15 @@ from rendezvous.cli import main
 from rendezvous.core.metrics import METRIC_KEYS
 from rendezvous.env import policies as pol
 from rendezvous.errors import UnknownNameError
-from rendezvous.lab.compare import HarnessConfig, compare, episode_seeds, run_episode
+from rendezvous.lab.compare import (
+    EpisodeResult,
+    HarnessConfig,
+    compare,
+    episode_seeds,
+    format_markdown,
+    run_episode,
+    summarize,
+)
 from rendezvous.policies.baselines import _qp_plane
 
 
@@ -114,10 +122,34 @@ def test_compare_same_starts_tables_and_figure(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "summary.csv")))
     assert [r["policy"] for r in rows] == ["nf", "random"]
     assert all(float(r["success_rate"]) == 0.0 for r in rows)  # 1 s is far too short
+    assert [r["upright_count"] for r in rows] == ["2", "2"]  # nobody tips over in 1 s
+    assert all(r["tip_overs"] == "0" for r in csv.DictReader(open(tmp_path / "episodes.csv")))
     md = (tmp_path / "summary.md").read_text()
+    assert "| collision-free | upright |" in md.splitlines()[0]
     assert md.startswith("| policy |") and "| nf | 2 |" in md and "| random | 2 |" in md
     info = json.loads((tmp_path / "config.json").read_text())
     assert info["episode_seeds"] == episode_seeds(1, 2)
+
+
+def test_summary_counts_episodes_with_a_tip_over_as_not_upright():
+    """3 episodes: no tip-over, one robot over, two robots over: upright 1/3; an episode
+    from before the key existed (no tip_overs) counts as upright."""
+    def ep(i, tips):
+        m = {"time_to_rendezvous_s": None, "final_max_distance_to_goal_m": 1.0,
+             "max_edge_length_m": 1.0, "converged": False, "connectivity_preserved": True,
+             "collisions": 0, "wall_time_s": 1.0}
+        if tips is not None:
+            m["tip_overs"] = tips
+        return EpisodeResult(policy="p", episode=i, seed=i, success=False, steps=1,
+                             termination="", fault=None, metrics=m, min_separation_m=0.3,
+                             effort_torque_sq=1.0, mean_sq_action=0.1, episode_return=0.0,
+                             initial_poses=np.zeros((2, 3)))
+
+    (row,) = summarize([ep(0, 0), ep(1, 1), ep(2, 2)], ["p"])
+    assert (row["upright_count"], row["collision_free_count"]) == (1, 3)
+    assert "| 1/3 = 33 % [6, 79] |" in format_markdown([row])
+    (row,) = summarize([ep(0, None)], ["p"])
+    assert row["upright_count"] == 1
 
 
 def test_cli_compare(tmp_path, capsys):

@@ -462,7 +462,8 @@ def summarize(results: Sequence[EpisodeResult], policies: Sequence[str]) -> list
         for key, hits in (("success", [r.success for r in rs]),
                           ("rendezvous", [x["converged"] for x in m]),
                           ("connectivity_kept", [x["connectivity_preserved"] for x in m]),
-                          ("collision_free", [x["collisions"] == 0 for x in m])):
+                          ("collision_free", [x["collisions"] == 0 for x in m]),
+                          ("upright", [not x.get("tip_overs") for x in m])):
             k = int(sum(bool(h) for h in hits))
             lo, hi = wilson_interval(k, n)
             row |= {f"{key}_rate": k / n, f"{key}_count": k, f"{key}_ci95_lo": lo,
@@ -504,16 +505,17 @@ def format_markdown(summary: Sequence[dict]) -> str:
     """The summary as a markdown table (rates: k/n = % [95 % Wilson interval]; means ±
     sample std over episodes).
 
+    Upright: no robot tipped over (``tip_overs``, :mod:`rendezvous.core.diagnostics`).
     Time to rendezvous: median [95 % order-statistics interval] over the episodes
     that reached it (n); min separation:
     over the whole episode; longest edge: of the initial edges; "worst" is the
     extreme over the episodes.
     """
     head = ("| policy | episodes | success | rendezvous | connectivity kept | collision-free "
-            "| time to rendezvous (s), median | final max distance to p* (m) "
+            "| upright | time to rendezvous (s), median | final max distance to p* (m) "
             "| min separation (m), worst | longest edge (m), worst "
             "| effort ∫\\|τ\\|² dt (N² m² s) | return |")
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for r in summary:
         ttr = "–"
         if r["time_to_rendezvous_n"]:
@@ -522,11 +524,12 @@ def format_markdown(summary: Sequence[dict]) -> str:
                    f"{r['time_to_rendezvous_s_median_ci95_hi']:.1f}] "
                    f"(n={r['time_to_rendezvous_n']})")
         rate = {k: format_rate(r[f"{k}_count"], r["episodes"])
-                for k in ("success", "rendezvous", "connectivity_kept", "collision_free")}
+                for k in ("success", "rendezvous", "connectivity_kept", "collision_free",
+                          "upright")}
         lines.append(
             f"| {r['policy']} | {r['episodes']} | {rate['success']} "
             f"| {rate['rendezvous']} | {rate['connectivity_kept']} "
-            f"| {rate['collision_free']} | {ttr} "
+            f"| {rate['collision_free']} | {rate['upright']} | {ttr} "
             f"| {_pm(r['final_max_distance_m_mean'], r['final_max_distance_m_std'], '.2f')} "
             f"| {_pm(r['min_separation_m_mean'], r['min_separation_m_std'], '.3f')}, "
             f"{r['min_separation_m_worst']:.3f} "
