@@ -10,7 +10,9 @@ broken, no collision), each guarantee on its own, the median time to rendezvous 
 95 % interval, the worst final distance to p*, the worst final heading errors (followers:
 over the runs that gathered), the mean effort and, for failures, which guarantee broke
 first. Rates are k/n = % [95 % Wilson interval]. Rows with status other than ``ok`` are
-counted as failures and listed.
+counted as failures and listed. When the table holds tip-over counts (``tip_overs``,
+rows written since the key was added), a last column gives the runs in which a robot
+tipped over, k/m of the ok rows that have the count.
 """
 
 from __future__ import annotations
@@ -46,6 +48,9 @@ def table(rows: list[dict], by: list[str]) -> str:
                   "time to rendezvous (s), median [95 %]", "final max distance to p* (m), worst",
                   "follower heading error (rad), worst", "leader heading error (rad), worst",
                   "effort ∫|τ|² (N² m² s), mean", "failures: first broken"])
+    tips = any(r.get("tip_overs") is not None for r in rows)
+    if tips:
+        head.append("tipped over (runs)")
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for key in sorted(cells, key=lambda k: tuple(_rank(b, v) for b, v in zip(by, k, strict=True))):
         rs = cells[key]
@@ -73,6 +78,8 @@ def table(rows: list[dict], by: list[str]) -> str:
             elif not r.get("success"):
                 broke[r.get("first_broken_guarantee") or "?"] += 1
         broke_s = ", ".join(f"{k} {v}" for k, v in sorted(broke.items())) or "–"
+        counted = [r["tip_overs"] for r in ok if r.get("tip_overs") is not None]
+        tip_s = [f"{sum(1 for c in counted if c > 0)}/{len(counted)}" if counted else "–"]
         out.append("| " + " | ".join([
             *(str(v) for v in key), str(n),
             rate(lambda r: r.get("success")),
@@ -84,7 +91,7 @@ def table(rows: list[dict], by: list[str]) -> str:
             _fmt(max(fol) if fol else None, ".4f"),
             _fmt(max(lead) if lead else None, ".4f"),
             _fmt(sum(eff) / len(eff) if eff else None, ".2f"),
-            broke_s]) + " |")
+            broke_s, *(tip_s if tips else [])]) + " |")
     return "\n".join(out)
 
 
