@@ -56,4 +56,3 @@ def test_tip_over_column_when_the_rows_count_them(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].endswith("| failures: first broken | tipped over (runs) |")
     assert lines[2].endswith("| collision 1, connectivity 1 | 1/2 |")
-

@@ -294,4 +294,3 @@ def test_a_robot_laid_on_its_side_is_counted_as_tipped_over(tmp_path):
     assert np.delete(tilt, 2, axis=1).max() < 0.02
     m = metrics_of(sc, traj)
     assert (m["tip_overs"], m["first_tip_over_time_s"]) == (1, 0.0)
-

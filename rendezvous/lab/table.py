@@ -174,4 +174,3 @@ def _extends(old, new: list[str], row_keys: tuple[str, ...]) -> bool:
         return False
     added = [c for c in new if c not in old]
     return [c for c in new if c in old] == old and all(c in row_keys for c in added)
-
