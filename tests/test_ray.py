@@ -104,6 +104,30 @@ def sweep_tasks(spec):
                  policy=r.policy, run_dir=None) for r in expand_runs(spec)]
 
 
+def add_warm_node(cluster):
+    """A new node whose worker has already imported the sweep, registered and leased once.
+
+    Without this the node's first run waits for a Python worker to start (seconds here),
+    and the short runs elsewhere come back first: removing the node then drops a lease
+    that never started, which Ray moves to another node without counting a retry, and
+    nothing is lost. The removal tests need a node that is running a job.
+    """
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    node = cluster.add_node(**NODE)
+    cluster.wait_for_nodes()  # registered before the map sizes its window
+
+    @ray.remote(num_cpus=1)
+    def imported() -> str:
+        import rendezvous.lab.sweep  # noqa: F401 - what the map's runs import
+        return ray.get_runtime_context().get_node_id()
+
+    here = NodeAffinitySchedulingStrategy(node.node_id, soft=False)
+    assert ray.get(imported.options(scheduling_strategy=here).remote(), timeout=120) \
+        == node.node_id
+    return node
+
+
 def test_same_rows_on_process_and_ray_and_run_dirs_on_every_node(cluster, tmp_path,
                                                                   monkeypatch):
     spec_path = write_spec(tmp_path, "eight")
@@ -127,8 +151,7 @@ def test_same_rows_on_process_and_ray_and_run_dirs_on_every_node(cluster, tmp_pa
 
 def test_node_removed_mid_sweep_every_run_exactly_once(cluster, tmp_path):
     spec = load_sweep(write_spec(tmp_path, "removed", duration="[12.0]", seeds="[0, 1]"))
-    node = cluster.add_node(**NODE)
-    cluster.wait_for_nodes()  # registered before the sweep sizes its window
+    node = add_warm_node(cluster)
     out = tmp_path / "out"
     seen = []
     watcher = when_rows(out, 2, lambda n: (seen.append(n), cluster.remove_node(node)))
@@ -147,9 +170,7 @@ def test_a_run_lost_past_the_retries_is_a_retryable_error_row(cluster, tmp_path)
     the next run of the sweep runs again); every other run is ok; none twice."""
     spec = load_sweep(write_spec(tmp_path, "lost", duration="[12.0]", seeds="[0, 1]"))
     tasks = sweep_tasks(spec)
-    node = cluster.add_node(**NODE)
-    cluster.wait_for_nodes()  # registered (the last test removed one) before the map starts:
-    # otherwise the executor may size its window without it and give it no run to lose
+    node = add_warm_node(cluster)  # the last test removed one
     ex = RayExecutor(max_retries=0)
     rows = []
     for row in ex.map_unordered(run_one, tasks, on_lost=lost_row):
