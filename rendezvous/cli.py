@@ -473,11 +473,12 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import signal
 
-    from .run.interrupt import raise_on_signal
+    from .run.interrupt import clear_raised_signal, interrupt_in, raise_on_signal
 
     parser = build_parser()
     args = parser.parse_args(argv)
     previous = None
+    clear_raised_signal()
     if threading.current_thread() is threading.main_thread():  # SIGTERM ends like Ctrl-C
         previous = signal.signal(signal.SIGTERM, raise_on_signal)
     try:
@@ -487,6 +488,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt as e:
         return _interrupted(e)
+    except Exception as e:
+        stop = interrupt_in(e)  # a signal inside a compiled kernel comes out as SystemError
+        if stop is None:
+            raise
+        return _interrupted(stop)
     except BrokenPipeError:  # `rendezvous ... | head`: the reader left; no traceback
         import os
 

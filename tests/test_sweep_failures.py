@@ -247,3 +247,107 @@ def test_a_killed_worker_ends_the_sweep_and_its_run_is_retried(tmp_path):
                  "--no-summary"]) == 0
     ids = jsonl_ids(out)
     assert len(ids) == 8 == len(set(ids)) and sorted(csv_ids(out)) == sorted(ids)
+
+
+# A signal handled inside a compiled kernel. Python runs a handler at the next bytecode,
+# and inside a numba kernel that is numba boxing a returned array: the handler's
+# Interrupted comes out of the kernel as SystemError ("... returned a result with an
+# exception set"). Measured before the fix: 1 in about 20 `rendezvous sweep` processes
+# SIGTERMed during a kinematic run wrote that SystemError as an error row and went on
+# with the next run (the test above then timed out). SIGALRM from a timer lands the
+# signal inside the kernel every time; raise_on_signal is the CLI's SIGTERM handler.
+
+@pytest.fixture(scope="module")
+def spin():
+    """A numba kernel that computes for about 0.5 s and returns two arrays."""
+    import math
+
+    import numba
+    import numpy as np
+
+    @numba.njit(cache=False)
+    def kernel(n):
+        acc = 0.0
+        for i in range(n):
+            acc += math.sqrt(i + acc * 1e-12)
+        out = np.empty(2)
+        out[0] = acc
+        return out, out.copy()
+
+    kernel(10)
+    t0 = time.perf_counter()
+    kernel(10_000_000)
+    n = int(10_000_000 * 0.5 / max(time.perf_counter() - t0, 1e-4))
+    return lambda: kernel(n)
+
+
+@pytest.fixture
+def alarm_raises():
+    """SIGALRM handled by the CLI's raise_on_signal, 0.1 s after the test calls ``arm()``."""
+    from rendezvous.run.interrupt import clear_raised_signal, raise_on_signal
+
+    clear_raised_signal()
+    old = signal.signal(signal.SIGALRM, raise_on_signal)
+    try:
+        yield lambda: signal.setitimer(signal.ITIMER_REAL, 0.1)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+        clear_raised_signal()
+
+
+def test_a_signal_inside_a_compiled_kernel_comes_out_as_systemerror_carrying_it(spin,
+                                                                              alarm_raises):
+    from rendezvous.errors import Interrupted
+    from rendezvous.run.interrupt import interrupt_in, raised_signal
+
+    alarm_raises()
+    with pytest.raises(SystemError, match="returned a result with an exception set") as info:
+        spin()
+    stop = interrupt_in(info.value)
+    assert isinstance(stop, Interrupted) and stop.signum == signal.SIGALRM
+    assert raised_signal() == signal.SIGALRM
+    assert interrupt_in(ValueError("no signal")) is None
+
+
+def test_a_run_interrupted_inside_a_compiled_kernel_is_no_error_row(spin, alarm_raises,
+                                                                     tmp_path):
+    """Before: the row said status "error", "SystemError: CPUDispatcher(...)"."""
+    from rendezvous.errors import Interrupted
+    from rendezvous.lab.sweep_run import _finish_row, _task_row
+
+    spec = load_sweep(write_spec(tmp_path, duration=1.0))
+    run = expand_runs(spec)[0]
+    task = dict(scenario=spec.scenario, backend=spec.backend, overrides=list(run.overrides),
+                seed=run.seed, run_id=run.run_id, values=[list(kv) for kv in run.values],
+                policy=run.policy, run_dir=None)
+    row, sc = _task_row(task)
+
+    def work():
+        alarm_raises()
+        spin()
+
+    with pytest.raises(Interrupted) as info:
+        _finish_row(task, row, sc, work)
+    assert info.value.signum == signal.SIGALRM
+
+
+def test_a_sweep_stops_before_writing_a_row_when_a_stop_signal_was_lost(tmp_path):
+    """raise_on_signal ran but its exception went nowhere (swallowed, as C code can): the
+    sweep ends at the next row, unwritten, instead of going on to the next run."""
+    from rendezvous.errors import Interrupted
+    from rendezvous.run.interrupt import clear_raised_signal, raise_on_signal
+
+    spec = load_sweep(write_spec(tmp_path, duration=1.0))
+    try:
+        try:
+            raise_on_signal(signal.SIGTERM, None)
+        except Interrupted:
+            pass  # lost
+        with pytest.raises(Interrupted) as info:
+            run_sweep(spec, out=tmp_path / "out", workers=1, progress=False)
+        assert info.value.signum == signal.SIGTERM and info.value.exit_code == 143
+    finally:
+        clear_raised_signal()
+    assert read_results(tmp_path / "out") == []
+    assert run_sweep(spec, out=tmp_path / "out", workers=1, progress=False).ran == 8

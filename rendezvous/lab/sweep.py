@@ -96,6 +96,7 @@ import numpy as np
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
 from ..errors import OutputError, ScenarioError, UnknownNameError
+from ..run.interrupt import check_raised_signal
 from ..run.outdir import check_output_dir
 from .adaptive import plan_round
 from .executor import make_executor
@@ -729,7 +730,8 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
     t0 = time.perf_counter()
     try:
         for row in executor.map_unordered(run_one, tasks, on_lost=lost_row):
-            finish(_sanitize(row))
+            check_raised_signal()  # a stop signal whose exception was lost in the run:
+            finish(_sanitize(row))  # end here, the row unwritten (the run is run again)
     finally:
         if bar is not None:
             bar.close()

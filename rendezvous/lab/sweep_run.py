@@ -53,6 +53,7 @@ def _task_row(task: dict):
 def _finish_row(task: dict, row: dict, sc, work) -> dict:
     """The row of a run: ``work()`` gives its (plant, trajectory) (or raises)."""
     from ..errors import SimulationError
+    from ..run.interrupt import interrupt_in
     from ..run.loop import metrics_of
     from ..run.rundir import write_run_dir
 
@@ -72,6 +73,9 @@ def _finish_row(task: dict, row: dict, sc, work) -> dict:
                    message=str(e))
         return row
     except Exception as e:  # noqa: BLE001 - a row, not a crashed sweep
+        stop = interrupt_in(e)  # a signal inside a compiled kernel comes out as SystemError
+        if stop is not None:
+            raise stop from None
         row.update(status="error", message=f"{type(e).__name__}: {e}")
         return row
     if traj.fault is not None:

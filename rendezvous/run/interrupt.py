@@ -17,6 +17,15 @@ Outside both, the process's own handlers apply (the CLI turns SIGTERM into
 :class:`~rendezvous.errors.Interrupted` too, so it ends like Ctrl-C). Signal
 handlers can only be installed from the main thread; elsewhere these contexts
 do nothing.
+
+A signal's exception can be lost on its way up. Python runs a handler at the next
+bytecode of the main thread, and inside a compiled kernel that is Python called from
+the kernel: numba boxes each returned array through ``_numba_unpickle``. An
+exception raised there comes out of the kernel as ``SystemError: ... returned a
+result with an exception set``, with the Interrupted as its ``__cause__``; code that
+turns errors into results (a sweep's error row) would swallow it and go on.
+:func:`raise_on_signal` therefore also notes the signal (:func:`raised_signal`), and
+:func:`interrupt_in` finds the interrupt inside such an exception.
 """
 
 from __future__ import annotations
@@ -29,11 +38,12 @@ from collections.abc import Iterator
 from ..errors import Interrupted
 
 __all__ = ["STOP_SIGNALS", "catch_stop_signals", "signals_deferred", "stop_requested",
-           "raise_on_signal", "StopGuard"]
+           "raise_on_signal", "raised_signal", "clear_raised_signal", "check_raised_signal",
+           "interrupt_in", "StopGuard"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-_state = {"signum": None, "active": 0}
+_state = {"signum": None, "active": 0, "raised": None}
 
 
 def stop_requested() -> int | None:
@@ -46,8 +56,42 @@ def _main_thread() -> bool:
 
 
 def raise_on_signal(signum, frame) -> None:
-    """A handler that raises :class:`~rendezvous.errors.Interrupted` (the CLI's SIGTERM)."""
+    """A handler that raises :class:`~rendezvous.errors.Interrupted` (the CLI's SIGTERM).
+
+    It notes the signal first (:func:`raised_signal`), for code that must not go on
+    when the exception was lost on the way (module docstring).
+    """
+    _state["raised"] = signum
     raise Interrupted(signum)
+
+
+def raised_signal() -> int | None:
+    """The signal :func:`raise_on_signal` last handled (until :func:`clear_raised_signal`)."""
+    return _state["raised"]
+
+
+def clear_raised_signal() -> None:
+    """Forget the signal :func:`raise_on_signal` noted (the CLI, when a command starts)."""
+    _state["raised"] = None
+
+
+def check_raised_signal() -> None:
+    """Raise :class:`~rendezvous.errors.Interrupted` if :func:`raise_on_signal` handled a
+    signal: between a sweep's runs, where a lost interrupt would let it go on."""
+    if _state["raised"] is not None:
+        raise Interrupted(_state["raised"])
+
+
+def interrupt_in(exc: BaseException | None) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt ``exc`` is, or carries in its ``__cause__``/``__context__``
+    chain (a signal's exception turned into SystemError by compiled code), or None."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ if exc.__cause__ is not None else exc.__context__
+    return None
 
 
 class StopGuard:
