@@ -351,3 +351,23 @@ def test_a_sweep_stops_before_writing_a_row_when_a_stop_signal_was_lost(tmp_path
         clear_raised_signal()
     assert read_results(tmp_path / "out") == []
     assert run_sweep(spec, out=tmp_path / "out", workers=1, progress=False).ran == 8
+
+
+def test_a_comparison_stops_when_a_stop_signal_was_lost(tmp_path):
+    """The same for `rendezvous compare`: it ends at the next episode and writes nothing."""
+    from rendezvous.errors import Interrupted
+    from rendezvous.lab.compare import HarnessConfig, compare
+    from rendezvous.run.interrupt import clear_raised_signal, raise_on_signal
+
+    cfg = HarnessConfig(policies=("nf", "random"), episodes=1, seed=1, time_limit_s=1.0)
+    try:
+        try:
+            raise_on_signal(signal.SIGTERM, None)
+        except Interrupted:
+            pass  # lost
+        with pytest.raises(Interrupted):
+            compare(cfg, out=tmp_path / "cmp", progress=False)
+    finally:
+        clear_raised_signal()
+    assert not (tmp_path / "cmp").exists()
+    assert len(compare(cfg, out=tmp_path / "cmp", progress=False).episodes) == 2

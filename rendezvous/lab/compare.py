@@ -401,6 +401,7 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
 def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: bool,
              keep_runs: bool, engine: str, address: str | None) -> CompareResult:
     from .executor import make_executor
+    from ..run.interrupt import check_raised_signal
 
     jobs = [(cfg, name, e, s,
              str(stage.path / "runs" / f"{name}-{e:03d}") if keep_runs else None)
@@ -417,6 +418,7 @@ def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: 
     results: list[EpisodeResult] = []
     try:
         for res in executor.map_unordered(_episode, jobs):
+            check_raised_signal()  # a stop signal whose exception was lost in an episode
             results.append(res)
             if bar is not None:
                 bar.update(1)
