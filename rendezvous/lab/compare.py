@@ -400,8 +400,8 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
 
 def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: bool,
              keep_runs: bool, engine: str, address: str | None) -> CompareResult:
-    from .executor import make_executor
     from ..run.interrupt import check_raised_signal
+    from .executor import make_executor
 
     jobs = [(cfg, name, e, s,
              str(stage.path / "runs" / f"{name}-{e:03d}") if keep_runs else None)
