@@ -501,6 +501,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        clear_raised_signal()  # the command is over (in-process callers go on)
 
 
 if __name__ == "__main__":
