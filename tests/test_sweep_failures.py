@@ -371,29 +371,3 @@ def test_a_comparison_stops_when_a_stop_signal_was_lost(tmp_path):
         clear_raised_signal()
     assert not (tmp_path / "cmp").exists()
     assert len(compare(cfg, out=tmp_path / "cmp", progress=False).episodes) == 2
-
-
-def test_a_ctrl_c_whose_exception_a_library_loses_is_still_noted():
-    """What the Ray driver's loop relies on: inside stop_signals_noted a real SIGINT is
-    noted before Python's own handler raises, so a loop that lost the KeyboardInterrupt
-    (here: caught and dropped) still stops at its next check; the note ends with the block."""
-    from rendezvous.errors import Interrupted
-    from rendezvous.run.interrupt import (
-        check_raised_signal,
-        raised_signal,
-        stop_signals_noted,
-    )
-
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    with stop_signals_noted():
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1.0)  # the handler runs here, in the main thread
-        except KeyboardInterrupt:
-            pass  # lost
-        assert raised_signal() == signal.SIGINT
-        with pytest.raises(Interrupted) as info:
-            check_raised_signal()
-        assert info.value.exit_code == 130
-    assert raised_signal() is None
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -55,7 +55,6 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from ..errors import RendezvousError, ScenarioError
-from ..run.interrupt import check_raised_signal, stop_signals_noted
 
 __all__ = ["RayExecutor", "connect", "resolve_address", "probe_dir", "DEFAULT_MAX_RETRIES",
            "OBJECT_STORE_BYTES"]
@@ -297,46 +296,41 @@ class RayExecutor:
                     return
                 pending[remote.remote(fn, task, cwd)] = task
 
-        # Ray can lose a Ctrl-C's KeyboardInterrupt inside ray.wait (measured: a sweep
-        # went on to its end, tests/test_ray.py): the signal is also noted, and checked
-        # after each wait
-        with stop_signals_noted():
-            try:
-                top_up()
-                while pending:
+        try:
+            top_up()
+            while pending:
+                try:
+                    ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                    self._refresh()
+                except (RayError, ConnectionError) as e:  # the cluster itself, not a task
+                    raise RendezvousError(f"the Ray cluster failed ({type(e).__name__}: "
+                                          f"{str(e).strip()[:300]})") from e
+                for ref in ready:
+                    task = pending.pop(ref)
                     try:
-                        ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-                        self._refresh()
-                    except (RayError, ConnectionError) as e:  # the cluster itself, not a task
-                        raise RendezvousError(f"the Ray cluster failed ({type(e).__name__}: "
-                                              f"{str(e).strip()[:300]})") from e
-                    check_raised_signal()
-                    for ref in ready:
-                        task = pending.pop(ref)
-                        try:
-                            result = ray.get(ref)
-                        except TaskCancelledError:
-                            raise
-                        except RayTaskError as e:  # the job raised: as the process pool does
-                            cause = getattr(e, "cause", None)
-                            if isinstance(cause, BaseException):
-                                raise cause from None
-                            raise
-                        except RayError as e:  # its worker or node died past the retries
-                            if on_lost is None:
-                                raise RendezvousError(self._lost(e)) from e
-                            result = on_lost(task, self._lost(e))
-                        top_up()
-                        yield result
-            except BaseException:
-                for ref in pending:
-                    try:
-                        ray.cancel(ref, force=True)
-                    except Exception:  # noqa: BLE001 - cancelling what is left, best effort
-                        pass
-                raise
-            finally:
-                self._close()
+                        result = ray.get(ref)
+                    except TaskCancelledError:
+                        raise
+                    except RayTaskError as e:  # the job raised: as the process pool does
+                        cause = getattr(e, "cause", None)
+                        if isinstance(cause, BaseException):
+                            raise cause from None
+                        raise
+                    except RayError as e:  # its worker or node died past the retries
+                        if on_lost is None:
+                            raise RendezvousError(self._lost(e)) from e
+                        result = on_lost(task, self._lost(e))
+                    top_up()
+                    yield result
+        except BaseException:
+            for ref in pending:
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:  # noqa: BLE001 - cancelling what is left, best effort
+                    pass
+            raise
+        finally:
+            self._close()
 
     def check_shared_dir(self, path) -> None:
         """Make ``path`` and check that every node with CPUs can write it (module

@@ -39,7 +39,7 @@ from ..errors import Interrupted
 
 __all__ = ["STOP_SIGNALS", "catch_stop_signals", "signals_deferred", "stop_requested",
            "raise_on_signal", "raised_signal", "clear_raised_signal", "check_raised_signal",
-           "interrupt_in", "stop_signals_noted", "StopGuard"]
+           "interrupt_in", "StopGuard"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -80,39 +80,6 @@ def check_raised_signal() -> None:
     signal: between a sweep's runs, where a lost interrupt would let it go on."""
     if _state["raised"] is not None:
         raise Interrupted(_state["raised"])
-
-
-@contextlib.contextmanager
-def stop_signals_noted() -> Iterator[None]:
-    """For the block, SIGINT/SIGTERM are noted (:func:`raised_signal`) before the handler
-    in place runs; the note is forgotten after the block.
-
-    For loops that wait inside a library that may lose the handler's exception (a Ray
-    driver's ``ray.wait``): they call :func:`check_raised_signal` after each wait.
-    Handlers that are not Python callables (``SIG_DFL``, ``SIG_IGN``) are left as they
-    are; main thread only (elsewhere it does nothing).
-    """
-    if not _main_thread():
-        yield
-        return
-    before = _state["raised"]
-    old = {s: signal.getsignal(s) for s in STOP_SIGNALS}
-
-    def noting(previous):
-        def handler(signum, frame):
-            _state["raised"] = signum
-            return previous(signum, frame)
-        return handler
-
-    wrapped = {s: h for s, h in old.items() if callable(h)}
-    for s, h in wrapped.items():
-        signal.signal(s, noting(h))
-    try:
-        yield
-    finally:
-        for s, h in wrapped.items():
-            signal.signal(s, h)
-        _state["raised"] = before
 
 
 def interrupt_in(exc: BaseException | None) -> KeyboardInterrupt | None:
