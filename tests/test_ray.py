@@ -223,8 +223,13 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
                                  seeds="[0]"))  # 4 short runs, then 4 of 120 s
     out = tmp_path / "out"
     when_rows(out, 4, lambda n: os.kill(os.getpid(), signal.SIGINT))
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(spec, out=out, engine="ray", progress=False)
+    # Python's own Ctrl-C handler: a process started as a background job has SIGINT ignored
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_sweep(spec, out=out, engine="ray", progress=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     t0 = time.monotonic()
     rows = read_results(out)
     assert len(rows) >= 4 and all(r["status"] == "ok" for r in rows)
