@@ -488,16 +488,16 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt as e:
         return _interrupted(e)
-    except Exception as e:
-        stop = interrupt_in(e)  # a signal inside a compiled kernel comes out as SystemError
-        if stop is None:
-            raise
-        return _interrupted(stop)
     except BrokenPipeError:  # `rendezvous ... | head`: the reader left; no traceback
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except Exception as e:  # after BrokenPipeError, which is one
+        stop = interrupt_in(e)  # a signal inside a compiled kernel comes out as SystemError
+        if stop is None:
+            raise
+        return _interrupted(stop)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

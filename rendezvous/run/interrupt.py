@@ -71,7 +71,7 @@ def raised_signal() -> int | None:
 
 
 def clear_raised_signal() -> None:
-    """Forget the signal :func:`raise_on_signal` noted (the CLI, when a command starts)."""
+    """Forget the signal :func:`raise_on_signal` noted (the CLI, when a command starts and ends)."""
     _state["raised"] = None
 
 
