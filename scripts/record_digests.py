@@ -1,12 +1,21 @@
 """Record (or check) sha256 digests of every array of trajectory.npz for the guard runs.
 
-The guard of every behaviour-preserving restructuring: ``paper`` and ``paper-tree``
-on both backends, on the compiled fast path and on the numpy reference
-(``--reference``), through the public CLI (``rendezvous run``), so the script
-works whatever the package layout is.
+The guard of every behaviour-preserving restructuring, and of bit-portability:
+``paper`` and ``paper-tree`` on both backends, on the compiled fast path (the
+default), through the public CLI (``rendezvous run``), so the script works whatever
+the package layout is. The same seed gives these bits on every x86-64 CPU with FMA:
+``tests/test_portability.py`` runs this script under emulated CPUs (other OpenBLAS
+kernels, numpy without its AVX2 / AVX-512 loops, numba's generic target) and
+compares with the table.
 
-    .venv/bin/python scripts/record_digests.py            # check against tests/data
-    .venv/bin/python scripts/record_digests.py --record   # (re)write tests/data
+The numpy reference path (``--reference``) is not in the table: numpy picks its
+SIMD loops and OpenBLAS its kernels by CPU, so its last bits depend on the machine.
+``tests/test_digests.py`` guards it by its agreement with the fast path instead
+(:data:`REFERENCE_TOLERANCE`).
+
+    .venv/bin/python scripts/record_digests.py              # check against tests/data
+    .venv/bin/python scripts/record_digests.py --record     # (re)write tests/data
+    .venv/bin/python scripts/record_digests.py --json F     # write what this machine gives to F
 
 A digest covers dtype, shape and bytes. ``tests/test_digests.py`` checks the
 same table in ``make test``.
@@ -24,8 +33,24 @@ from pathlib import Path
 import numpy as np
 
 DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "trajectory_digests.json"
-CASES = [(sc, backend, ref) for sc in ("paper", "paper-tree") for backend in ("kinematic", "mujoco")
-         for ref in (False, True)]
+SCENARIOS = ("paper", "paper-tree")
+BACKENDS = ("kinematic", "mujoco")
+CASES = [(sc, backend, False) for sc in SCENARIOS for backend in BACKENDS]
+"""The recorded runs: (scenario, backend, reference) on the fast path."""
+
+REFERENCE_TOLERANCE = {
+    # backend: (duration_s, max |xy| difference from the fast path, m)
+    "kinematic": (120.0, 1e-3),
+    "mujoco": (5.0, 1e-5),
+}
+"""How close the numpy reference path stays to the fast path (guard of ``--reference``).
+
+The two paths agree to about 1e-13 per step (sums in another order, numpy's vector
+``exp`` against libm's). Measured on the AVX2 machine of the README: kinematic
+``paper`` 3.5e-5 m at worst over 120 s (the stiff arrival near p* amplifies the
+last bits), ``paper-tree`` 4e-15 m; on MuJoCo contacts amplify a difference about
+tenfold a second (1e-15 m at 1 s, 8e-8 m at 5 s, 3e-5 m at 10 s), so the MuJoCo
+reference runs are compared over their first 5 s."""
 
 
 def case_name(scenario: str, backend: str, reference: bool) -> str:
@@ -45,10 +70,12 @@ def digests_of(run_dir: Path) -> dict[str, str]:
         return {k: array_digest(z[k]) for k in sorted(z.files)}
 
 
-def run_case(scenario: str, backend: str, reference: bool, out: Path) -> dict[str, str]:
+def run_dir_of(scenario: str, backend: str, reference: bool, out: Path,
+               extra: tuple[str, ...] = ()) -> Path:
+    """Run one case with ``rendezvous run`` into ``out``; returns ``out``."""
     from rendezvous.cli import main
 
-    argv = ["run", scenario, "--backend", backend, "--out", str(out), "--quiet"]
+    argv = ["run", scenario, "--backend", backend, "--out", str(out), "--quiet", *extra]
     if reference:
         argv.append("--reference")
     import contextlib
@@ -58,7 +85,11 @@ def run_case(scenario: str, backend: str, reference: bool, out: Path) -> dict[st
         rc = main(argv)
     if rc != 0:
         raise RuntimeError(f"rendezvous {' '.join(argv)} exited {rc}")
-    return digests_of(out)
+    return out
+
+
+def run_case(scenario: str, backend: str, reference: bool, out: Path) -> dict[str, str]:
+    return digests_of(run_dir_of(scenario, backend, reference, out))
 
 
 def compute(cases=CASES) -> dict[str, dict[str, str]]:
@@ -70,24 +101,32 @@ def compute(cases=CASES) -> dict[str, dict[str, str]]:
     return table
 
 
+def differences(table: dict, want: dict) -> list[tuple[str, str]]:
+    """(case, array) pairs whose digest differs from ``want`` or is missing on one side."""
+    out = [(case, k) for case, d in want.items() for k, v in d.items()
+           if table.get(case, {}).get(k) != v]
+    out += [(case, k) for case, d in table.items() for k in d if k not in want.get(case, {})]
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--record", action="store_true", help="write tests/data/trajectory_digests.json")
+    p.add_argument("--json", metavar="FILE", help="write the digests this machine gives to FILE "
+                   "(no check)")
     args = p.parse_args(argv)
     table = compute()
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+        return 0
     if args.record:
         DATA.parent.mkdir(parents=True, exist_ok=True)
         DATA.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
         print(f"wrote {DATA} ({len(table)} runs)")
         return 0
-    want = json.loads(DATA.read_text())
-    bad = [(case, k) for case, d in want.items() for k, v in d.items()
-           if table.get(case, {}).get(k) != v]
-    missing = [(case, k) for case, d in table.items() for k in d if k not in want.get(case, {})]
+    bad = differences(table, json.loads(DATA.read_text()))
     for case, k in bad:
         print(f"DIFFERS: {case} {k}")
-    for case, k in missing:
-        print(f"not recorded: {case} {k}")
     print("all digests reproduce" if not bad else f"{len(bad)} arrays differ")
     return 1 if bad else 0
 

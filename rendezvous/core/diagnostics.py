@@ -54,7 +54,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kernels import tilt_kernel
 from .kinematics import wrap_angle
+from .spectral import lambda2_stack
 
 __all__ = ["DIAGNOSTIC_KEYS", "TIP_KEYS", "TIP_OVER_RAD", "GUARANTEES", "ENDS",
            "compute_diagnostics", "lambda2_series", "first_broken_guarantee",
@@ -106,36 +108,29 @@ def tilt_from_quaternion(quat) -> np.ndarray:
     q = np.asarray(quat, dtype=float)
     if q.shape[-1:] != (4,):
         raise ValueError(f"quat must have shape (..., 4), got {q.shape}")
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    norm2 = w * w + x * x + y * y + z * z
-    with np.errstate(invalid="ignore", divide="ignore"):
-        up_z = (w * w - x * x - y * y + z * z) / norm2
-    return np.arccos(np.clip(up_z, -1.0, 1.0))
+    flat = np.ascontiguousarray(q.reshape(-1, 4))
+    out = np.empty(flat.shape[0])
+    tilt_kernel(flat, out)  # scalar acos: the same bits on every CPU
+    return out.reshape(q.shape[:-1])
 
 
 def lambda2_series(adjacency) -> np.ndarray:
     """Algebraic connectivity of each graph of a (T, N, N) bool adjacency stack.
 
     The graphs are symmetrized (an edge where either robot senses the other);
-    lambda2 is the second-smallest eigenvalue of the Laplacian, clipped at 0.
+    lambda2 is the second-smallest eigenvalue of the Laplacian, exactly 0 for a
+    disconnected graph. Computed without BLAS (:mod:`rendezvous.core.spectral`), so
+    the same graphs give the same bits on every CPU.
 
     Returns:
       (T,) float; all 0 for N < 2.
     """
-    a = np.asarray(adjacency, dtype=bool)
-    t, n = a.shape[0], a.shape[1]
-    out = np.zeros(t)
-    if n < 2:
-        return out
-    for s in range(0, t, _CHUNK):
-        blk = a[s:s + _CHUNK]
-        sym = (blk | np.swapaxes(blk, 1, 2)).astype(float)
-        idx = np.arange(n)
-        sym[:, idx, idx] = 0.0  # self-loops do not count
-        lap = -sym
-        lap[:, idx, idx] = sym.sum(axis=2)
-        out[s:s + _CHUNK] = np.maximum(np.linalg.eigvalsh(lap)[:, 1], 0.0)
-    return out
+    a = np.ascontiguousarray(adjacency, dtype=bool)
+    if a.ndim != 3 or a.shape[1] != a.shape[2]:
+        raise ValueError(f"adjacency must have shape (T, N, N), got {a.shape}")
+    if a.shape[1] < 2:
+        return np.zeros(a.shape[0])
+    return lambda2_stack(a)
 
 
 def first_broken_guarantee(*, connectivity_lost_time_s, first_collision_time_s, converged: bool,

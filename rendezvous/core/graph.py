@@ -1,4 +1,5 @@
-"""Sensing graphs: disk graphs, directed spanning trees, connectivity. Pure numpy/scipy.
+"""Sensing graphs: disk graphs, directed spanning trees, connectivity. numpy/scipy (and
+the compiled lambda_2 of :mod:`.spectral`).
 
 Edges are directed pairs ``(i, j)``: robot ``i`` senses robot ``j`` (``j`` is a
 parent / neighbour of ``i``), stored as ``(E, 2)`` int arrays. Information
@@ -8,6 +9,8 @@ about the goal flows from ``j`` to ``i``.
 from __future__ import annotations
 
 import numpy as np
+
+from .spectral import lambda2_of_adjacency
 
 __all__ = [
     "disk_pairs",
@@ -155,21 +158,19 @@ _DENSE_LAMBDA2_MAX_N = 400
 def algebraic_connectivity(n: int, pairs) -> float:
     """lambda_2 of the Laplacian of the undirected version of the graph (0 if disconnected).
 
-    Dense eigenvalues up to 400 robots; above, 0 for a disconnected graph (scipy's
-    connected components) and otherwise the second-smallest eigenvalue of the
-    sparse Laplacian by shift-invert Lanczos (``eigsh`` about a small negative
-    shift), which agrees with the dense value to about 1e-10 relative and costs
-    milliseconds instead of seconds at N = 5000.
+    Up to 400 robots: :func:`rendezvous.core.spectral.laplacian_lambda2`, without BLAS,
+    the same bits on every CPU (exactly 0 for a disconnected graph). Above: 0 for a
+    disconnected graph (scipy's connected components) and otherwise the
+    second-smallest eigenvalue of the sparse Laplacian by shift-invert Lanczos
+    (``eigsh`` about a small negative shift), which agrees with the dense value to
+    about 1e-10 relative and costs milliseconds instead of seconds at N = 5000; its
+    last bits depend on the BLAS kernels the CPU gets (not bit-portable).
     """
     if n < 2:
         return 0.0
     pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
     if n <= _DENSE_LAMBDA2_MAX_N:
-        a = adjacency_matrix(n, pairs)
-        a = (a | a.T).astype(float)
-        lap = np.diag(a.sum(axis=1)) - a
-        ev = np.linalg.eigvalsh(lap)
-        return float(max(ev[1], 0.0))
+        return lambda2_of_adjacency(adjacency_matrix(n, pairs))
     from scipy.sparse import coo_matrix, diags
     from scipy.sparse.csgraph import connected_components
     from scipy.sparse.linalg import eigsh

@@ -22,9 +22,9 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["njit", "typed_list", "all_finite", "chassis_poses", "driver_tick", "driver_command",
-           "limit_kernel", "sense_kernel", "control_kernel", "DRIVER_PARAM_COLUMNS",
-           "DRIVER_STATE_ROWS"]
+__all__ = ["njit", "typed_list", "all_finite", "chassis_poses", "tilt_kernel", "driver_tick",
+           "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
+           "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
 def njit(fn=None, *, nogil: bool = False):
@@ -76,6 +76,28 @@ def all_finite(a):
 def free_quat(qpos, adr):
     """(w, x, y, z) of the free joint whose qpos starts at ``adr``."""
     return qpos[adr + 3], qpos[adr + 4], qpos[adr + 5], qpos[adr + 6]
+
+
+@njit
+def tilt_kernel(quat, out):
+    """Tilt from upright, rad, of each (w, x, y, z) row of the (M, 4) array ``quat``
+    into ``out`` (M,): ``acos`` of the body z-axis's world z component
+    ``(w^2 - x^2 - y^2 + z^2) / |q|^2``, clipped to [-1, 1] (NaN stays NaN).
+
+    Scalar libm ``acos``, so the bits do not depend on numpy's SIMD dispatch (its
+    AVX-512 ``arccos`` differs from the scalar one in the last bit).
+    """
+    for k in range(quat.shape[0]):
+        w = quat[k, 0]
+        x = quat[k, 1]
+        y = quat[k, 2]
+        z = quat[k, 3]
+        up = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
+        if up > 1.0:
+            up = 1.0
+        elif up < -1.0:
+            up = -1.0
+        out[k] = math.acos(up)
 
 
 @njit
