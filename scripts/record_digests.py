@@ -16,6 +16,7 @@ SIMD loops and OpenBLAS its kernels by CPU, so its last bits depend on the machi
     .venv/bin/python scripts/record_digests.py              # check against tests/data
     .venv/bin/python scripts/record_digests.py --record     # (re)write tests/data
     .venv/bin/python scripts/record_digests.py --json F     # write what this machine gives to F
+    .venv/bin/python scripts/record_digests.py --json F --extra   # and the EXTRA_CASES
 
 A digest covers dtype, shape and bytes. ``tests/test_digests.py`` checks the
 same table in ``make test``.
@@ -37,6 +38,26 @@ SCENARIOS = ("paper", "paper-tree")
 BACKENDS = ("kinematic", "mujoco")
 CASES = [(sc, backend, False) for sc in SCENARIOS for backend in BACKENDS]
 """The recorded runs: (scenario, backend, reference) on the fast path."""
+
+FAULTS = ("--set", "perturbations.sensing.position_noise_m=0.02",
+          "--set", "perturbations.sensing.heading_noise_rad=0.03",
+          "--set", "perturbations.sensing.dropout_probability=0.3",
+          "--set", "perturbations.sensing.delay_steps=3")
+EXTRA_CASES = {
+    # nf_robust to its end: its arrival-phase ingredients (packing, alignment) start at ~75 s
+    "paper/kinematic/nf_robust": ("paper", "kinematic", ("--policy", "nf_robust")),
+    **{f"paper/kinematic/{pol}": ("paper", "kinematic", ("--policy", pol, "--set", "duration_s=40"))
+       for pol in ("consensus", "barrier", "ji_egerstedt", "random")},
+    "paper/mujoco/nf_robust": ("paper", "mujoco", ("--policy", "nf_robust", "--set",
+                                                   "duration_s=20")),
+    "paper/kinematic/faults": ("paper", "kinematic", ("--set", "duration_s=60", *FAULTS)),
+    "paper/mujoco/faults": ("paper", "mujoco", ("--set", "duration_s=15", *FAULTS)),
+    "swarm/kinematic/nf": ("swarm", "kinematic", ("--set", "swarm.n=40", "--set",
+                                                  "duration_s=20")),
+}
+"""Runs beyond the recorded table that bit-portability covers too (every policy, sensing
+faults, a generated swarm): short, and compared with this machine's own bits in the same
+test (``--extra``), not recorded."""
 
 REFERENCE_TOLERANCE = {
     # backend: (duration_s, max |xy| difference from the fast path, m)
@@ -101,6 +122,15 @@ def compute(cases=CASES) -> dict[str, dict[str, str]]:
     return table
 
 
+def compute_extra() -> dict[str, dict[str, str]]:
+    table = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (sc, backend, extra) in EXTRA_CASES.items():
+            out = run_dir_of(sc, backend, False, Path(tmp) / name.replace("/", "-"), extra)
+            table[name] = digests_of(out)
+    return table
+
+
 def differences(table: dict, want: dict) -> list[tuple[str, str]]:
     """(case, array) pairs whose digest differs from ``want`` or is missing on one side."""
     out = [(case, k) for case, d in want.items() for k, v in d.items()
@@ -114,8 +144,12 @@ def main(argv=None) -> int:
     p.add_argument("--record", action="store_true", help="write tests/data/trajectory_digests.json")
     p.add_argument("--json", metavar="FILE", help="write the digests this machine gives to FILE "
                    "(no check)")
+    p.add_argument("--extra", action="store_true", help="with --json: add EXTRA_CASES (every "
+                   "policy, sensing faults, a swarm)")
     args = p.parse_args(argv)
     table = compute()
+    if args.json and args.extra:
+        table.update(compute_extra())
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
         return 0

@@ -2,8 +2,11 @@
 
 The digests of ``tests/data/trajectory_digests.json`` (``paper`` and
 ``paper-tree``, both backends, the default fast path) must come out of a process
-that sees another CPU than this one. Each emulation runs
-``scripts/record_digests.py --json`` in a subprocess with:
+that sees another CPU than this one, and so must those of short runs of every
+other policy, of sensing faults and of a generated swarm (``EXTRA_CASES`` of
+``scripts/record_digests.py``, compared with a plain process on this machine).
+Each emulation runs ``scripts/record_digests.py --json --extra`` in a subprocess,
+side by side with the others, with:
 
 * ``OPENBLAS_CORETYPE`` set to other OpenBLAS kernels than the host's (Prescott:
   SSE3, no AVX; Sandybridge: AVX without FMA): LAPACK's ``eigvalsh`` gives other
@@ -122,12 +125,13 @@ def emulated(tmp_path_factory):
     output file)."""
     tmp = tmp_path_factory.mktemp("portability")
     procs = {}
-    for name in NAMES:
-        extra = _emulation(name, tmp)
+    for name in ("host", *NAMES):
+        extra = {} if name == "host" else _emulation(name, tmp)
         out = tmp / f"{name}.json"
         log = open(tmp / f"{name}.log", "w")
         procs[name] = (extra, subprocess.Popen(
-            [sys.executable, str(SCRIPT), "--json", str(out)], env=_env(extra), cwd=tmp,
+            [sys.executable, str(SCRIPT), "--json", str(out), "--extra"], env=_env(extra),
+            cwd=tmp,
             stdout=log, stderr=subprocess.STDOUT), out, tmp / f"{name}.log")
     yield procs
     for _, proc, _, _ in procs.values():
@@ -148,14 +152,27 @@ def test_the_guard_runs_give_the_recorded_bits_on_an_emulated_cpu(name, emulated
     why = _took_effect(name, extra, _probe(extra))
     if why is not None:
         pytest.skip(f"{name}: the emulation does not take effect here: {why}")
+    got = _result(name, emulated)
+    want = {**WANT, **_result("host", emulated)}  # the recorded table, and the extra runs here
+    assert set(got) == set(want)
+    differ = {case: [k for k in want[case] if got[case].get(k) != want[case][k]]
+              for case in want}
+    differ = {case: ks for case, ks in differ.items() if ks}
+    assert not differ, f"under {name} ({extra}) these arrays have other bits: {differ}"
+
+
+def _result(name: str, emulated) -> dict:
+    extra, proc, out, log = emulated[name]
     try:
         rc = proc.wait(timeout=540)
     except subprocess.TimeoutExpired:
         proc.kill()
         pytest.fail(f"{name}: the guard runs took more than 540 s")
     assert rc == 0, f"{name} ({extra}) failed:\n{log.read_text()[-3000:]}"
-    got = json.loads(out.read_text())
-    differ = {case: [k for k in WANT[case] if got.get(case, {}).get(k) != WANT[case][k]]
-              for case in WANT}
-    differ = {case: ks for case, ks in differ.items() if ks}
-    assert not differ, f"under {name} ({extra}) these arrays have other bits: {differ}"
+    return json.loads(out.read_text())
+
+
+@pytest.mark.slow
+def test_the_host_reproduces_the_recorded_table_in_a_fresh_process(emulated):
+    got = _result("host", emulated)
+    assert {case: got[case] for case in WANT} == WANT

@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import portable as pm
 from .kernels import tilt_kernel
 from .kinematics import wrap_angle
 from .spectral import lambda2_stack
@@ -186,7 +187,7 @@ def _tracking(t, pose, cmd, control_dt_s):
     dth = wrap_angle(pose[1:, :, 2] - pose[:-1, :, 2])
     mid = pose[:-1, :, 2] + 0.5 * dth
     dp = pose[1:, :, :2] - pose[:-1, :, :2]
-    v = (dp[..., 0] * np.cos(mid) + dp[..., 1] * np.sin(mid)) / dt[:, None]
+    v = (dp[..., 0] * pm.cos(mid) + dp[..., 1] * pm.sin(mid)) / dt[:, None]
     w = dth / dt[:, None]
     ev = cmd[:-1, :, 0] - v
     ew = cmd[:-1, :, 1] - w

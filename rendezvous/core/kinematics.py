@@ -1,6 +1,7 @@
 """Unicycle kinematics (eq. ``eq:dynamics``), wheel mapping and command limits.
 
-Pure numpy. Shapes: ``N`` robots; a pose is ``(x, y, theta)`` in m, m, rad.
+numpy, with the CPU-independent math of :mod:`.portable`. Shapes: ``N`` robots; a pose
+is ``(x, y, theta)`` in m, m, rad.
 """
 
 from __future__ import annotations
@@ -8,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from . import portable as pm
 
 __all__ = [
     "wrap_angle",
@@ -42,12 +45,13 @@ def unicycle_step(pose, v, omega, dt):
     th = pose[:, 2]
     a = np.asarray(omega, dtype=float) * dt
     # sin(a)/a and (1 - cos a)/a, both smooth at a = 0
-    s = np.sinc(a / np.pi)
-    c = 0.5 * a * np.sinc(a / (2.0 * np.pi)) ** 2
+    s = pm.sinc(a / np.pi)
+    c = 0.5 * a * pm.sinc(a / (2.0 * np.pi)) ** 2
     ds = np.asarray(v, dtype=float) * dt
     out = np.empty_like(pose)
-    out[:, 0] = pose[:, 0] + ds * (np.cos(th) * s - np.sin(th) * c)
-    out[:, 1] = pose[:, 1] + ds * (np.sin(th) * s + np.cos(th) * c)
+    cos_th, sin_th = pm.cos(th), pm.sin(th)
+    out[:, 0] = pose[:, 0] + ds * (cos_th * s - sin_th * c)
+    out[:, 1] = pose[:, 1] + ds * (sin_th * s + cos_th * c)
     out[:, 2] = wrap_angle(th + a)
     return out
 

@@ -34,6 +34,7 @@ no Python loop over robots.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,7 +79,7 @@ class NavParams:
 
 def barrier_gains(params: NavParams) -> tuple[float, float]:
     """Logistic slopes ``(k1, k2)`` of B_ij/beta_d and b_ij, in 1/m."""
-    lg = np.log((1.0 - params.epsilon) / params.epsilon)
+    lg = math.log((1.0 - params.epsilon) / params.epsilon)  # libm: the same bits on any CPU
     return 2.0 / params.delta1_m * lg, 2.0 / params.delta2_m * lg
 
 

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from dm_control.utils import rewards
 
+from ..core import portable as pm
+
 __all__ = ["RewardConfig", "REWARD_SHARING", "longest_edge", "min_clearance", "reward_terms",
            "termination", "agent_reward_terms", "agent_rewards"]
 
@@ -93,7 +95,7 @@ def reward_terms(pose: np.ndarray, avoidance_on: bool, *, edges: np.ndarray, sce
     goal = float(np.mean(rewards.tolerance(
         dist, bounds=(0.0, sc.rendezvous_tolerance_m), margin=margin, sigmoid="reciprocal",
         value_at_margin=cfg.value_at_margin)))
-    align = np.mean((1.0 + np.cos(pose[informed, 2] - sc.goal.theta_rad)) / 2.0)
+    align = np.mean((1.0 + pm.cos(pose[informed, 2] - sc.goal.theta_rad)) / 2.0)
     heading = float(1.0 - cfg.heading_weight * (1.0 - align))
     big_r = sc.constants.sensing_radius_m
     connect = float(np.clip((big_r - longest_edge(pose, edges)) / cfg.connectivity_margin_m,
@@ -136,7 +138,7 @@ def agent_reward_terms(pose: np.ndarray, avoidance_on: bool, *, edges: np.ndarra
     goal = _goal_tolerance(np.linalg.norm(pose[:, :2] - goal_xy[None, :], axis=1), sc, cfg)
     informed = sc.informed()
     heading = np.ones(n)
-    align = (1.0 + np.cos(pose[informed, 2] - sc.goal.theta_rad)) / 2.0
+    align = (1.0 + pm.cos(pose[informed, 2] - sc.goal.theta_rad)) / 2.0
     heading[informed] = 1.0 - cfg.heading_weight * (1.0 - align)
     longest = np.zeros(n)
     if len(edges):

@@ -51,9 +51,6 @@ POLICIES = {"nf": NavigationFunction, "consensus": Consensus, "barrier": Barrier
 
 DEFAULT_POLICY = "nf"
 
-_ENV_ADAPTERS = ("make_policy", "nf_policy", "consensus_policy", "barrier_policy",
-                 "random_policy", "Policy")
-
 
 ABLATION_PREFIX = "nf_robust-"
 
@@ -123,16 +120,3 @@ def make(name: str, scenario, *, rng=None, compiled: bool = True):
             raise ValueError("the random policy needs rng (a numpy Generator)")
         return UniformRandom(team, rng=rng)
     return POLICIES[name](team)
-
-
-def __getattr__(name: str):
-    # rendezvous.policies used to hold the dm_control adapters: they moved to
-    # rendezvous.env.policies (imported on demand: env is a higher layer).
-    if name in _ENV_ADAPTERS:
-        import importlib
-        import warnings
-
-        warnings.warn(f"rendezvous.policies.{name} moved to rendezvous.env.policies.{name}",
-                      DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module("rendezvous.env.policies"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import portable as pm
 from ..core.kinematics import wrap_angle
 from ..core.tension import tension_weight
 from ..errors import ScenarioError
@@ -41,8 +42,8 @@ def _go_to(vec: np.ndarray, heading: np.ndarray, k_v: float, k_w: float,
            stop: float) -> np.ndarray:
     """Unicycle go-to-point law: (N, 2) (v, omega) toward ``vec`` (N, 2) (world axes)."""
     dist = np.linalg.norm(vec, axis=1)
-    alpha = wrap_angle(np.arctan2(vec[:, 1], vec[:, 0]) - heading)
-    v = k_v * dist * np.cos(alpha)
+    alpha = wrap_angle(pm.arctan2(vec[:, 1], vec[:, 0]) - heading)
+    v = k_v * dist * pm.cos(alpha)
     w = k_w * alpha
     moving = dist > stop
     return np.stack([np.where(moving, v, 0.0), np.where(moving, w, 0.0)], axis=1)
@@ -253,7 +254,7 @@ class Barrier:
         rc2 = (big_r - l_off - cfg.connectivity_margin_m) ** 2
         view = obs.local()
         th = view.heading
-        h = np.stack([np.cos(th), np.sin(th)], axis=1)
+        h = np.stack([pm.cos(th), pm.sin(th)], axis=1)
         mask = view.mask
         rel = view.rel - l_off * h[:, None, :]  # p_j - p~_i
         dist = np.linalg.norm(rel, axis=-1)

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import portable as pm
 from ..errors import ScenarioError
 from .base import Observation, PolicyOutput, Team
 from .baselines import _tension, offset_point_to_unicycle
@@ -99,7 +100,7 @@ class JiEgerstedt:
         cfg, team = self.config, self.team
         view = obs.local()
         th = view.heading
-        h = np.stack([np.cos(th), np.sin(th)], axis=1)
+        h = np.stack([pm.cos(th), pm.sin(th)], axis=1)
         rel = view.rel - cfg.offset_m * h[:, None, :]  # p_j - p~_i
         dist = np.linalg.norm(rel, axis=-1)
         weight = np.where(view.mask, _tension(dist, team.sensing_radius_m), 0.0)

@@ -95,6 +95,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core import portable as pm
 from ..core.kinematics import wrap_angle
 from ..errors import ScenarioError
 from .base import Observation, PolicyOutput
@@ -206,11 +207,11 @@ def _ahead(view, v, width_m):
     along the heading for v = 0) and less than ``width_m`` to either side of the
     line of travel (the corridor the body sweeps, two body radii plus a margin)."""
     th = view.heading
-    travel = np.where(v < 0.0, -1.0, 1.0)[:, None] * np.stack([np.cos(th), np.sin(th)], axis=1)
+    travel = np.where(v < 0.0, -1.0, 1.0)[:, None] * np.stack([pm.cos(th), pm.sin(th)], axis=1)
     fwd = np.einsum("ikj,ij->ik", view.rel, travel)
     lat = view.rel[..., 1] * travel[:, None, 0] - view.rel[..., 0] * travel[:, None, 1]
     ahead = view.mask & (fwd > 0.0) & (np.abs(lat) < width_m)
-    dist = np.where(ahead, np.hypot(fwd, lat), np.inf)
+    dist = np.where(ahead, pm.hypot(fwd, lat), np.inf)
     if dist.shape[1] == 0:  # nobody sensed by anyone
         return np.full(dist.shape[0], np.inf), np.ones(dist.shape[0])
     k = np.argmin(dist, axis=1)
@@ -255,7 +256,7 @@ def _pack_speed(view, cfg, rows) -> np.ndarray:
         h = np.array([math.cos(th[i]), math.sin(th[i])])
         own = -view.goal_rel[i, :2]  # p_i - p*
         pts = np.vstack([own[None, :], own[None, :] + view.rel[i][view.mask[i]]])
-        a = pts @ h
+        a = pts[:, 0] * h[0] + pts[:, 1] * h[1]  # not BLAS: its kernels differ by CPU
         b = pts[:, 1] * h[0] - pts[:, 0] * h[1]
         target = float(np.clip(a[0] - minimax_shift(a, b), -cfg.pack_offset_max_m,
                                cfg.pack_offset_max_m))
@@ -309,7 +310,7 @@ class RobustNavigationFunction:
             # law backs away from it (and brakes a body gliding toward it)
             crowded = np.where(view.mask, dist, np.inf).min(axis=1, initial=np.inf) \
                 < cfg.clearance_free_m
-            gate = np.maximum(np.cos(out.theta_err), 0.0)
+            gate = np.maximum(pm.cos(out.theta_err), 0.0)
             gate = np.where(crowded, 1.0, gate)
             cmd[follower, 0] *= gate[follower]
         scale = np.ones(team.n)
@@ -345,13 +346,13 @@ class RobustNavigationFunction:
                 cmd[final, 0] = v[final]
         if cfg.follower_align and self._arrived_s is not None and view.nbr_heading is not None:
             nbr = view.in_set  # N_i's slots
-            sin_m = np.where(nbr, np.sin(view.nbr_heading), 0.0).sum(axis=1)
-            cos_m = np.where(nbr, np.cos(view.nbr_heading), 0.0).sum(axis=1)
-            has = nbr.any(axis=1) & (np.hypot(sin_m, cos_m) > 1e-9)
+            sin_m = np.where(nbr, pm.sin(view.nbr_heading), 0.0).sum(axis=1)
+            cos_m = np.where(nbr, pm.cos(view.nbr_heading), 0.0).sum(axis=1)
+            has = nbr.any(axis=1) & (pm.hypot(sin_m, cos_m) > 1e-9)
             rest = (law.k_v * np.linalg.norm(out.grad, axis=1) < cfg.align_speed_mps) \
                 | (obs.t_s - self._arrived_s >= cfg.settle_s)
             align = follower & has & rest
-            target = np.arctan2(sin_m, cos_m)
+            target = pm.arctan2(sin_m, cos_m)
             # -k_v grad(phi_i) projected on h_i, slowed to 0 behind a sensed robot in
             # its path (bodies pressed together push each other's headings off)
             free = _path_ramp(view, out.cmd[:, 0], cfg)[0]

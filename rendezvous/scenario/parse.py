@@ -305,7 +305,7 @@ def _expand_swarm(doc: dict) -> dict:
         n=sw["n"], rng=np.random.default_rng(seed), sensing_radius_m=R, body_radius_m=body,
         spacing_min_m=sw["spacing_min_m"], spacing_max_m=sw["spacing_max_m"])
     extent = float(np.max(np.linalg.norm(poses[:, :2], axis=1)))
-    back = -(extent + sw["gap_m"]) * np.array([np.cos(th), np.sin(th)])
+    back = -(extent + sw["gap_m"]) * np.array([math.cos(th), math.sin(th)])
     poses[:, :2] += np.array([gx, gy]) + back
     spread = R * (sw["n"] - 1)
     consts.setdefault("rendezvous_radius_m", spread + 1.5)

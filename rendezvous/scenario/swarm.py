@@ -86,9 +86,9 @@ def generate_swarm(
         par = open_ids[j]
         ang = rng.uniform(-np.pi, np.pi)
         dist = rng.uniform(spacing_min_m, spacing_max_m)
-        # pos[par] + dist * (cos, sin), in Python floats (the same IEEE operations)
-        cx = xs[par] + dist * float(np.cos(ang))
-        cy = ys[par] + dist * float(np.sin(ang))
+        # pos[par] + dist * (cos, sin), in Python floats (libm: the same bits on any CPU)
+        cx = xs[par] + dist * math.cos(ang)
+        cy = ys[par] + dist * math.sin(ang)
         if free(cx, cy):
             pos[placed] = (cx, cy)
             parents[placed] = par

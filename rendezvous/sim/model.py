@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..core import portable as pm
 from ..errors import ScenarioError, SimulationError
 from ..scenario.robot import RobotPhysics
 from .compose import (
@@ -430,7 +431,7 @@ def _handles(model, xml, physics_xml, visuals, names, robots, informed, radius, 
     chassis = per_robot(O.mjOBJ_BODY, "chassis")
     free = per_robot(O.mjOBJ_JOINT, "root")
     q0 = model.qpos0[model.jnt_qposadr[free][:, None] + np.arange(7)]
-    yaw = np.arctan2(2.0 * (q0[:, 3] * q0[:, 6] + q0[:, 4] * q0[:, 5]),
+    yaw = pm.arctan2(2.0 * (q0[:, 3] * q0[:, 6] + q0[:, 4] * q0[:, 5]),
                      1.0 - 2.0 * (q0[:, 5] ** 2 + q0[:, 6] ** 2))
     poses = np.stack([q0[:, 0], q0[:, 1], yaw], axis=1)
     wheel_j = per_wheel(O.mjOBJ_JOINT)

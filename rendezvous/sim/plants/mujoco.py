@@ -86,6 +86,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ...core import portable as pm
 from ...core.kernels import all_finite, chassis_poses
 from ...core.rates import RATE_TOLERANCE, whole_multiple
 from ...errors import ScenarioError, SimulationError
@@ -436,10 +437,10 @@ class MujocoPlant:
         d.qpos[qf[:, 0]] = poses[:, 0]
         d.qpos[qf[:, 1]] = poses[:, 1]
         d.qpos[qf[:, 2]] = z0
-        d.qpos[qf[:, 3]] = np.cos(half)
+        d.qpos[qf[:, 3]] = pm.cos(half)
         d.qpos[qf[:, 4]] = 0.0
         d.qpos[qf[:, 5]] = 0.0
-        d.qpos[qf[:, 6]] = np.sin(half)
+        d.qpos[qf[:, 6]] = pm.sin(half)
         d.qvel[self._qvel_free] = 0.0
         mujoco.mj_forward(self.model, d)
         self._signals_valid = False
