@@ -176,3 +176,38 @@ def _result(name: str, emulated) -> dict:
 def test_the_host_reproduces_the_recorded_table_in_a_fresh_process(emulated):
     got = _result("host", emulated)
     assert {case: got[case] for case in WANT} == WANT
+
+
+NUMPY_REFERENCE = {"core/navigation.py", "core/control.py"}
+"""The numpy reference of the law (``--reference``; not bit-portable, README)."""
+DISPATCHED = {"exp", "exp2", "expm1", "log", "log2", "log10", "log1p", "sin", "cos", "tan",
+              "arcsin", "arccos", "arctan", "arctan2", "sinh", "cosh", "tanh", "arcsinh",
+              "arccosh", "arctanh", "power", "float_power", "hypot", "cbrt", "sinc",
+              "logaddexp", "logaddexp2", "dot", "vdot", "inner", "matmul", "tensordot"}
+"""numpy functions whose loops numpy (SIMD by CPU) or OpenBLAS (kernels by CPU) picks."""
+
+
+def test_the_default_path_calls_no_cpu_dispatched_numpy_math():
+    """What a run records or controls with goes through rendezvous.core.portable (or
+    libm's scalar math), never through numpy's CPU-dispatched ufuncs or BLAS: this is
+    what the emulations above cannot reach (AVX-512 loops on an AVX2 machine)."""
+    import ast
+
+    found = []
+    pkg = ROOT / "rendezvous"
+    for path in sorted(pkg.rglob("*.py")):
+        rel = path.relative_to(pkg).as_posix()
+        if rel.startswith("viz/") or rel in NUMPY_REFERENCE:
+            continue  # pictures, and the reference path
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
+                found.append(f"{rel}:{node.lineno}: @")
+            elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                  and node.value.id == "np" and node.attr in DISPATCHED):
+                found.append(f"{rel}:{node.lineno}: np.{node.attr}")
+            elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute)
+                  and getattr(node.value.value, "id", None) == "np"
+                  and node.value.attr == "linalg" and node.attr != "norm"):
+                found.append(f"{rel}:{node.lineno}: np.linalg.{node.attr}")
+    assert not found, "CPU-dependent numpy math on the default path (use " \
+        "rendezvous.core.portable or math): " + ", ".join(found)

@@ -158,7 +158,8 @@ def sample_initial_poses(scenario: Scenario, *, rng: np.random.RandomState,
                     continue
                 if cfg.followers_behind and not informed[i]:
                     lead = pos[order[0]]
-                    if np.dot(cand - lead, goal - lead) > 0.0:
+                    ahead = cand - lead
+                    if ahead[0] * (goal[0] - lead[0]) + ahead[1] * (goal[1] - lead[1]) > 0.0:
                         continue
                 dist_placed = np.linalg.norm(pos[placed] - cand, axis=1)
                 if placed and np.min(dist_placed) < cfg.min_separation_m:

@@ -41,6 +41,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..core import portable as pm
 from ..scenario.robot import RobotPhysics
 
 __all__ = ["MODELS_DIR", "ROBOT_XML", "ARENA_XML", "SCENE_ROBOT_XML", "WHEELS", "SHARED",
@@ -195,7 +196,7 @@ def _frame_cameras(spec: mujoco.MjSpec, poses: np.ndarray, goal_xy: np.ndarray,
     cam.pos = [centre[0], centre[1], height]
     # tracking: constant offset from the team's centre of mass, seen from the south
     com = poses[:, :2].mean(axis=0)
-    spread = float(np.max(np.hypot(*(poses[:, :2] - com).T))) + body
+    spread = float(np.max(pm.hypot(*(poses[:, :2] - com).T))) + body
     scale = max(1.0, spread / 1.5)
     track = spec.camera("tracking")
     track.pos = [com[0], com[1] - 2.5 * scale, 2.0 * scale]

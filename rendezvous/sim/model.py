@@ -262,21 +262,21 @@ def _check_xy(field: str, value) -> np.ndarray:
 
 def _check_layout(poses: np.ndarray, robots, radius: float, goal_xy: np.ndarray) -> None:
     body = np.array([r.body_radius_m for r in robots])
-    dist = np.hypot(poses[:, 0], poses[:, 1]) + body
+    dist = pm.hypot(poses[:, 0], poses[:, 1]) + body
     if np.any(dist > radius):
         i = int(np.argmax(dist - radius))
         raise ScenarioError(
             "poses", f"robot {i} at ({poses[i, 0]:.3f}, {poses[i, 1]:.3f}) m reaches "
             f"{dist[i]:.3f} m from the centre, beyond workspace_radius_m = {radius:.3f} m"
         )
-    if np.hypot(*goal_xy) >= radius:
+    if math.hypot(*goal_xy) >= radius:
         raise ScenarioError(
             "goal_xy", f"({goal_xy[0]:.3f}, {goal_xy[1]:.3f}) m lies outside the workspace "
             f"(radius {radius:.3f} m)"
         )
     n = len(poses)
     if n > 1:
-        d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+        d = pm.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
         gap = d - (body[:, None] + body[None, :]) + np.eye(n) * 1e9
         if np.any(gap < -1e-9):
             i, j = (int(k) for k in np.unravel_index(np.argmin(gap), gap.shape))
