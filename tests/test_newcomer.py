@@ -33,18 +33,61 @@ def cli(*args: str, env=None, timeout: float = 300) -> subprocess.CompletedProce
 
 @pytest.mark.slow
 def test_the_first_compile_says_so_and_later_runs_do_not(tmp_path):
-    """An empty numba cache: the first run compiles and says so before its bar; a
-    second run loads the kernels and says nothing of compiling."""
-    notice = "compiling kernels (once per machine, about 10 s)"
+    """An empty numba cache: the first run compiles and says so; a second run loads the
+    kernels and says nothing of compiling. stderr is a pipe here, as in a log: no
+    carriage-return bar updates."""
+    from rendezvous.run.progress import COMPILE_NOTICE
+
     env = dict(ENV, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     args = ("run", "paper", "--backend", "kinematic", "--set", "duration_s=0.2",
             "--out", str(tmp_path / "r"))
     first = cli(*args, env=env)
     assert first.returncode == 0, first.stderr
-    assert notice in first.stderr
-    assert first.stderr.index(notice) < first.stderr.index("paper:")  # then the bar
+    assert COMPILE_NOTICE in first.stderr
+    assert "once per installation" in COMPILE_NOTICE and "10 s" not in COMPILE_NOTICE
     second = cli(*args, env=env)
     assert second.returncode == 0 and "compiling" not in second.stderr
+    assert "\r" not in first.stderr + second.stderr
+
+
+def test_a_bar_in_a_log_writes_a_line_now_and_then(monkeypatch, capsys):
+    """stderr not a terminal: progress_bar gives lines at most every LOG_EVERY_S (none for
+    a short task, a last line at close after a long one), never a carriage return."""
+    from rendezvous.run import progress
+
+    clock = [100.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: clock[0])
+    quick = progress.progress_bar(total=50, desc="quick", unit="step")
+    assert isinstance(quick, progress.LineProgress)
+    for _ in range(50):
+        clock[0] += 0.1
+        quick.update()
+    quick.close()
+    assert capsys.readouterr().err == ""
+    slow = progress.progress_bar(total=400, desc="slow", unit="frame", initial=100)
+    for _ in range(300):
+        clock[0] += 0.25  # 75 s in all: lines at 30 s and 60 s, then the last at close
+        slow.update()
+    slow.close()
+    slow.close()
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert err.splitlines() == ["slow: 220/400 frames (55 %), 30 s",
+                                "slow: 340/400 frames (85 %), 60 s",
+                                "slow: 400/400 frames (100 %), 75 s"]
+
+
+def test_importing_the_env_headless_says_nothing_about_displays():
+    """No DISPLAY, MUJOCO_GL unset: dm_control tried GLFW first and printed
+    "GLFWError: (65550) ... DISPLAY environment variable is missing"."""
+    env = {k: v for k, v in ENV.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    code = ("import rendezvous.env as e; env = e.load('paper', time_limit=0.1); "
+            "env.reset(); import os; print(os.environ['MUJOCO_GL'])")
+    res = subprocess.run([sys.executable, "-W", "default", "-c", code], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stderr == "", res.stderr
+    assert res.stdout.strip() == "egl"
 
 
 def test_the_cli_prints_no_warning_of_ours(tmp_path):

@@ -364,7 +364,8 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
     Args:
       config: what to run.
       out: where the tables go (and, with ``keep_runs``, ``runs/POLICY-EPISODE``).
-      progress: a tqdm bar.
+      progress: a progress bar (rendezvous.run.progress.progress_bar: tqdm on a terminal,
+        a line now and then in a log).
       keep_runs: write each episode's run directory.
       engine: ``"process"`` (``jobs`` worker processes), ``"batch"`` (batches of
         worlds on ``jobs`` threads, :mod:`rendezvous.lab.batch`: the same episodes) or
@@ -411,9 +412,10 @@ def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: 
         executor.check_shared_dir(stage.path / "runs")
     bar = None
     if progress:
-        from tqdm import tqdm
+        from ..run.progress import progress_bar
 
-        bar = tqdm(total=len(jobs), unit="episode", desc=f"compare [{executor.workers} CPUs]")
+        bar = progress_bar(total=len(jobs), unit="episode",
+                           desc=f"compare [{executor.workers} CPUs]")
     t0 = time.perf_counter()
     results: list[EpisodeResult] = []
     try:

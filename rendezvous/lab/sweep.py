@@ -645,7 +645,7 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
       workers: worker processes (default: the CPU count, at most the runs left);
         1 runs in this process.
       keep_runs: also write each run directory to ``out/runs/<run_id>``.
-      progress: a tqdm progress bar with ETA.
+      progress: a progress bar with ETA (rendezvous.run.progress.progress_bar).
       max_runs: stop after this many new runs (None = all).
       runs: the runs to do (default every run of the spec; with ``spec.target_ci``
         the rounds of adaptive seeding, :func:`rendezvous.lab.adaptive.plan_round`).
@@ -711,10 +711,10 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
         executor.check_shared_dir(out / "runs")
     bar = None
     if progress:
-        from tqdm import tqdm
+        from ..run.progress import progress_bar
 
-        bar = tqdm(total=len(runs), initial=skipped, unit="run", dynamic_ncols=True,
-                   desc=f"{spec.name} [{executor.workers} CPUs]")
+        bar = progress_bar(total=len(runs), initial=skipped, unit="run", dynamic_ncols=True,
+                           desc=f"{spec.name} [{executor.workers} CPUs]")
     rows = list(done_rows)
     failed = []
 

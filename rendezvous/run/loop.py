@@ -163,7 +163,8 @@ def simulate(
       plant: a :class:`rendezvous.sim.plants.base.Plant` (:func:`make_plant`).
       rng: the run's generator (the pipeline's random streams derive from it).
       log_every: record every K-th control step (and the last).
-      progress: a tqdm bar.
+      progress: a progress bar (rendezvous.run.progress.progress_bar: tqdm on a terminal,
+        a line now and then in a log).
       fast_path: the compiled twins of sensing, the law and the limits (the
         plant's own fast path is chosen when it is made: :func:`make_plant`).
       policy: a name of :data:`rendezvous.policies.POLICIES` (default ``"nf"``,

@@ -348,7 +348,8 @@ def render_video(
       speed: simulated seconds per video second; default 4 (GIF: 12).
       style: overlay and HUD look (:class:`rendezvous.viz.style.Style`).
       gl: required OpenGL backend ("egl", "osmesa"); None: the active one.
-      progress: show a tqdm progress bar (frames written).
+      progress: show a progress bar of the frames written
+        (rendezvous.run.progress.progress_bar).
       on_frame: called as ``on_frame(k, t_k)`` on the rendering thread before
         frame k is rendered; an exception from it stops the video like Ctrl-C
         (what was rendered is kept).
@@ -392,9 +393,9 @@ def render_video(
                        palette=palette)
         bar = None
         if progress:
-            from tqdm import tqdm
+            from ..run.progress import progress_bar
 
-            bar = tqdm(total=n, unit="frame", desc=path.name, leave=False)
+            bar = progress_bar(total=n, unit="frame", desc=path.name, leave=False)
         writer = _Writer(sr, enc, maxsize=int(queue_frames), bar=bar)
         writer.start()
         t_loop, cpu_loop = time.perf_counter(), _cpu_s()
