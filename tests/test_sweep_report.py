@@ -759,10 +759,11 @@ def test_reading_a_table_drops_a_cut_line_repairs_it_and_keeps_first_rows(tmp_pa
     assert read_results(tmp_path / "nowhere") == []
 
 
-def test_the_table_files_and_a_resumed_progress_bar(tmp_path, capsys):
+def test_the_table_files_and_a_resumed_progress_bar(tmp_path, capsys, monkeypatch):
     import csv
     import os
     import stat
+    import sys
 
     spec = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
                                               'seeds = [0, 1]\nset = ["duration_s=0.1"]'))
@@ -776,6 +777,7 @@ def test_the_table_files_and_a_resumed_progress_bar(tmp_path, capsys):
     assert stat.S_IMODE((out / RESULTS_JSONL).stat().st_mode) == 0o644 & ~umask
     (out / RESULTS_CSV).unlink()  # rebuilt from the JSON lines at the next start
     capsys.readouterr()
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # a terminal: the tqdm bar
     rep = run_sweep(spec, out=out, workers=1, progress=True, max_runs=1)
     err = capsys.readouterr().err
     assert "table [1 CPUs]:" in err and "5/8" in err and "6/8" in err and "run" in err
@@ -871,13 +873,17 @@ def test_summary_header_timings_and_media_copies(tmp_path):
     assert _line((out / "summary.md").read_text(), "- fixed overrides: ") == "none"
 
 
-def test_run_sweep_defaults_nested_folders_and_a_repaired_table(tmp_path, capsys):
+def test_run_sweep_defaults_nested_folders_and_a_repaired_table(tmp_path, capsys,
+                                                                 monkeypatch):
     """Defaults: a progress bar, no run directories kept; the results folder may be
     nested; a table whose last line a kill cut is repaired before new rows follow."""
+    import sys
+
     spec = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
                                               'seeds = [0]\nset = ["duration_s=0.1"]'))
     out = tmp_path / "a" / "b" / "out"
     capsys.readouterr()
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # a terminal: the tqdm bar
     run_sweep(spec, out=out, workers=1, max_runs=2)
     assert "table" in capsys.readouterr().err  # the bar
     assert not (out / "runs").exists()
