@@ -1,36 +1,48 @@
-# Quick start: `make demo` and `make test`. Both create .venv on first use.
+# Quick start: `make demo` and `make test`. Both create .venv on first use: `make demo`
+# installs the package (what the demo runs), `make test` adds the test extra (pytest and
+# the optional parts the suite exercises: PettingZoo, Gymnasium, Ray, MuJoCo Warp).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+BASE := $(VENV)/.installed-base
+TEST := $(VENV)/.installed-test
+DEV := $(VENV)/.installed-dev
 OUT ?= runs/demo
 
 .PHONY: demo test lint media clean venv mutation
 
-venv: $(STAMP)
+venv: $(BASE)
 
-$(STAMP): pyproject.toml
+$(BASE): pyproject.toml setup.py
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[dev]'
-	touch $(STAMP)
+	$(BIN)/python -m pip install -q -e .
+	touch $@
 
-demo: $(STAMP)
+$(TEST): $(BASE)
+	$(BIN)/python -m pip install -q -e '.[test]'
+	touch $@
+
+$(DEV): $(TEST)
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $@
+
+demo: $(BASE)
 	$(BIN)/python scripts/demo.py --out $(OUT)
 
-test: $(STAMP)
+test: $(TEST)
 	$(BIN)/python -m pytest -q
 
 # Mutation testing (README "Mutation testing"); not part of `make test`. A long run:
 # `make mutation MODULES="control motor"` runs some modules (scripts/mutation.py).
-mutation: $(STAMP)
+mutation: $(DEV)
 	$(BIN)/python -m pip install -q -e '.[mutation]'
 	nice -n 10 $(BIN)/python scripts/mutation.py $(MODULES)
 
-lint: $(STAMP)
+lint: $(DEV)
 	$(BIN)/ruff check .
 
-media: $(STAMP)
+media: $(BASE)
 	$(BIN)/python scripts/make_media.py
 
 clean:

@@ -88,7 +88,8 @@ def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
                    help="where the jobs run: 'process' (worker processes on this machine, "
                         "default), 'batch' (runs that step in lockstep as batches of worlds in "
                         "this process, on N threads; README 'Many worlds at once') or 'ray' "
-                        "(Ray tasks on a cluster; pip install 'rendezvous[ray]')")
+                        "(Ray tasks on a cluster; the 'ray' extra: pip install -e '.[ray]' "
+                        "in the clone)")
     p.add_argument("--address", metavar="ADDR", default=None,
                    help="with --engine ray: the cluster's head, HOST:PORT as `ray start "
                         "--head` prints it, or 'local' to start a local Ray (default: the "
@@ -99,9 +100,28 @@ def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
 def _cmd_scenarios(args) -> int:
     from .scenario.files import load_scenario, shipped_scenarios
 
-    for name, path in sorted(shipped_scenarios().items()):
+    shipped = shipped_scenarios()
+    for name, path in sorted(shipped.items()):
         sc = load_scenario(path)
         print(f"{name:16s} N={sc.n:<4d} {sc.topology:9s} {sc.description}")
+    folder = next(iter(shipped.values())).parent
+    print(f"(installed in {folder}: copy one to start your own, then `rendezvous run FILE`)")
+    return 0
+
+
+def _cmd_sweeps(args) -> int:
+    from .lab.sweep import expand_runs, load_sweep, shipped_sweeps
+
+    shipped = shipped_sweeps()
+    for name, path in sorted(shipped.items()):
+        spec = load_sweep(path)
+        runs = expand_runs(spec)
+        # the flip check runs the first flip_seeds seeds of each cell twice more
+        flips = 2 * sum(1 for r in runs if r.seed in spec.seeds[:spec.flip_seeds])
+        more = f" + {flips} flip-check runs" if flips else ""
+        print(f"{name:22s} {len(runs):5d} runs{more:23s} {spec.backend:7s} {spec.description}")
+    folder = next(iter(shipped.values())).parent
+    print(f"(installed in {folder}: copy one to start your own, then `rendezvous sweep FILE`)")
     return 0
 
 
@@ -295,17 +315,25 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 parser_class=_Parser)
 
-    p = sub.add_parser("scenarios", help="list the shipped scenarios")
+    p = sub.add_parser("scenarios", help="list the shipped scenarios",
+                       description="List the shipped scenarios (name, team size, topology, "
+                                   "description) and the folder they are installed in.")
     p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("sweeps", help="list the shipped sweep specs",
+                       description="List the shipped sweep specs (name, runs, backend, "
+                                   "description) and the folder they are installed in.")
+    p.set_defaults(func=_cmd_sweeps)
 
     p = sub.add_parser(
         "sweep", help="run a perturbation sweep (grid or random x seeds) in parallel",
-        description="Run every run of SPEC (a shipped sweep, see rendezvous/lab/sweeps/, or a TOML "
-                    "path) not yet in DIR/results.jsonl, in parallel worker processes, one row "
+        description="Run every run of SPEC (a shipped sweep: `rendezvous sweeps` lists them and "
+                    "the folder they are installed in; or a TOML path) not yet in "
+                    "DIR/results.jsonl, in parallel worker processes, one row "
                     "per finished run (resumable: rerun to continue after an interruption), "
                     "then write DIR/summary.md with success-rate heatmaps and distributions.")
-    p.add_argument("spec", help="a shipped sweep name (slip_vs_torque, sensing_faults, "
-                                "beyond_paper, beyond_paper_ablation) or a "
+    p.add_argument("spec", help="a shipped sweep name (`rendezvous sweeps`: slip_vs_torque, "
+                                "sensing_faults, beyond_paper, beyond_paper_ablation) or a "
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
     p.add_argument("--workers", type=_positive_int, default=None, metavar="N",

@@ -9,6 +9,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+DISTRIBUTION = "rendezvous-lab"
+"""The distribution's name (the package index's ``rendezvous`` is an unrelated project)."""
+
+
+def install_hint(extra: str) -> str:
+    """How to install the optional ``extra``, from the clone or a built wheel (never the
+    bare name ``rendezvous`` from the package index, which is someone else's)."""
+    return (f"install the '{extra}' extra of {DISTRIBUTION}: pip install -e '.[{extra}]' in "
+            f"the clone, or pip install 'WHEEL[{extra}]' with the wheel built from it")
+
 
 class RendezvousError(Exception):
     """Base class of every error raised on purpose by ``rendezvous``."""

@@ -154,5 +154,6 @@ def test_parallel_env_without_pettingzoo_names_the_extra(monkeypatch):
     import sys
 
     monkeypatch.setitem(sys.modules, "pettingzoo", None)  # import pettingzoo -> ImportError
-    with pytest.raises(renv.MissingExtraError, match=r"rendezvous\[rl\]"):
+    with pytest.raises(renv.MissingExtraError,
+                       match=r"the 'rl' extra of rendezvous-lab: pip install -e '\.\[rl\]'"):
         renv.parallel_env("paper")

@@ -3,7 +3,7 @@
 :func:`load` gives the dm_control environment of the rendezvous task
 (:mod:`.dmc`); :mod:`.policies` holds the baselines (``nf``, the paper's law;
 ``consensus``; ``barrier``; ``random``). The ``rl`` extra
-(``pip install 'rendezvous[rl]'``: PettingZoo, Gymnasium) adds
+(PettingZoo, Gymnasium: ``pip install -e '.[rl]'`` in the clone) adds
 :func:`parallel_env` (a PettingZoo ``ParallelEnv``, one agent per robot,
 :mod:`.parallel`) and the Gymnasium ids of :mod:`.gym` (registered on import of
 this package when Gymnasium is installed). :func:`vector_env` (:mod:`.vector`,
@@ -37,7 +37,7 @@ def parallel_env(scenario="paper", **kwargs):
     """The PettingZoo ``ParallelEnv`` (:func:`rendezvous.env.parallel.parallel_env`).
 
     Raises:
-      MissingExtraError: PettingZoo is not installed (``pip install 'rendezvous[rl]'``).
+      MissingExtraError: PettingZoo is not installed (the ``rl`` extra).
     """
     require("pettingzoo", what="rendezvous.env.parallel_env")
     from .parallel import parallel_env as make

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 
-from ..errors import RendezvousError
+from ..errors import RendezvousError, install_hint
 
 __all__ = ["MissingExtraError", "require", "available"]
 
@@ -28,5 +28,4 @@ def require(module: str, *, extra: str = "rl", what: str = ""):
         return importlib.import_module(module)
     except ImportError as e:
         need = f" for {what}" if what else ""
-        raise MissingExtraError(f"{module} is needed{need}: pip install 'rendezvous[{extra}]'"
-                                ) from e
+        raise MissingExtraError(f"{module} is needed{need}: {install_hint(extra)}") from e

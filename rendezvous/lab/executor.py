@@ -18,8 +18,8 @@ cluster, a batch of worlds) plugs in once, here, for both.
               ``batched`` form (``fn.batched(tasks, threads=...)`` yielding what
               ``fn`` returns per task); the same results.
 ``ray``       Ray tasks on a cluster, or on a local Ray started for the call
-              (:mod:`rendezvous.lab.ray_engine`; the optional extra
-              ``rendezvous[ray]``): retries for lost workers and nodes, then
+              (:mod:`rendezvous.lab.ray_engine`; the optional ``ray``
+              extra): retries for lost workers and nodes, then
               ``on_lost``; Ctrl-C cancels the tasks.
 ============  ====================================================================
 

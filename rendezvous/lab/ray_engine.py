@@ -1,4 +1,4 @@
-"""The Ray engine: sweeps and comparisons on a Ray cluster (extra ``rendezvous[ray]``).
+"""The Ray engine: sweeps and comparisons on a Ray cluster (the ``ray`` extra).
 
 Connecting (:func:`connect`, what ``--engine ray [--address ADDR]`` does): an
 ``address`` (``HOST:PORT`` of the head node, as ``ray start --head`` prints it,
@@ -54,7 +54,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from ..errors import RendezvousError, ScenarioError
+from ..errors import RendezvousError, ScenarioError, install_hint
 
 __all__ = ["RayExecutor", "connect", "resolve_address", "probe_dir", "DEFAULT_MAX_RETRIES",
            "OBJECT_STORE_BYTES"]
@@ -71,8 +71,8 @@ def _ray():
     try:
         import ray
     except ImportError:
-        raise ScenarioError("engine", "ray needs the optional extra: pip install "
-                                      "'rendezvous[ray]'") from None
+        raise ScenarioError("engine", f"ray needs an optional part: {install_hint('ray')}"
+                            ) from None
     return ray
 
 

@@ -1,4 +1,4 @@
-"""The team's MuJoCo model on MuJoCo Warp (optional: ``pip install 'rendezvous[gpu]'``).
+"""The team's MuJoCo model on MuJoCo Warp (optional: the ``gpu`` extra).
 
 MuJoCo Warp (``mujoco-warp`` 4.0.0 with ``warp-lang``) runs many worlds of one
 model as Warp kernels, on a GPU or, slowly (about 10-20 ms a ``paper`` step
@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...errors import install_hint
+
 __all__ = ["unavailable", "rollout", "rollout_driven"]
 
 
@@ -40,7 +42,7 @@ def unavailable() -> str | None:
         import mujoco_warp  # noqa: F401
         import warp  # noqa: F401
     except ImportError as e:  # the optional extra is not installed
-        return f"MuJoCo Warp is not installed (pip install 'rendezvous[gpu]'): {e}"
+        return f"MuJoCo Warp is not installed ({install_hint('gpu')}): {e}"
     return None
 
 
