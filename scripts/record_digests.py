@@ -17,6 +17,7 @@ SIMD loops and OpenBLAS its kernels by CPU, so its last bits depend on the machi
     .venv/bin/python scripts/record_digests.py --record     # (re)write tests/data
     .venv/bin/python scripts/record_digests.py --json F     # write what this machine gives to F
     .venv/bin/python scripts/record_digests.py --json F --extra   # and the EXTRA_CASES
+    .venv/bin/python scripts/record_digests.py --json F --only-extra
 
 A digest covers dtype, shape and bytes. ``tests/test_digests.py`` checks the
 same table in ``make test``.
@@ -146,9 +147,10 @@ def main(argv=None) -> int:
                    "(no check)")
     p.add_argument("--extra", action="store_true", help="with --json: add EXTRA_CASES (every "
                    "policy, sensing faults, a swarm)")
+    p.add_argument("--only-extra", action="store_true", help="with --json: EXTRA_CASES only")
     args = p.parse_args(argv)
-    table = compute()
-    if args.json and args.extra:
+    table = {} if args.only_extra else compute()
+    if args.json and (args.extra or args.only_extra):
         table.update(compute_extra())
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")

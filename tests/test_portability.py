@@ -130,8 +130,9 @@ def emulated(tmp_path_factory):
         out = tmp / f"{name}.json"
         log = open(tmp / f"{name}.log", "w")
         procs[name] = (extra, subprocess.Popen(
-            [sys.executable, str(SCRIPT), "--json", str(out), "--extra"], env=_env(extra),
-            cwd=tmp,
+            # the host runs the extra cases only: tests/test_digests.py checks its guard runs
+            [sys.executable, str(SCRIPT), "--json", str(out),
+             "--only-extra" if name == "host" else "--extra"], env=_env(extra), cwd=tmp,
             stdout=log, stderr=subprocess.STDOUT), out, tmp / f"{name}.log")
     yield procs
     for _, proc, _, _ in procs.values():
@@ -170,12 +171,6 @@ def _result(name: str, emulated) -> dict:
         pytest.fail(f"{name}: the guard runs took more than 540 s")
     assert rc == 0, f"{name} ({extra}) failed:\n{log.read_text()[-3000:]}"
     return json.loads(out.read_text())
-
-
-@pytest.mark.slow
-def test_the_host_reproduces_the_recorded_table_in_a_fresh_process(emulated):
-    got = _result("host", emulated)
-    assert {case: got[case] for case in WANT} == WANT
 
 
 NUMPY_REFERENCE = {"core/navigation.py", "core/control.py"}
