@@ -1,6 +1,7 @@
-"""The world-batched kernels (rendezvous.core.batch_kernels) against the numpy code a run uses,
-applied world by world: limits, unicycle, sensing + switch + local view, the law on a local
-view, rewards and termination."""
+"""The world-batched kernels (rendezvous.core.batch_kernels, batch_sensing) against the numpy code
+a run uses, applied world by world: limits, unicycle, sensing + switch + local view (exact, and
+with the sensing faults and delays against the run's pipeline), the actuation delay, the law on a
+local view, rewards and termination."""
 
 from __future__ import annotations
 
@@ -11,16 +12,25 @@ from rendezvous.core.batch_kernels import (
     batch_limit_kernel,
     batch_local_law_kernel,
     batch_reward_kernel,
-    batch_sense_kernel,
     batch_unicycle_kernel,
+    wrap_kernel,
+)
+from rendezvous.core.batch_sensing import (
+    STREAMS,
+    batch_delay_kernel,
+    batch_measure_kernel,
+    batch_sense_kernel,
 )
 from rendezvous.core.control import _kernel_constants
-from rendezvous.core.kinematics import limit_commands, unicycle_step
-from rendezvous.core.sensing import AvoidanceSwitch, Sensing
+from rendezvous.core.kinematics import limit_commands, unicycle_step, wrap_angle
+from rendezvous.core.sensing import AvoidanceSwitch, SensedGraph, Sensing
+from rendezvous.core.streams import seed_states
 from rendezvous.env.reward import RewardConfig, agent_reward_terms, reward_terms, termination
 from rendezvous.policies import NavigationFunction
 from rendezvous.policies.base import LocalView, Observation, Team, local_view
+from rendezvous.run.pipeline import Pipeline
 from rendezvous.scenario import load_scenario
+from rendezvous.scenario.perturb import substream
 
 
 def _limits_args(sc):
@@ -41,18 +51,41 @@ def test_limits_and_unicycle_match_numpy_world_by_world():
     cmd[0, :, 1] = 0.0  # straight lines (sinc at 0)
     cmd[1, :, 0] = 0.0  # turning in place
     cmd[2, 0] = [1e-300, -1e-300]
+    cmd[3] = limit_commands(cmd[3], _limits_args(sc)[1])  # already limited
     args, lim = _limits_args(sc)
-    out = np.empty_like(cmd)
-    batch_limit_kernel(cmd, *args, out)
-    new = np.empty_like(pose)
-    batch_unicycle_kernel(pose, out, 0.02, new)
+    out, passed = np.empty_like(cmd), np.empty_like(cmd)
+    batch_limit_kernel(0, b, cmd, *args, -1.0, out)
+    batch_limit_kernel(0, b, cmd, *args, 1e-12, passed)
+    new, finite = np.empty_like(pose), np.empty(b, bool)
+    batch_unicycle_kernel(0, b, pose, out, 0.02, new, finite)
     for w in range(b):
         ref = limit_commands(cmd[w], lim)
         np.testing.assert_array_equal(out[w], ref)
+        np.testing.assert_array_equal(  # what the env passes on: a limited command as it is
+            passed[w], np.where(np.abs(ref - cmd[w]) <= 1e-12 * np.abs(cmd[w]), cmd[w], ref))
         step = unicycle_step(pose[w], ref[:, 0], ref[:, 1], 0.02)
         # libm's sin/cos against numpy's: equal here, allowed 1 ulp
         np.testing.assert_array_max_ulp(new[w], step, maxulp=1)
     assert np.any(out != cmd)  # some commands were limited
+    np.testing.assert_array_equal(passed[3], cmd[3])
+    assert np.any(out[3] != cmd[3])  # limiting again moves some by an ulp; passing does not
+    assert finite.all()
+    pose[5, 2, 0] = np.nan
+    batch_unicycle_kernel(4, 7, pose, out, 0.02, new, finite)
+    np.testing.assert_array_equal(finite[4:7], [True, False, True])
+
+
+def test_wrap_kernel_is_wrap_angle():
+    rng = np.random.default_rng(9)
+    a = np.concatenate([rng.uniform(-4 * np.pi, 4 * np.pi, 20000), rng.normal(0, 1e3, 2000),
+                        [0.0, -0.0, np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 2 * np.pi,
+                         np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), 1e300, np.inf,
+                         np.nan]])
+    got = np.array([wrap_kernel(x) for x in a])
+    with np.errstate(invalid="ignore"):  # inf: NaN
+        want = wrap_angle(a)
+    np.testing.assert_array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))
 
 
 def _random_walk(rng, b, n, steps, spread):
@@ -89,19 +122,20 @@ def test_sense_kernel_matches_sensing_switch_and_local_view(topology, scope, k):
                      hysteresis_m=c.hysteresis_m),
              AvoidanceSwitch(goal_xy=(g.x_m, g.y_m), switch_radius_m=c.switch_radius_m,
                              informed=informed)) for _ in range(b)]
-    active = np.zeros((b, n, n), dtype=bool)
-    avoid = np.ones(b, dtype=bool)
-    m = n - 1
-    nbr = (np.empty((b, n, m), np.intp), np.empty((b, n, m), bool), np.empty((b, n, m), bool))
+    state = _sense_state(b, n)
     rel, mask, in_set = np.empty((b, n, k, 2)), np.empty((b, n, k)), np.empty((b, n, k))
-    goal_rel = np.empty((b, n, 3))
+    goal_rel, heading, inf_out, avoid_out = (np.empty((b, n, 3)), np.empty((b, n)),
+                                             np.empty((b, n)), np.empty((b, n)))
+    avoid = state[-1]
     hyst_kept = switched = truncated = 0
     for t in range(steps):
         pose = np.ascontiguousarray(traj[t])
-        batch_sense_kernel(pose, np.ones(b, bool), c.sensing_radius_m, c.hysteresis_m,
-                           informed, tree, topology == "tree", scope == "sensed", g.x_m, g.y_m,
-                           g.theta_rad, c.switch_radius_m, active, avoid, *nbr, rel, mask,
-                           in_set, goal_rel)
+        batch_sense_kernel(0, b, pose, pose, np.ones(b, bool), *_sense_args(sc),
+                           np.zeros((1, 5, 4), np.uint64), *state, heading, rel, mask, in_set,
+                           goal_rel, inf_out, avoid_out)
+        np.testing.assert_array_equal(heading, pose[:, :, 2])
+        np.testing.assert_array_equal(inf_out, np.broadcast_to(informed, (b, n)))
+        np.testing.assert_array_equal(avoid_out, np.broadcast_to(avoid[:, None], (b, n)))
         for w, (sensing, switch) in enumerate(refs):
             on = switch.update(pose[w, :, :2])
             graph = sensing.update(pose[w, :, :2])
@@ -111,16 +145,6 @@ def test_sense_kernel_matches_sensing_switch_and_local_view(topology, scope, k):
             np.testing.assert_array_equal(mask[w] > 0.5, view.mask)
             np.testing.assert_array_equal(in_set[w] > 0.5, view.in_set)
             np.testing.assert_array_equal(goal_rel[w], view.goal_rel)
-            # the law's rows: every sensed robot, in increasing j
-            for i in range(n):
-                sel = graph.pairs[:, 0] == i
-                js = graph.pairs[sel, 1]
-                np.testing.assert_array_equal(nbr[0][w, i, :len(js)], js)
-                want = graph.in_nbr[sel] & ~informed[i]
-                np.testing.assert_array_equal(nbr[1][w, i, :len(js)], want)
-                wcol = (graph.in_col[sel] & on) if scope == "sensed" else (want & on)
-                np.testing.assert_array_equal(nbr[2][w, i, :len(js)], wcol)
-                assert not nbr[1][w, i, len(js):].any()
             d = np.linalg.norm(pose[w, :, None, :2] - pose[w, None, :, :2], axis=-1)
             hyst_kept += int(np.sum(graph_d := d[graph.pairs[:, 0], graph.pairs[:, 1]]
                                     >= c.sensing_radius_m))
@@ -133,28 +157,183 @@ def test_sense_kernel_matches_sensing_switch_and_local_view(topology, scope, k):
         assert truncated > 0  # the K-nearest rule was exercised
 
 
-def _views(sc, rng, b, k):
-    """Local views of B random layouts (the sensing kernel's output) and the avoidance bits."""
+def _sense_args(sc, *, rows_a=None, round_trip=False):
+    """batch_sense_kernel's arguments from ``radius`` to ``switch_radius`` for ``sc``."""
+    c, g, sp = sc.constants, sc.goal, sc.perturbations.sensing
     n = sc.n
-    c, g = sc.constants, sc.goal
-    pose = np.concatenate([rng.uniform(-1.5, 1.5, (b, n, 2)) + np.array([-6.0, 2.0]),
-                           rng.uniform(-np.pi, np.pi, (b, n, 1))], axis=2)
-    pose[1, 0, :2] = [0.3, -0.1]  # an informed robot near p*
     tree = np.zeros((n, n), dtype=bool)
     tp = sc.tree_pairs()
     if len(tp):
         tree[tp[:, 0], tp[:, 1]] = True
-    avoid = np.ones(b, dtype=bool)
+    noise = sp.position_noise_m
+    r, h = c.sensing_radius_m, c.hysteresis_m
+    return (r, h, r + h + 6.0 * noise if noise > 0 else r + h, noise, sp.dropout_probability,
+            sp.dropout_mode == "hold", sc.informed(),
+            np.ones(n, bool) if rows_a is None else rows_a, tree, sc.topology == "tree",
+            round_trip, g.x_m, g.y_m, g.theta_rad, c.switch_radius_m)
+
+
+def _sense_state(b, n):
+    """Fresh (active, held, held_rel, avoidance) of B worlds."""
+    return (np.zeros((b, n, n), bool), np.zeros((b, n, n), bool), np.zeros((b, n, n, 2)),
+            np.ones(b, bool))
+
+
+FAULTS = {
+    "noise+hold+heading+delays": ["perturbations.sensing.position_noise_m=0.08",
+                                  "perturbations.sensing.dropout_probability=0.3",
+                                  'perturbations.sensing.dropout_mode="hold"',
+                                  "perturbations.sensing.heading_noise_rad=0.05",
+                                  "perturbations.sensing.delay_steps=2",
+                                  "perturbations.actuation.delay_steps=3"],
+    "dropout absent": ["perturbations.sensing.dropout_probability=0.3",
+                       "perturbations.actuation.delay_steps=1"],
+    "noise, tree": ["perturbations.sensing.position_noise_m=0.05"],
+}
+
+
+def _sense_step(sc, b, k, state, streams, ring, count, pose, *, rows_a=None, round_trip=False):
+    """One measured + sensed step of the kernels; the observation arrays."""
+    sp = sc.perturbations.sensing
+    n = sc.n
+    seen = np.empty_like(pose)
+    batch_measure_kernel(0, b, pose, np.ones(b, bool), ring, count, sp.heading_noise_rad,
+                         streams, seen)
+    out = {"heading": np.empty((b, n)), "rel": np.empty((b, n, k, 2)),
+           "mask": np.empty((b, n, k)), "in_set": np.empty((b, n, k)),
+           "goal_rel": np.empty((b, n, 3)), "informed": np.empty((b, n)),
+           "avoid": np.empty((b, n))}
+    batch_sense_kernel(0, b, pose, seen, np.ones(b, bool),
+                       *_sense_args(sc, rows_a=rows_a, round_trip=round_trip), streams, *state,
+                       out["heading"], out["rel"], out["mask"], out["in_set"], out["goal_rel"],
+                       out["informed"], out["avoid"])
+    return out, seen
+
+
+@pytest.mark.parametrize("faults", list(FAULTS))
+def test_faulty_sensing_and_delays_match_the_pipeline(faults):
+    """Every robot sensing (the environments' pipeline: ``sense_informed=True``), every row on
+    the run's streams: the kernels give Pipeline.sense + local_view and Pipeline.act, world
+    by world, bit for bit, through noise, loss, held values, delays and the switch."""
+    name = "paper-tree" if "tree" in faults else "paper"
+    sc = load_scenario(name, overrides=FAULTS[faults])
+    sp = sc.perturbations.sensing
+    n, b, steps = sc.n, 5, 150
+    k = 3 if "tree" in faults else n - 1  # the K-nearest rule on measured distances
+    seeds = [40 + w for w in range(b)]
+    pipes = [Pipeline(sc, rng=np.random.default_rng(s), policy=None, sense_informed=True,
+                      limits=False) for s in seeds]
+    team = Team.of(sc)
+    rng = np.random.default_rng(5)
+    traj = _random_walk(rng, b, n, steps, spread=2.0)
+    traj[:, 0, 0, :2] = np.linspace([4.0, 0.0], [0.5, 0.0], steps)  # world 0: switch goes off
+    state = _sense_state(b, n)
+    streams = seed_states(seeds, STREAMS)
+    d1 = sp.delay_steps + 1
+    ring, count = np.zeros((b, d1, n, 3)), np.zeros(b, np.int64)
+    a = sc.perturbations.actuation.delay_steps
+    queue, qcount = np.zeros((b, a, n, 2)), np.zeros(b, np.int64)
+    held_used = lost = 0
+    prev = [{} for _ in range(b)]
+    c = sc.constants
+    for t in range(steps):
+        pose = np.ascontiguousarray(traj[t])
+        out, seen = _sense_step(sc, b, k, state, streams, ring, count, pose)
+        cmd = rng.normal(size=(b, n, 2))
+        applied = np.empty_like(cmd)
+        batch_delay_kernel(0, b, cmd, queue, qcount, applied)
+        for w, pipe in enumerate(pipes):
+            obs = pipe.sense(pose[w].copy(), 0.02 * t)
+            view = obs.local(k)
+            np.testing.assert_array_equal(seen[w], obs.pose)
+            np.testing.assert_array_equal(out["heading"][w], view.heading)
+            np.testing.assert_array_equal(out["rel"][w], view.rel)
+            np.testing.assert_array_equal(out["mask"][w] > 0.5, view.mask)
+            np.testing.assert_array_equal(out["in_set"][w] > 0.5, view.in_set)
+            np.testing.assert_array_equal(out["goal_rel"][w], view.goal_rel)
+            assert np.all(out["avoid"][w] == float(obs.avoidance_on))
+            np.testing.assert_array_equal(out["informed"][w], team.informed.astype(float))
+            np.testing.assert_array_equal(applied[w], pipe.act(cmd[w]))
+            g = obs.graph
+            now = {} if g.rel is None else {tuple(p): tuple(r)
+                                            for p, r in zip(g.pairs, g.rel, strict=True)}
+            held_used += sum(now[p] == prev[w].get(p) for p in now)  # noisy: equal = held
+            prev[w] = now
+            d = np.linalg.norm(obs.pose[:, None, :2] - obs.pose[None, :, :2], axis=-1)
+            near = (d < c.sensing_radius_m) & ~np.eye(n, dtype=bool)
+            sensed = np.zeros((n, n), bool)
+            sensed[g.pairs[:, 0], g.pairs[:, 1]] = True
+            lost += int(np.sum(near & ~sensed))
+    assert not state[3][0]  # the switch went off in world 0
+    assert (held_used > 0) == (sp.dropout_mode == "hold" and sp.position_noise_m > 0)
+    if sp.position_noise_m == 0:  # exact distances: a robot within R missing was lost
+        assert (lost > 0) == (sp.dropout_probability > 0)
+    assert not np.array_equal(streams, seed_states(seeds, STREAMS))  # drawn from
+
+
+def test_run_rows_draw_the_run_streams_and_round_trip():
+    """Followers on the run's streams (rows_a), the informed robot on its own: the
+    followers' rows are what the paper's law senses in `rendezvous run` (Pipeline with the
+    nf policy), the informed rows a Sensing of their own on the ``*.informed`` streams; with
+    round_trip the offsets are (p_i + m_ij) - p_i."""
+    sc = load_scenario("paper", overrides=FAULTS["noise+hold+heading+delays"])
+    sp, c = sc.perturbations.sensing, sc.constants
+    n, b, steps, k = sc.n, 3, 120, sc.n - 1
+    informed = sc.informed()
+    seeds = [7, 8, 9]
+    pipes = [Pipeline(sc, rng=np.random.default_rng(s), policy="nf") for s in seeds]
+    others = [Sensing(n=n, informed=~informed, topology=sc.topology, tree_pairs=sc.tree_pairs(),
+                      collision_scope=sc.collision_scope, radius_m=c.sensing_radius_m,
+                      hysteresis_m=c.hysteresis_m, position_noise_m=sp.position_noise_m,
+                      dropout_probability=sp.dropout_probability, dropout_mode=sp.dropout_mode,
+                      noise_rng=substream(np.random.default_rng(s), "sensing.position.informed"),
+                      dropout_rng=substream(np.random.default_rng(s), "sensing.dropout.informed"))
+              for s in seeds]
+    team = Team.of(sc)
+    rng = np.random.default_rng(6)
+    traj = _random_walk(rng, b, n, steps, spread=1.5)
+    state, streams = _sense_state(b, n), seed_states(seeds, STREAMS)
+    ring, count = np.zeros((b, sp.delay_steps + 1, n, 3)), np.zeros(b, np.int64)
+    tripped = 0
+    for t in range(steps):
+        pose = np.ascontiguousarray(traj[t])
+        out, _ = _sense_step(sc, b, k, state, streams, ring, count, pose, rows_a=~informed,
+                             round_trip=True)
+        for w in range(b):
+            obs = pipes[w].sense(pose[w].copy(), 0.02 * t)
+            g, h = obs.graph, others[w].update(obs.pose[:, :2])
+            both = np.concatenate([g.pairs, h.pairs])
+            order = np.lexsort((both[:, 1], both[:, 0]))
+            rel = np.concatenate([g.rel, h.rel])[order]  # noise on: measured offsets
+            pairs = both[order]
+            in_nbr = np.ones(len(pairs), bool)
+            graph = SensedGraph(pairs, in_nbr, in_nbr, *([None] * 3), rel=rel)
+            view = local_view(obs.pose, graph, obs.avoidance_on, team, max_neighbours=k)
+            own = obs.pose[:, None, :2]
+            want = np.where(view.mask[..., None], (own + view.rel) - own, 0.0)
+            np.testing.assert_array_equal(out["rel"][w], want)
+            np.testing.assert_array_equal(out["mask"][w] > 0.5, view.mask)
+            np.testing.assert_array_equal(out["in_set"][w] > 0.5, view.in_set)
+            np.testing.assert_array_equal(out["heading"][w], view.heading)
+            tripped += int(np.any(want != view.rel))
+    assert tripped > 0  # the round trip changed some offsets
+
+
+def _views(sc, rng, b, k):
+    """Local views of B random layouts (the sensing kernel's output) and the avoidance bits."""
+    n = sc.n
+    pose = np.concatenate([rng.uniform(-1.5, 1.5, (b, n, 2)) + np.array([-6.0, 2.0]),
+                           rng.uniform(-np.pi, np.pi, (b, n, 1))], axis=2)
+    pose[1, 0, :2] = [0.3, -0.1]  # an informed robot near p*
+    active, held, held_rel, avoid = _sense_state(b, n)
     avoid[2] = False
     rel, mask, in_set = np.empty((b, n, k, 2)), np.empty((b, n, k)), np.empty((b, n, k))
-    goal_rel = np.empty((b, n, 3))
-    m = n - 1
-    batch_sense_kernel(pose, np.ones(b, bool), c.sensing_radius_m, c.hysteresis_m,
-                       sc.informed(), tree, sc.topology == "tree",
-                       sc.collision_scope == "sensed", g.x_m, g.y_m, g.theta_rad, 0.0,
-                       np.zeros((b, n, n), bool), avoid, np.empty((b, n, m), np.intp),
-                       np.empty((b, n, m), bool), np.empty((b, n, m), bool), rel, mask, in_set,
-                       goal_rel)
+    goal_rel, scratch = np.empty((b, n, 3)), np.empty((3, b, n))
+    args = list(_sense_args(sc))
+    args[-1] = 0.0  # no switch
+    batch_sense_kernel(0, b, pose, pose, np.ones(b, bool), *args,
+                       np.zeros((1, 5, 4), np.uint64), active, held, held_rel, avoid,
+                       scratch[0], rel, mask, in_set, goal_rel, scratch[1], scratch[2])
     return pose, rel, mask > 0.5, in_set > 0.5, goal_rel, avoid
 
 
@@ -175,7 +354,7 @@ def test_local_law_kernel_matches_navigation_function(name, overrides):
     k_v = np.broadcast_to(sc.k_v(), (b, n)) * rng.uniform(0.5, 2.0, (b, n))
     k_w = np.broadcast_to(sc.k_w(), (b, n)) * rng.uniform(0.5, 2.0, (b, n))
     cmd, phi = np.empty((b, n, 2)), np.empty((b, n))
-    batch_local_law_kernel(heading, rel, np.ascontiguousarray(in_set), col, goal_rel,
+    batch_local_law_kernel(0, b, heading, rel, np.ascontiguousarray(in_set), col, goal_rel,
                            sc.informed(), np.ascontiguousarray(k_v), np.ascontiguousarray(k_w),
                            *_kernel_constants(sc.control_params()), cmd, phi)
     team = Team.of(sc)
@@ -214,7 +393,7 @@ def test_reward_kernel_matches_reward_module(individual):
     edges[3] = False  # no edges
     reward, code = np.empty((b, n)), np.empty(b, dtype=np.int64)
     c, g = sc.constants, sc.goal
-    batch_reward_kernel(pose, avoid, edges, sc.informed(), sc.body_radii(), g.x_m, g.y_m,
+    batch_reward_kernel(0, b, pose, avoid, edges, sc.informed(), sc.body_radii(), g.x_m, g.y_m,
                         g.theta_rad, sc.rendezvous_tolerance_m, c.rendezvous_radius_m,
                         cfg.value_at_margin, cfg.heading_weight, c.sensing_radius_m,
                         cfg.connectivity_margin_m, cfg.collision_margin_m, individual, reward,

@@ -1,5 +1,6 @@
-"""The vector environments: the kinematic one against `rendezvous run --backend kinematic`,
-the MuJoCo one against single dm_control environments, per-world auto-reset and seeds."""
+"""The vector environments: the kinematic one against `rendezvous run --backend kinematic` (with
+the sensing faults and delays too), the MuJoCo one against single dm_control environments,
+per-world auto-reset and seeds, the same bits on any number of threads."""
 
 from __future__ import annotations
 
@@ -8,10 +9,23 @@ import pytest
 
 import rendezvous.env as renv
 from rendezvous.env.init import sample_initial_poses
+from rendezvous.env.kinematic_vector import KinematicVectorEnv
 from rendezvous.env.vector import vector_policy
 from rendezvous.errors import ScenarioError, UnknownNameError
-from rendezvous.run.loop import run
+from rendezvous.run.backends import make_plant
+from rendezvous.run.loop import run, simulate
 from rendezvous.scenario import load_scenario
+
+FAULTS = {
+    "noise, hold, heading, delays": [
+        "perturbations.sensing.position_noise_m=0.02",
+        "perturbations.sensing.dropout_probability=0.1",
+        'perturbations.sensing.dropout_mode="hold"',
+        "perturbations.sensing.heading_noise_rad=0.01",
+        "perturbations.sensing.delay_steps=3", "perturbations.actuation.delay_steps=2"],
+    "dropout absent, delay": ["perturbations.sensing.dropout_probability=0.01",
+                              "perturbations.sensing.delay_steps=1"],
+}
 
 
 def test_kinematic_nf_reproduces_the_kinematic_run(tmp_path):
@@ -30,6 +44,65 @@ def test_kinematic_nf_reproduces_the_kinematic_run(tmp_path):
     assert trunc.all() and np.all(info["episode_length"] == 6000)
     np.testing.assert_array_equal(info["final_observation"]["heading"][1], pose_ref[-1][:, 2])
     assert ref.metrics["converged"]
+
+
+@pytest.mark.parametrize("faults", list(FAULTS))
+def test_faulty_kinematic_worlds_follow_their_runs(faults):
+    """With position and heading noise, dropout and delays, world b (seed 10 + b) driven by
+    the batched nf law follows `rendezvous run paper --backend kinematic --set seed=10+b`
+    with the same perturbations bit for bit, its own noise in each world."""
+    over = FAULTS[faults] + ["duration_s=30"]
+    refs = []
+    for b in range(2):
+        sc = load_scenario("paper", overrides=over, seed=10 + b).for_backend("kinematic")
+        rng = np.random.default_rng(sc.seed)
+        refs.append(simulate(sc, make_plant(sc, "kinematic", rng=rng), rng=rng).arrays["pose"])
+    venv = renv.vector_env("paper", num_envs=2, overrides=over, action="command")
+    pol = vector_policy(venv)
+    obs, _ = venv.reset(seed=10)
+    for k in range(len(refs[0]) - 1):
+        for b in range(2):
+            np.testing.assert_array_equal(venv.poses()[b], refs[b][k], err_msg=f"{b}, {k}")
+        obs, reward, term, trunc, info = venv.step(pol(obs))
+        assert not term.any()
+    assert trunc.all()
+    assert not np.array_equal(refs[0], refs[1])  # each world its own noise
+    if "heading" in faults:  # what the robots observe is not the truth
+        assert not np.array_equal(obs["heading"], venv.poses()[:, :, 2])
+
+
+def test_the_bits_do_not_depend_on_the_thread_count():
+    """40 worlds in chunks of at least 8 on 1, 2 and 3 threads, with sensing faults, random
+    starts, auto-resets, random actions and the nf law: the same observations, rewards,
+    terminations and book-keeping to the last bit."""
+    over = FAULTS["noise, hold, heading, delays"]
+    outs = {}
+    for threads in (1, 2, 3):
+        venv = KinematicVectorEnv(load_scenario("paper", overrides=over), num_envs=40,
+                                  random_init=True, time_limit=2.4, seed=3,
+                                  num_threads=threads, _min_chunk=8)
+        assert len(venv._pool.bounds) == threads and venv.num_threads == threads
+        pol = vector_policy(venv)
+        rng = np.random.default_rng(1)
+        obs, _ = venv.reset()
+        rows = []
+        for k in range(160):
+            act = venv.sample_actions(rng) if k % 4 else pol(obs)
+            act[..., 0] = 1.0 if k % 4 else act[..., 0]  # full ahead: bodies meet
+            obs, reward, term, trunc, info = venv.step(act)
+            rows.append((obs, reward, term, trunc, info["termination_code"],
+                         info["episode_return"], info["final_observation"]))
+        venv.close()
+        outs[threads] = rows
+    assert any(r[3].any() for r in outs[1]) and any(r[2].any() for r in outs[1])
+    for threads in (2, 3):
+        for a, b in zip(outs[1], outs[threads], strict=True):
+            for x, y in zip(a, b, strict=True):
+                if isinstance(x, dict):
+                    for key in x:
+                        np.testing.assert_array_equal(x[key], y[key], err_msg=key)
+                else:
+                    np.testing.assert_array_equal(x, y)
 
 
 def test_auto_reset_seeds_and_episode_book_keeping():
@@ -136,8 +209,9 @@ def test_gains_per_world_and_bad_arguments():
     k_v = np.broadcast_to(load_scenario("paper").k_v(), (4, 6)) * np.array([[0.5], [1], [2], [4]])
     cmd = vector_policy(venv, k_v=k_v).commands(obs)
     assert len({tuple(c.ravel()) for c in cmd}) > 1  # the gains differ per world
-    with pytest.raises(ScenarioError, match="sensing"):
-        renv.vector_env("paper", overrides=["perturbations.sensing.delay_steps=2"])
+    for bad in (0, 1.5, "2", True):
+        with pytest.raises(ScenarioError, match=r"num_threads.*integer >= 1"):
+            renv.vector_env("paper", num_envs=4, num_threads=bad)
     with pytest.raises(ScenarioError, match="num_envs"):
         renv.vector_env("paper", num_envs=0)
     with pytest.raises(UnknownNameError, match="valid: kinematic, mujoco"):

@@ -2,23 +2,27 @@
 
 The batched ideal-unicycle backend of the vector environments
 (:mod:`rendezvous.sim.plants.kinematic_batch`, :mod:`rendezvous.env.kinematic_vector`)
-runs one call of each kernel per control step for all worlds. Each kernel is the
-twin of numpy code that stays the specification, applied world by world; the
-tests (``tests/test_batch_kernels.py``) hold them together:
+runs each kernel once per control step over the worlds. Every kernel steps the
+worlds ``[lo, hi)`` it is given and releases the GIL, so chunks of worlds run on
+several threads (:class:`rendezvous.core.parallel.WorldPool`); a world's result
+depends on that world's inputs only. Each kernel is the twin of numpy code that
+stays the specification, applied world by world; the tests
+(``tests/test_batch_kernels.py``) hold them together:
 
 =============================  ==========================================================
 :func:`batch_limit_kernel`     :func:`rendezvous.core.kinematics.limit_commands` (bit for bit)
+:func:`batch_wheel_kernel`     the ideal wheel speeds of a command, (v -+ omega L / 2) / r
 :func:`batch_unicycle_kernel`  :func:`rendezvous.core.kinematics.unicycle_step` (bit for bit
                                here; ``sin`` / ``cos`` come from libm, numpy may use its own
                                SIMD routines: tested to 1 ulp)
-:func:`batch_sense_kernel`     :class:`rendezvous.core.sensing.Sensing` (no measurement
-                               faults) + :class:`~rendezvous.core.sensing.AvoidanceSwitch`
-                               + :func:`rendezvous.policies.base.local_view` (bit for bit)
 :func:`batch_local_law_kernel` :class:`rendezvous.policies.NavigationFunction` on a local
                                view (bit for bit with its compiled law, which
                                agrees with the numpy law to about 1e-13)
 :func:`batch_reward_kernel`    :mod:`rendezvous.env.reward` terms and termination (to 1 ulp)
 =============================  ==========================================================
+
+Sensing (delay, noise, dropout, hysteresis, the switch, the local view) and the
+actuation delay: :mod:`rendezvous.core.batch_sensing`.
 
 Shapes: B worlds, N robots, K observation slots; poses (B, N, 3) x (m), y (m),
 theta (rad); commands (B, N, 2) v (m/s), omega (rad/s).
@@ -32,22 +36,47 @@ import numpy as np
 
 from .kernels import control_kernel, limit_kernel, njit
 
-__all__ = ["batch_limit_kernel", "batch_unicycle_kernel", "batch_sense_kernel",
-           "batch_local_law_kernel", "batch_reward_kernel", "TERMINATION_CODES"]
+__all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
+           "batch_local_law_kernel", "batch_reward_kernel", "TERMINATION_CODES", "wrap_kernel"]
 
 TERMINATION_CODES = ("", "edge", "collision", "time_limit")
 """Termination reason by code (0: none, 1: an initial edge reached R, 2: two bodies overlap
 while avoidance is on, 3: the time limit)."""
 
 
-@njit
-def batch_limit_kernel(cmd, v_max, omega_max, wheel_max, r, track, out):
-    """``limit_commands`` of each world's (N, 2) commands (in ``out``, (B, N, 2)).
+@njit(nogil=True)
+def batch_limit_kernel(lo, hi, cmd, v_max, omega_max, wheel_max, r, track, tol, out):
+    """``limit_commands`` of each world's (N, 2) commands, worlds [lo, hi) (in ``out``).
 
-    Args: cmd (B, N, 2); v_max, omega_max, wheel_max, r, track (N,) the limits (inf = none).
+    Args:
+      lo, hi: the worlds of this call. cmd: (B, N, 2) v (m/s), omega (rad/s).
+      v_max, omega_max, wheel_max, r, track: (N,) the limits (inf = none).
+      tol: a command whose limited value is within ``tol`` x |command| of it passes as
+        it is (limiting is not idempotent in the last bit); < 0: off.
+      out: (B, N, 2), written.
     """
-    for b in range(cmd.shape[0]):
+    n = cmd.shape[1]
+    for b in range(lo, hi):
         limit_kernel(cmd[b], v_max, omega_max, wheel_max, r, track, out[b])
+        if tol >= 0.0:
+            for i in range(n):
+                for k in range(2):
+                    if abs(out[b, i, k] - cmd[b, i, k]) <= tol * abs(cmd[b, i, k]):
+                        out[b, i, k] = cmd[b, i, k]
+
+
+@njit(nogil=True)
+def batch_wheel_kernel(lo, hi, cmd, r, track, out):
+    """The ideal wheel speeds (v -+ omega L / 2) / r of (B, N, 2) commands, worlds [lo, hi).
+
+    Args: cmd (B, N, 2) v (m/s), omega (rad/s); r, track (N,) m; out (B, N, 2)
+    [left, right] rad/s, written.
+    """
+    for b in range(lo, hi):
+        for i in range(cmd.shape[1]):
+            half = 0.5 * track[i] * cmd[b, i, 1]
+            out[b, i, 0] = (cmd[b, i, 0] - half) / r[i]
+            out[b, i, 1] = (cmd[b, i, 0] + half) / r[i]
 
 
 _EPS = float(np.finfo(np.float64).eps)
@@ -62,18 +91,32 @@ def _sinc(x):
     return math.sin(y) / y
 
 
-@njit
-def _wrap(a):
-    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
+_TWO_PI = 2.0 * math.pi
 
 
 @njit
-def batch_unicycle_kernel(pose, cmd, dt, out):
-    """The exact unicycle over ``dt`` with (v, omega) held, each world (``unicycle_step``).
+def wrap_kernel(a):
+    """``rendezvous.core.kinematics.wrap_angle`` of one angle (rad), bit for bit.
 
-    Args: pose (B, N, 3); cmd (B, N, 2); dt (s); out (B, N, 3), written (may be ``pose``).
+    wrap(a) = pi - mod(pi - a, 2 pi); for |pi - a| < 2 pi the remainder is exact
+    (``fmod`` returns its argument), so it is taken without the call."""
+    x = math.pi - a
+    if 0.0 <= x < _TWO_PI:
+        return math.pi - x
+    if -_TWO_PI < x < 0.0:
+        return math.pi - (x + _TWO_PI)
+    return math.pi - np.mod(x, _TWO_PI)
+
+
+@njit(nogil=True)
+def batch_unicycle_kernel(lo, hi, pose, cmd, dt, out, finite):
+    """The exact unicycle over ``dt`` with (v, omega) held, worlds [lo, hi) (``unicycle_step``).
+
+    Args: pose (B, N, 3); cmd (B, N, 2); dt (s); out (B, N, 3), written (may be
+    ``pose``); finite (B,) bool: whether world b's new pose is finite, written.
     """
-    for b in range(pose.shape[0]):
+    for b in range(lo, hi):
+        ok = True
         for i in range(pose.shape[1]):
             th = pose[b, i, 2]
             a = cmd[b, i, 1] * dt
@@ -87,120 +130,15 @@ def batch_unicycle_kernel(pose, cmd, dt, out):
             y = pose[b, i, 1] + ds * (st * s + ct * c)
             out[b, i, 0] = x
             out[b, i, 1] = y
-            out[b, i, 2] = _wrap(th + a)
+            out[b, i, 2] = wrap_kernel(th + a)
+            ok = ok and math.isfinite(x) and math.isfinite(y) and math.isfinite(out[b, i, 2])
+        finite[b] = ok
 
 
-@njit
-def batch_sense_kernel(pose, worlds, radius, hysteresis, informed, tree, use_tree, col_all,
-                       goal_x, goal_y, goal_theta, switch_radius, active, avoidance,
-                       nbr_idx, nbr_mask, col_mask, rel, mask, in_set, goal_rel):
-    """Sense every world in ``worlds``: the hysteresis graph, the switch, the local view.
-
-    Every robot senses (informed rows too, as the environments observe); for the law,
-    informed rows are ignored. Robot i senses j when d_ij < R, or d_ij < R + h and it
-    sensed j at the last update (``active``). Slots in increasing j; the view keeps
-    the K nearest (ties: lower j) of more than K.
-
-    Args:
-      pose: (B, N, 3) true poses; worlds: (B,) bool, the worlds to sense now.
-      radius, hysteresis: R and h, m. informed: (N,) bool.
-      tree: (N, N) bool, tree[i, j]: j is a parent of i (tree topology).
-      use_tree: topology == "tree". col_all: collision_scope == "sensed".
-      goal_x, goal_y, goal_theta: p* (m), theta* (rad). switch_radius: m (0 = stays on).
-      active: (B, N, N) bool hysteresis memory, updated.
-      avoidance: (B,) bool avoidance switch, updated (once off, stays off).
-      nbr_idx, nbr_mask, col_mask: (B, N, N - 1) the law's neighbour rows (every
-        sensed robot, increasing j; padding: index i, masks False), written.
-      rel: (B, N, K, 2), mask, in_set: (B, N, K) (float 0/1), goal_rel: (B, N, 3):
-        the local view (``LocalView``), written.
-    """
-    nb, n = pose.shape[0], pose.shape[1]
-    k = rel.shape[2]
-    m = nbr_idx.shape[2]
-    big = radius + hysteresis
-    js = np.empty(max(n, 1), dtype=np.int64)
-    ds = np.empty(max(n, 1))
-    for b in range(nb):
-        if not worlds[b]:
-            continue
-        # the switch reads the true positions of the informed robots
-        if avoidance[b] and switch_radius > 0.0:
-            inside = True
-            for i in range(n):
-                if informed[i]:
-                    ex = pose[b, i, 0] - goal_x
-                    ey = pose[b, i, 1] - goal_y
-                    if not math.sqrt(ex * ex + ey * ey) < switch_radius:
-                        inside = False
-            if inside:
-                avoidance[b] = False
-        on = avoidance[b]
-        for i in range(n):
-            cnt = 0
-            for j in range(n):
-                if j == i:
-                    continue
-                dx = pose[b, i, 0] - pose[b, j, 0]
-                dy = pose[b, i, 1] - pose[b, j, 1]
-                d2 = dx * dx + dy * dy
-                keep = False
-                if d2 < big * big:
-                    d = math.sqrt(d2)
-                    keep = d < radius or (hysteresis > 0.0 and active[b, i, j])
-                active[b, i, j] = keep
-                if keep:
-                    js[cnt] = j
-                    rx = pose[b, j, 0] - pose[b, i, 0]
-                    ry = pose[b, j, 1] - pose[b, i, 1]
-                    ds[cnt] = math.sqrt(rx * rx + ry * ry)
-                    cnt += 1
-            # the law's rows: every sensed robot
-            for s in range(m):
-                nbr_idx[b, i, s] = i
-                nbr_mask[b, i, s] = False
-                col_mask[b, i, s] = False
-            for q in range(cnt):
-                j = js[q]
-                nbi = (not informed[i]) and ((not use_tree) or tree[i, j])
-                nbr_idx[b, i, q] = j
-                nbr_mask[b, i, q] = nbi
-                col_mask[b, i, q] = (col_all or nbi) and on
-            # the view: the K nearest, in increasing j
-            for s in range(k):
-                rel[b, i, s, 0] = 0.0
-                rel[b, i, s, 1] = 0.0
-                mask[b, i, s] = 0.0
-                in_set[b, i, s] = 0.0
-            slot = 0
-            for q in range(cnt):
-                if cnt > k:
-                    rank = 0
-                    for p in range(cnt):
-                        if ds[p] < ds[q] or (ds[p] == ds[q] and p < q):
-                            rank += 1
-                    if rank >= k:
-                        continue
-                j = js[q]
-                rel[b, i, slot, 0] = pose[b, j, 0] - pose[b, i, 0]
-                rel[b, i, slot, 1] = pose[b, j, 1] - pose[b, i, 1]
-                mask[b, i, slot] = 1.0
-                if (not informed[i]) and ((not use_tree) or tree[i, j]):
-                    in_set[b, i, slot] = 1.0
-                slot += 1
-            if informed[i]:
-                goal_rel[b, i, 0] = goal_x - pose[b, i, 0]
-                goal_rel[b, i, 1] = goal_y - pose[b, i, 1]
-                goal_rel[b, i, 2] = _wrap(goal_theta - pose[b, i, 2])
-            else:
-                goal_rel[b, i, 0] = 0.0
-                goal_rel[b, i, 1] = 0.0
-                goal_rel[b, i, 2] = 0.0
-
-
-@njit
-def batch_local_law_kernel(heading, rel, in_set, col, goal_rel, informed, k_v, k_w, goal_x,
-                           goal_y, goal_theta, r_sense, delta1, delta2, alpha, eps_nh, r_work,
-                           k1, k2, dipole_side, step_dt, deadband, cmd, phi):
+@njit(nogil=True)
+def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed, k_v, k_w,
+                           goal_x, goal_y, goal_theta, r_sense, delta1, delta2, alpha, eps_nh,
+                           r_work, k1, k2, dipole_side, step_dt, deadband, cmd, phi):
     """The paper's law of each robot on its own local view (``NavigationFunction``).
 
     A follower's law runs in its own frame, at the origin, with its sensed robots at
@@ -208,13 +146,14 @@ def batch_local_law_kernel(heading, rel, in_set, col, goal_rel, informed, k_v, k
     One :func:`rendezvous.core.kernels.control_kernel` call per world.
 
     Args:
+      lo, hi: the worlds of this call.
       heading: (B, N) rad. rel: (B, N, K, 2) m. in_set, col: (B, N, K) bool (slot in N_i;
         slot enters B_ij: already masked by the avoidance bit). goal_rel: (B, N, 3).
       informed: (N,) bool. k_v, k_w: (B, N) gains (per world, e.g. a search over gains).
       goal_x .. deadband: the scalar arguments of ``control_kernel``.
       cmd: (B, N, 2) (v, omega) before any limit, written. phi: (B, N), written.
     """
-    nb, n, k = rel.shape[0], rel.shape[1], rel.shape[2]
+    n, k = rel.shape[1], rel.shape[2]
     rows = n + n * k
     pose = np.zeros((rows, 3))
     inf_v = np.zeros(rows, dtype=np.bool_)
@@ -236,7 +175,7 @@ def batch_local_law_kernel(heading, rel, in_set, col, goal_rel, informed, k_v, k
         inf_v[i] = informed[i]
         for s in range(k):
             idx[i, s] = n + i * k + s
-    for b in range(nb):
+    for b in range(lo, hi):
         for i in range(n):
             if informed[i]:
                 ox = goal_x - goal_rel[b, i, 0]
@@ -264,13 +203,14 @@ def batch_local_law_kernel(heading, rel, in_set, col, goal_rel, informed, k_v, k
             phi[b, i] = out_phi[i]
 
 
-@njit
-def batch_reward_kernel(pose, avoidance, edges, informed, radii, goal_x, goal_y, goal_theta,
-                        tol, margin, value_at_margin, heading_weight, big_r, m_c, m_s,
-                        individual, reward, code):
-    """Rewards (B, N) and termination codes (B,) of each world (:mod:`rendezvous.env.reward`).
+@njit(nogil=True)
+def batch_reward_kernel(lo, hi, pose, avoidance, edges, informed, radii, goal_x, goal_y,
+                        goal_theta, tol, margin, value_at_margin, heading_weight, big_r, m_c,
+                        m_s, individual, reward, code):
+    """Rewards (B, N) and termination codes (B,) of worlds [lo, hi) (:mod:`rendezvous.env.reward`).
 
     Args:
+      lo, hi: the worlds of this call.
       pose: (B, N, 3) true poses. avoidance: (B,) bool. edges: (B, N, N) bool, the
         initial edges (child, parent). informed: (N,) bool. radii: (N,) body radii, m.
       goal_x, goal_y, goal_theta: p*, theta*. tol: the rendezvous tolerance, m.
@@ -279,13 +219,13 @@ def batch_reward_kernel(pose, avoidance, edges, informed, radii, goal_x, goal_y,
       individual: each robot its own product (else every robot the team reward).
       reward: (B, N), written. code: (B,) int, :data:`TERMINATION_CODES` (0, 1, 2), written.
     """
-    nb, n = pose.shape[0], pose.shape[1]
-    scale = 1.0 / value_at_margin - 1.0
+    n = pose.shape[1]
     g = np.empty(n)
     hd = np.empty(n)
     lon = np.empty(n)
     gap = np.empty(n)
-    for b in range(nb):
+    scale = 1.0 / value_at_margin - 1.0
+    for b in range(lo, hi):
         gsum = 0.0
         asum = 0.0
         ninf = 0
@@ -308,19 +248,18 @@ def batch_reward_kernel(pose, avoidance, edges, informed, radii, goal_x, goal_y,
             gap[i] = np.inf
         longest = 0.0
         clear = np.inf
-        for i in range(n):
-            for j in range(n):
-                if j == i:
-                    continue
+        for i in range(n):  # each pair once: d, the gap and max / min are symmetric
+            for j in range(i + 1, n):
                 dx = pose[b, i, 0] - pose[b, j, 0]
                 dy = pose[b, i, 1] - pose[b, j, 1]
                 d = math.sqrt(dx * dx + dy * dy)
-                if edges[b, i, j]:
+                if edges[b, i, j] or edges[b, j, i]:
                     longest = max(longest, d)
                     lon[i] = max(lon[i], d)
                     lon[j] = max(lon[j], d)
                 c = d - (radii[i] + radii[j])
                 gap[i] = min(gap[i], c)
+                gap[j] = min(gap[j], c)
                 clear = min(clear, c)
         goal = gsum / n
         heading = 1.0 - heading_weight * (1.0 - asum / ninf) if ninf > 0 else np.nan

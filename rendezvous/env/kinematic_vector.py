@@ -4,29 +4,45 @@ One :meth:`KinematicVectorEnv.step` of B worlds of N robots is::
 
     actions (B, N, 2) -> (v, omega) (action mode) -> the robots' command limits
       (batch_limit_kernel; a command within 1e-12 of its limits passes as it is) ->
-      the exact unicycle over one control period
-      (KinematicBatchPlant: batch_unicycle_kernel) -> the avoidance switch, sensing
-      with hysteresis and the local view (batch_sense_kernel) -> rewards and
-      termination (batch_reward_kernel) -> per-world auto-reset
+      the actuation delay (batch_delay_kernel) -> the exact unicycle over one control
+      period (KinematicBatchPlant: batch_unicycle_kernel) -> the sensors (sensing
+      delay and heading noise: batch_measure_kernel) -> the avoidance switch, sensing
+      with hysteresis, position noise and dropout, and the local view
+      (batch_sense_kernel) -> rewards and termination (batch_reward_kernel) ->
+      per-world auto-reset
 
-with the kernels of :mod:`rendezvous.core.batch_kernels`, each the twin of the numpy
-code a run uses (``rendezvous run --backend kinematic``: the same sensing, limits
-and kinematics; the reward of :mod:`rendezvous.env.reward`). The scenario is the
-kinematic-adapted one (``Scenario.for_backend("kinematic")``). Observations,
-actions, rewards, auto-reset and seeds: :mod:`rendezvous.env.vector`. The wheel
-speeds observed are the ideal ones of the command applied, (v -+ omega L / 2) / r.
+with the kernels of :mod:`rendezvous.core.batch_kernels` and
+:mod:`rendezvous.core.batch_sensing`, each the twin of the numpy code a run uses
+(``rendezvous run --backend kinematic``: the same sensing, faults, delays, limits
+and kinematics; the reward of :mod:`rendezvous.env.reward`). The worlds are split
+into chunks stepped side by side on ``num_threads`` threads
+(:class:`rendezvous.core.parallel.WorldPool`); every world's bits are the same for
+any thread count. The scenario is the kinematic-adapted one
+(``Scenario.for_backend("kinematic")``). Observations, actions, rewards,
+auto-reset and seeds: :mod:`rendezvous.env.vector`. The wheel speeds observed are
+the ideal ones of the command applied, (v -+ omega L / 2) / r.
 
 Perturbations: as on the run's kinematic backend, the plant-only ones (friction,
 motor, mismatch, body, stuck wheel) do not apply to ideal unicycles; the sensing
-and actuation faults are not implemented here yet and are refused (ScenarioError:
-use ``backend="mujoco"``, which applies every perturbation).
+faults (position and heading noise, dropout ``"absent"`` / ``"hold"``, sensing
+delay) and the actuation delay do. World b draws them from the sub-streams of a run
+seeded with its seed s_b (``reset(seed=s)``: s_b = s + b): its first episode after
+that reset is ``rendezvous run --backend kinematic`` with seed s_b, bit for bit,
+when the batched nf law drives it with ``action="command"``. The informed robots'
+rows, which the paper's law does not sense, draw from streams of their own
+(``sensing.position.informed``, ``sensing.dropout.informed``). With inexact
+measurements (position noise, or a held value) ``neighbour_rel`` holds
+(p_i + m_ij) - p_i, p_i the measured own position and m_ij the measured offset:
+what the run's law computes with (within an ulp of m_ij). Later episodes (after an
+auto-reset) continue each world's streams.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..core.batch_kernels import batch_limit_kernel, batch_reward_kernel, batch_sense_kernel
+from ..core.batch_env import batch_env_step
+from ..core.parallel import MIN_CHUNK, WorldPool
 from ..errors import ScenarioError
 from ..scenario import Scenario
 from ..sim.plants.kinematic_batch import KinematicBatchPlant
@@ -34,6 +50,7 @@ from .dmc import _check_reward_config
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import RewardConfig
 from .vector_base import OBS_KEYS, VectorEnv, check_max_neighbours, check_num_envs, seeds_of
+from .vector_sensing import VectorSensing
 
 __all__ = ["KinematicVectorEnv"]
 
@@ -45,7 +62,10 @@ class KinematicVectorEnv(VectorEnv):
 
     Attributes:
       plant: the :class:`~rendezvous.sim.plants.kinematic_batch.KinematicBatchPlant`.
+      sensing: the worlds' sensing stage and actuation delay
+        (:class:`~rendezvous.env.vector_sensing.VectorSensing`).
       edges: (B, N, N) bool, each world's initial edges (child, parent).
+      num_threads: the threads stepping chunks of worlds.
     """
 
     backend = "kinematic"
@@ -53,14 +73,9 @@ class KinematicVectorEnv(VectorEnv):
     def __init__(self, scenario: Scenario, *, num_envs: int, seed=None, action="unicycle",
                  time_limit=None, random_init=False, init: InitConfig | None = None,
                  reward: RewardConfig | None = None, reward_sharing="team",
-                 max_neighbours=None):
+                 max_neighbours=None, num_threads=None, _min_chunk: int = MIN_CHUNK):
         num_envs = check_num_envs(num_envs)
         sc = scenario.for_backend("kinematic")
-        loop = [k for k in sc.perturbations.active() if k in ("sensing", "actuation")]
-        if loop:
-            raise ScenarioError(f"perturbations.{loop[0]}",
-                                "the kinematic vector env does not apply sensing or actuation "
-                                "faults yet; use backend='mujoco' (every perturbation applies)")
         dt = sc.timing.control_dt_s
         limit = sc.duration_s if time_limit is None else float(time_limit)
         if not (np.isfinite(limit) and limit > 0.0):
@@ -71,6 +86,8 @@ class KinematicVectorEnv(VectorEnv):
                                               f"period {dt!r} s")
         n = sc.n
         max_neighbours = check_max_neighbours(max_neighbours, n)
+        self._pool = WorldPool(num_envs, num_threads, min_chunk=_min_chunk)
+        self.num_threads = self._pool.num_threads
         ph = sc.physics()
         arr = np.array
         self._setup(sc, num_envs, action, reward_sharing, max_neighbours, steps,
@@ -81,6 +98,8 @@ class KinematicVectorEnv(VectorEnv):
         self.reward_config = _check_reward_config(RewardConfig() if reward is None else reward)
         self._r = arr([p.wheel_radius_m for p in ph])
         self._track = arr([p.track_m for p in ph])
+        self._scale = (np.stack([self.v_max, self.omega_max], axis=1) if action == "unicycle"
+                       else np.ones((n, 2)))  # actions * scale = commands (not "wheels")
         lim = sc.command_limits()
         self._limits = None if lim is None else tuple(
             np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
@@ -90,16 +109,10 @@ class KinematicVectorEnv(VectorEnv):
                                          control_dt_s=dt)
         self._informed = np.ascontiguousarray(sc.informed())
         self._radii = np.ascontiguousarray(sc.body_radii())
-        tree = np.zeros((n, n), dtype=bool)
-        tp = sc.tree_pairs()
-        if len(tp):
-            tree[tp[:, 0], tp[:, 1]] = True
-        self._tree = tree
+        # the run senses from the followers' rows only (the paper's law): theirs draw from
+        # the run's streams, the informed robots' from streams of their own
+        self.sensing = VectorSensing(sc, num_envs, rows_a=~self._informed, round_trip=True)
         c, g = sc.constants, sc.goal
-        self._sense_args = (float(c.sensing_radius_m), float(c.hysteresis_m), self._informed,
-                            tree, sc.topology == "tree", sc.collision_scope == "sensed",
-                            float(g.x_m), float(g.y_m), float(g.theta_rad),
-                            float(c.switch_radius_m))
         cfg = self.reward_config
         margin = c.rendezvous_radius_m if cfg.goal_margin_m is None else cfg.goal_margin_m
         self._reward_args = (self._informed, self._radii, float(g.x_m), float(g.y_m),
@@ -109,14 +122,11 @@ class KinematicVectorEnv(VectorEnv):
                              float(cfg.connectivity_margin_m), float(cfg.collision_margin_m),
                              reward_sharing == "individual")
         b = num_envs
-        self._active = np.zeros((b, n, n), dtype=bool)
-        self._avoidance = np.ones(b, dtype=bool)
         self.edges = np.zeros((b, n, n), dtype=bool)
-        self._nbr = (np.empty((b, n, max(1, n - 1)), dtype=np.intp),
-                     np.empty((b, n, max(1, n - 1)), dtype=bool),
-                     np.empty((b, n, max(1, n - 1)), dtype=bool))
-        self._wheels = np.zeros((b, n, 2))
-        self._rngs = [np.random.RandomState(s) for s in seeds_of(seed, b, sc.seed)]
+        self._every = np.ones(b, dtype=bool)
+        seeds = seeds_of(seed, b, sc.seed)
+        self._rngs = [np.random.RandomState(s) for s in seeds] if self.random_init else None
+        self.sensing.seed(range(b), seeds)
         e0 = sc.initial_edges()
         self._edges0 = np.zeros((n, n), dtype=bool)
         if len(e0):
@@ -127,21 +137,10 @@ class KinematicVectorEnv(VectorEnv):
 
     def _new_obs(self) -> dict:
         b, n, k = self.num_envs, self.n_agents, self.max_neighbours
-        return {"heading": None, "wheel_speeds": None,
+        return {"heading": np.empty((b, n)), "wheel_speeds": np.empty((b, n, 2)),
                 "neighbour_rel": np.empty((b, n, k, 2)), "neighbour_mask": np.empty((b, n, k)),
-                "neighbour_in_set": np.empty((b, n, k)),
-                "informed": np.broadcast_to(self._informed.astype(float), (b, n)).copy(),
-                "goal_rel": np.empty((b, n, 3)), "collision_avoidance": None}
-
-    def _sense(self, worlds: np.ndarray, obs: dict) -> None:
-        pose = self.plant.pose_view()
-        batch_sense_kernel(pose, worlds, *self._sense_args, self._active, self._avoidance,
-                           *self._nbr, obs["neighbour_rel"], obs["neighbour_mask"],
-                           obs["neighbour_in_set"], obs["goal_rel"])
-        obs["heading"] = pose[:, :, 2].copy()
-        obs["wheel_speeds"] = self._wheels.copy()
-        obs["collision_avoidance"] = np.broadcast_to(
-            self._avoidance.astype(float)[:, None], (self.num_envs, self.n_agents)).copy()
+                "neighbour_in_set": np.empty((b, n, k)), "informed": np.empty((b, n)),
+                "goal_rel": np.empty((b, n, 3)), "collision_avoidance": np.empty((b, n))}
 
     def _reset_worlds(self, worlds: np.ndarray) -> None:
         sc = self.scenario
@@ -157,19 +156,28 @@ class KinematicVectorEnv(VectorEnv):
         else:
             self.edges[sel] = self._edges0
             self.plant.reset(sel)
-        self._active[sel] = False
-        self._avoidance[sel] = True
-        self._wheels[sel] = 0.0
+        self.sensing.reset(sel)
+
+    def _sense_reset(self, lo: int, hi: int, worlds: np.ndarray, final: dict, out: dict) -> None:
+        """Worlds [lo, hi): ``out`` holds ``final``'s rows, the reset ``worlds`` sensed anew."""
+        for key in OBS_KEYS:
+            out[key][lo:hi] = final[key][lo:hi]
+        out["wheel_speeds"][lo:hi][worlds[lo:hi]] = 0.0
+        self.sensing.sense(lo, hi, self.plant.pose_view(), worlds, out)
 
     def reset(self, seed=None, options=None):
         """Reset every world (``seed``: :mod:`rendezvous.env.vector`). Returns (obs, info)."""
         if seed is not None:
-            for rng, s in zip(self._rngs, seeds_of(seed, self.num_envs, 0), strict=True):
-                rng.seed(s)
-        every = np.ones(self.num_envs, dtype=bool)
+            seeds = seeds_of(seed, self.num_envs, 0)
+            if self.random_init:
+                for rng, s in zip(self._rngs, seeds, strict=True):
+                    rng.seed(s)
+            self.sensing.seed(range(self.num_envs), seeds)
+        every = self._every
         self._reset_worlds(every)
         obs = self._new_obs()
-        self._sense(every, obs)
+        obs["wheel_speeds"][:] = 0.0
+        self._pool.run(self.sensing.sense, self.plant.pose_view(), every, obs)
         self._length[:] = 0
         self._return[:] = 0.0
         self._obs = obs
@@ -180,10 +188,11 @@ class KinematicVectorEnv(VectorEnv):
     def actions_to_commands(self, actions) -> np.ndarray:
         """(B, N, 2) (v, omega) of actions in the box (clipped), before the limits."""
         a = self._check_actions(actions)
-        if self.action_mode == "command":
-            return a
-        if self.action_mode == "unicycle":
-            return a * np.stack([self.v_max, self.omega_max], axis=1)[None]
+        if self.action_mode == "wheels":
+            return self._wheel_commands(a)
+        return a * self._scale[None]
+
+    def _wheel_commands(self, a: np.ndarray) -> np.ndarray:
         wl, wr = a[..., 0] * self.wheel_max, a[..., 1] * self.wheel_max
         r, track = self._r, self._track
         return np.stack([0.5 * r * (wl + wr), r * (wr - wl) / track], axis=-1)
@@ -205,33 +214,30 @@ class KinematicVectorEnv(VectorEnv):
         """One control period of every world (:mod:`rendezvous.env.vector`)."""
         if self._obs is None:
             raise ScenarioError("step", "call reset() first")
-        cmd = np.ascontiguousarray(self.actions_to_commands(actions))
-        if self._limits is not None:
-            lim = np.empty_like(cmd)
-            batch_limit_kernel(cmd, *self._limits, lim)
-            # a command already within its limits (to 1e-12) passes unchanged: limiting is
-            # not idempotent in the last bit, and a policy's limited commands must arrive
-            # as they are (so (v, omega) actions reproduce a run bit for bit)
-            cmd = np.where(np.abs(lim - cmd) <= _LIMIT_TOL * np.abs(cmd), cmd, lim)
-        self.plant.step(cmd)
-        half = 0.5 * self._track * cmd[..., 1]
-        self._wheels = np.stack([(cmd[..., 0] - half) / self._r,
-                                 (cmd[..., 0] + half) / self._r], axis=-1)
-        every = np.ones(self.num_envs, dtype=bool)
+        a = self._check_actions(actions)
+        if self.action_mode == "wheels":
+            a = self._wheel_commands(a)
+        b_n = (self.num_envs, self.n_agents)
+        cmd = np.empty(b_n + (2,))
+        new, finite = self.plant.new_state()
         obs = self._new_obs()
-        self._sense(every, obs)
-        reward = np.empty((self.num_envs, self.n_agents))
+        reward = np.empty(b_n)
         code = np.empty(self.num_envs, dtype=np.int64)
-        batch_reward_kernel(self.plant.pose_view(), self._avoidance, self.edges,
-                            *self._reward_args, reward, code)
+        (queue, qcount), sense = self.sensing.kernel_args()
+        lims = (True, *self._limits) if self._limits is not None else (False,) + (self._r,) * 5
+        self._pool.run(batch_env_step, np.ascontiguousarray(a), self._scale, *lims, _LIMIT_TOL,
+                       cmd, np.empty_like(cmd), queue, qcount, np.empty_like(cmd),
+                       self.plant.pose_view(), self.control_dt_s, new, finite, self._r,
+                       self._track, obs["wheel_speeds"], self._every, *sense, obs["heading"],
+                       obs["neighbour_rel"], obs["neighbour_mask"], obs["neighbour_in_set"],
+                       obs["goal_rel"], obs["informed"], obs["collision_avoidance"],
+                       self._reward_args, self.edges, reward, code)
+        self.plant.accept(new, finite)
         terminated, truncated, done, info = self._book(reward, code, obs)
         if done.any():
-            out = {k: v.copy() for k, v in obs.items()}
+            out = self._new_obs()
             self._reset_worlds(done)
-            fresh = self._new_obs()
-            self._sense(done, fresh)
-            for key in OBS_KEYS:
-                out[key][done] = fresh[key][done]
+            self._pool.run(self._sense_reset, done, obs, out)
             obs = out
         self._obs = obs
         return obs, reward, terminated, truncated, info
@@ -239,3 +245,7 @@ class KinematicVectorEnv(VectorEnv):
     def poses(self) -> np.ndarray:
         """(B, N, 3) the true poses."""
         return self.plant.pose()
+
+    def close(self) -> None:
+        """Stop the threads (the env steps on the caller's thread afterwards)."""
+        self._pool.close()

@@ -86,7 +86,7 @@ class MujocoVectorEnv(VectorEnv):
 
     def __init__(self, scenario, *, num_envs: int, seed=None, action="unicycle", time_limit=None,
                  random_init=False, overrides=None, init=None, reward=None,
-                 reward_sharing="team", max_neighbours=None, fast_path=True):
+                 reward_sharing="team", max_neighbours=None, fast_path=True, num_threads=None):
         from .dmc import load
 
         num_envs = check_num_envs(num_envs)
@@ -178,6 +178,7 @@ def vector_env(
     reward_sharing: str = "team",
     max_neighbours: int | None = None,
     fast_path: bool = True,
+    num_threads: int | None = None,
 ) -> VectorEnv:
     """B worlds of ``scenario`` on ``backend`` (module docstring).
 
@@ -195,6 +196,9 @@ def vector_env(
       reward_sharing: ``"team"`` or ``"individual"``.
       max_neighbours: K; default N - 1.
       fast_path: the MuJoCo plant's compiled period (``"mujoco"`` only).
+      num_threads: threads stepping chunks of worlds side by side (>= 1; default the
+        CPUs this process may use). Every world's bits are the same for any count; a
+        batch below 256 worlds steps on the calling thread.
 
     Raises:
       ScenarioError, UnknownNameError: a bad argument (the message names it).
@@ -206,7 +210,7 @@ def vector_env(
                                time_limit=time_limit, random_init=random_init,
                                overrides=overrides, init=init, reward=reward,
                                reward_sharing=reward_sharing, max_neighbours=max_neighbours,
-                               fast_path=fast_path)
+                               fast_path=fast_path, num_threads=num_threads)
     from .kinematic_vector import KinematicVectorEnv
 
     if not isinstance(scenario, Scenario):
@@ -217,7 +221,7 @@ def vector_env(
     return KinematicVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
                               time_limit=time_limit, random_init=random_init, init=init,
                               reward=reward, reward_sharing=reward_sharing,
-                              max_neighbours=max_neighbours)
+                              max_neighbours=max_neighbours, num_threads=num_threads)
 
 
 # ----------------------------------------------------------------------------- batched nf
@@ -232,7 +236,8 @@ class VectorNF:
     every sensed robot by the scenario's ``collision_scope`` while
     ``collision_avoidance`` is 1; informed i's at p* - ``goal_rel``), then the
     robots' command limits and the env's action mapping: what
-    :class:`rendezvous.policies.NavigationFunction` gives, world by world.
+    :class:`rendezvous.policies.NavigationFunction` gives, world by world. Chunks of
+    worlds run on the env's threads (its ``num_threads``).
 
     Args:
       env: a :class:`VectorEnv`.
@@ -264,17 +269,22 @@ class VectorNF:
         sensed = np.asarray(obs["neighbour_mask"] > 0.5) if self._sensed_scope else in_set
         col = np.ascontiguousarray(sensed & (obs["collision_avoidance"] > 0.5)[:, :, None])
         cmd = np.empty((b, n, 2))
-        phi = np.empty((b, n))
-        batch_local_law_kernel(
-            np.ascontiguousarray(obs["heading"], dtype=float),
-            np.ascontiguousarray(obs["neighbour_rel"], dtype=float), in_set, col,
-            np.ascontiguousarray(obs["goal_rel"], dtype=float), self._informed, self.k_v,
-            self.k_w, *self._consts, cmd, phi)
-        if self._limits is None:
-            return cmd
-        out = np.empty_like(cmd)
-        batch_limit_kernel(cmd, *self._limits, out)
+        out = cmd if self._limits is None else np.empty_like(cmd)
+        args = (np.ascontiguousarray(obs["heading"], dtype=float),
+                np.ascontiguousarray(obs["neighbour_rel"], dtype=float), in_set, col,
+                np.ascontiguousarray(obs["goal_rel"], dtype=float), cmd, np.empty((b, n)), out)
+        pool = getattr(self.env, "_pool", None)
+        if pool is None:
+            self._chunk(0, b, *args)
+        else:
+            pool.run(self._chunk, *args)
         return out
+
+    def _chunk(self, lo, hi, heading, rel, in_set, col, goal_rel, cmd, phi, out) -> None:
+        batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, self._informed,
+                               self.k_v, self.k_w, *self._consts, cmd, phi)
+        if self._limits is not None:
+            batch_limit_kernel(lo, hi, cmd, *self._limits, -1.0, out)
 
     def __call__(self, obs: dict) -> np.ndarray:
         """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""

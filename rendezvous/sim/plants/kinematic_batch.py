@@ -3,8 +3,9 @@
 The batched twin of :class:`~rendezvous.sim.plants.kinematic.KinematicPlant` (the
 paper's kinematics, eq. ``eq:dynamics``, integrated exactly with the command held
 over each control period) for the vector environments: state (B, N, 3), one
-:func:`rendezvous.core.batch_kernels.batch_unicycle_kernel` call per step, worlds
-reset one by one.
+:func:`rendezvous.core.batch_kernels.batch_unicycle_kernel` call per step (per chunk
+of worlds on several threads: :meth:`KinematicBatchPlant.advance`, or ``step(cmd,
+pool=...)``), worlds reset one by one.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 
 from ...core.batch_kernels import batch_unicycle_kernel
-from ...core.kernels import all_finite
 from ...core.kinematics import wrap_angle
 from ...errors import SimulationError
 
@@ -76,8 +76,11 @@ class KinematicBatchPlant:
         """(B, N, 3) the live poses (read only: do not write)."""
         return self._pose
 
-    def step(self, cmd) -> None:
+    def step(self, cmd, *, pool=None) -> None:
         """Advance every world one period holding ``cmd`` (B, N, 2) v (m/s), omega (rad/s).
+
+        ``pool``: a :class:`rendezvous.core.parallel.WorldPool` over the B worlds (its
+        chunks on its threads); None: this thread.
 
         Raises:
           SimulationError: a non-finite pose (the worlds are named; the state is kept).
@@ -86,10 +89,31 @@ class KinematicBatchPlant:
         if cmd.shape != (self.num_worlds, self.n_robots, 2):
             raise ValueError(f"cmd must have shape ({self.num_worlds}, {self.n_robots}, 2), "
                              f"got {cmd.shape}")
-        new = np.empty_like(self._pose)
-        batch_unicycle_kernel(self._pose, cmd, self.control_dt_s, new)
-        if not all_finite(new):
-            bad = np.flatnonzero(~np.all(np.isfinite(new), axis=(1, 2)))
+        new, finite = self.new_state()
+        if pool is None:
+            self.advance(0, self.num_worlds, cmd, new, finite)
+        else:
+            pool.run(self.advance, cmd, new, finite)
+        self.accept(new, finite)
+
+    def new_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Buffers of a step in parts: the next poses (B, N, 3), whether finite (B,)."""
+        return np.empty_like(self._pose), np.empty(self.num_worlds, dtype=bool)
+
+    def advance(self, lo: int, hi: int, cmd: np.ndarray, new: np.ndarray,
+                finite: np.ndarray) -> None:
+        """Worlds ``[lo, hi)`` one period ahead with ``cmd`` (B, N, 2) (contiguous, float)
+        into ``new`` and ``finite`` (:meth:`new_state`); :meth:`accept` makes them the state."""
+        batch_unicycle_kernel(lo, hi, self._pose, cmd, self.control_dt_s, new, finite)
+
+    def accept(self, new: np.ndarray, finite: np.ndarray) -> None:
+        """The poses :meth:`advance` computed for every world become the state.
+
+        Raises:
+          SimulationError: a non-finite pose (the worlds are named; the state is kept).
+        """
+        if not finite.all():
+            bad = np.flatnonzero(~finite)
             raise SimulationError(f"non-finite pose in worlds {bad.tolist()}",
                                   time_s=float(self.time_s[bad[0]]))
         self._pose = new

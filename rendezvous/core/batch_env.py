@@ -1,0 +1,89 @@
+"""One step of the kinematic vector environment, world by world, in one compiled call.
+
+:func:`batch_env_step` runs, for each world of ``[lo, hi)`` in turn, the per-world
+functions of the batched kernels in the order of a step
+(:mod:`rendezvous.env.kinematic_vector`): actions to commands, the robots' limits
+(:func:`~rendezvous.core.batch_kernels.limit_world`), the actuation delay
+(:func:`~rendezvous.core.batch_sensing.delay_world`), the unicycle
+(:func:`~rendezvous.core.batch_kernels.unicycle_world`), the ideal wheel speeds, the
+sensors (:func:`~rendezvous.core.batch_sensing.measure_world`), sensing and the local
+view (:func:`~rendezvous.core.batch_sensing.sense_world`), the reward and termination
+(:func:`~rendezvous.core.batch_kernels.reward_world`). Each world's data stay in
+the cache from one stage to the next, and one call (releasing the GIL) does a
+chunk's whole step; the stages are the functions the separate kernels call, so
+the result is theirs bit for bit.
+"""
+
+from __future__ import annotations
+
+from .batch_kernels import (
+    batch_limit_kernel,
+    batch_reward_kernel,
+    batch_unicycle_kernel,
+    batch_wheel_kernel,
+)
+from .batch_sensing import batch_delay_kernel, batch_measure_kernel, batch_sense_kernel
+from .kernels import njit
+
+__all__ = ["batch_env_step", "BLOCK"]
+
+BLOCK = 256
+"""Worlds a block of :func:`batch_env_step` takes through every stage (about 400 KB of
+state: the caches keep it from one stage to the next)."""
+
+
+@njit(nogil=True)
+def batch_env_step(lo, hi, actions, scale, has_limits, v_max, omega_max, wheel_max, lim_r,
+                   lim_track, tol, cmd, lim, queue, qcount, applied, pose, dt, new, finite, r,
+                   track, wheels, every, measured, ring, rcount, heading_noise, seen, sense_args,
+                   streams, active, held, held_rel, avoidance, heading, rel, mask, in_set,
+                   goal_rel, informed_out, avoid_out, reward_args, edges, reward, code):
+    """One control step of worlds [lo, hi).
+
+    Args:
+      actions: (B, N, 2) actions; scale: (N, 2): the commands are ``actions * scale``
+        (the ``"unicycle"`` mode's (v_max, omega_max); ones when ``actions`` are
+        commands already), into ``cmd`` (B, N, 2).
+      has_limits, v_max .. lim_track, tol: :func:`~.batch_kernels.batch_limit_kernel`
+        into ``lim``. queue, qcount: the actuation delay (A >= 1, else ``queue.shape[1]``
+        is 0: none) into ``applied``.
+      pose: (B, N, 3) the poses; dt: the control period, s; new, finite: the next poses
+        and whether finite (:meth:`KinematicBatchPlant.advance
+        <rendezvous.sim.plants.kinematic_batch.KinematicBatchPlant.advance>`).
+      r, track: (N,) m; wheels: (B, N, 2) the ideal wheel speeds of the command applied.
+      every: (B,) bool, all True (every world senses).
+      measured: a sensing delay or heading noise: ``ring``, ``rcount``,
+        ``heading_noise`` into ``seen`` (:func:`~.batch_sensing.batch_measure_kernel`).
+      sense_args: the 15 scalars and arrays of
+        :func:`~.batch_sensing.batch_sense_kernel` from ``radius`` to ``switch_radius``;
+        streams .. avoid_out: its state and outputs.
+      reward_args: the 13 arguments of :func:`~.batch_kernels.batch_reward_kernel` from
+        ``informed`` to ``individual``; edges: (B, N, N) bool; reward (B, N), code (B,):
+        written.
+    """
+    n = pose.shape[1]
+    delayed = queue.shape[1] > 0
+    for b0 in range(lo, hi, BLOCK):
+        b1 = min(b0 + BLOCK, hi)
+        for b in range(b0, b1):
+            for i in range(n):
+                for k in range(2):
+                    cmd[b, i, k] = actions[b, i, k] * scale[i, k]
+        src = cmd
+        if has_limits:
+            batch_limit_kernel(b0, b1, cmd, v_max, omega_max, wheel_max, lim_r, lim_track, tol,
+                               lim)
+            src = lim
+        if delayed:
+            batch_delay_kernel(b0, b1, src, queue, qcount, applied)
+            src = applied
+        batch_unicycle_kernel(b0, b1, pose, src, dt, new, finite)
+        batch_wheel_kernel(b0, b1, src, r, track, wheels)
+        sp = new
+        if measured:
+            batch_measure_kernel(b0, b1, new, every, ring, rcount, heading_noise, streams, seen)
+            sp = seen
+        batch_sense_kernel(b0, b1, new, sp, every, *sense_args, streams, active, held, held_rel,
+                           avoidance, heading, rel, mask, in_set, goal_rel, informed_out,
+                           avoid_out)
+        batch_reward_kernel(b0, b1, new, avoidance, edges, *reward_args, reward, code)

@@ -1,0 +1,287 @@
+"""Sensing over a world axis, with the lab's faults: delay, noise, dropout, hysteresis, view.
+
+The sensing stage of :class:`rendezvous.run.pipeline.Pipeline` (``Pipeline.sense``)
+and the actuation delay (``Pipeline.act``) for B worlds, as compiled kernels over
+the worlds ``[lo, hi)`` of a call (they release the GIL: chunks of worlds run on
+several threads, :class:`rendezvous.core.parallel.WorldPool`). Per world and step:
+
+1. :func:`batch_measure_kernel`: the poses the sensors report are those of
+   ``delay_steps`` control periods ago (``perturbations.sensing.delay_steps``), with
+   Gaussian heading noise (``heading_noise_rad``) drawn from the world's
+   ``sensing.heading`` stream.
+2. :func:`batch_sense_kernel`: the avoidance switch (true positions of the informed
+   robots); who each robot senses (R, hysteresis h), on the exact distance or, with
+   measurement faults, as :meth:`Sensing._update_faulty
+   <rendezvous.core.sensing.Sensing>` decides it: relative-position noise
+   (``sensing.position`` stream), then dropout (``sensing.dropout`` stream), modes
+   ``"absent"`` and ``"hold"``; then the local view
+   (:func:`rendezvous.policies.base.local_view`: K slots, the K nearest of more).
+3. :func:`batch_delay_kernel`: the command reaches the plant ``delay_steps``
+   periods later (``perturbations.actuation.delay_steps``), zero before.
+
+A world's draws are the run's: per step, each robot's heading noise, then every
+candidate pair (i, j) of a sensing row i (increasing i, then j; candidates are the
+pairs closer than R + h + 6 sigma) draws its x and y noise and its loss, from the
+streams of its row: ``rows_a`` rows from the run's streams, the others from
+streams of their own (:data:`STREAMS`; states of :mod:`rendezvous.core.streams`, drawn
+as numpy draws). So a world whose ``rows_a`` are the rows a run senses (the
+followers, for the paper's law) draws exactly the run's numbers.
+
+State per world: the hysteresis memory ``active`` (N, N) (j sensed by i at the last
+update), the held measurements of ``"hold"`` (``held`` (N, N), ``held_rel`` (N, N,
+2)), the switch bit, the measurement ring (D + 1 poses) and the command queue.
+Compared with the numpy code world by world, bit for bit
+(``tests/test_batch_kernels.py``); teams of N <= 64 (above, the run's sensing finds
+candidates with a KD-tree, which may decide a pair at R + h to the last bit the
+other way).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .batch_kernels import wrap_kernel
+from .kernels import njit
+from .streams import next_double, normal
+
+__all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "STREAMS"]
+
+STREAMS = ("sensing.heading", "sensing.position", "sensing.dropout",
+           "sensing.position.informed", "sensing.dropout.informed")
+"""The sub-streams of a world's ``streams`` rows (:mod:`rendezvous.core.streams` states):
+the run's heading noise, position noise and dropout, then position noise and dropout of
+the rows a run does not sense (the informed robots', for the paper's law)."""
+
+
+@njit(nogil=True)
+def batch_measure_kernel(lo, hi, pose, worlds, ring, count, heading_noise, streams, seen):
+    """What the sensors of each world in ``worlds`` report now (``Pipeline.sense``'s start).
+
+    Args:
+      lo, hi: the worlds of this call. pose: (B, N, 3) true poses now.
+      worlds: (B,) bool, the worlds that sense now.
+      ring: (B, D + 1, N, 3) the last D + 1 poses, D = the sensing delay; count: (B,)
+        int, poses pushed since the world's reset (0 after a reset); both updated.
+      heading_noise: std of the heading noise, rad (0 = none).
+      streams: (B, S, 4) uint64 the worlds' stream states (:data:`STREAMS`; row 0,
+        ``sensing.heading``, read when ``heading_noise`` > 0), advanced.
+      seen: (B, N, 3) the measured poses: those of D periods ago (or of the reset),
+        headings with noise, wrapped to (-pi, pi]; written.
+    """
+    d1 = ring.shape[1]
+    n = pose.shape[1]
+    for b in range(lo, hi):
+        if not worlds[b]:
+            continue
+        c = count[b]
+        slot = c % d1
+        for i in range(n):
+            for k in range(3):
+                ring[b, slot, i, k] = pose[b, i, k]
+        count[b] = c + 1
+        old = max(0, c - (d1 - 1)) % d1
+        for i in range(n):
+            for k in range(3):
+                seen[b, i, k] = ring[b, old, i, k]
+        if heading_noise > 0.0:
+            for i in range(n):
+                seen[b, i, 2] = wrap_kernel(seen[b, i, 2] + normal(streams[b, 0], heading_noise))
+
+
+@njit(nogil=True)
+def batch_sense_kernel(lo, hi, pose, seen, worlds, radius, hysteresis, reach, noise, dropout,
+                       hold, informed, rows_a, tree, use_tree, round_trip, goal_x, goal_y,
+                       goal_theta, switch_radius, streams, active, held, held_rel, avoidance,
+                       heading, rel, mask, in_set, goal_rel, informed_out, avoid_out):
+    """Sense every world in ``worlds``: the switch, the sensed robots (faults), the local view.
+
+    Every robot senses (informed rows too, as the environments observe). Exact
+    sensing: i senses j when d_ij < R, or d_ij < R + h and it sensed j at the last
+    update. With faults (``noise`` > 0 or ``dropout`` > 0), as the run's faulty
+    sensing: candidates closer than ``reach``; the measured offset p_j - p_i + noise
+    decides (d < R, or d < R + h and sensed before); a lost measurement keeps the
+    memory as it was and, with ``hold``, the robot at its last value received.
+    Slots in increasing j; the view keeps the K nearest (measured distance; ties:
+    lower j) of more than K.
+
+    Args:
+      lo, hi: the worlds of this call.
+      pose: (B, N, 3) true poses (the switch). seen: (B, N, 3) measured poses
+        (:func:`batch_measure_kernel`; may be ``pose``).
+      worlds: (B,) bool, the worlds to sense now.
+      radius, hysteresis: R and h, m. reach: the candidates' radius, m: R + h, plus
+        6 sigma with position noise (as the run computes it).
+      noise: std of the position noise per axis, m. dropout: loss probability.
+      hold: dropout mode ``"hold"`` (else ``"absent"``).
+      informed: (N,) bool. rows_a: (N,) bool, rows drawing from the ``*_a`` streams.
+      tree: (N, N) bool, tree[i, j]: j is a parent of i. use_tree: topology == "tree".
+      round_trip: when a world's step measures inexactly (noise on, or an ``rows_a``
+        row holds a value), every slot holds (p_i + m_ij) - p_i (p_i measured, m_ij
+        the measured offset: what the run's law computes with, within an ulp of m_ij);
+        else m_ij itself.
+      goal_x, goal_y, goal_theta: p* (m), theta* (rad). switch_radius: m (0 = stays on).
+      streams: (B, S, 4) uint64 the worlds' stream states (:data:`STREAMS`: rows 1, 2
+        for ``rows_a`` rows, 3, 4 for the others; read when on), advanced.
+      active: (B, N, N) bool hysteresis memory, updated. held: (B, N, N) bool, held_rel:
+        (B, N, N, 2) the last measurements received (``hold``; else any shape), updated.
+      avoidance: (B,) bool the switch (once off, stays off), updated.
+      heading: (B, N) measured headings, rel: (B, N, K, 2), mask, in_set: (B, N, K)
+        (float 0/1), goal_rel: (B, N, 3), informed_out, avoid_out: (B, N) (float 0/1):
+        the local observation, written.
+    """
+    n = pose.shape[1]
+    d2m = np.empty((n, n))
+    cnt = np.zeros(n, dtype=np.int64)
+    js = np.empty((n, max(n, 1)), dtype=np.int64)
+    mx = np.empty((n, max(n, 1)))
+    my = np.empty((n, max(n, 1)))
+    k = rel.shape[2]
+    faulty = noise > 0.0 or dropout > 0.0
+    big = radius + hysteresis
+    for b in range(lo, hi):
+        if not worlds[b]:
+            continue
+        for i in range(n):  # squared distances, each pair once (they are symmetric)
+            for j in range(i + 1, n):
+                dx = seen[b, i, 0] - seen[b, j, 0]
+                dy = seen[b, i, 1] - seen[b, j, 1]
+                d2 = dx * dx + dy * dy
+                d2m[i, j] = d2
+                d2m[j, i] = d2
+        # the switch reads the true positions of the informed robots
+        if avoidance[b] and switch_radius > 0.0:
+            inside = True
+            for i in range(n):
+                if informed[i]:
+                    ex = pose[b, i, 0] - goal_x
+                    ey = pose[b, i, 1] - goal_y
+                    if not math.sqrt(ex * ex + ey * ey) < switch_radius:
+                        inside = False
+            if inside:
+                avoidance[b] = False
+        on = avoidance[b]
+        exact = noise == 0.0
+        for i in range(n):
+            c = 0
+            for j in range(n):
+                if j == i:
+                    continue
+                d2 = d2m[i, j]
+                if not d2 < reach * reach:
+                    active[b, i, j] = False
+                    if hold:
+                        held[b, i, j] = False
+                    continue
+                rx = seen[b, j, 0] - seen[b, i, 0]
+                ry = seen[b, j, 1] - seen[b, i, 1]
+                if not faulty:
+                    keep = math.sqrt(d2) < radius or (hysteresis > 0.0 and active[b, i, j])
+                    active[b, i, j] = keep
+                    seen_now = keep
+                else:
+                    if noise > 0.0:
+                        g = streams[b, 1] if rows_a[i] else streams[b, 3]
+                        rx = rx + normal(g, noise)
+                        ry = ry + normal(g, noise)
+                    d = math.sqrt(rx * rx + ry * ry)
+                    was = active[b, i, j]
+                    if hysteresis > 0.0:
+                        keep = d < radius or (was and d < big)
+                    else:
+                        keep = d < radius
+                    seen_now = keep
+                    memory = keep
+                    if dropout > 0.0:
+                        gd = streams[b, 2] if rows_a[i] else streams[b, 4]
+                        lost = next_double(gd) < dropout
+                        if lost:
+                            memory = was
+                        seen_now = keep and not lost
+                        if hold and lost and was and held[b, i, j]:
+                            rx = held_rel[b, i, j, 0]
+                            ry = held_rel[b, i, j, 1]
+                            seen_now = True
+                            if rows_a[i]:
+                                exact = False
+                    active[b, i, j] = memory
+                    if hold:
+                        held[b, i, j] = seen_now
+                        if seen_now:
+                            held_rel[b, i, j, 0] = rx
+                            held_rel[b, i, j, 1] = ry
+                if seen_now:
+                    js[i, c] = j
+                    mx[i, c] = rx
+                    my[i, c] = ry
+                    c += 1
+            cnt[i] = c
+        trip = round_trip and not exact
+        # the local view: the K nearest, in increasing j
+        for i in range(n):
+            c = cnt[i]
+            for s in range(k):
+                rel[b, i, s, 0] = 0.0
+                rel[b, i, s, 1] = 0.0
+                mask[b, i, s] = 0.0
+                in_set[b, i, s] = 0.0
+            slot = 0
+            for q in range(c):
+                if c > k:
+                    dq = math.sqrt(mx[i, q] * mx[i, q] + my[i, q] * my[i, q])
+                    rank = 0
+                    for p in range(c):
+                        dp = math.sqrt(mx[i, p] * mx[i, p] + my[i, p] * my[i, p])
+                        if dp < dq or (dp == dq and p < q):
+                            rank += 1
+                    if rank >= k:
+                        continue
+                j = js[i, q]
+                if trip:
+                    px = seen[b, i, 0]
+                    py = seen[b, i, 1]
+                    rel[b, i, slot, 0] = (px + mx[i, q]) - px
+                    rel[b, i, slot, 1] = (py + my[i, q]) - py
+                else:
+                    rel[b, i, slot, 0] = mx[i, q]
+                    rel[b, i, slot, 1] = my[i, q]
+                mask[b, i, slot] = 1.0
+                if (not informed[i]) and ((not use_tree) or tree[i, j]):
+                    in_set[b, i, slot] = 1.0
+                slot += 1
+            if informed[i]:
+                goal_rel[b, i, 0] = goal_x - seen[b, i, 0]
+                goal_rel[b, i, 1] = goal_y - seen[b, i, 1]
+                goal_rel[b, i, 2] = wrap_kernel(goal_theta - seen[b, i, 2])
+            else:
+                goal_rel[b, i, 0] = 0.0
+                goal_rel[b, i, 1] = 0.0
+                goal_rel[b, i, 2] = 0.0
+            heading[b, i] = seen[b, i, 2]
+            informed_out[b, i] = 1.0 if informed[i] else 0.0
+            avoid_out[b, i] = 1.0 if on else 0.0
+
+
+@njit(nogil=True)
+def batch_delay_kernel(lo, hi, cmd, queue, count, out):
+    """The command each world's robots receive now (``Pipeline.act``), worlds [lo, hi).
+
+    Args:
+      cmd: (B, N, 2) the commands given now. queue: (B, A, N, 2) the last A commands,
+        A = the actuation delay (0: none); count: (B,) int, commands given since the
+        world's reset; both updated.
+      out: (B, N, 2) the command of A periods ago, zero before the queue fills; written.
+    """
+    a = queue.shape[1]
+    for b in range(lo, hi):
+        if a == 0:
+            out[b] = cmd[b]
+            continue
+        c = count[b]
+        slot = c % a
+        for i in range(cmd.shape[1]):
+            for k in range(2):
+                out[b, i, k] = queue[b, slot, i, k] if c >= a else 0.0
+                queue[b, slot, i, k] = cmd[b, i, k]
+        count[b] = c + 1
