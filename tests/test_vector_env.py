@@ -188,6 +188,95 @@ def test_mujoco_worlds_are_the_single_environments():
     assert not np.array_equal(obs["neighbour_rel"][0], obs["neighbour_rel"][1])  # own streams
 
 
+MUJOCO_EVERYTHING = [
+    "perturbations.friction.wheel_mu_spread=0.2",
+    "perturbations.friction.patches=[{x_m = -12.0, y_m = 6.0, radius_m = 0.5, mu = 0.05}]",
+    'perturbations.stuck_wheel.robot="f2"', "perturbations.stuck_wheel.time_s=0.1",
+    "perturbations.motor.torque_limit_scale=0.5", "perturbations.mismatch.track_scale=1.1",
+    "perturbations.sensing.position_noise_m=0.02", "perturbations.sensing.heading_noise_rad=0.02",
+    "perturbations.sensing.dropout_probability=0.3", 'perturbations.sensing.dropout_mode="hold"',
+    "perturbations.sensing.delay_steps=2", "perturbations.actuation.delay_steps=1"]
+
+
+@pytest.mark.parametrize("action,sharing", [("wheels", "individual"), ("unicycle", "team")])
+def test_mujoco_worlds_are_the_single_environments_under_every_perturbation(action, sharing):
+    """Friction spread, a floor patch under the leader, a wheel that jams mid-run, a torque
+    limit, a track mismatch, noisy lossy delayed sensing, an actuation delay, random starts
+    and auto-resets: each world of the batched MuJoCo env is its single dm_control env, bit
+    for bit, in its observation, reward and termination."""
+    kw = dict(time_limit=0.3, overrides=MUJOCO_EVERYTHING, action=action, random_init=True)
+    venv = renv.vector_env("paper", num_envs=3, backend="mujoco", seed=[5, 6, 7],
+                           reward_sharing=sharing, **kw)
+    single = [renv.load("paper", **kw) for _ in range(3)]
+    obs, _ = venv.reset()
+    ts = []
+    for b, env in enumerate(single):
+        env.task.reseed(5 + b)
+        ts.append(env.reset())
+    rng = np.random.default_rng(4)
+    ends = 0
+    for _ in range(35):
+        for b in range(3):
+            for key in obs:
+                np.testing.assert_array_equal(obs[key][b], ts[b].observation[key], err_msg=key)
+        act = venv.sample_actions(rng)
+        obs, reward, term, trunc, info = venv.step(act)
+        ts = [env.step(act[b]) for b, env in enumerate(single)]
+        for b in range(3):
+            want = single[b].task.agent_rewards(sharing)
+            np.testing.assert_array_equal(reward[b], want)
+            assert reward[b, 0] == ts[b].reward or sharing == "individual"
+            assert (term[b] or trunc[b]) == ts[b].last()
+            if ts[b].last():
+                ends += 1
+                ts[b] = single[b].reset()
+    assert ends >= 3
+    assert not np.array_equal(obs["neighbour_rel"][0], obs["neighbour_rel"][1])
+
+
+def test_mujoco_worlds_step_dm_controls_legacy_step_over_floor_patches():
+    """A field of small floor patches (3 cm apart) ahead of the leader: a wheel crossing an
+    edge at a period's first physics step sees the position-dependent fields dm_control's
+    ``legacy_step`` (mj_step1 after each period) leaves; the batch steps them too."""
+    pts = [f"{{x_m = {-12.0 + 0.03 * i:.4f}, y_m = {6.0 + 0.03 * j:.4f}, radius_m = 0.012, "
+           f"mu = 0.05}}" for i in range(-8, 9) for j in range(-8, 9)]
+    kw = dict(time_limit=2.0, overrides=["perturbations.friction.patches=[" + ", ".join(pts)
+                                         + "]"])
+    venv = renv.vector_env("paper", num_envs=1, backend="mujoco", **kw)
+    single = renv.load("paper", **kw)
+    obs, _ = venv.reset()
+    single.reset()
+    act = np.zeros((1, 6, 2))
+    act[0, 0] = [1.0, 0.0]
+    for _ in range(80):
+        obs, *_ = venv.step(act)
+        ts = single.step(act[0])
+        np.testing.assert_array_equal(obs["heading"][0], ts.observation["heading"])
+        np.testing.assert_array_equal(obs["wheel_speeds"][0], ts.observation["wheel_speeds"])
+
+
+def test_mujoco_bits_do_not_depend_on_the_thread_count():
+    outs = []
+    for threads in (1, 2):
+        venv = renv.vector_env("paper", num_envs=4, backend="mujoco", time_limit=0.2,
+                               overrides=MUJOCO_EVERYTHING[:3] + MUJOCO_EVERYTHING[6:],
+                               num_threads=threads)
+        assert len(venv._pool.bounds) == threads
+        rng = np.random.default_rng(2)
+        obs, _ = venv.reset(seed=1)
+        rows = [obs]
+        for _ in range(14):
+            obs, reward, term, trunc, info = venv.step(venv.sample_actions(rng))
+            rows.append((obs, reward, term | trunc))
+        venv.close()
+        outs.append(rows)
+    for a, b in zip(*outs, strict=True):
+        for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,),
+                        strict=True):
+            for key in x if isinstance(x, dict) else [None]:
+                np.testing.assert_array_equal(x[key] if key else x, y[key] if key else y)
+
+
 def test_vector_nf_gives_the_agent_policy_actions_on_mujoco():
     venv = renv.vector_env("paper", num_envs=2, backend="mujoco", time_limit=0.4)
     pz = renv.parallel_env("paper", time_limit=0.4)

@@ -22,8 +22,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["njit", "typed_list", "all_finite", "chassis_poses", "tilt_kernel", "driver_tick",
-           "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
+__all__ = ["njit", "typed_list", "typed_list_set", "all_finite", "chassis_poses", "tilt_kernel",
+           "driver_tick", "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
            "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
@@ -50,6 +50,11 @@ def _push(items, item):
     items.append(item)
 
 
+@njit
+def _set(items, i, item):
+    items[i] = item
+
+
 def typed_list(items):
     """A ``numba.typed.List`` of ``items`` (one numba type, e.g. tuples of arrays), built
     by cached kernels (``typed.List(items)`` compiles its methods anew in every process:
@@ -61,6 +66,12 @@ def typed_list(items):
     for item in items[1:]:
         _push(out, item)
     return out
+
+
+def typed_list_set(items, i: int, item) -> None:
+    """``items[i] = item`` for a list of :func:`typed_list`, by a cached kernel (the list's
+    own ``__setitem__`` compiles anew in every process)."""
+    _set(items, i, item)
 
 
 @njit

@@ -14,10 +14,14 @@ Backends (``backend=``):
   (:class:`~rendezvous.env.kinematic_vector.KinematicVectorEnv`): limits, unicycle
   step, sensing, observation, reward and termination of all B worlds in a few
   compiled calls (:mod:`rendezvous.core.batch_kernels`).
-* ``"mujoco"``: B MuJoCo worlds (:class:`MujocoVectorEnv`), each the dm_control task
-  of :func:`rendezvous.env.load` (the run's plant, sensing and perturbations), stepped
-  in one call. For now a loop over the worlds; the interface is world-batched so a
-  batched plant can replace the loop.
+* ``"mujoco"``: B MuJoCo worlds (:class:`~rendezvous.env.mujoco_vector.MujocoVectorEnv`),
+  each the dm_control task of :func:`rendezvous.env.load` (the run's plant, sensing and
+  perturbations) and equal to it bit for bit, stepped as one lockstep batch: every
+  world's compiled control period in one compiled loop over the worlds, then the
+  batched sensing, rewards and termination.
+
+Both step chunks of worlds side by side on ``num_threads`` threads; a world's bits do
+not depend on the thread count.
 
 Arrays (B worlds, N robots = agents, K slots): ``obs`` is the ``"local"`` observation
 of :mod:`rendezvous.env.dmc` with a leading world axis (``heading`` (B, N),
@@ -39,8 +43,11 @@ every world's observation before any reset (read the rows where
 count) and ``info["episode_return"]`` (B, N) its summed reward.
 
 Seeds: one per world. ``reset(seed=s)`` seeds world b with s + b; ``reset(seed=[...])``
-one each; each world's stream then draws its later random starts (``random_init``)
-and, on the MuJoCo backend, its sensing-fault streams.
+one each; each world's stream then draws its later random starts (``random_init``).
+The sensing faults: on the kinematic backend from the sub-streams of a run seeded
+s + b (its first episode is that run's, bit for bit, under the nf law); on the MuJoCo
+backend from streams each episode's start draws from the world's stream (as the
+dm_control task does).
 """
 
 from __future__ import annotations
@@ -53,111 +60,13 @@ from ..core.batch_kernels import TERMINATION_CODES, batch_limit_kernel, batch_lo
 from ..core.control import _kernel_constants
 from ..errors import ScenarioError, UnknownNameError
 from ..scenario import Scenario, load_scenario
-from .reward import REWARD_SHARING
-from .vector_base import (
-    OBS_KEYS,
-    VECTOR_ACTIONS,
-    VectorEnv,
-    check_num_envs,
-    obs_shapes,
-    seeds_of,
-)
+from .mujoco_vector import MujocoVectorEnv
+from .vector_base import OBS_KEYS, VectorEnv, obs_shapes, seeds_of
 
 __all__ = ["VECTOR_BACKENDS", "VectorEnv", "MujocoVectorEnv", "vector_env", "VectorNF",
            "vector_policy", "TERMINATION_CODES", "OBS_KEYS", "obs_shapes", "seeds_of"]
 
 VECTOR_BACKENDS = ("kinematic", "mujoco")
-
-
-# ----------------------------------------------------------------------------- MuJoCo
-
-
-class MujocoVectorEnv(VectorEnv):
-    """B MuJoCo worlds, each the dm_control task of :func:`rendezvous.env.load` (module docstring).
-
-    Args: as :func:`vector_env` (``init``, ``reward``, ``fast_path``, ``overrides`` as
-    :func:`rendezvous.env.load`).
-
-    Attributes:
-      envs: the B dm_control environments (their ``physics`` and ``task``).
-    """
-
-    backend = "mujoco"
-
-    def __init__(self, scenario, *, num_envs: int, seed=None, action="unicycle", time_limit=None,
-                 random_init=False, overrides=None, init=None, reward=None,
-                 reward_sharing="team", max_neighbours=None, fast_path=True, num_threads=None):
-        from .dmc import load
-
-        num_envs = check_num_envs(num_envs)
-        if action not in VECTOR_ACTIONS:
-            raise UnknownNameError("action", action, VECTOR_ACTIONS)
-        if reward_sharing not in REWARD_SHARING:
-            raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
-        self.envs = [load(scenario, action=action, observation="local", time_limit=time_limit,
-                          random_init=random_init, overrides=overrides, init=init, reward=reward,
-                          max_neighbours=max_neighbours, fast_path=fast_path)
-                     for _ in range(num_envs)]
-        task = self.envs[0].task
-        self._setup(task.scenario, num_envs, action, reward_sharing, task.max_neighbours,
-                    task.n_steps, task.v_max, task.omega_max, task.wheel_max)
-        self._seeds = seeds_of(seed, num_envs, task.scenario.seed)
-        self._obs: dict | None = None
-
-    def _stack(self, observations: list[dict]) -> dict:
-        return {k: np.stack([o[k] for o in observations]) for k in OBS_KEYS}
-
-    def reset(self, seed=None, options=None):
-        """Reset every world (``seed``: module docstring). Returns (obs, info)."""
-        seeds = self._seeds if seed is None else seeds_of(seed, self.num_envs, 0)
-        self._seeds = None  # later resets continue each world's stream
-        obs = []
-        for b, env in enumerate(self.envs):
-            if seeds is not None:
-                env.task.reseed(seeds[b])
-            obs.append(env.reset().observation)
-        self._length[:] = 0
-        self._return[:] = 0.0
-        self._obs = self._stack(obs)
-        return {k: v.copy() for k, v in self._obs.items()}, {}
-
-    def step(self, actions):
-        """One control period of every world (module docstring)."""
-        if self._obs is None:
-            raise ScenarioError("step", "call reset() first")
-        a = self._check_actions(actions)
-        b_n = (self.num_envs, self.n_agents)
-        reward = np.empty(b_n)
-        code = np.zeros(self.num_envs, dtype=np.int64)
-        obs = []
-        for b, env in enumerate(self.envs):
-            ts = env.step(a[b])
-            obs.append(ts.observation)
-            reward[b] = float(ts.reward) if self.reward_sharing == "team" \
-                else env.task.agent_rewards("individual")
-            if ts.last() and ts.discount == 0.0:
-                code[b] = TERMINATION_CODES.index(env.task.termination_reason)
-            elif ts.last():
-                code[b] = 3
-        final = self._stack(obs)
-        terminated, truncated, done, info = self._book(reward, code, final)
-        out = {k: v.copy() for k, v in final.items()} if done.any() else final
-        for b in np.flatnonzero(done):
-            first = self.envs[b].reset().observation
-            for k in OBS_KEYS:
-                out[k][b] = first[k]
-        self._obs = out
-        return out, reward, terminated, truncated, info
-
-    def commands_to_actions(self, cmd) -> np.ndarray:
-        """(B, N, 2) actions of (B, N, 2) (v, omega) commands (each world's task mapping)."""
-        cmd = np.asarray(cmd, dtype=float)
-        return np.stack([env.task.command_to_action(cmd[b], env.physics)
-                         for b, env in enumerate(self.envs)])
-
-    def poses(self) -> np.ndarray:
-        """(B, N, 3) the true poses."""
-        return np.stack([env.physics.poses() for env in self.envs])
 
 
 # ----------------------------------------------------------------------------- factory

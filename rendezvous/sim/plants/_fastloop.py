@@ -40,9 +40,9 @@ from numba.extending import intrinsic
 
 from ...core.kernels import chassis_poses, driver_command, driver_tick, free_quat, njit
 
-__all__ = ["run_period", "run_periods", "record_signals", "pose_and_slip", "pair_add",
-           "pair_means", "pair_table_size", "data_layout", "libmujoco_path", "LAYOUT", "OK",
-           "SIGNAL_ARGS", "RECORD_KEYS", "WARNING", "NONFINITE", "FULL"]
+__all__ = ["run_period", "run_periods", "env_periods", "record_signals", "pose_and_slip",
+           "pair_add", "pair_means", "pair_table_size", "data_layout", "libmujoco_path", "LAYOUT",
+           "OK", "SIGNAL_ARGS", "RECORD_KEYS", "WARNING", "NONFINITE", "FULL"]
 
 OK, WARNING, NONFINITE, FULL = 0, 1, 2, 3
 """Status codes of :func:`run_period` (FULL: more touching pairs than the pair table holds)."""
@@ -63,6 +63,7 @@ _LIB = str(libmujoco_path())
 ctypes.CDLL(_LIB, mode=getattr(os, "RTLD_GLOBAL", 0))  # same handle as the bindings
 llvm.load_library_permanently(_LIB)
 _mj_step = types.ExternalFunction("mj_step", types.void(types.uintp, types.uintp))
+_mj_step1 = types.ExternalFunction("mj_step1", types.void(types.uintp, types.uintp))
 _mj_contact_force = types.ExternalFunction(
     "mj_contactForce", types.void(types.uintp, types.uintp, types.intc, types.uintp))
 
@@ -445,3 +446,34 @@ def run_periods(lo, hi, rec, go, row, advance, cmds, periods, signals, records, 
             steps[b] = s
             if st == OK:
                 chassis_poses(sig[0], sig[17], poses[b])
+
+
+@njit(nogil=True)
+def env_periods(lo, hi, go, cmds, periods, signals, step1, poses, wheels, status, steps):
+    """One control period of each world ``b`` in [lo, hi) with ``go[b]``, unrecorded, without
+    the GIL: the vector environment's plant step (``MujocoPlant.step(cmd, record=False)``
+    up to its book-keeping, :meth:`MujocoPlant._after_fast`).
+
+    Args:
+      go: (B,) bool. cmds: (B, N, 2) v (m/s), omega (rad/s), finite.
+      periods, signals: per world :meth:`MujocoPlant.batch_args` (valid since its reset).
+      step1: (B,) bool: after a period that passed, ``mj_step1`` (dm_control's
+        ``legacy_step``: the position-dependent fields of the new state; the state itself
+        is unchanged).
+      poses: (B, N, 3), wheels: (B, N, 2) the drivers' measured wheel speeds (rad/s),
+        written for the worlds whose period passed. status, steps: (B,) int,
+        :func:`run_period`'s result, written.
+    """
+    for b in range(lo, hi):
+        if not go[b]:
+            continue
+        per = periods[b]
+        st, s = run_period(cmds[b], False, *per)
+        status[b] = st
+        steps[b] = s
+        if st == OK:
+            sig = signals[b]
+            chassis_poses(sig[0], sig[17], poses[b])
+            wheels[b] = sig[4]
+            if step1[b]:
+                _mj_step1(per[0], per[1])
