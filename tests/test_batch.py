@@ -8,7 +8,8 @@
   world whose wheel pumps energy in (it faults at t = 0.512 s) gives, world by
   world, the trajectory arrays, metrics and fault of the single runs; the faulted
   world stops, the others go on.
-- Worlds with faulty sensing (the pipeline in Python) and a world whose policy
+- Worlds with faulty sensing (noise, held values, heading noise: on the compiled
+  pipeline; with a policy without a twin, in Python) and a world whose policy
   emits NaN (a loop fault), and the ideal-unicycle backend, the same.
 """
 
@@ -50,6 +51,16 @@ def _poses(n: int, steps: int, seed: int) -> np.ndarray:
     ("paper", ["perturbations.sensing.delay_steps=3", "perturbations.actuation.delay_steps=4"]),
     ("paper-tree", ['collision_scope="sensed"', "perturbations.actuation.delay_steps=1"]),
     ("paper", ["controller.limit_commands=false", "constants.hysteresis_m=0.0"]),
+    ("paper", ["perturbations.sensing.position_noise_m=0.05",
+               "perturbations.sensing.dropout_probability=0.3",
+               'perturbations.sensing.dropout_mode="hold"',
+               "perturbations.sensing.heading_noise_rad=0.03",
+               "perturbations.sensing.delay_steps=2", "perturbations.actuation.delay_steps=1"]),
+    ("paper", ["perturbations.sensing.dropout_probability=0.3"]),  # exact offsets, losses
+    ("paper", ["perturbations.sensing.dropout_probability=0.3",  # held values only
+               'perturbations.sensing.dropout_mode="hold"', "constants.hysteresis_m=0.0"]),
+    ("paper-tree", ['collision_scope="sensed"', "perturbations.sensing.position_noise_m=0.03",
+                    "perturbations.sensing.heading_noise_rad=0.01"]),
 ])
 def test_pipeline_twin_is_the_pipeline(name, sets):
     sc = load_scenario(name, overrides=sets).for_backend("kinematic")
@@ -78,7 +89,8 @@ def test_pipeline_twin_is_the_pipeline(name, sets):
 
 def test_pipeline_twin_only_where_it_exists():
     sc = load_scenario("paper", overrides=["perturbations.sensing.position_noise_m=0.01"])
-    pipe = Pipeline(sc, rng=np.random.default_rng(0))
+    assert Pipeline(sc, rng=np.random.default_rng(0)).has_compiled_twin  # faults too
+    pipe = Pipeline(sc, rng=np.random.default_rng(0), fast_path=False)
     assert not pipe.has_compiled_twin
     with pytest.raises(ValueError, match="no compiled twin"):
         pipe.kernel_args()
@@ -101,6 +113,10 @@ WORLDS = {
     "delays": (4, ["perturbations.sensing.delay_steps=3",
                    "perturbations.actuation.delay_steps=2"]),
     "pumping": (5, []),  # its wheel's damping is made negative below
+    "faults": (7, ["perturbations.sensing.position_noise_m=0.02",
+                   "perturbations.sensing.heading_noise_rad=0.02",
+                   "perturbations.sensing.dropout_probability=0.3",
+                   'perturbations.sensing.dropout_mode="hold"']),
 }
 
 
@@ -205,7 +221,7 @@ def test_python_pipelines_and_a_loop_fault(backend):
 
 
 def test_kinematic_worlds_with_the_compiled_pipeline():
-    scs = _scenarios(["nominal", "delays"], "kinematic")
+    scs = _scenarios(["nominal", "delays", "faults"], "kinematic")
     rngs = [np.random.default_rng(sc.seed) for sc in scs]
     trajs = simulate_batch(scs, make_plants(scs, "kinematic", rngs=rngs), rngs, threads=1)
     for sc, traj in zip(scs, trajs, strict=True):

@@ -46,7 +46,8 @@ from .batch_kernels import wrap_kernel
 from .kernels import njit
 from .streams import next_double, normal
 
-__all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "STREAMS"]
+__all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "sense_pairs",
+           "STREAMS"]
 
 STREAMS = ("sensing.heading", "sensing.position", "sensing.dropout",
            "sensing.position.informed", "sensing.dropout.informed")
@@ -86,8 +87,103 @@ def batch_measure_kernel(lo, hi, pose, worlds, ring, count, heading_noise, strea
             for k in range(3):
                 seen[b, i, k] = ring[b, old, i, k]
         if heading_noise > 0.0:
+            st = streams[b, 0]
             for i in range(n):
-                seen[b, i, 2] = wrap_kernel(seen[b, i, 2] + normal(streams[b, 0], heading_noise))
+                seen[b, i, 2] = wrap_kernel(seen[b, i, 2] + normal(st, heading_noise))
+
+
+@njit(inline=True)
+def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, hold, streams,
+                sb, active, held, held_rel, hb, d2m, cnt, js, mx, my):
+    """Who each sensing row of one world senses now, and where it measures them.
+
+    Row i (``rows[i]``) senses j (increasing j) as :class:`~rendezvous.core.sensing.Sensing`
+    decides: exact, d_ij < R or d_ij < R + h with j sensed at the last update; with faults
+    (``noise`` or ``dropout`` > 0), as the module docstring says, row i drawing from the
+    ``*_a`` states (``rows_a[i]``) or the ``*_b`` ones.
+
+    Args:
+      b: the world. p: (B, N, >= 2) measured positions, m. rows, rows_a: (N,) bool.
+      radius, hysteresis, reach, noise, dropout, hold: as :func:`batch_sense_kernel`.
+      streams: (B', S, 4) uint64 stream states (:data:`STREAMS`), row ``sb`` the world's,
+        advanced when drawn.
+      active: (B, N, N) bool memory; held (B', N, N) bool, held_rel (B', N, N, 2), row
+        ``hb`` the world's (``hold``): updated.
+      d2m: (N, N) scratch. cnt: (N,) int, js: (N, N) int, mx, my: (N, N): written, row i's
+        ``cnt[i]`` sensed robots ``js[i, :cnt[i]]`` at measured offsets (mx, my), m.
+
+    Returns:
+      Whether every ``rows_a`` row measured exactly (no noise, no held value).
+    """
+    n = p.shape[1]
+    faulty = noise > 0.0 or dropout > 0.0
+    big = radius + hysteresis
+    for i in range(n):  # squared distances, each pair once (they are symmetric)
+        for j in range(i + 1, n):
+            dx = p[b, i, 0] - p[b, j, 0]
+            dy = p[b, i, 1] - p[b, j, 1]
+            d2 = dx * dx + dy * dy
+            d2m[i, j] = d2
+            d2m[j, i] = d2
+    exact = noise == 0.0
+    for i in range(n):
+        c = 0
+        if not rows[i]:
+            cnt[i] = 0
+            continue
+        for j in range(n):
+            if j == i:
+                continue
+            d2 = d2m[i, j]
+            if not d2 < reach * reach:
+                active[b, i, j] = False
+                if hold:
+                    held[hb, i, j] = False
+                continue
+            rx = p[b, j, 0] - p[b, i, 0]
+            ry = p[b, j, 1] - p[b, i, 1]
+            if not faulty:
+                keep = math.sqrt(d2) < radius or (hysteresis > 0.0 and active[b, i, j])
+                active[b, i, j] = keep
+                seen_now = keep
+            else:
+                if noise > 0.0:
+                    g = streams[sb, 1] if rows_a[i] else streams[sb, 3]
+                    rx = rx + normal(g, noise)
+                    ry = ry + normal(g, noise)
+                d = math.sqrt(rx * rx + ry * ry)
+                was = active[b, i, j]
+                if hysteresis > 0.0:
+                    keep = d < radius or (was and d < big)
+                else:
+                    keep = d < radius
+                seen_now = keep
+                memory = keep
+                if dropout > 0.0:
+                    gd = streams[sb, 2] if rows_a[i] else streams[sb, 4]
+                    lost = next_double(gd) < dropout
+                    if lost:
+                        memory = was
+                    seen_now = keep and not lost
+                    if hold and lost and was and held[hb, i, j]:
+                        rx = held_rel[hb, i, j, 0]
+                        ry = held_rel[hb, i, j, 1]
+                        seen_now = True
+                        if rows_a[i]:
+                            exact = False
+                active[b, i, j] = memory
+                if hold:
+                    held[hb, i, j] = seen_now
+                    if seen_now:
+                        held_rel[hb, i, j, 0] = rx
+                        held_rel[hb, i, j, 1] = ry
+            if seen_now:
+                js[i, c] = j
+                mx[i, c] = rx
+                my[i, c] = ry
+                c += 1
+        cnt[i] = c
+    return exact
 
 
 @njit(nogil=True)
@@ -132,24 +228,16 @@ def batch_sense_kernel(lo, hi, pose, seen, worlds, radius, hysteresis, reach, no
         the local observation, written.
     """
     n = pose.shape[1]
+    every = np.ones(n, dtype=np.bool_)
     d2m = np.empty((n, n))
     cnt = np.zeros(n, dtype=np.int64)
     js = np.empty((n, max(n, 1)), dtype=np.int64)
     mx = np.empty((n, max(n, 1)))
     my = np.empty((n, max(n, 1)))
     k = rel.shape[2]
-    faulty = noise > 0.0 or dropout > 0.0
-    big = radius + hysteresis
     for b in range(lo, hi):
         if not worlds[b]:
             continue
-        for i in range(n):  # squared distances, each pair once (they are symmetric)
-            for j in range(i + 1, n):
-                dx = seen[b, i, 0] - seen[b, j, 0]
-                dy = seen[b, i, 1] - seen[b, j, 1]
-                d2 = dx * dx + dy * dy
-                d2m[i, j] = d2
-                d2m[j, i] = d2
         # the switch reads the true positions of the informed robots
         if avoidance[b] and switch_radius > 0.0:
             inside = True
@@ -162,61 +250,9 @@ def batch_sense_kernel(lo, hi, pose, seen, worlds, radius, hysteresis, reach, no
             if inside:
                 avoidance[b] = False
         on = avoidance[b]
-        exact = noise == 0.0
-        for i in range(n):
-            c = 0
-            for j in range(n):
-                if j == i:
-                    continue
-                d2 = d2m[i, j]
-                if not d2 < reach * reach:
-                    active[b, i, j] = False
-                    if hold:
-                        held[b, i, j] = False
-                    continue
-                rx = seen[b, j, 0] - seen[b, i, 0]
-                ry = seen[b, j, 1] - seen[b, i, 1]
-                if not faulty:
-                    keep = math.sqrt(d2) < radius or (hysteresis > 0.0 and active[b, i, j])
-                    active[b, i, j] = keep
-                    seen_now = keep
-                else:
-                    if noise > 0.0:
-                        g = streams[b, 1] if rows_a[i] else streams[b, 3]
-                        rx = rx + normal(g, noise)
-                        ry = ry + normal(g, noise)
-                    d = math.sqrt(rx * rx + ry * ry)
-                    was = active[b, i, j]
-                    if hysteresis > 0.0:
-                        keep = d < radius or (was and d < big)
-                    else:
-                        keep = d < radius
-                    seen_now = keep
-                    memory = keep
-                    if dropout > 0.0:
-                        gd = streams[b, 2] if rows_a[i] else streams[b, 4]
-                        lost = next_double(gd) < dropout
-                        if lost:
-                            memory = was
-                        seen_now = keep and not lost
-                        if hold and lost and was and held[b, i, j]:
-                            rx = held_rel[b, i, j, 0]
-                            ry = held_rel[b, i, j, 1]
-                            seen_now = True
-                            if rows_a[i]:
-                                exact = False
-                    active[b, i, j] = memory
-                    if hold:
-                        held[b, i, j] = seen_now
-                        if seen_now:
-                            held_rel[b, i, j, 0] = rx
-                            held_rel[b, i, j, 1] = ry
-                if seen_now:
-                    js[i, c] = j
-                    mx[i, c] = rx
-                    my[i, c] = ry
-                    c += 1
-            cnt[i] = c
+        exact = sense_pairs(b, seen, every, rows_a, radius, hysteresis, reach, noise, dropout,
+                            hold, streams, b if streams.shape[0] > 1 else 0, active, held,
+                            held_rel, b if hold else 0, d2m, cnt, js, mx, my)
         trip = round_trip and not exact
         # the local view: the K nearest, in increasing j
         for i in range(n):

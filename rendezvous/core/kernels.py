@@ -27,15 +27,17 @@ __all__ = ["njit", "typed_list", "typed_list_set", "all_finite", "chassis_poses"
            "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
-def njit(fn=None, *, nogil: bool = False):
+def njit(fn=None, *, nogil: bool = False, inline: bool = False):
     """``numba.njit`` with the project's options: cached, no fastmath (exact IEEE).
 
-    ``@njit`` or ``@njit(nogil=True)`` (the call releases the GIL: loops over many
-    worlds run on several threads).
+    ``@njit``, ``@njit(nogil=True)`` (the call releases the GIL: loops over many
+    worlds run on several threads) or ``@njit(inline=True)`` (numba inlines the
+    function into its compiled callers: a helper called once per world of a hot loop).
     """
     if fn is None:
-        return lambda f: njit(f, nogil=nogil)
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=nogil)(fn)
+        return lambda f: njit(f, nogil=nogil, inline=inline)
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=nogil,
+                      inline="always" if inline else "never")(fn)
 
 
 @njit

@@ -19,10 +19,16 @@ world's arguments: ``(cfg, state, out)``:
   goal_x_m, goal_y_m, radius_m, hysteresis_m, tree_keys (T,) int64, use_tree,
   col_all, k_v (N,), k_w (N,), law (the 14 scalars of ``control_kernel`` after
   the gains), has_limits, v_max (N,), omega_max (N,), wheel_max (N,),
-  wheel_radius (N,), track (N,), sense_delay D, act_delay A);
+  wheel_radius (N,), track (N,), sense_delay D, act_delay A, heading_noise_rad,
+  faults: (reach_m, position_noise_m, dropout_probability, hold) as
+  :func:`~rendezvous.core.batch_sensing.batch_sense_kernel` takes them);
 - ``state``: (seen (D+1, N, 3), seen_count (1,) int64, switch_on (1,) bool,
   active (N*N,) int64 hysteresis memory, active_len (1,) int64,
-  queue (max(A, 1), N, 2), queue_count (1,) int64), updated in place;
+  queue (max(A, 1), N, 2), queue_count (1,) int64, streams (1, 5, 4) uint64 the
+  run's heading, position and dropout streams (rows of
+  :data:`~rendezvous.core.batch_sensing.STREAMS`), and for faulty sensing its dense
+  memory: active (1, N, N) bool, held (1, N, N) bool, held_rel (1, N, N, 2)),
+  updated in place;
 - ``out``: (cmd (N, 2), phi (N,), cmd_limited (N, 2), cmd_applied (N, 2),
   adjacency (N, N) bool (j in N_i), grad (N, 2), theta_d, theta_err,
   theta_d_dot (N,)), written.
@@ -34,9 +40,114 @@ import math
 
 import numpy as np
 
+from .batch_kernels import wrap_kernel
+from .batch_sensing import sense_pairs
 from .kernels import control_kernel, limit_kernel, njit, sense_kernel
+from .streams import normal
 
 __all__ = ["pipeline_step", "pipeline_worlds"]
+
+
+@njit
+def _faulty_law(seen_pose, on, informed, sense_informed, radius, hysteresis, reach, noise,
+                dropout, hold, tree_keys, use_tree, col_all, k_v, k_w, law, streams, dense,
+                held, held_rel, adjacency, cmd, phi, grad, theta_d, theta_err, theta_d_dot):
+    """Steps 3-4 of :func:`pipeline_step` with position noise or dropout: the run's faulty
+    sensing, then the law on the measured poses or, where offsets are measured, on the
+    neighbour rows of ``NavigationFunction.law_output`` (each sensed robot a virtual row
+    at p_i + m_ij; the rows :N are the law's, whatever the other rows hold)."""
+    n = seen_pose.shape[0]
+    rows = np.empty(n, dtype=np.bool_)
+    every = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        rows[i] = not sense_informed[i]
+    d2m = np.empty((n, n))
+    cnt = np.zeros(n, dtype=np.int64)
+    js = np.empty((n, max(n, 1)), dtype=np.int64)
+    mx = np.empty((n, max(n, 1)))
+    my = np.empty((n, max(n, 1)))
+    exact = sense_pairs(0, seen_pose.reshape(1, n, 3), rows, every, radius, hysteresis, reach,
+                        noise, dropout, hold, streams, 0, dense, held, held_rel, 0, d2m, cnt,
+                        js, mx, my)
+    width = 1
+    for i in range(n):
+        width = max(width, cnt[i])
+    idx = np.empty((n, width), dtype=np.intp)
+    nbr_mask = np.zeros((n, width), dtype=np.bool_)
+    col_mask = np.zeros((n, width), dtype=np.bool_)
+    adjacency[:] = False
+    for i in range(n):
+        for s in range(width):
+            idx[i, s] = i
+        t = np.searchsorted(tree_keys, i * n)
+        for q in range(cnt[i]):
+            j = js[i, q]
+            nb = True
+            if use_tree:
+                key = i * n + j
+                while t < tree_keys.shape[0] and tree_keys[t] < key:
+                    t += 1
+                nb = t < tree_keys.shape[0] and tree_keys[t] == key
+            idx[i, q] = j
+            nbr_mask[i, q] = nb
+            col_mask[i, q] = (col_all or nb) and on
+            adjacency[i, j] = nb
+    (gx, gy, gt, r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
+     deadband) = law
+    if exact:
+        control_kernel(seen_pose, informed, idx, nbr_mask, col_mask, k_v, k_w, gx, gy, gt,
+                       r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side,
+                       step_dt, deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot)
+        return
+    total = n + n * width
+    vpose = np.zeros((total, 3))
+    vinf = np.zeros(total, dtype=np.bool_)
+    vidx = np.empty((total, width), dtype=np.intp)
+    vnm = np.zeros((total, width), dtype=np.bool_)
+    vcm = np.zeros((total, width), dtype=np.bool_)
+    kv = np.zeros(total)
+    kw = np.zeros(total)
+    for r in range(total):
+        for s in range(width):
+            vidx[r, s] = r
+    for i in range(n):
+        ox = seen_pose[i, 0]
+        oy = seen_pose[i, 1]
+        vpose[i, 0] = ox
+        vpose[i, 1] = oy
+        vpose[i, 2] = seen_pose[i, 2]
+        vinf[i] = informed[i]
+        kv[i] = k_v[i]
+        kw[i] = k_w[i]
+        for s in range(width):
+            v = n + i * width + s
+            vidx[i, s] = v
+            vnm[i, s] = nbr_mask[i, s]
+            vcm[i, s] = col_mask[i, s]
+            if s < cnt[i]:
+                vpose[v, 0] = ox + mx[i, s]
+                vpose[v, 1] = oy + my[i, s]
+            else:
+                vpose[v, 0] = ox + 0.0
+                vpose[v, 1] = oy + 0.0
+    o_cmd = np.empty((total, 2))
+    o_phi = np.empty(total)
+    o_grad = np.empty((total, 2))
+    o_td = np.empty(total)
+    o_te = np.empty(total)
+    o_tdd = np.empty(total)
+    control_kernel(vpose, vinf, vidx, vnm, vcm, kv, kw, gx, gy, gt, r_sense, delta1, delta2,
+                   alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt, deadband, o_cmd, o_phi,
+                   o_grad, o_td, o_te, o_tdd)
+    for i in range(n):
+        cmd[i, 0] = o_cmd[i, 0]
+        cmd[i, 1] = o_cmd[i, 1]
+        phi[i] = o_phi[i]
+        grad[i, 0] = o_grad[i, 0]
+        grad[i, 1] = o_grad[i, 1]
+        theta_d[i] = o_td[i]
+        theta_err[i] = o_te[i]
+        theta_d_dot[i] = o_tdd[i]
 
 
 @njit
@@ -49,8 +160,9 @@ def pipeline_step(pose, cfg, state, out):
     """
     (informed, sense_informed, switch_radius, goal_x, goal_y, radius, hysteresis, tree_keys,
      use_tree, col_all, k_v, k_w, law, has_limits, v_max, omega_max, wheel_max, lim_r,
-     lim_track, d_sense, d_act) = cfg
-    seen, seen_count, switch_on, active, active_len, queue, queue_count = state
+     lim_track, d_sense, d_act, heading_noise, faults) = cfg
+    (seen, seen_count, switch_on, active, active_len, queue, queue_count, streams, dense,
+     held, held_rel) = state
     cmd, phi, cmd_lim, applied, adjacency, grad, theta_d, theta_err, theta_d_dot = out
     n = pose.shape[0]
     # 1. the avoidance switch (AvoidanceSwitch.update, true positions)
@@ -65,35 +177,46 @@ def pipeline_step(pose, cfg, state, out):
         if inside:
             switch_on[0] = False
     on = switch_on[0]
-    # 2. the measurement of d_sense periods ago (a deque of maxlen d_sense + 1)
+    # 2. the measurement of d_sense periods ago (a deque of maxlen d_sense + 1), the
+    # heading noise
     c = seen_count[0]
     seen[c % (d_sense + 1)] = pose
     seen_count[0] = c + 1
     old = seen[max(0, c - d_sense) % (d_sense + 1)]
-    p = np.empty((n, 2))
-    for i in range(n):
-        p[i, 0] = old[i, 0]
-        p[i, 1] = old[i, 1]
-    # 3. the sensed graph (Sensing.update), its memory kept in a fixed buffer
-    m = active_len[0]
-    pairs, in_nbr, _in_col, idx, nbr_mask, col_mask, keys = sense_kernel(
-        p, radius, hysteresis, sense_informed, active[:m], tree_keys, use_tree, col_all)
-    active[:keys.shape[0]] = keys
-    active_len[0] = keys.shape[0]
-    adjacency[:] = False
-    for q in range(pairs.shape[0]):
-        if in_nbr[q]:
-            adjacency[pairs[q, 0], pairs[q, 1]] = True
-    # 4. the law (NavigationFunction on the observation)
-    if not on:
-        col_mask[:] = False
     seen_pose = np.empty((n, 3))
     seen_pose[:] = old
+    if heading_noise > 0.0:
+        st = streams[0, 0]
+        for i in range(n):
+            seen_pose[i, 2] = wrap_kernel(old[i, 2] + normal(st, heading_noise))
     (gx, gy, gt, r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
      deadband) = law
-    control_kernel(seen_pose, informed, idx, nbr_mask, col_mask, k_v, k_w, gx, gy, gt, r_sense,
-                   delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
-                   deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot)
+    reach, noise, dropout, hold = faults
+    if noise > 0.0 or dropout > 0.0:
+        _faulty_law(seen_pose, on, informed, sense_informed, radius, hysteresis, reach, noise,
+                    dropout, hold, tree_keys, use_tree, col_all, k_v, k_w, law, streams, dense,
+                    held, held_rel, adjacency, cmd, phi, grad, theta_d, theta_err, theta_d_dot)
+    else:
+        # 3. the sensed graph (Sensing.update), its memory kept in a fixed buffer
+        p = np.empty((n, 2))
+        for i in range(n):
+            p[i, 0] = old[i, 0]
+            p[i, 1] = old[i, 1]
+        m = active_len[0]
+        pairs, in_nbr, _in_col, idx, nbr_mask, col_mask, keys = sense_kernel(
+            p, radius, hysteresis, sense_informed, active[:m], tree_keys, use_tree, col_all)
+        active[:keys.shape[0]] = keys
+        active_len[0] = keys.shape[0]
+        adjacency[:] = False
+        for q in range(pairs.shape[0]):
+            if in_nbr[q]:
+                adjacency[pairs[q, 0], pairs[q, 1]] = True
+        # 4. the law (NavigationFunction on the observation)
+        if not on:
+            col_mask[:] = False
+        control_kernel(seen_pose, informed, idx, nbr_mask, col_mask, k_v, k_w, gx, gy, gt,
+                       r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side,
+                       step_dt, deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot)
     # 5. the robots' limits
     if has_limits:
         limit_kernel(cmd, v_max, omega_max, wheel_max, lim_r, lim_track, cmd_lim)

@@ -1,8 +1,8 @@
 """The ``batch`` engine: the lab's jobs as batches of worlds stepped in lockstep.
 
 Jobs that can share a batch (one backend and policy, one robot count, control
-period and number of control steps, and all or none on the compiled pipeline)
-run together through :func:`rendezvous.run.batch.simulate_batch` on the
+period and number of control steps; sensing faults or none: the compiled pipeline
+takes both) run together through :func:`rendezvous.run.batch.simulate_batch` on the
 executor's threads, ``batch_size`` worlds at a time; each world is its single
 run bit for bit, so a sweep or a comparison writes the rows the process engine
 writes (except ``wall_time_s``, the batch's wall time shared out over its
@@ -42,10 +42,7 @@ class WorldJob:
 
 def _group_key(job: WorldJob) -> tuple:
     sc = job.scenario
-    sp = sc.perturbations.sensing
-    exact = sp.position_noise_m == 0 and sp.dropout_probability == 0 and sp.heading_noise_rad == 0
-    return (job.backend, job.policy, sc.n, sc.timing.control_dt_s, control_steps(sc),
-            job.policy == "nf" and exact)
+    return (job.backend, job.policy, sc.n, sc.timing.control_dt_s, control_steps(sc))
 
 
 def simulate_jobs(jobs: Sequence[WorldJob], *, threads: int | None = None,

@@ -10,8 +10,8 @@ fault and record, the others go on.
 
 Per control step:
 
-1. **pipeline**: with the paper's law on exact sensing (the common case), its
-   compiled twin for all worlds
+1. **pipeline**: with the paper's law (the common case; sensing exact or with
+   its noise, dropout and delays), its compiled twin for all worlds
    (:func:`rendezvous.core.pipeline_kernel.pipeline_worlds`, which also writes
    the loop's record); otherwise each world's own
    :class:`~rendezvous.run.pipeline.Pipeline` and

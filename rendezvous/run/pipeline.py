@@ -137,6 +137,7 @@ class Pipeline:
         )
         self._heading_rng = (substream(rng, "sensing.heading") if sp.heading_noise_rad > 0
                              else None)
+        self._fast = bool(fast_path)
         self.switch = AvoidanceSwitch(
             goal_xy=(scenario.goal.x_m, scenario.goal.y_m),
             switch_radius_m=scenario.constants.switch_radius_m,
@@ -180,23 +181,26 @@ class Pipeline:
     @property
     def has_compiled_twin(self) -> bool:
         """Whether :meth:`kernel_args` exists: the compiled law of the paper (policy
-        ``nf``) on exact sensing (no position noise, dropout or heading noise)."""
+        ``nf``) on the fast path (sensing exact or with its faults)."""
         from ..policies.nf import NavigationFunction
 
         return (type(self.policy) is NavigationFunction and self.policy.compiled
-                and self.sensing._compiled and self._heading_rng is None)
+                and self._fast)
 
     def kernel_args(self) -> tuple[tuple, tuple, tuple]:
         """``(cfg, state, out)`` of :func:`rendezvous.core.pipeline_kernel.pipeline_step`
-        for this pipeline, from its start (the state is fresh: call after :meth:`reset`).
+        for this pipeline, from its start (the state is fresh: call after :meth:`reset`,
+        before any step: the fault streams are taken as they are).
 
         Raises:
           ValueError: no compiled twin (:attr:`has_compiled_twin`).
         """
         if not self.has_compiled_twin:
             raise ValueError("this pipeline has no compiled twin (it needs the compiled nf "
-                             "policy and exact sensing)")
+                             "policy on the fast path)")
+        from ..core.batch_sensing import STREAMS
         from ..core.control import law_kernel_constants
+        from ..core.streams import generator_state
 
         n, law, sens, sw = self.n, self.policy, self.sensing, self.switch
         lim = self.scenario.command_limits() if self._limits else None
@@ -208,15 +212,24 @@ class Pipeline:
             (None,) * 5 if lim is None else (lim.v_max_mps, lim.omega_max_radps,
                                              lim.wheel_speed_max_radps, lim.wheel_radius_m,
                                              lim.track_m)))
-        d_sense, d_act = self._sp.delay_steps, self.actuation_delay_steps
+        sp = self._sp
+        d_sense, d_act = sp.delay_steps, self.actuation_delay_steps
+        reach = sens.radius + sens.hysteresis + 6.0 * sens.noise if sens.noise > 0.0 \
+            else sens.radius + sens.hysteresis  # as Sensing finds its candidates
+        faults = (float(reach), sens.noise, sens.dropout, sens.dropout_mode == "hold")
         cfg = (vec(law.team.informed, bool), vec(sens.informed, bool), float(sw.radius),
                float(sw.goal[0]), float(sw.goal[1]), sens.radius, sens.hysteresis,
                sens._tree_keys, sens.topology == "tree", sens.collision_scope == "sensed",
                vec(law.k_v), vec(law.k_w), law_kernel_constants(law.params), lim is not None,
-               *lims, int(d_sense), int(d_act))
+               *lims, int(d_sense), int(d_act), float(sp.heading_noise_rad), faults)
+        streams = np.zeros((1, len(STREAMS), 4), np.uint64)
+        for row, rng in ((0, self._heading_rng), (1, sens._noise_rng), (2, sens._drop_rng)):
+            if rng is not None:
+                streams[0, row] = generator_state(rng)
         state = (np.zeros((d_sense + 1, n, 3)), np.zeros(1, np.int64), np.ones(1, bool),
                  np.zeros(n * n, np.int64), np.zeros(1, np.int64),
-                 np.zeros((max(d_act, 1), n, 2)), np.zeros(1, np.int64))
+                 np.zeros((max(d_act, 1), n, 2)), np.zeros(1, np.int64), streams,
+                 np.zeros((1, n, n), bool), np.zeros((1, n, n), bool), np.zeros((1, n, n, 2)))
         out = (np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros((n, 2)),
                np.zeros((n, n), bool), np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n))
         return cfg, state, out
