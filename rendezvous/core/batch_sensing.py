@@ -131,6 +131,8 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
         if not rows[i]:
             cnt[i] = 0
             continue
+        g = streams[sb, 1] if rows_a[i] else streams[sb, 3]  # row i's position noise
+        gd = streams[sb, 2] if rows_a[i] else streams[sb, 4]  # and dropout
         for j in range(n):
             if j == i:
                 continue
@@ -148,7 +150,6 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
                 seen_now = keep
             else:
                 if noise > 0.0:
-                    g = streams[sb, 1] if rows_a[i] else streams[sb, 3]
                     rx = rx + normal(g, noise)
                     ry = ry + normal(g, noise)
                 d = math.sqrt(rx * rx + ry * ry)
@@ -160,7 +161,6 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
                 seen_now = keep
                 memory = keep
                 if dropout > 0.0:
-                    gd = streams[sb, 2] if rows_a[i] else streams[sb, 4]
                     lost = next_double(gd) < dropout
                     if lost:
                         memory = was

@@ -21,6 +21,9 @@ import math
 import zlib
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 from numba.np.random._constants import (  # numpy's ziggurat tables, as numba ships them
     fi_double,
     ki_double,
@@ -64,36 +67,39 @@ def stream_key(name: str) -> int:
 
 # ----------------------------------------------------------------------------- 128-bit
 
-
-@njit
-def _mul64(a, b):
-    """The 128-bit product of two uint64, as (hi, lo)."""
-    a0 = a & _M32
-    a1 = a >> _S32
-    b0 = b & _M32
-    b1 = b >> _S32
-    p00 = a0 * b0
-    p01 = a0 * b1
-    p10 = a1 * b0
-    p11 = a1 * b1
-    mid = (p00 >> _S32) + (p01 & _M32) + (p10 & _M32)
-    lo = (mid << _S32) | (p00 & _M32)
-    hi = p11 + (p01 >> _S32) + (p10 >> _S32) + (mid >> _S32)
-    return hi, lo
+_MUL = (int(_MUL_HI) << 64) | int(_MUL_LO)
 
 
-@njit
+@intrinsic
+def _lcg128(typingctx, s_hi, s_lo, i_hi, i_lo):
+    """(state * multiplier + inc) mod 2**128 of PCG64's 128-bit words, as LLVM i128 (the
+    CPU's 64 x 64 -> 128 multiply), returned as (hi, lo)."""
+    sig = types.UniTuple(types.uint64, 2)(types.uint64, types.uint64, types.uint64,
+                                         types.uint64)
+
+    def codegen(context, builder, signature, args):
+        i128 = ir.IntType(128)
+        a, b, c, d = (builder.zext(x, i128) for x in args)
+        sh = ir.Constant(i128, 64)
+        state = builder.or_(builder.shl(a, sh), b)
+        inc = builder.or_(builder.shl(c, sh), d)
+        new = builder.add(builder.mul(state, ir.Constant(i128, _MUL)), inc)
+        hi = builder.trunc(builder.lshr(new, sh), ir.IntType(64))
+        lo = builder.trunc(new, ir.IntType(64))
+        return context.make_tuple(builder, signature.return_type, (hi, lo))
+
+    return sig, codegen
+
+
+@njit(inline=True)
 def _step(st):
     """PCG64's LCG step on st = (state_hi, state_lo, inc_hi, inc_lo), in place."""
-    hi, lo = _mul64(st[1], _MUL_LO)
-    hi = hi + st[0] * _MUL_LO + st[1] * _MUL_HI
-    lo2 = lo + st[3]
-    carry = _ONE if lo2 < lo else np.uint64(0)
-    st[0] = hi + st[2] + carry
-    st[1] = lo2
+    hi, lo = _lcg128(st[0], st[1], st[2], st[3])
+    st[0] = hi
+    st[1] = lo
 
 
-@njit
+@njit(inline=True)
 def next_uint64(st):
     """The next 64 random bits of the PCG64 state ``st`` (4,) uint64 (XSL-RR), advancing it."""
     _step(st)
@@ -102,25 +108,30 @@ def next_uint64(st):
     return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
 
 
-@njit
+@njit(inline=True)
 def next_double(st):
     """``Generator.random()``: a float64 in [0, 1) from the state ``st``, advancing it."""
-    return np.float64(next_uint64(st) >> np.uint64(11)) * _TO_DOUBLE
+    # < 2**53: exact as a signed integer, whose conversion the CPU does in one instruction
+    return np.float64(np.int64(next_uint64(st) >> np.uint64(11))) * _TO_DOUBLE
+
+
+@njit(inline=True)
+def _draw(st):
+    """One try of numpy's ziggurat: (x, rabs, idx, accepted on the fast path)."""
+    r = next_uint64(st)
+    idx = np.int64(r & np.uint64(0xFF))
+    r = r >> np.uint64(8)
+    rabs = (r >> _ONE) & np.uint64(0x000FFFFFFFFFFFFF)
+    x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2**52: exact
+    if (r & _ONE) == _ONE:
+        x = -x
+    return x, rabs, idx, rabs < _KI[idx]
 
 
 @njit
-def _standard_normal(st):
+def _standard_normal_slow(st, x, rabs, idx):
+    """numpy's ziggurat after a try missed the fast path (about 1 % of draws)."""
     while True:
-        r = next_uint64(st)
-        idx = np.int64(r & np.uint64(0xFF))
-        r = r >> np.uint64(8)
-        sign = r & _ONE
-        rabs = (r >> _ONE) & np.uint64(0x000FFFFFFFFFFFFF)
-        x = np.float64(rabs) * _WI[idx]
-        if sign == _ONE:
-            x = -x
-        if rabs < _KI[idx]:
-            return x
         if idx == 0:
             while True:
                 xx = -_NOR_INV_R * math.log1p(-next_double(st))
@@ -131,9 +142,20 @@ def _standard_normal(st):
                     return _NOR_R + xx
         elif (_FI[idx - 1] - _FI[idx]) * next_double(st) + _FI[idx] < math.exp(-0.5 * x * x):
             return x
+        x, rabs, idx, fast = _draw(st)
+        if fast:
+            return x
 
 
-@njit
+@njit(inline=True)
+def _standard_normal(st):
+    x, rabs, idx, fast = _draw(st)
+    if fast:
+        return x
+    return _standard_normal_slow(st, x, rabs, idx)
+
+
+@njit(inline=True)
 def normal(st, scale):
     """``Generator.normal(0.0, scale)`` from the state ``st``, advancing it."""
     return 0.0 + scale * _standard_normal(st)
