@@ -162,12 +162,12 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
     cm = np.zeros((rows, k), dtype=np.bool_)
     kv = np.zeros(rows)
     kw = np.zeros(rows)
-    out_cmd = np.empty((rows, 2))
-    out_phi = np.empty(rows)
-    grad = np.empty((rows, 2))
-    td = np.empty(rows)
-    te = np.empty(rows)
-    tdd = np.empty(rows)
+    out_cmd = np.empty((n, 2))  # the law of the N robots' rows (the others are neighbours)
+    out_phi = np.empty(n)
+    grad = np.empty((n, 2))
+    td = np.empty(n)
+    te = np.empty(n)
+    tdd = np.empty(n)
     for r in range(rows):
         for s in range(k):
             idx[r, s] = r

@@ -294,8 +294,11 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
       dipole_side: heading_mode == "dipole_side"; step_dt: gain-cap period, s
       (<= 0 = off); deadband: goal deadband, m (0 = off).
       cmd (N, 2), phi (N,), grad (N, 2), theta_d, theta_err, theta_d_dot (N,): outputs.
+
+    The law runs for the rows of ``cmd``: with fewer rows than ``pose`` (the first ones),
+    the other rows of ``pose`` are only neighbours (virtual rows of measured offsets).
     """
-    n = pose.shape[0]
+    n = cmd.shape[0]
     m = nbr_idx.shape[1]
     cth = math.cos(goal_theta)
     sth = math.sin(goal_theta)

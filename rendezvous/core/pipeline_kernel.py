@@ -130,24 +130,9 @@ def _faulty_law(seen_pose, on, informed, sense_informed, radius, hysteresis, rea
             else:
                 vpose[v, 0] = ox + 0.0
                 vpose[v, 1] = oy + 0.0
-    o_cmd = np.empty((total, 2))
-    o_phi = np.empty(total)
-    o_grad = np.empty((total, 2))
-    o_td = np.empty(total)
-    o_te = np.empty(total)
-    o_tdd = np.empty(total)
     control_kernel(vpose, vinf, vidx, vnm, vcm, kv, kw, gx, gy, gt, r_sense, delta1, delta2,
-                   alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt, deadband, o_cmd, o_phi,
-                   o_grad, o_td, o_te, o_tdd)
-    for i in range(n):
-        cmd[i, 0] = o_cmd[i, 0]
-        cmd[i, 1] = o_cmd[i, 1]
-        phi[i] = o_phi[i]
-        grad[i, 0] = o_grad[i, 0]
-        grad[i, 1] = o_grad[i, 1]
-        theta_d[i] = o_td[i]
-        theta_err[i] = o_te[i]
-        theta_d_dot[i] = o_tdd[i]
+                   alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt, deadband, cmd, phi,
+                   grad, theta_d, theta_err, theta_d_dot)  # the rows :N
 
 
 @njit
