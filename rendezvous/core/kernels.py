@@ -230,17 +230,15 @@ def driver_tick(angle, speed, state, saturated, hist, tick, prm, has_accel, any_
 # ----------------------------------------------------------------------------- control law
 
 
-@njit
-def _log_sigmoid(z):
-    return -(max(-z, 0.0) + math.log1p(math.exp(-abs(z))))
-
-
-@njit
-def _sigmoid(z):
+@njit(inline=True)
+def _sigmoids(z):
+    """(log sigmoid(z), sigmoid(-z), sigmoid(z)) from one exp(-|z|): log sigmoid(z) =
+    -(max(-z, 0) + log1p(exp(-|z|))), sigmoid(z) = 1 / (1 + exp(-|z|)) for z >= 0, else
+    exp(-|z|) / (1 + exp(-|z|)) (the stable forms the law has always computed)."""
     ez = math.exp(-abs(z))
-    if z >= 0:
-        return 1.0 / (1.0 + ez)
-    return ez / (1.0 + ez)
+    pos = 1.0 / (1.0 + ez)
+    neg = ez / (1.0 + ez)
+    return -(max(-z, 0.0) + math.log1p(ez)), (pos if -z >= 0 else neg), (pos if z >= 0 else neg)
 
 
 @njit
@@ -335,9 +333,8 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
                 u0 = 0.0
                 u1 = 0.0
             z = k1 * (r_work - r - 0.5 * delta1)
-            ls = _log_sigmoid(z)
-            dls = _sigmoid(-z)
-            ddls = -_sigmoid(z) * dls
+            ls, dls, sz = _sigmoids(z)
+            ddls = -sz * dls
             beta = math.exp(ls)
             db_dr = -k1 * beta * dls
             d2b = k1 * k1 * beta * (dls * dls + ddls)
@@ -404,16 +401,16 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
                     gsum0 += dx
                     gsum1 += dy
                     z = k2 * (r_sense - 0.5 * delta2 - d)
-                    sn = _sigmoid(-z)
-                    log_beta += _log_sigmoid(z)
+                    lz, sn, sz = _sigmoids(z)
+                    log_beta += lz
                     ld += -k2 * sn
-                    ldd += k2 * k2 * (-_sigmoid(z) * sn)
+                    ldd += k2 * k2 * (-sz * sn)
                 if cm:
                     z = k1 * (d - 0.5 * delta1)
-                    sn = _sigmoid(-z)
-                    log_beta += _log_sigmoid(z)
+                    lz, sn, sz = _sigmoids(z)
+                    log_beta += lz
                     ld += k1 * sn
-                    ldd += k1 * k1 * (-_sigmoid(z) * sn)
+                    ldd += k1 * k1 * (-sz * sn)
                 gl0 += ld * u0
                 gl1 += ld * u1
                 hl00 += ldd * u0 * u0 + ld * c00
