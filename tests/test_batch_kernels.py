@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rendezvous.core.batch_kernels import (
+    batch_consensus_kernel,
     batch_limit_kernel,
     batch_local_law_kernel,
     batch_reward_kernel,
@@ -26,7 +27,7 @@ from rendezvous.core.kinematics import limit_commands, unicycle_step, wrap_angle
 from rendezvous.core.sensing import AvoidanceSwitch, SensedGraph, Sensing
 from rendezvous.core.streams import seed_states
 from rendezvous.env.reward import RewardConfig, agent_reward_terms, reward_terms, termination
-from rendezvous.policies import NavigationFunction
+from rendezvous.policies import Consensus, ConsensusConfig, NavigationFunction
 from rendezvous.policies.base import LocalView, Observation, Team, local_view
 from rendezvous.run.pipeline import Pipeline
 from rendezvous.scenario import load_scenario
@@ -373,6 +374,31 @@ def test_local_law_kernel_matches_navigation_function(name, overrides):
             else:  # the numpy reference
                 np.testing.assert_allclose(cmd[w], out.cmd, rtol=1e-9, atol=1e-12)
     assert np.all(np.isfinite(cmd)) and np.any(cmd != 0.0)
+
+
+def test_consensus_kernel_matches_consensus():
+    sc = load_scenario("paper")
+    n, k, b = sc.n, sc.n - 1, 30
+    rng = np.random.default_rng(8)
+    pose, rel, mask, in_set, goal_rel, avoid = _views(sc, rng, b, k)
+    mask[3] = False  # world 3: nobody sensed (followers stay put)
+    goal_rel[4, 0, :2] = [0.01, 0.0]  # world 4: the informed robot within its stop radius
+    heading = np.ascontiguousarray(pose[:, :, 2])
+    cfg = ConsensusConfig(k_v=0.8, k_w=1.7)
+    cmd = np.empty((b, n, 2))
+    batch_consensus_kernel(0, b, heading, rel, mask.astype(float), goal_rel, sc.informed(),
+                           cfg.k_v, cfg.k_w, cfg.stop_radius_m, cmd)
+    team = Team.of(sc)
+    pol = Consensus(team, config=cfg)
+    for w in range(b):
+        view = LocalView(heading=heading[w], rel=rel[w], mask=mask[w], in_set=in_set[w],
+                         goal_rel=goal_rel[w], avoidance=np.full(n, avoid[w]),
+                         informed=team.informed)
+        out = pol(Observation(t_s=0.0, pose=np.full((n, 3), np.nan), graph=None,
+                              avoidance_on=bool(avoid[w]), team=team, view=view))
+        np.testing.assert_array_equal(cmd[w], out.cmd)
+    assert np.all(cmd[3, 1:] == 0.0) and np.all(cmd[4, 0] == 0.0)
+    assert np.count_nonzero(cmd) > b * n  # moving, turning
 
 
 @pytest.mark.parametrize("individual", [False, True])

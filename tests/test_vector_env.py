@@ -71,6 +71,27 @@ def test_faulty_kinematic_worlds_follow_their_runs(faults):
         assert not np.array_equal(obs["heading"], venv.poses()[:, :, 2])
 
 
+def test_batched_consensus_is_the_consensus_run():
+    """The batched consensus baseline on each world's observation, (v, omega) actions:
+    `rendezvous run paper --backend kinematic --policy consensus`, bit for bit, until the
+    baseline (no connectivity terms) breaks an initial edge, at 3.3 s."""
+    sc = load_scenario("paper", overrides=["duration_s=20"]).for_backend("kinematic")
+    rng = np.random.default_rng(sc.seed)
+    ref = simulate(sc, make_plant(sc, "kinematic", rng=rng), rng=rng,
+                   policy="consensus").arrays["pose"]
+    venv = renv.vector_env("paper", num_envs=2, action="command", time_limit=20.0)
+    pol = vector_policy(venv, "consensus")
+    obs, _ = venv.reset()
+    for k in range(len(ref) - 1):
+        np.testing.assert_array_equal(venv.poses()[1], ref[k], err_msg=str(k))
+        obs, _, term, trunc, info = venv.step(pol(obs))
+        if term.any():
+            break
+    assert k == 165 and list(info["termination_code"]) == [1, 1]  # an initial edge broke
+    with pytest.raises(UnknownNameError, match="valid: consensus, nf"):
+        vector_policy(venv, "barrier")
+
+
 def test_the_bits_do_not_depend_on_the_thread_count():
     """40 worlds in chunks of at least 8 on 1, 2 and 3 threads, with sensing faults, random
     starts, auto-resets, random actions and the nf law: the same observations, rewards,

@@ -18,6 +18,8 @@ stays the specification, applied world by world; the tests
 :func:`batch_local_law_kernel` :class:`rendezvous.policies.NavigationFunction` on a local
                                view (bit for bit with its compiled law, which
                                agrees with the numpy law to about 1e-13)
+:func:`batch_consensus_kernel` :class:`rendezvous.policies.Consensus` on a local view
+                               (bit for bit)
 :func:`batch_reward_kernel`    :mod:`rendezvous.env.reward` terms and termination (to 1 ulp)
 =============================  ==========================================================
 
@@ -37,7 +39,8 @@ import numpy as np
 from .kernels import control_kernel, limit_kernel, njit
 
 __all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
-           "batch_local_law_kernel", "batch_reward_kernel", "TERMINATION_CODES", "wrap_kernel"]
+           "batch_local_law_kernel", "batch_consensus_kernel", "batch_reward_kernel",
+           "TERMINATION_CODES", "wrap_kernel"]
 
 TERMINATION_CODES = ("", "edge", "collision", "time_limit")
 """Termination reason by code (0: none, 1: an initial edge reached R, 2: two bodies overlap
@@ -201,6 +204,46 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
             cmd[b, i, 0] = out_cmd[i, 0]
             cmd[b, i, 1] = out_cmd[i, 1]
             phi[b, i] = out_phi[i]
+
+
+@njit(nogil=True)
+def batch_consensus_kernel(lo, hi, heading, rel, mask, goal_rel, informed, k_v, k_w, stop, cmd):
+    """The consensus baseline of each robot on its own local view, worlds [lo, hi)
+    (:class:`rendezvous.policies.Consensus`).
+
+    Informed i goes to p* (``goal_rel``); follower i to the mean of the offsets it senses
+    (it stays put when it senses none); then the go-to-point law v = k_v |e| cos(alpha),
+    omega = k_w alpha, alpha = wrap(atan2(e) - theta_i), zero within ``stop`` of the target.
+
+    Args:
+      heading: (B, N) rad. rel: (B, N, K, 2) m. mask: (B, N, K) (0/1). goal_rel: (B, N, 3).
+      informed: (N,) bool. k_v, k_w: gains, 1/s. stop: m.
+      cmd: (B, N, 2) (v, omega) before any limit, written.
+    """
+    n, k = rel.shape[1], rel.shape[2]
+    for b in range(lo, hi):
+        for i in range(n):
+            cnt = 0.0
+            ex = 0.0
+            ey = 0.0
+            for s in range(k):
+                cnt += mask[b, i, s]
+                ex += mask[b, i, s] * rel[b, i, s, 0]
+                ey += mask[b, i, s] * rel[b, i, s, 1]
+            if informed[i]:
+                ex = goal_rel[b, i, 0]
+                ey = goal_rel[b, i, 1]
+            else:
+                ex = ex / max(cnt, 1.0)
+                ey = ey / max(cnt, 1.0)
+            dist = math.sqrt(ex * ex + ey * ey)
+            alpha = wrap_kernel(math.atan2(ey, ex) - heading[b, i])
+            if dist > stop and (informed[i] or cnt > 0.0):
+                cmd[b, i, 0] = k_v * dist * math.cos(alpha)
+                cmd[b, i, 1] = k_w * alpha
+            else:
+                cmd[b, i, 0] = 0.0
+                cmd[b, i, 1] = 0.0
 
 
 @njit(nogil=True)

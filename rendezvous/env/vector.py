@@ -56,7 +56,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.batch_kernels import TERMINATION_CODES, batch_limit_kernel, batch_local_law_kernel
+from ..core.batch_kernels import (
+    TERMINATION_CODES,
+    batch_consensus_kernel,
+    batch_limit_kernel,
+    batch_local_law_kernel,
+)
 from ..core.control import _kernel_constants
 from ..errors import ScenarioError, UnknownNameError
 from ..scenario import Scenario, load_scenario
@@ -64,7 +69,8 @@ from .mujoco_vector import MujocoVectorEnv
 from .vector_base import OBS_KEYS, VectorEnv, obs_shapes, seeds_of
 
 __all__ = ["VECTOR_BACKENDS", "VectorEnv", "MujocoVectorEnv", "vector_env", "VectorNF",
-           "vector_policy", "TERMINATION_CODES", "OBS_KEYS", "obs_shapes", "seeds_of"]
+           "VectorConsensus", "VECTOR_POLICIES", "vector_policy", "TERMINATION_CODES", "OBS_KEYS",
+           "obs_shapes", "seeds_of"]
 
 VECTOR_BACKENDS = ("kinematic", "mujoco")
 
@@ -136,7 +142,50 @@ def vector_env(
 # ----------------------------------------------------------------------------- batched nf
 
 
-class VectorNF:
+class _VectorPolicy:
+    """What the batched policies share: the robots' limits, the env's threads and mapping."""
+
+    def __init__(self, env: VectorEnv):
+        sc, n = env.scenario, env.n_agents
+        self.env = env
+        self._informed = np.ascontiguousarray(sc.informed())
+        lim = sc.command_limits()
+        self._limits = None if lim is None else tuple(
+            np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+            for x in (lim.v_max_mps, lim.omega_max_radps, lim.wheel_speed_max_radps,
+                      lim.wheel_radius_m, lim.track_m))
+
+    def _run(self, kernel, *args) -> np.ndarray:
+        """``kernel(lo, hi, *args, cmd)`` on the env's chunks, then the limits: (B, N, 2)."""
+        cmd = np.empty((self.env.num_envs, self.env.n_agents, 2))
+        out = cmd if self._limits is None else np.empty_like(cmd)
+
+        def chunk(lo, hi):
+            kernel(lo, hi, *args, cmd)
+            if self._limits is not None:
+                batch_limit_kernel(lo, hi, cmd, *self._limits, -1.0, out)
+
+        pool = getattr(self.env, "_pool", None)
+        if pool is None:
+            chunk(0, self.env.num_envs)
+        else:
+            pool.run(chunk)
+        return out
+
+    def commands(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        raise NotImplementedError
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""
+        return self.env.commands_to_actions(self.commands(obs))
+
+
+def _floats(obs: dict, key: str) -> np.ndarray:
+    return np.ascontiguousarray(obs[key], dtype=float)
+
+
+class VectorNF(_VectorPolicy):
     """The paper's law per robot, on each world's local observation, for a vector env.
 
     Each robot's (v, omega) comes from its own row of the observation only
@@ -155,21 +204,15 @@ class VectorNF:
     """
 
     def __init__(self, env: VectorEnv, *, k_v=None, k_w=None):
+        super().__init__(env)
         sc = env.scenario
-        self.env = env
         b, n = env.num_envs, env.n_agents
         self.k_v = np.ascontiguousarray(np.broadcast_to(
             sc.k_v() if k_v is None else np.asarray(k_v, dtype=float), (b, n)), dtype=float)
         self.k_w = np.ascontiguousarray(np.broadcast_to(
             sc.k_w() if k_w is None else np.asarray(k_w, dtype=float), (b, n)), dtype=float)
-        self._informed = np.ascontiguousarray(sc.informed())
         self._consts = _kernel_constants(sc.control_params())
         self._sensed_scope = sc.collision_scope == "sensed"
-        lim = sc.command_limits()
-        self._limits = None if lim is None else tuple(
-            np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
-            for x in (lim.v_max_mps, lim.omega_max_radps, lim.wheel_speed_max_radps,
-                      lim.wheel_radius_m, lim.track_m))
 
     def commands(self, obs: dict) -> np.ndarray:
         """(B, N, 2) limited (v, omega) of the observation ``obs``."""
@@ -177,31 +220,51 @@ class VectorNF:
         in_set = np.ascontiguousarray(obs["neighbour_in_set"] > 0.5)
         sensed = np.asarray(obs["neighbour_mask"] > 0.5) if self._sensed_scope else in_set
         col = np.ascontiguousarray(sensed & (obs["collision_avoidance"] > 0.5)[:, :, None])
-        cmd = np.empty((b, n, 2))
-        out = cmd if self._limits is None else np.empty_like(cmd)
-        args = (np.ascontiguousarray(obs["heading"], dtype=float),
-                np.ascontiguousarray(obs["neighbour_rel"], dtype=float), in_set, col,
-                np.ascontiguousarray(obs["goal_rel"], dtype=float), cmd, np.empty((b, n)), out)
-        pool = getattr(self.env, "_pool", None)
-        if pool is None:
-            self._chunk(0, b, *args)
-        else:
-            pool.run(self._chunk, *args)
-        return out
+        heading, rel, goal_rel = (_floats(obs, k) for k in ("heading", "neighbour_rel",
+                                                            "goal_rel"))
+        phi = np.empty((b, n))
 
-    def _chunk(self, lo, hi, heading, rel, in_set, col, goal_rel, cmd, phi, out) -> None:
-        batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, self._informed,
-                               self.k_v, self.k_w, *self._consts, cmd, phi)
-        if self._limits is not None:
-            batch_limit_kernel(lo, hi, cmd, *self._limits, -1.0, out)
+        def law(lo, hi, cmd):
+            batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, self._informed,
+                                   self.k_v, self.k_w, *self._consts, cmd, phi)
 
-    def __call__(self, obs: dict) -> np.ndarray:
-        """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""
-        return self.env.commands_to_actions(self.commands(obs))
+        return self._run(law)
 
 
-def vector_policy(env: VectorEnv, name: str = "nf", **kwargs) -> VectorNF:
-    """The batched policy ``name`` (``"nf"``) for ``env``; kwargs: :class:`VectorNF`'s."""
-    if name != "nf":
-        raise UnknownNameError("vector policy", name, ("nf",))
-    return VectorNF(env, **kwargs)
+class VectorConsensus(_VectorPolicy):
+    """The consensus baseline per robot on each world's local observation
+    (:func:`rendezvous.core.batch_kernels.batch_consensus_kernel`), then the robots'
+    limits and the env's action mapping: what :class:`rendezvous.policies.Consensus`
+    gives, world by world.
+
+    Args:
+      env: a :class:`VectorEnv`. config: :class:`rendezvous.policies.ConsensusConfig`.
+    """
+
+    def __init__(self, env: VectorEnv, *, config=None):
+        from ..policies import ConsensusConfig
+
+        super().__init__(env)
+        self.config = ConsensusConfig() if config is None else config
+
+    def commands(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        c = self.config
+        return self._run(batch_consensus_kernel, _floats(obs, "heading"),
+                         _floats(obs, "neighbour_rel"), _floats(obs, "neighbour_mask"),
+                         _floats(obs, "goal_rel"), self._informed, float(c.k_v), float(c.k_w),
+                         float(c.stop_radius_m))
+
+
+VECTOR_POLICIES = {"nf": VectorNF, "consensus": VectorConsensus}
+"""The batched policies by name: the policies of :data:`rendezvous.policies.POLICIES` whose
+law is a closed form of a robot's local view (``barrier`` solves a QP per robot,
+``ji_egerstedt`` and ``nf_robust`` are not batched; ``random`` draws per world)."""
+
+
+def vector_policy(env: VectorEnv, name: str = "nf", **kwargs) -> _VectorPolicy:
+    """The batched policy ``name`` (:data:`VECTOR_POLICIES`) for ``env``; kwargs: its
+    class's (:class:`VectorNF`: ``k_v``, ``k_w``; :class:`VectorConsensus`: ``config``)."""
+    if name not in VECTOR_POLICIES:
+        raise UnknownNameError("vector policy", name, tuple(VECTOR_POLICIES))
+    return VECTOR_POLICIES[name](env, **kwargs)
