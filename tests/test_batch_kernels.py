@@ -401,9 +401,12 @@ def test_consensus_kernel_matches_consensus():
     assert np.count_nonzero(cmd) > b * n  # moving, turning
 
 
-@pytest.mark.parametrize("individual", [False, True])
-def test_reward_kernel_matches_reward_module(individual):
-    sc = load_scenario("paper", overrides=["rendezvous_tolerance_m=0.6"])
+@pytest.mark.parametrize("individual,radii", [(False, "equal"), (True, "equal"),
+                                               (False, "unequal"), (True, "unequal")])
+def test_reward_kernel_matches_reward_module(individual, radii):
+    over = [] if radii == "equal" else ["robots[2].body_radius_m=0.13",
+                                        "robots[4].body_radius_m=0.07"]
+    sc = load_scenario("paper", overrides=["rendezvous_tolerance_m=0.6", *over])
     cfg = RewardConfig()
     n, b = sc.n, 30
     rng = np.random.default_rng(3)

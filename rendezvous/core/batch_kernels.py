@@ -268,6 +268,10 @@ def batch_reward_kernel(lo, hi, pose, avoidance, edges, informed, radii, goal_x,
     lon = np.empty(n)
     gap = np.empty(n)
     scale = 1.0 / value_at_margin - 1.0
+    equal = True  # one body radius: the smallest gap is the nearest robot's
+    for i in range(n):
+        equal = equal and radii[i] == radii[0]
+    two_r = radii[0] + radii[0] if n > 0 else 0.0
     for b in range(lo, hi):
         gsum = 0.0
         asum = 0.0
@@ -295,15 +299,24 @@ def batch_reward_kernel(lo, hi, pose, avoidance, edges, informed, radii, goal_x,
             for j in range(i + 1, n):
                 dx = pose[b, i, 0] - pose[b, j, 0]
                 dy = pose[b, i, 1] - pose[b, j, 1]
-                d = math.sqrt(dx * dx + dy * dy)
+                d2 = dx * dx + dy * dy
                 if edges[b, i, j] or edges[b, j, i]:
+                    d = math.sqrt(d2)
                     longest = max(longest, d)
                     lon[i] = max(lon[i], d)
                     lon[j] = max(lon[j], d)
-                c = d - (radii[i] + radii[j])
-                gap[i] = min(gap[i], c)
-                gap[j] = min(gap[j], c)
-                clear = min(clear, c)
+                if equal:  # the nearest robot's gap, later: sqrt(d2) - 2 rho is monotone
+                    gap[i] = min(gap[i], d2)
+                    gap[j] = min(gap[j], d2)
+                else:
+                    c = math.sqrt(d2) - (radii[i] + radii[j])
+                    gap[i] = min(gap[i], c)
+                    gap[j] = min(gap[j], c)
+                    clear = min(clear, c)
+        if equal:
+            for i in range(n):
+                gap[i] = math.sqrt(gap[i]) - two_r
+                clear = min(clear, gap[i])
         goal = gsum / n
         heading = 1.0 - heading_weight * (1.0 - asum / ninf) if ninf > 0 else np.nan
         connect = min(max((big_r - longest) / m_c, 0.0), 1.0)

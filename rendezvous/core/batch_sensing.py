@@ -47,7 +47,7 @@ from .kernels import njit
 from .streams import next_double, normal
 
 __all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "sense_pairs",
-           "STREAMS"]
+           "sqrt_below", "STREAMS"]
 
 STREAMS = ("sensing.heading", "sensing.position", "sensing.dropout",
            "sensing.position.informed", "sensing.dropout.informed")
@@ -93,6 +93,19 @@ def batch_measure_kernel(lo, hi, pose, worlds, ring, count, heading_noise, strea
 
 
 @njit(inline=True)
+def sqrt_below(d2, r):
+    """``math.sqrt(d2) < r``, exactly, mostly without the square root: d2 clearly below or
+    above r^2 (a 1e-9 relative margin, far beyond the roundings of r^2 and of the root)
+    decides it; only the d2 near r^2 take the root."""
+    r2 = r * r
+    if d2 < r2 * (1.0 - 1e-9):
+        return True
+    if d2 > r2 * (1.0 + 1e-9):
+        return False
+    return math.sqrt(d2) < r
+
+
+@njit(inline=True)
 def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, hold, streams,
                 sb, active, held, held_rel, hb, d2m, cnt, js, mx, my):
     """Who each sensing row of one world senses now, and where it measures them.
@@ -125,6 +138,25 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
             d2 = dx * dx + dy * dy
             d2m[i, j] = d2
             d2m[j, i] = d2
+    reach2 = reach * reach
+    if not faulty:  # the exact rule: the common case, kept tight
+        for i in range(n):
+            c = 0
+            if rows[i]:
+                for j in range(n):
+                    if j == i:
+                        continue
+                    d2 = d2m[i, j]
+                    keep = d2 < reach2 and ((hysteresis > 0.0 and active[b, i, j])
+                                            or sqrt_below(d2, radius))
+                    active[b, i, j] = keep
+                    if keep:
+                        js[i, c] = j
+                        mx[i, c] = p[b, j, 0] - p[b, i, 0]
+                        my[i, c] = p[b, j, 1] - p[b, i, 1]
+                        c += 1
+            cnt[i] = c
+        return True
     exact = noise == 0.0
     for i in range(n):
         c = 0
@@ -137,46 +169,38 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
             if j == i:
                 continue
             d2 = d2m[i, j]
-            if not d2 < reach * reach:
+            if not d2 < reach2:
                 active[b, i, j] = False
                 if hold:
                     held[hb, i, j] = False
                 continue
             rx = p[b, j, 0] - p[b, i, 0]
             ry = p[b, j, 1] - p[b, i, 1]
-            if not faulty:
-                keep = math.sqrt(d2) < radius or (hysteresis > 0.0 and active[b, i, j])
-                active[b, i, j] = keep
-                seen_now = keep
-            else:
-                if noise > 0.0:
-                    rx = rx + normal(g, noise)
-                    ry = ry + normal(g, noise)
-                d = math.sqrt(rx * rx + ry * ry)
-                was = active[b, i, j]
-                if hysteresis > 0.0:
-                    keep = d < radius or (was and d < big)
-                else:
-                    keep = d < radius
-                seen_now = keep
-                memory = keep
-                if dropout > 0.0:
-                    lost = next_double(gd) < dropout
-                    if lost:
-                        memory = was
-                    seen_now = keep and not lost
-                    if hold and lost and was and held[hb, i, j]:
-                        rx = held_rel[hb, i, j, 0]
-                        ry = held_rel[hb, i, j, 1]
-                        seen_now = True
-                        if rows_a[i]:
-                            exact = False
-                active[b, i, j] = memory
-                if hold:
-                    held[hb, i, j] = seen_now
-                    if seen_now:
-                        held_rel[hb, i, j, 0] = rx
-                        held_rel[hb, i, j, 1] = ry
+            if noise > 0.0:
+                rx = rx + normal(g, noise)
+                ry = ry + normal(g, noise)
+            m2 = rx * rx + ry * ry  # the measured distance: sqrt(m2)
+            was = active[b, i, j]
+            keep = sqrt_below(m2, radius) or (hysteresis > 0.0 and was and sqrt_below(m2, big))
+            seen_now = keep
+            memory = keep
+            if dropout > 0.0:
+                lost = next_double(gd) < dropout
+                if lost:
+                    memory = was
+                seen_now = keep and not lost
+                if hold and lost and was and held[hb, i, j]:
+                    rx = held_rel[hb, i, j, 0]
+                    ry = held_rel[hb, i, j, 1]
+                    seen_now = True
+                    if rows_a[i]:
+                        exact = False
+            active[b, i, j] = memory
+            if hold:
+                held[hb, i, j] = seen_now
+                if seen_now:
+                    held_rel[hb, i, j, 0] = rx
+                    held_rel[hb, i, j, 1] = ry
             if seen_now:
                 js[i, c] = j
                 mx[i, c] = rx
@@ -257,11 +281,6 @@ def batch_sense_kernel(lo, hi, pose, seen, worlds, radius, hysteresis, reach, no
         # the local view: the K nearest, in increasing j
         for i in range(n):
             c = cnt[i]
-            for s in range(k):
-                rel[b, i, s, 0] = 0.0
-                rel[b, i, s, 1] = 0.0
-                mask[b, i, s] = 0.0
-                in_set[b, i, s] = 0.0
             slot = 0
             for q in range(c):
                 if c > k:
@@ -283,9 +302,14 @@ def batch_sense_kernel(lo, hi, pose, seen, worlds, radius, hysteresis, reach, no
                     rel[b, i, slot, 0] = mx[i, q]
                     rel[b, i, slot, 1] = my[i, q]
                 mask[b, i, slot] = 1.0
-                if (not informed[i]) and ((not use_tree) or tree[i, j]):
-                    in_set[b, i, slot] = 1.0
+                nb = (not informed[i]) and ((not use_tree) or tree[i, j])
+                in_set[b, i, slot] = 1.0 if nb else 0.0
                 slot += 1
+            for s in range(slot, k):  # zero padding
+                rel[b, i, s, 0] = 0.0
+                rel[b, i, s, 1] = 0.0
+                mask[b, i, s] = 0.0
+                in_set[b, i, s] = 0.0
             if informed[i]:
                 goal_rel[b, i, 0] = goal_x - seen[b, i, 0]
                 goal_rel[b, i, 1] = goal_y - seen[b, i, 1]

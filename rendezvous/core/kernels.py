@@ -516,6 +516,10 @@ def limit_kernel(cmd, v_max, omega_max, wheel_max, r, track, out):
         half = 0.5 * track[i] * w
         wl = (v - half) / r[i]
         wr = (v + half) / r[i]
+        if abs(v) <= v_max[i] and abs(w) <= omega_max[i] and max(abs(wl), abs(wr)) <= wheel_max[i]:
+            out[i, 0] = v  # every ratio below is <= 1: the common factor is 1 (x / 1 = x)
+            out[i, 1] = w
+            continue
         a = _nan_to_num(abs(v) / v_max[i])
         b = _nan_to_num(abs(w) / omega_max[i])
         c = _nan_to_num(max(abs(wl), abs(wr)) / wheel_max[i])
