@@ -27,7 +27,10 @@ Kinematic (``vector_env("paper", backend="kinematic")``, N = 6 robots), at each 
   collisions: kinematics only), observations of own position, velocity, rotation and
   the others' relative positions, reward minus the distance to the origin, no
   termination, random actions from a pool drawn beforehand: its bare step. Skipped,
-  with a note, when ``vmas`` cannot be imported.
+  with a note, when ``vmas`` cannot be imported. ``OMP_WAIT_POLICY=PASSIVE`` unless set:
+  torch's OpenMP threads otherwise spin at every barrier, and on a machine other jobs
+  load a descheduled thread stalls every operation (VMAS at 1,024 worlds on 2 threads:
+  18k env-steps/s spinning, 85k passive, 178k on 1 thread, measured here).
 
 MuJoCo (``vector_env("paper", backend="mujoco")``, random starts), at each B, with the
 batched nf law in the loop (no world ends in the timed window):
@@ -54,6 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch loads (docstring)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import rendezvous.env as renv  # noqa: E402
@@ -321,7 +325,7 @@ def main(argv=None) -> int:
     load = os.getloadavg()
     print(f"env-steps/s (one world, one control period), best of {args.repeats}; paper: N = 6 "
           f"robots; {os.cpu_count()} CPUs, load average before {load[0]:.2f} {load[1]:.2f} "
-          f"{load[2]:.2f}")
+          f"{load[2]:.2f}; OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     if args.sizes:
         for t in threads:
             if torch is not None:
