@@ -37,7 +37,8 @@ def batch_env_step(lo, hi, actions, scale, has_limits, v_max, omega_max, wheel_m
                    lim_track, tol, cmd, lim, queue, qcount, applied, pose, dt, new, finite, r,
                    track, wheels, every, measured, ring, rcount, heading_noise, seen, sense_args,
                    streams, active, held, held_rel, avoidance, heading, rel, mask, in_set,
-                   goal_rel, informed_out, avoid_out, reward_args, edges, reward, code):
+                   goal_rel, informed_out, avoid_out, reward_args, edges, reward, code, dual,
+                   twin):
     """One control step of worlds [lo, hi).
 
     Args:
@@ -60,6 +61,9 @@ def batch_env_step(lo, hi, actions, scale, has_limits, v_max, omega_max, wheel_m
       reward_args: the 13 arguments of :func:`~.batch_kernels.batch_reward_kernel` from
         ``informed`` to ``individual``; edges: (B, N, N) bool; reward (B, N), code (B,):
         written.
+      dual, twin: with ``dual``, the 8 arrays of ``twin`` (``wheels``, ``heading`` ..
+        ``avoid_out``'s shapes, in that order) get the same rows, block by block while they
+        are in the cache (the auto-reset's copy); else ``twin`` is not touched.
     """
     n = pose.shape[1]
     delayed = queue.shape[1] > 0
@@ -87,3 +91,12 @@ def batch_env_step(lo, hi, actions, scale, has_limits, v_max, omega_max, wheel_m
                            avoidance, heading, rel, mask, in_set, goal_rel, informed_out,
                            avoid_out)
         batch_reward_kernel(b0, b1, new, avoidance, edges, *reward_args, reward, code)
+        if dual:
+            twin[0][b0:b1] = wheels[b0:b1]
+            twin[1][b0:b1] = heading[b0:b1]
+            twin[2][b0:b1] = rel[b0:b1]
+            twin[3][b0:b1] = mask[b0:b1]
+            twin[4][b0:b1] = in_set[b0:b1]
+            twin[5][b0:b1] = goal_rel[b0:b1]
+            twin[6][b0:b1] = informed_out[b0:b1]
+            twin[7][b0:b1] = avoid_out[b0:b1]

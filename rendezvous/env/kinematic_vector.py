@@ -55,6 +55,8 @@ from .vector_sensing import VectorSensing
 __all__ = ["KinematicVectorEnv"]
 
 _LIMIT_TOL = 1e-12
+_TWIN_KEYS = ("wheel_speeds", "heading", "neighbour_rel", "neighbour_mask", "neighbour_in_set",
+              "goal_rel", "informed", "collision_avoidance")  # batch_env_step's twin order
 
 
 class KinematicVectorEnv(VectorEnv):
@@ -132,6 +134,7 @@ class KinematicVectorEnv(VectorEnv):
         if len(e0):
             self._edges0[e0[:, 0], e0[:, 1]] = True
         self._obs: dict | None = None
+        self._resets = False  # worlds ended at the last step
 
     # -- worlds
 
@@ -158,10 +161,13 @@ class KinematicVectorEnv(VectorEnv):
             self.plant.reset(sel)
         self.sensing.reset(sel)
 
-    def _sense_reset(self, lo: int, hi: int, worlds: np.ndarray, final: dict, out: dict) -> None:
-        """Worlds [lo, hi): ``out`` holds ``final``'s rows, the reset ``worlds`` sensed anew."""
-        for key in OBS_KEYS:
-            out[key][lo:hi] = final[key][lo:hi]
+    def _sense_reset(self, lo: int, hi: int, worlds: np.ndarray, final: dict | None,
+                     out: dict) -> None:
+        """Worlds [lo, hi): ``out`` holds ``final``'s rows (None: it does already), the reset
+        ``worlds`` sensed anew."""
+        if final is not None:
+            for key in OBS_KEYS:
+                out[key][lo:hi] = final[key][lo:hi]
         out["wheel_speeds"][lo:hi][worlds[lo:hi]] = 0.0
         self.sensing.sense(lo, hi, self.plant.pose_view(), worlds, out)
 
@@ -221,6 +227,9 @@ class KinematicVectorEnv(VectorEnv):
         cmd = np.empty(b_n + (2,))
         new, finite = self.plant.new_state()
         obs = self._new_obs()
+        # after a step in which worlds ended, the next one likely ends some too: the kernel
+        # writes the auto-reset's copy of the observation as it goes (same bits either way)
+        twin = self._new_obs() if self._resets else None
         reward = np.empty(b_n)
         code = np.empty(self.num_envs, dtype=np.int64)
         (queue, qcount), sense = self.sensing.kernel_args()
@@ -231,13 +240,15 @@ class KinematicVectorEnv(VectorEnv):
                        self._track, obs["wheel_speeds"], self._every, *sense, obs["heading"],
                        obs["neighbour_rel"], obs["neighbour_mask"], obs["neighbour_in_set"],
                        obs["goal_rel"], obs["informed"], obs["collision_avoidance"],
-                       self._reward_args, self.edges, reward, code)
+                       self._reward_args, self.edges, reward, code, twin is not None,
+                       tuple((obs if twin is None else twin)[k] for k in _TWIN_KEYS))
         self.plant.accept(new, finite)
         terminated, truncated, done, info = self._book(reward, code, obs)
-        if done.any():
-            out = self._new_obs()
+        self._resets = bool(done.any())
+        if self._resets:
+            out = self._new_obs() if twin is None else twin
             self._reset_worlds(done)
-            self._pool.run(self._sense_reset, done, obs, out)
+            self._pool.run(self._sense_reset, done, obs if twin is None else None, out)
             obs = out
         self._obs = obs
         return obs, reward, terminated, truncated, info
