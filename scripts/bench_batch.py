@@ -79,6 +79,12 @@ def _torques(sc, traj):
     rng = np.random.default_rng(sc.seed)
     plant = make_plant(sc, "mujoco", rng=rng, fast_path=False)
     plant.reset()
+    return replay_torques(plant, traj.arrays["cmd_applied"][:-1])
+
+
+def replay_torques(plant, cmds):
+    """(steps, nu) ctrl of every physics step of ``plant`` (a numpy-reference MuJoCo plant,
+    at its start) stepped with the commands ``cmds`` (T, N, 2), and its final qpos."""
     act = np.asarray(plant.built.actuator_ids)
     rows = []
     step = plant.driver.step
@@ -91,7 +97,7 @@ def _torques(sc, traj):
         return tau
 
     plant.driver.step = logged
-    for cmd in traj.arrays["cmd_applied"][:-1]:
+    for cmd in cmds:
         plant.step(cmd)
     return np.array(rows), plant.data.qpos.copy()
 

@@ -204,6 +204,7 @@ def _torques(venv, b: int, state0, cmds):
     """(steps, nu) ctrl of every physics step of world b's closed loop (numpy reference),
     from its state ``state0[b]`` (qpos, qvel, act, qacc_warmstart) at the reset."""
     import mujoco
+    from bench_batch import replay_torques
 
     from rendezvous.env.dmc import RendezvousPhysics
 
@@ -216,20 +217,7 @@ def _torques(venv, b: int, state0, cmds):
     d.qpos[:], d.qvel[:], d.act[:], d.qacc_warmstart[:] = state0[b]
     mujoco.mj_forward(phys.model.ptr, d)
     plant._good = plant._snapshot()
-    act = np.asarray(plant.built.actuator_ids)
-    rows, step = [], plant.driver.step
-
-    def logged(**kw):
-        tau = step(**kw)
-        row = np.zeros(plant.model.nu)
-        row[act] = tau
-        rows.extend([row] * plant._m)
-        return tau
-
-    plant.driver.step = logged
-    for cmd in cmds:
-        plant.step(cmd[b])
-    return np.array(rows)
+    return replay_torques(plant, [c[b] for c in cmds])[0]
 
 
 def mujoco_size(b: int, threads: int, repeats: int) -> dict:

@@ -21,6 +21,7 @@ from rendezvous.core.batch_sensing import (
     batch_delay_kernel,
     batch_measure_kernel,
     batch_sense_kernel,
+    sqrt_below,
 )
 from rendezvous.core.control import _kernel_constants
 from rendezvous.core.kinematics import limit_commands, unicycle_step, wrap_angle
@@ -87,6 +88,27 @@ def test_wrap_kernel_is_wrap_angle():
         want = wrap_angle(a)
     np.testing.assert_array_equal(got, want)
     assert np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_sqrt_below_is_the_root_compared():
+    """d^2 against r^2 decides only where the root surely agrees: at the last bits around
+    r^2 (where sqrt(d^2) rounds to r from below) the root decides."""
+    rng = np.random.default_rng(4)
+    checked = flips = 0
+    for r in (2.0, 2.4, 0.7, 1.0 / 3.0, *rng.uniform(0.1, 10.0, 20)):
+        r2 = r * r
+        near = [r2]
+        for _ in range(60):
+            near.append(np.nextafter(near[-1], 0.0))
+        up = [r2]
+        for _ in range(60):
+            up.append(np.nextafter(up[-1], np.inf))
+        for d2 in [*near, *up, *rng.uniform(0.0, 2.0 * r2, 50)]:
+            want = np.sqrt(d2) < r
+            assert sqrt_below(d2, r) == want, (r, d2)
+            checked += 1
+            flips += int(want != (d2 < r2))
+    assert flips > 0  # squares alone would decide some of these wrongly
 
 
 def _random_walk(rng, b, n, steps, spread):

@@ -111,6 +111,10 @@ def test_the_bits_do_not_depend_on_the_thread_count():
             act = venv.sample_actions(rng) if k % 4 else pol(obs)
             act[..., 0] = 1.0 if k % 4 else act[..., 0]  # full ahead: bodies meet
             obs, reward, term, trunc, info = venv.step(act)
+            going = ~(term | trunc)
+            for key in obs:  # the worlds that go on observe what they observed before
+                np.testing.assert_array_equal(obs[key][going],
+                                              info["final_observation"][key][going])
             rows.append((obs, reward, term, trunc, info["termination_code"],
                          info["episode_return"], info["final_observation"]))
         venv.close()
@@ -181,17 +185,23 @@ def test_a_world_that_collides_terminates_and_resets_alone():
         assert gap > 0.3
 
 
+def _single_envs(count: int, **kw):
+    """``count`` single dm_control envs of paper, env b reseeded with 5 + b and reset:
+    (envs, their first time steps)."""
+    envs = [renv.load("paper", **kw) for _ in range(count)]
+    first = []
+    for b, env in enumerate(envs):
+        env.task.reseed(5 + b)
+        first.append(env.reset())
+    return envs, first
+
+
 def test_mujoco_worlds_are_the_single_environments():
     venv = renv.vector_env("paper", num_envs=2, backend="mujoco", time_limit=0.3,
                            overrides=["perturbations.sensing.position_noise_m=0.02"], seed=[5, 6])
-    single = [renv.load("paper", time_limit=0.3,
-                        overrides=["perturbations.sensing.position_noise_m=0.02"])
-              for _ in range(2)]
+    single, ts = _single_envs(2, time_limit=0.3,
+                              overrides=["perturbations.sensing.position_noise_m=0.02"])
     obs, _ = venv.reset()
-    ts = []
-    for b, env in enumerate(single):
-        env.task.reseed(5 + b)
-        ts.append(env.reset())
     rng = np.random.default_rng(4)
     for step in range(20):
         for b in range(2):
@@ -228,12 +238,8 @@ def test_mujoco_worlds_are_the_single_environments_under_every_perturbation(acti
     kw = dict(time_limit=0.3, overrides=MUJOCO_EVERYTHING, action=action, random_init=True)
     venv = renv.vector_env("paper", num_envs=3, backend="mujoco", seed=[5, 6, 7],
                            reward_sharing=sharing, **kw)
-    single = [renv.load("paper", **kw) for _ in range(3)]
+    single, ts = _single_envs(3, **kw)
     obs, _ = venv.reset()
-    ts = []
-    for b, env in enumerate(single):
-        env.task.reseed(5 + b)
-        ts.append(env.reset())
     rng = np.random.default_rng(4)
     ends = 0
     for _ in range(35):

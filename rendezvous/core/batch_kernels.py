@@ -40,7 +40,7 @@ from .kernels import control_kernel, limit_kernel, njit
 
 __all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
            "batch_local_law_kernel", "batch_consensus_kernel", "batch_reward_kernel",
-           "TERMINATION_CODES", "wrap_kernel"]
+           "TERMINATION_CODES", "wrap_kernel", "neighbour_row_buffers"]
 
 TERMINATION_CODES = ("", "edge", "collision", "time_limit")
 """Termination reason by code (0: none, 1: an initial edge reached R, 2: two bodies overlap
@@ -138,6 +138,33 @@ def batch_unicycle_kernel(lo, hi, pose, cmd, dt, out, finite):
         finite[b] = ok
 
 
+@njit
+def neighbour_row_buffers(n, k, informed):
+    """The law's inputs in :func:`rendezvous.policies.base.neighbour_rows`' layout: N
+    robots' rows, then K virtual rows per robot (row N + i K + s: robot i's slot s) that
+    only robot i's neighbour list points at and that sense nobody.
+
+    Returns:
+      pose (N + N K, 3) zeros; informed (N + N K,) bool (the robots' flags, then False);
+      nbr_idx (N + N K, K) (robot i: its virtual rows; virtual rows: themselves);
+      nbr_mask, col_mask (N + N K, K) False; k_v, k_w (N + N K,) zeros: the caller fills
+      the robots' rows, the virtual rows' positions and the masks.
+    """
+    rows = n + n * k
+    pose = np.zeros((rows, 3))
+    inf = np.zeros(rows, dtype=np.bool_)
+    idx = np.empty((rows, k), dtype=np.intp)
+    for r in range(rows):
+        for s in range(k):
+            idx[r, s] = r
+    for i in range(n):
+        inf[i] = informed[i]
+        for s in range(k):
+            idx[i, s] = n + i * k + s
+    return (pose, inf, idx, np.zeros((rows, k), dtype=np.bool_),
+            np.zeros((rows, k), dtype=np.bool_), np.zeros(rows), np.zeros(rows))
+
+
 @njit(nogil=True)
 def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed, k_v, k_w,
                            goal_x, goal_y, goal_theta, r_sense, delta1, delta2, alpha, eps_nh,
@@ -157,27 +184,13 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
       cmd: (B, N, 2) (v, omega) before any limit, written. phi: (B, N), written.
     """
     n, k = rel.shape[1], rel.shape[2]
-    rows = n + n * k
-    pose = np.zeros((rows, 3))
-    inf_v = np.zeros(rows, dtype=np.bool_)
-    idx = np.empty((rows, k), dtype=np.intp)
-    nm = np.zeros((rows, k), dtype=np.bool_)
-    cm = np.zeros((rows, k), dtype=np.bool_)
-    kv = np.zeros(rows)
-    kw = np.zeros(rows)
+    pose, inf_v, idx, nm, cm, kv, kw = neighbour_row_buffers(n, k, informed)
     out_cmd = np.empty((n, 2))  # the law of the N robots' rows (the others are neighbours)
     out_phi = np.empty(n)
     grad = np.empty((n, 2))
     td = np.empty(n)
     te = np.empty(n)
     tdd = np.empty(n)
-    for r in range(rows):
-        for s in range(k):
-            idx[r, s] = r
-    for i in range(n):
-        inf_v[i] = informed[i]
-        for s in range(k):
-            idx[i, s] = n + i * k + s
     for b in range(lo, hi):
         for i in range(n):
             if informed[i]:

@@ -40,7 +40,7 @@ import math
 
 import numpy as np
 
-from .batch_kernels import wrap_kernel
+from .batch_kernels import neighbour_row_buffers, wrap_kernel
 from .batch_sensing import sense_pairs
 from .kernels import control_kernel, limit_kernel, njit, sense_kernel
 from .streams import normal
@@ -99,29 +99,17 @@ def _faulty_law(seen_pose, on, informed, sense_informed, radius, hysteresis, rea
                        r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side,
                        step_dt, deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot)
         return
-    total = n + n * width
-    vpose = np.zeros((total, 3))
-    vinf = np.zeros(total, dtype=np.bool_)
-    vidx = np.empty((total, width), dtype=np.intp)
-    vnm = np.zeros((total, width), dtype=np.bool_)
-    vcm = np.zeros((total, width), dtype=np.bool_)
-    kv = np.zeros(total)
-    kw = np.zeros(total)
-    for r in range(total):
-        for s in range(width):
-            vidx[r, s] = r
+    vpose, vinf, vidx, vnm, vcm, kv, kw = neighbour_row_buffers(n, width, informed)
     for i in range(n):
         ox = seen_pose[i, 0]
         oy = seen_pose[i, 1]
         vpose[i, 0] = ox
         vpose[i, 1] = oy
         vpose[i, 2] = seen_pose[i, 2]
-        vinf[i] = informed[i]
         kv[i] = k_v[i]
         kw[i] = k_w[i]
         for s in range(width):
             v = n + i * width + s
-            vidx[i, s] = v
             vnm[i, s] = nbr_mask[i, s]
             vcm[i, s] = col_mask[i, s]
             if s < cnt[i]:
