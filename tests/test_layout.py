@@ -17,7 +17,7 @@ MAX_LINES = 800
 
 LAYERS = ["errors", "core", "scenario", "policies", "sim", "run", "env", "lab", "viz", "cli"]
 """Each top-level part of the package may import only the parts before it (and itself);
-the package's own ``__init__`` (version, deprecation aliases) imports nothing of ours."""
+the package's own ``__init__`` (version, environment defaults) imports nothing of ours."""
 
 
 def module_name(path: Path) -> str:
