@@ -6,7 +6,7 @@ that sees another CPU than this one, and so must those of short runs of every
 other policy, of sensing faults and of a generated swarm (``EXTRA_CASES`` of
 ``scripts/record_digests.py``, compared with a plain process on this machine).
 Each emulation runs ``scripts/record_digests.py --json --extra`` in a subprocess,
-side by side with the others, with:
+side by side with the others; two processes (:data:`NAMES`) set, between them:
 
 * ``OPENBLAS_CORETYPE`` set to other OpenBLAS kernels than the host's (Prescott:
   SSE3, no AVX; Sandybridge: AVX without FMA): LAPACK's ``eigvalsh`` gives other
@@ -89,17 +89,21 @@ def host() -> dict:
     return _probe({})
 
 
-NAMES = ("openblas-prescott", "openblas-sandybridge", "numpy-baseline", "numba-generic")
+NAMES = ("prescott+numpy-baseline", "sandybridge+numba-generic")
+"""Two processes cover the four emulations (run side by side, each is a minute of CPU):
+OpenBLAS's Prescott kernels with numpy's baseline loops, and its Sandybridge kernels
+with numba's generic target."""
 
 
 def _emulation(name: str, tmp: Path) -> dict[str, str]:
     """The environment variables of the emulated CPU ``name``."""
-    if name.startswith("openblas-"):
-        return {"OPENBLAS_CORETYPE": {"prescott": "Prescott",
-                                      "sandybridge": "Sandybridge"}[name.split("-")[1]]}
-    if name == "numpy-baseline":  # every SIMD target numpy dispatches to here
-        return {"NPY_DISABLE_CPU_FEATURES": " ".join(host()["numpy_dispatch"])}
-    return {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(tmp / "numba-generic")}
+    blas, other = name.split("+")
+    env = {"OPENBLAS_CORETYPE": {"prescott": "Prescott", "sandybridge": "Sandybridge"}[blas]}
+    if other == "numpy-baseline" and host()["numpy_dispatch"]:  # every target numpy has here
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(host()["numpy_dispatch"])
+    if other == "numba-generic":
+        env.update(NUMBA_CPU_NAME="generic", NUMBA_CACHE_DIR=str(tmp / "numba-generic"))
+    return env
 
 
 def _took_effect(name: str, extra: dict[str, str], probe: dict) -> str | None:
@@ -109,11 +113,8 @@ def _took_effect(name: str, extra: dict[str, str], probe: dict) -> str | None:
             return f"OpenBLAS kept its kernels {probe['openblas']} (host {host()['openblas']})"
         if probe["eigvalsh"] == host()["eigvalsh"]:
             return "numpy.linalg.eigvalsh gives the host's bits under these kernels"
-    if "NPY_DISABLE_CPU_FEATURES" in extra:
-        if not host()["numpy_dispatch"]:
-            return "numpy dispatches to no SIMD target beyond its baseline on this CPU"
-        if probe["numpy_dispatch"]:
-            return f"numpy still dispatches to {probe['numpy_dispatch']}"
+    if "NPY_DISABLE_CPU_FEATURES" in extra and probe["numpy_dispatch"]:
+        return f"numpy still dispatches to {probe['numpy_dispatch']}"
     if "NUMBA_CPU_NAME" in extra and probe["numba_cpu"] != "generic":
         return f"numba compiles for {probe['numba_cpu']}"
     return None
