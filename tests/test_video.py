@@ -129,9 +129,10 @@ def test_overlays_are_drawn(renderer):
 
 
 def test_ring_meshes_match_the_triangle_rims(replay):
-    """The rim meshes draw what the triangle strips drew (same place, same width)."""
+    """The rim meshes draw what the triangle strips drew (same place, same width; the
+    strips with the meshes' 64 segments, so that only place and width can differ)."""
     plan = replay.plan(fps=FPS, speed=SPEED)
-    style = render.Style(hud=False, disk_alpha=0, trail_s=0)
+    style = render.Style(hud=False, disk_alpha=0, trail_s=0, disk_segments=64)
     with render.SceneRenderer(replay, plan, width=W, height=H, style=style) as sr:
         meshes = sr.render(10)
         sr._ring_meshes = {}  # the fallback: triangle strips

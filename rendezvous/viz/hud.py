@@ -117,7 +117,7 @@ class _Hud:
     _OFF = (129, 199, 132, 255)
     _GOLD = (242, 176, 30, 255)
     _RING = (40, 170, 90, 255)
-    _ROWS = ("t", "collision avoidance", "closest pair", "longest edge")
+    _ROWS = ("t", "avoidance", "closest pair", "longest edge")
 
     def __init__(self, sr):
         from PIL import Image, ImageDraw
@@ -223,6 +223,44 @@ class _Hud:
             (le_txt, self._WHITE if le is None or le < 0.9 * self.R else self._ON),
         ]
 
+    def _title(self, c: int, cameras: list[str]) -> str:
+        return self.title if len(cameras) == 1 else f"{cameras[c]}  \u00b7  {self.title}"
+
+    def _title_box(self, c: int, cameras: list[str]) -> tuple[int, int, int, int]:
+        """Panel ``c``'s title box, in the panel's pixels: top right, or, where the first
+        panel's stats box or key would overlap it (a narrow panel), bottom right, or
+        under the stats box."""
+        W, H, pad, lh = self.sr.width, self.sr.height, self.pad, self.lh
+        tw = self._text(self._title(c, cameras), self.small, self._WHITE).width + 2 * pad
+        own = [self.stats_box, *([self.key_box] if self.show_key else [])] if c == 0 else []
+        below = self.stats_box[3] + pad
+        for box in ((W - pad - tw, pad, W - pad, pad + lh),
+                    (W - pad - tw, H - pad - lh, W - pad, H - pad),
+                    (pad, below, pad + tw, below + lh)):
+            if not any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3]
+                       for b in own):
+                return box
+        return box
+
+    def boxes(self, c: int, cameras: list[str]) -> list[tuple[int, int, int, int]]:
+        """The HUD's boxes on panel ``c`` in that panel's pixels, (u0, v0, u1, v1): the
+        stats box and the key (first panel), the title (every panel). What the overview
+        camera keeps the team out of (:mod:`rendezvous.viz.framing`)."""
+        out = [self._title_box(c, cameras)]
+        if c == 0:
+            out.append(self.stats_box)
+            if self.show_key:
+                out.append(self.key_box)
+        return out
+
+    def label_margin_px(self) -> tuple[float, float]:
+        """(u, v) room kept beside the team for its labels, px: half the widest label and
+        half a line, so a robot at the edge of the free area still has a free corner on
+        its inner side (a label takes the first free one of four)."""
+        w = max((self._text(nm, self.small, (30, 30, 30, 255), stroke=True).width
+                 for nm in self.names), default=0)
+        return 0.5 * w + 2.0, 0.5 * self.size + 2.0
+
     def draw(self, frame: np.ndarray, panels: Panels, cameras: list[str]) -> np.ndarray:
         """Draw the HUD on ``frame`` (in place; returned)."""
         sr, pad, lh = self.sr, self.pad, self.lh
@@ -237,24 +275,25 @@ class _Hud:
         if self.show_key:
             _shade(frame, self.key_box)
             self.key_static.blit(frame, *self.key_box[:2])
-        for c, cam in enumerate(cameras):
-            x1 = (c + 1) * W - pad
-            label = self.title if len(cameras) == 1 else f"{cam}  \u00b7  {self.title}"
-            sp = self._text(label, self.small, self._WHITE)
-            tw = sp.width + 2 * pad
-            _shade(frame, (x1 - tw, pad, x1, pad + lh))
-            self._put(frame, label, self.small, self._WHITE, x1 - tw + pad, pad + lh / 2)
+        for c in range(len(cameras)):
+            u0, v0, u1, v1 = self._title_box(c, cameras)
+            _shade(frame, (u0 + c * W, v0, u1 + c * W, v1))
+            self._put(frame, self._title(c, cameras), self.small, self._WHITE,
+                      u0 + c * W + pad, v0 + lh / 2)
             pos = panels.labels[c] if c < len(panels.labels) else None
             if pos is not None:
                 radii = panels.body_px[c] if panels.body_px and c < len(panels.body_px) else None
-                self._labels(frame, pos, c, radii)
+                for sp, box in self.place_labels(pos, c, radii, cameras):
+                    sp.blit(frame, round(box[0] + sp.offset[0]),
+                            round((box[1] + box[3]) / 2 + sp.offset[1]))
         return frame
 
-    def _labels(self, frame: np.ndarray, pos: np.ndarray, c: int, radii=None) -> None:
-        """Robot names beside the robots: each label takes the first of four places
-        around its robot (upper right, upper left, lower right, lower left, just
-        clear of the body) that covers no robot, no other label and stays in the
-        panel; a robot with no such place goes unlabelled."""
+    def place_labels(self, pos: np.ndarray, c: int, radii, cameras: list[str]) -> list:
+        """Robot names beside the robots, as (sprite, box in frame pixels) pairs: each
+        label takes the first of four places around its robot (upper right, upper
+        left, lower right, lower left, just clear of the body) that covers no robot,
+        no other label and no HUD box and stays in the panel; a robot with no such
+        place goes unlabelled."""
         W, H, size = self.sr.width, self.sr.height, self.size
         pos = np.asarray(pos, dtype=float)
         r = (np.full(len(pos), 0.5 * size) if radii is None
@@ -262,7 +301,9 @@ class _Hud:
         ok = np.isfinite(pos).all(axis=1)
         bodies = [(u + c * W, v, rj) for (u, v), rj, good in zip(pos, r, ok, strict=True)
                   if good]
-        taken: list[tuple[float, float, float, float]] = []
+        taken: list[tuple[float, float, float, float]] = [
+            (b[0] + c * W, b[1], b[2] + c * W, b[3]) for b in self.boxes(c, cameras)]
+        placed = []
 
         def free(box) -> bool:
             if not (c * W <= box[0] and box[2] < (c + 1) * W and 0 <= box[1] and box[3] < H):
@@ -288,5 +329,6 @@ class _Hud:
                 box = (x0, y0, x0 + w, y0 + h)
                 if free(box):
                     taken.append(box)
-                    sp.blit(frame, round(x0 + sp.offset[0]), round(y0 + h / 2 + sp.offset[1]))
+                    placed.append((sp, box))
                     break
+        return placed

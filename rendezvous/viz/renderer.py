@@ -25,16 +25,22 @@ The HUD (:mod:`rendezvous.viz.hud`) is drawn on the frame after the panels.
 
 Cameras
 -------
-* ``overview`` (default): a top-down free camera (``mujoco.MjvCamera``, type
-  FREE) that follows the team: it looks at the centre of the robots' bounding
-  box and zooms to fit the box plus a margin (0.3 R plus a body radius, at
-  least ``Style.min_view_half_m``), smoothed over ``Style.camera_smooth_s`` of
-  simulated time (moving max of the zoom, then a centred moving average).
-* ``arena``: the model's fixed top-down camera (named ``overview`` in the
-  MJCF), framed by the builder on the start poses, p* and the rendezvous ring.
-* ``tracking``: the model's oblique camera that tracks the team's centre of
-  mass from the south.
-* any other camera of the model, by name.
+The cameras of this module are free cameras (``mujoco.MjvCamera``, type FREE) that
+frame the team inside the part of the panel the HUD leaves free
+(:mod:`rendezvous.viz.framing`): no robot and no label is ever under the stats box,
+the key or the title (``tests/test_framing.py`` checks every frame).
+
+* ``overview`` (default): top down, following the team: it zooms to fit the
+  robots' bounding box plus a margin (0.2 R plus a body radius, at least
+  ``Style.min_view_half_m``) and the labels' room, smoothed over
+  ``Style.camera_smooth_s`` of simulated time (moving max of the zoom, then a
+  centred moving average, never below what a frame needs).
+* ``arena``: top down and fixed: every place the team goes, p* and the
+  rendezvous ring.
+* ``tracking``: oblique, from the south (38.7 deg down, as the MJCF's
+  ``tracking`` camera), following the team, as close as keeps it in view.
+* any other camera of the model, by name (the MJCF's ``overview`` and
+  ``tracking`` are shadowed by the aliases; their framing is the builder's).
 
 Cost on the CPU (Mesa llvmpipe keeps both cores of a 2-core machine busy)
 -------------------------------------------------------------------------
@@ -66,6 +72,7 @@ import numpy as np
 
 from ..core.navigation import connectivity_weight
 from ..errors import RenderError, UnknownNameError
+from .framing import best_free_rect, oblique_track, overview_track
 from .geometry import (
     _RIM_MESH_SEGMENTS,
     _RIM_PX,
@@ -86,26 +93,35 @@ __all__ = ["CAMERA_ALIASES", "SceneRenderer", "Panels"]
 
 CAMERA_ALIASES = {
     "overview": "top-down view following the team (free camera, zooms to fit the team)",
-    "arena": "the model's fixed top-down camera framing start poses, p* and R_r",
+    "arena": "a fixed top-down view of everywhere the team goes, p* and R_r",
+    "tracking": "an oblique view from the south following the team (free camera)",
 }
 """Camera names this module provides besides the model's own cameras."""
 
-_MODEL_OVERVIEW = "overview"  # the MJCF camera that the `arena` alias shows
-VIEW_MARGIN_OF_R = 0.3
+VIEW_MARGIN_OF_R = 0.2
 """Default margin of the overview camera around the team, as a fraction of R: close
-enough that bodies and headings read (the paper team at its widest: ~17 px bodies at
-360 px), the sensing disks partly in view."""
+enough that bodies and headings read (the paper team at its widest: ~16 px bodies at
+360 px, the team in the part of the panel the HUD leaves free), the sensing disks
+partly in view."""
 _MARKER_GROUP = 1  # the builder's goal / ring markers; replaced by overlays
 _FOVY_FREE_DEG = 45.0
+_DASH_PX = 12.0  # length of a dash of the rendezvous circle (and of the gap after it), px
+_DASH_MAX = 4096  # segments of the dashed ring at most
+_TRACKING_ELEVATION_DEG = -38.66  # the MJCF tracking camera's (arena.xml: xyaxes)
+_LABEL_MAX_N = 8  # robots are named only in teams this small
+_LABEL_Z_M = 0.2  # labels are placed at the robots' projected positions at this height, m
 
 
-def _moving(x: np.ndarray, w: int, how: str) -> np.ndarray:
-    """Centred moving max / mean over +-w samples along axis 0 (edges padded)."""
-    if w <= 0 or len(x) < 2:
-        return x.copy()
-    pad = np.concatenate([np.repeat(x[:1], w, axis=0), x, np.repeat(x[-1:], w, axis=0)])
-    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * w + 1, axis=0)
-    return win.max(axis=-1) if how == "max" else win.mean(axis=-1)
+def _dash_segments(radius_m: float, mpp: float, least: int) -> int:
+    """Segments (even: dash, gap, dash, ...) of a dashed circle whose dashes are
+    :data:`_DASH_PX` long at ``mpp`` m per pixel within a factor of 1.4: ``least``
+    (even) times a power of 2, at most :data:`_DASH_MAX`. A fixed count drew metre-long
+    strokes across a zoomed-in view; powers of 2 keep the dashes where they were when
+    the zoom changes a little."""
+    least = max(2, 2 * (int(least) // 2))
+    per = 2.0 * math.pi * radius_m / (_DASH_PX * mpp)  # segments of _DASH_PX
+    k = max(0, round(math.log2(max(per, 1.0) / least)))
+    return int(min(least * 2 ** k, _DASH_MAX))
 
 
 def _check_size(width, height) -> tuple[int, int]:
@@ -118,10 +134,11 @@ def _check_size(width, height) -> tuple[int, int]:
 @dataclass
 class _Camera:
     name: str
-    free: mujoco.MjvCamera | None  # the overview follow camera
+    free: mujoco.MjvCamera | None  # a free camera of this module (the aliases)
     cam_id: int  # model camera id (-1 for free)
-    centre: np.ndarray | None = None  # (K, 2) overview track
-    half: np.ndarray | None = None  # (K,) overview half-height at the team, m
+    centre: np.ndarray | None = None  # (K, 2) look-at track (K, 3 when oblique)
+    half: np.ndarray | None = None  # (K,) top-down: half-height of the view at the floor, m
+    distance: np.ndarray | None = None  # (K,) oblique: distance from the look-at point, m
 
 
 class SceneRenderer:
@@ -185,12 +202,13 @@ class SceneRenderer:
         self._renderer.update_scene(self.data, scene_option=self._option)
         self._renderer.render()
         self._bulk = _SceneArray.build(self._renderer.scene) if bulk_geoms else None
-        self._cameras = [self._camera(c) for c in cameras]
+        self._hud = _Hud(self) if self.style.hud else None  # first: the framing avoids it
+        self.camera_list = list(cameras)
+        self._cameras = [self._camera(c, i) for i, c in enumerate(cameras)]
         self._colours = replay.robot_colours()
         self._prepare_overlays()
         self.dropped_geoms = 0
         self._prefetched: queue.Queue | None = None
-        self._hud = _Hud(self) if self.style.hud else None
 
     # -- setup
 
@@ -224,6 +242,8 @@ class SceneRenderer:
             widths = lo * _RIM_WIDTH_STEP ** np.arange(count)
             names[key] = (widths, px, [])
             for k, w in enumerate(widths):
+                if dashed:  # at this zoom (w / px m per pixel)
+                    segments = _dash_segments(radius, w / px, s.ring_segments)
                 vert, face = _ring_mesh(radius, float(min(w, 0.5 * radius)), segments, dashed)
                 name = f"rendezvous_{key}_{k:02d}"
                 mesh = spec.add_mesh(name=name, uservert=vert.ravel().tolist(),
@@ -262,10 +282,8 @@ class SceneRenderer:
         names = list(CAMERA_ALIASES)
         for i in range(model.ncam):
             nm = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i)
-            if nm and nm not in names and nm != _MODEL_OVERVIEW:
+            if nm and nm not in names:
                 names.append(nm)
-        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, _MODEL_OVERVIEW) < 0:
-            names.remove("arena")
         return tuple(names)
 
     def _prepare_model(self) -> None:
@@ -325,40 +343,80 @@ class SceneRenderer:
                 f"cannot create an OpenGL context with MUJOCO_GL={self.backend!r} "
                 f"({type(e).__name__}: {e}). {_gl_hint(self.backend)}") from e
 
-    def _camera(self, name: str) -> _Camera:
-        if name == "overview":
+    def _camera(self, name: str, index: int) -> _Camera:
+        if name in CAMERA_ALIASES:
             cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_FREE
             cam.azimuth = 90.0
-            cam.elevation = float(self.style.camera_elevation_deg)
+            cam.elevation = (_TRACKING_ELEVATION_DEG if name == "tracking"
+                             else float(self.style.camera_elevation_deg))
             c = _Camera(name, cam, -1)
-            c.centre, c.half = self._overview_track()
+            if name == "tracking":
+                c.centre, c.distance = self._tracking_track(index)
+            else:
+                c.centre, c.half = self._overview_track(index, fixed=name == "arena")
             return c
-        model_name = _MODEL_OVERVIEW if name == "arena" else name
         return _Camera(name, None, mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA,
-                                                     model_name))
+                                                     name))
 
-    def _overview_track(self) -> tuple[np.ndarray, np.ndarray]:
-        """(K, 2) look-at points and (K,) half-heights of the overview camera, smoothed."""
+    def hud_boxes(self, index: int) -> list[tuple[int, int, int, int]]:
+        """The HUD's boxes on panel ``index``, in that panel's pixels (none without a HUD)."""
+        return [] if self._hud is None else self._hud.boxes(index, self.camera_list)
+
+    def _framing(self, index: int, xy: np.ndarray, margin: float, centred: bool = False):
+        """The free rectangle of panel ``index`` for a team of positions ``xy`` (K, N, 2)
+        with ``margin`` (m), and the labels' room (u, v) px."""
+        s, r = self.style, self.replay
+        labelled = self._hud is not None and s.labels and r.n <= _LABEL_MAX_N
+        room = self._hud.label_margin_px() if labelled else (2.0, 2.0)
+        extent = ((xy.max(axis=1) - xy.min(axis=1)).max(axis=0) / 2.0 + margin)
+        rect = best_free_rect(self.width, self.height, [
+            (b[0] - 2, b[1] - 2, b[2] + 2, b[3] + 2) for b in self.hud_boxes(index)],
+            extent_m=tuple(extent), margin_px=room, centred=centred)
+        return rect, room
+
+    def _overview_track(self, index: int, fixed: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 2) look-at points and (K,) half-heights of the top-down camera of panel
+        ``index``: the team, its labels' room and a margin inside the largest part of the
+        panel that the HUD leaves free (:mod:`rendezvous.viz.framing`), smoothed.
+        ``fixed`` (the ``arena`` camera): one view of every place the team goes, p* and
+        the rendezvous circle."""
         s, r = self.style, self.replay
         xy = r.pose[self.plan.sample, :, :2]  # (K, N, 2)
-        lo, hi = xy.min(axis=1), xy.max(axis=1)
         margin = (VIEW_MARGIN_OF_R * r.nav.sensing_radius_m if s.view_margin_m is None
                   else s.view_margin_m)
         margin += float(r.body_radius.max())
-        aspect = self.width / self.height
-        half = np.maximum((hi[:, 1] - lo[:, 1]) / 2.0, (hi[:, 0] - lo[:, 0]) / (2.0 * aspect))
-        half = np.maximum(half + margin, s.min_view_half_m)
+        if fixed:
+            gx, gy = r.goal[:2]
+            ring = float(r.scenario.constants.rendezvous_radius_m)
+            marks = np.array([[gx - ring, gy], [gx + ring, gy], [gx, gy - ring], [gx, gy + ring]])
+            xy = np.concatenate([xy.reshape(-1, 2), marks])[None]
+        rect, room = self._framing(index, xy, margin)
+        w = 0 if fixed else int(round(s.camera_smooth_s / 2.0 / self.plan.dt_s))
+        look, half = overview_track(xy, width=self.width, height=self.height, rect=rect,
+                                    margin_m=margin, margin_px=room,
+                                    min_half_m=s.min_view_half_m, smooth=w,
+                                    fovy_deg=_FOVY_FREE_DEG, label_z_m=_LABEL_Z_M)
+        k = len(self.plan.sample)
+        return (np.repeat(look, k, axis=0), np.repeat(half, k)) if fixed else (look, half)
+
+    def _tracking_track(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 3) look-at points and (K,) distances of the oblique ``tracking`` camera of
+        panel ``index``: the team's bounding box, from the floor to the top of the
+        bodies, inside the part of the panel the HUD leaves free, smoothed."""
+        s, r = self.style, self.replay
+        xy = r.pose[self.plan.sample, :, :2]
+        margin = float(r.body_radius.max()) + 0.1
+        rect, room = self._framing(index, xy, margin, centred=True)
         w = int(round(s.camera_smooth_s / 2.0 / self.plan.dt_s))
-        half = _moving(_moving(half, w, "max"), w, "mean")
-        centre = _moving((lo + hi) / 2.0, w, "mean")
-        return centre, half
+        return oblique_track(xy, width=self.width, height=self.height, rect=rect,
+                             margin_m=margin, margin_px=room,
+                             elevation_deg=_TRACKING_ELEVATION_DEG, fovy_deg=_FOVY_FREE_DEG,
+                             top_z_m=_LABEL_Z_M, smooth=w)
 
     def _prepare_overlays(self) -> None:
-        s, r = self.style, self.replay
+        r = self.replay
         self._circles: dict[int, np.ndarray] = {}
-        a = np.linspace(0.0, 2.0 * np.pi, s.ring_segments + 1)
-        self._ring = np.stack([np.cos(a), np.sin(a)], axis=1)
         a = np.linspace(0.0, 2.0 * np.pi, 25)
         self._disk24 = np.stack([np.cos(a), np.sin(a)], axis=1)
         self._ring_radius = float(r.scenario.constants.rendezvous_radius_m)
@@ -377,11 +435,22 @@ class SceneRenderer:
             c = self._circles[n] = np.stack([np.cos(a), np.sin(a)], axis=1)
         return c
 
+    def _free_mpp(self, cam: _Camera, k: int) -> float:
+        """Metres per pixel at the look-at point of a free camera of this module."""
+        if cam.distance is not None:  # oblique
+            tan = math.tan(math.radians(_FOVY_FREE_DEG) / 2.0)
+            return 2.0 * float(cam.distance[k]) * tan / self.height
+        return 2.0 * float(cam.half[k]) / self.height
+
     def _view(self, cam: _Camera, k: int) -> tuple[mujoco.MjvCamera | int, float]:
         """The camera for frame k and the metres per pixel at the team."""
+        if cam.distance is not None:  # oblique
+            cam.free.lookat[:] = cam.centre[k]
+            cam.free.distance = float(cam.distance[k])
+            return cam.free, self._free_mpp(cam, k)
         if cam.free is not None:
-            half = float(cam.half[k])
             tan = math.tan(math.radians(_FOVY_FREE_DEG) / 2.0)
+            half = float(cam.half[k])
             cam.free.lookat[:] = [cam.centre[k, 0], cam.centre[k, 1], 0.0]
             el = math.radians(abs(self.style.camera_elevation_deg))
             cam.free.distance = half / tan * (1.0 if el >= math.radians(89.0) else
@@ -404,7 +473,7 @@ class SceneRenderer:
         out = []
         for cam in self._cameras:
             if cam.free is not None:
-                mpp = 2.0 * float(cam.half[k]) / self.height
+                mpp = self._free_mpp(cam, k)
             else:
                 if not state_set:
                     self.replay.set_state(data, i)
@@ -471,8 +540,9 @@ class SceneRenderer:
         return self._overlay_records(k, self.data, state_set=True)
 
     def _cull_rect(self, cam: _Camera, k: int) -> tuple[float, float, float, float] | None:
-        """World rectangle seen by the top-down overview camera (None: no culling)."""
-        if cam.free is None or self.style.camera_elevation_deg > -89.0:
+        """World rectangle seen by a top-down camera of this module (None: no culling)."""
+        if cam.free is None or cam.distance is not None \
+                or self.style.camera_elevation_deg > -89.0:
             return None
         h = float(cam.half[k]) * 1.05
         w = h * self.width / self.height
@@ -485,7 +555,8 @@ class SceneRenderer:
         self.replay.set_state(self.data, i)
         images, labels, body_px = [], [], []
         r = self._renderer
-        want_labels = self._hud is not None and self.style.labels and self.replay.n <= 8
+        want_labels = (self._hud is not None and self.style.labels
+                       and self.replay.n <= _LABEL_MAX_N)
         records = self._records(k)
         for cam, rec in zip(self._cameras, records, strict=True):
             view, mpp = self._view(cam, k)
@@ -496,13 +567,39 @@ class SceneRenderer:
             images.append(r.render())
             if want_labels:
                 pts = np.column_stack([self.replay.pose[i, :, :2],
-                                       np.full(self.replay.n, 0.2)])
+                                       np.full(self.replay.n, _LABEL_Z_M)])
                 labels.append(self.project(pts))
                 body_px.append(np.asarray(self.replay.body_radius, dtype=float) / mpp)
             else:
                 labels.append(None)
                 body_px.append(None)
         return Panels(k=k, images=images, labels=labels, body_px=body_px)
+
+    def layout(self, k: int) -> list[dict]:
+        """Where frame ``k`` puts the robots, their labels and the HUD, per panel, in that
+        panel's pixels, without rendering (call on the GL thread): ``centres`` (N, 2)
+        and ``radii`` (N,) of the bodies (at the labels' height, through the panel's
+        camera), ``labels`` [(u0, v0, u1, v1), ...] and ``hud`` [(u0, v0, u1, v1), ...].
+        What the framing guarantees can be checked on it (tests/test_framing.py)."""
+        i = int(self.plan.sample[k])
+        self.replay.set_state(self.data, i)
+        xy = self.replay.pose[i, :, :2]
+        z = np.full(self.replay.n, _LABEL_Z_M)
+        rim = np.column_stack([xy[:, 0] + self.replay.body_radius, xy[:, 1], z])
+        out = []
+        for c, cam in enumerate(self._cameras):
+            view, mpp = self._view(cam, k)
+            self._renderer.update_scene(self.data, camera=view, scene_option=self._option)
+            centres = self.project(np.column_stack([xy, z]))
+            body_px = np.asarray(self.replay.body_radius, dtype=float) / mpp  # as drawn
+            radii = np.maximum(np.hypot(*(self.project(rim) - centres).T), body_px)
+            labels = []
+            if self._hud is not None and self.style.labels and self.replay.n <= _LABEL_MAX_N:
+                labels = [(b[0] - c * self.width, b[1], b[2] - c * self.width, b[3]) for _, b in
+                          self._hud.place_labels(centres, c, body_px, self.camera_list)]
+            out.append({"centres": centres, "radii": radii, "labels": labels,
+                        "hud": self.hud_boxes(c)})
+        return out
 
     def compose(self, panels: Panels) -> np.ndarray:
         """The frame: panels side by side, HUD drawn; (height, n * width, 3) uint8.
@@ -578,14 +675,16 @@ class SceneRenderer:
                            _RIM_PX * mpp, (*rim_rgb, 1.0))
         # rendezvous circle, dashed
         gx, gy, gth = r.goal
-        ring = np.column_stack([np.array([gx, gy]) + self._ring_radius * self._ring,
-                                np.full(len(self._ring), 0.003)])
         mesh = self._ring_mesh_for("ring", mpp)
         if mesh is not None:
             dataid, offset, rot = mesh
             g.meshes(dataid, np.array([[gx, gy, 0.003]]) + offset, rot, (0.10, 0.60, 0.30, 1.0),
                      emission=0.3)
         else:
+            n_seg = _dash_segments(self._ring_radius, mpp, s.ring_segments)
+            a = np.linspace(0.0, 2.0 * np.pi, n_seg + 1)
+            ring = np.column_stack([gx + self._ring_radius * np.cos(a),
+                                    gy + self._ring_radius * np.sin(a), np.full(n_seg + 1, 0.003)])
             g.segments(ring[0:-1:2], ring[1::2], s.ring_px * mpp, (0.10, 0.60, 0.30, 1.0),
                        emission=0.3)
         # goal and theta* arrow

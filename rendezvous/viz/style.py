@@ -54,7 +54,7 @@ class Style:
       goal_arrow_px: length of the theta* arrow, px (at least 0.5 m).
       min_view_half_m: the overview camera shows at least this half-height, m.
       view_margin_m: margin around the team's bounding box in the overview camera, m
-        (None: 0.3 R, rendezvous.viz.renderer.VIEW_MARGIN_OF_R).
+        (None: 0.2 R, rendezvous.viz.renderer.VIEW_MARGIN_OF_R).
       camera_smooth_s: smoothing window of the overview camera, s.
       camera_elevation_deg: elevation of the overview camera (-90 = straight down).
       hud: draw the HUD.
