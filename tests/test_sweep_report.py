@@ -335,7 +335,9 @@ def test_max_runs_runs_exactly_that_many_new_runs(tmp_path):
     spec = _spec(tmp_path, TABLE_SPEC.replace("seeds = [0, 1, 2]",
                                               'seeds = [0, 1]\nset = ["duration_s=0.1"]'))
     out = tmp_path / "out"
-    order = [r.run_id for r in expand_runs(spec)]
+    cell_major = [r.run_id for r in expand_runs(spec)]  # 4 cells x seeds 0, 1
+    # seed by seed: seed 0 of the four cells, then seed 1 (a quick look fills the grid)
+    order = cell_major[0::2] + cell_major[1::2]
     rep = run_sweep(spec, out=out, workers=1, progress=False, max_runs=3)
     assert (rep.total, rep.ran, rep.skipped) == (8, 3, 0)
     assert [r["run_id"] for r in read_results(out)] == order[:3]
@@ -851,8 +853,10 @@ def test_summary_header_timings_and_media_copies(tmp_path):
     assert path == out / "summary.md"
     md = path.read_text()
     lines = md.splitlines()
-    assert lines[:4] == ["# Sweep `table`", "", "what it asks", ""]
-    assert _line(md, "- scenario: ") == "`paper`, backend: `kinematic`"
+    # the title says what the runs used (the spec's description may say otherwise)
+    assert lines[:4] == ["# Sweep `table` (kinematic, 1 s runs)", "",
+                         "The spec's description: what it asks", ""]
+    assert _line(md, "- scenario: ") == "`paper`, backend: `kinematic`, duration: 1 s"
     assert _line(md, "- fixed overrides: ") == "`duration_s=1.0`"
     assert _line(md, "- parameters (grid): ") == (
         f"`{NOISE}` in ['0', '0.05']; `{DROP}` in ['0', '0.3']")

@@ -62,6 +62,7 @@ from ..scenario.files import load_scenario
 from ..scenario.spec import Scenario
 
 __all__ = [
+    "compare_figure",
     "HarnessConfig",
     "EpisodeResult",
     "CompareResult",
@@ -569,15 +570,20 @@ def _episode_rows(results: Sequence[EpisodeResult]) -> list[dict]:
     return rows
 
 
-def _figure(res: CompareResult, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def compare_figure(res: CompareResult):
+    """``compare.png`` as a Matplotlib Figure (object API, Agg canvas): success rate with
+    its 95 % Wilson interval and k/n per policy, then the distributions of time to
+    rendezvous (over the successful episodes), minimum separation, longest initial edge
+    and effort. A panel with no value to show says so instead of drawing an empty axis.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     names = list(res.config.policies)
     by = {n: [r for r in res.episodes if r.policy == n] for n in names}
-    fig, axes = plt.subplots(1, 5, figsize=(18, 3.8), constrained_layout=True)
+    fig = Figure(figsize=(max(14.0, 5 * (0.55 * len(names) + 0.8)), 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 5)
     x = np.arange(len(names))
     ks = [sum(r.success for r in by[n]) for n in names]
     ns = [len(by[n]) for n in names]
@@ -585,36 +591,51 @@ def _figure(res: CompareResult, path: Path) -> None:
     ci = np.array([wilson_interval(k, m) for k, m in zip(ks, ns, strict=True)])
     axes[0].bar(x, rates, color="tab:green",
                 yerr=[np.subtract(rates, ci[:, 0]), ci[:, 1] - rates], capsize=3)
-    for xi, k, m in zip(x, ks, ns, strict=True):
-        axes[0].text(xi, 1.02, f"{k}/{m}", ha="center", fontsize=7)
-    axes[0].set_ylim(0, 1)
-    axes[0].set_title("success rate, 95 % Wilson interval")
+    for xi, k, m, hi in zip(x, ks, ns, ci[:, 1], strict=True):
+        axes[0].annotate(f"{k}/{m}", (xi, hi), xytext=(0, 3), textcoords="offset points",
+                         ha="center", va="bottom", fontsize=7)
+    axes[0].set_ylim(0, 1.18)
+    axes[0].set_yticks(np.linspace(0.0, 1.0, 6))
+    axes[0].set_title("success rate\n(95 % Wilson interval, k/n)")
     panels = [
-        ("time to rendezvous (s)", lambda r: r.metrics["time_to_rendezvous_s"], None),
-        ("min separation (m)", lambda r: r.min_separation_m, res.contact_distance_m),
+        ("time to rendezvous (s)\nof the episodes that gathered",
+         lambda r: r.metrics["time_to_rendezvous_s"], None, "no episode gathered"),
+        ("min separation (m)", lambda r: r.min_separation_m, res.contact_distance_m, None),
         ("longest initial edge (m)", lambda r: r.metrics["max_edge_length_m"],
-         res.sensing_radius_m),
-        ("effort ∫|τ|² dt (N² m² s)", lambda r: r.effort_torque_sq, None),
+         res.sensing_radius_m, None),
+        ("effort ∫|τ|² dt (N² m² s)",  # none on the kinematic backend: no wheels
+         lambda r: r.effort_torque_sq if r.effort_torque_sq > 0 else None, None,
+         "no torques (kinematic backend)"),
     ]
-    for ax, (title, get, line) in zip(axes[1:], panels, strict=True):
+    for ax, (title, get, line, empty) in zip(axes[1:], panels, strict=True):
         data = [[v for v in (get(r) for r in by[n]) if v is not None] for n in names]
+        ax.set_title(title)
+        if not any(data):
+            ax.set_yticks([])
+            ax.text(0.5, 0.5, empty or "no values", transform=ax.transAxes, ha="center",
+                    va="center", fontsize=9, color="0.35")
+            continue
         ax.boxplot([d if d else [np.nan] for d in data], positions=x, widths=0.6)
         if line is not None:
             ax.axhline(line, color="tab:red", ls="--", lw=1)
         if title.startswith("effort"):
             ax.set_yscale("log")
-        ax.set_title(title)
     for ax in axes:
-        ax.set_xticks(x, names, rotation=20)
+        ax.set_xticks(x, names, rotation=90)
+        ax.set_xlim(-0.6, len(names) - 0.4)
         ax.grid(alpha=0.3, axis="y")
     cfg = res.config
     starts = ("scenario poses" if not cfg.random_init else
               "random starts, followers behind" if cfg.followers_behind else "random starts")
     fig.suptitle(f"{cfg.scenario}: {cfg.episodes} episodes per policy, {starts}, seed {cfg.seed}"
                  " (dashed: bodies touch / R)")
+    return fig
+
+
+def _figure(res: CompareResult, path: Path) -> None:
+    fig = compare_figure(res)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     _atomic_bytes(path, buf.getvalue())
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.stats import format_rate, median_interval, wilson_interval
+from ..errors import ScenarioError
 from ..run.rundir import atomic_write_text, dumps_json
 from .sweep import (
     POLICY_KEY,
@@ -29,7 +30,7 @@ from .sweep import (
     read_results,
 )
 
-__all__ = ["summarize"]
+__all__ = ["summarize", "heatmap_figure", "distributions_figure", "run_settings"]
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -83,12 +84,25 @@ def _short(key: str) -> str:
     return key.split(".")[-1]
 
 
-def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path, settings: str = "") -> bool:
+    fig = heatmap_figure(spec, rows, settings=settings)
+    if fig is None:
+        return False
+    fig.savefig(path)
+    return True
+
+
+def heatmap_figure(spec: SweepSpec, rows: list[dict], *, settings: str = ""):
+    """The success-rate heatmaps of a sweep's rows as a Matplotlib Figure (one panel per
+    facet value; each cell: rate %, its 95 % Wilson interval, n and the guarantee that
+    broke first most often), or None when the spec has no heatmap. A random-mode sweep
+    with many distinct values gets scatter plots instead. ``settings``: what the runs
+    used (backend, duration), for the title."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     if len(spec.heatmap) != 2:
-        return False
+        return None
     xk, yk = spec.heatmap
     facets = _values_of(rows, spec.facet) if spec.facet else [None]
     xs, ys = _values_of(rows, xk), _values_of(rows, yk)
@@ -108,11 +122,15 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
             if fv is not None:
                 ax.set_title(f"{_short(spec.facet)} = {_fmt(fv)}", fontsize=9)
             ax.legend(fontsize=7)
+        fig.suptitle(f"{spec.name}{settings}: success (o) and broken guarantees (x)",
+                     fontsize=9)
         fig.tight_layout()
-        fig.savefig(path)
-        return True
-    fig = Figure(figsize=(1.6 + 0.62 * len(xs) * len(facets) + 0.5 * len(facets),
-                          1.3 + 0.45 * len(ys)), dpi=100, layout="constrained")
+        return fig
+    title = (f"{spec.name}{settings}: success rate % with its 95 % Wilson interval and n\n"
+             "(below: the guarantee that broke first most often)")
+    fig = Figure(figsize=(max(1.6 + 0.62 * len(xs) * len(facets) + 0.5 * len(facets),
+                              _title_width_in(title, 8)),
+                          1.5 + 0.45 * len(ys)), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(facets), squeeze=False)[0]
     im = None
@@ -140,19 +158,34 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
     cb = fig.colorbar(im, ax=list(axes), fraction=0.05, pad=0.02)
     cb.set_label("success rate", fontsize=8)
     cb.ax.tick_params(labelsize=7)
-    fig.suptitle(f"{spec.name}: success rate % with its 95 % Wilson interval and n\n(below: the "
-                 "guarantee that broke first most often)", fontsize=8)
+    fig.suptitle(title, fontsize=8)
+    return fig
+
+
+def _title_width_in(text: str, fontsize: float) -> float:
+    """Width (in) a figure needs for its title ``text`` at ``fontsize`` pt, a margin
+    included (about 0.55 em a character in DejaVu Sans)."""
+    longest = max(len(line) for line in text.splitlines())
+    return 0.4 + longest * 0.55 * fontsize / 72.0
+
+
+def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+    fig = distributions_figure(spec, rows)
+    if fig is None:
+        return False
     fig.savefig(path)
     return True
 
 
-def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+def distributions_figure(spec: SweepSpec, rows: list[dict]):
+    """Box plots of the spec's metrics over the rows, grouped by the first heatmap key,
+    as a Matplotlib Figure, or None when no metric has a value."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     metrics = [m for m in spec.metrics if any(r.get(m) is not None for r in rows)]
     if not metrics:
-        return False
+        return None
     group = spec.heatmap[0] if spec.heatmap else spec.keys[0]
     gvals = _values_of(rows, group)
     cols = min(3, len(metrics))
@@ -172,8 +205,7 @@ def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
         ax.set_title(m, fontsize=8)
         ax.set_xlabel(_short(group), fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
-    return True
+    return fig
 
 
 def _flip_section(spec: SweepSpec, rows: list[dict], summary: dict) -> list[str]:
@@ -203,6 +235,26 @@ def _flip_section(spec: SweepSpec, rows: list[dict], summary: dict) -> list[str]
     return lines + [""]
 
 
+def run_settings(spec: SweepSpec, runs) -> str:
+    """What the runs of ``runs`` (:class:`~rendezvous.lab.sweep.SweepRun`) used, as the
+    summary's titles say it: ``"mujoco, 20 s"``; a duration the sweep varies is
+    ``"20-120 s"``. Read from the resolved scenarios (the spec's ``set`` and the
+    ``--set`` overrides applied), not from the spec's description."""
+    from ..scenario import load_scenario
+
+    durations = set()
+    for r in {r.overrides: r for r in runs}.values():
+        try:
+            durations.add(load_scenario(spec.scenario, overrides=list(r.overrides),
+                                        seed=r.seed).for_backend(spec.backend).duration_s)
+        except ScenarioError:
+            continue
+    if not durations:
+        return spec.backend
+    lo, hi = min(durations), max(durations)
+    return f"{spec.backend}, {lo:g} s" if lo == hi else f"{spec.backend}, {lo:g}-{hi:g} s"
+
+
 def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = None,
               media_prefix: Path | None = None) -> Path:
     """Write the summary of ``out``'s table (report, heatmaps, distributions).
@@ -228,8 +280,11 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
     failed = len(table) - len(rows)
     runs = expand_runs(spec, seeds=spec.seed_universe)
     n = len(rows)
-    lines = [f"# Sweep `{spec.name}`", "", spec.description, "",
-             f"- scenario: `{Path(spec.scenario).name}`, backend: `{spec.backend}`",
+    settings = run_settings(spec, runs)
+    lines = [f"# Sweep `{spec.name}` ({settings} runs)", "",
+             f"The spec's description: {spec.description}", "",
+             f"- scenario: `{Path(spec.scenario).name}`, backend: `{spec.backend}`, "
+             f"duration: {settings.partition(', ')[2] or 'as the scenario'}",
              f"- fixed overrides: {', '.join(f'`{s}`' for s in spec.fixed) or 'none'}",
              f"- parameters ({spec.mode}): " + "; ".join(
                  f"`{k}` in {[_fmt(v) for v in _values_of(rows, k)]}" for k in spec.keys),
@@ -338,7 +393,7 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                              f"{st['p90']:.4g} | {st['min']:.4g} | {st['max']:.4g} |")
         lines.append("")
         figs = []
-        if _heatmaps(spec, rows, out / "heatmap_success.png"):
+        if _heatmaps(spec, rows, out / "heatmap_success.png", settings=f" ({settings})"):
             figs.append("heatmap_success.png")
         if _distributions(spec, rows, out / "distributions.png"):
             figs.append("distributions.png")

@@ -568,6 +568,18 @@ def _check_table_spec(out: Path, spec: SweepSpec) -> None:
                      backend=spec.backend, columns=columns(spec), row_keys=ROW_KEYS)
 
 
+def _seed_major(runs: list[SweepRun], every: list[SweepRun]) -> list[SweepRun]:
+    """``runs`` ordered seed by seed: the first seed of every cell, then the second, ...
+    (seeds and cells in the order of ``every``, the sweep's whole list), so that
+    ``--max-runs N`` fills the grid rather than one cell."""
+    seeds: dict[int, int] = {}
+    cells: dict[tuple, int] = {}
+    for r in every:
+        seeds.setdefault(r.seed, len(seeds))
+        cells.setdefault(r.values, len(cells))
+    return sorted(runs, key=lambda r: (seeds[r.seed], cells[r.values]))
+
+
 def _run_label(r: SweepRun) -> str:
     vals = ", ".join(f"{k}={_literal(v)}" for k, v in r.values)
     return f"run {r.run_id} ({vals}, seed {r.seed})"
@@ -692,8 +704,8 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
     done = {r["run_id"] for r in done_rows}
     runs = expand_runs(spec) if runs is None else list(runs)
     todo = [r for r in runs if r.run_id not in done]
-    if max_runs is not None:
-        todo = todo[:max_runs]
+    if max_runs is not None:  # a quick look: one seed of every cell before the next seed
+        todo = _seed_major(todo, runs)[:max_runs]
     validate_runs(spec, todo)
     if keep_runs and todo:
         _check_runs_folder(out)

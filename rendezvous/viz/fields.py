@@ -4,6 +4,10 @@
   flow lines, as the formula draws it.
 * :func:`weights` (Fig. ``fig:weight``): the connectivity and collision weights b_ij
   and B_ij over distance.
+
+Called alone they draw the paper's constants and say so in the title; a run's
+figures (:func:`rendezvous.viz.figures.make_figures`) pass the run's constants and
+name the run.
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ def dipolar_field(
     params: NavParams | None = None,
     grid: int = 301,
     streamlines: bool = True,
+    window_m: tuple[float, float, float] | None = None,
+    path_xy: np.ndarray | None = None,
+    source: str | None = None,
 ) -> Axes:
     """The informed robot's dipolar function over a disk (paper Fig. ``fig:dipolar``).
 
@@ -53,6 +60,11 @@ def dipolar_field(
       params: navigation constants (``workspace_radius_m`` is replaced).
       grid: samples per axis.
       streamlines: draw the flow of -grad phi_d.
+      window_m: (x centre, y centre, half width) of the square shown, m; default the
+        whole disk. A run's figure shows the part its informed robots cross.
+      path_xy: (T, 2) or (K, T, 2) paths of informed robots to draw over the field, m.
+      source: what the constants are, for the title: ``"paper"`` (the paper's example,
+        the default without ``params``) or a run's name.
 
     Returns:
       the Axes.
@@ -63,11 +75,14 @@ def dipolar_field(
     nav = dataclasses.replace(base, workspace_radius_m=float(workspace_radius_m))
     rw = nav.workspace_radius_m
     gx, gy = (float(v) for v in goal_xy)
+    cx, cy, hw = (0.0, 0.0, rw) if window_m is None else (float(v) for v in window_m)
+    if source is None:
+        source = "paper" if params is None else "given constants"
     with _style():
         ax = _new_axes(ax, (5.6, 4.9))
         ax.grid(False)
-        s = np.linspace(-rw, rw, int(grid))
-        x, y = np.meshgrid(s, s)
+        s = np.linspace(-hw, hw, int(grid))
+        x, y = np.meshgrid(cx + s, cy + s)
         p = np.column_stack([x.ravel(), y.ravel()])
         phi, grad, _ = dipolar(p, (gx, gy), float(goal_theta_rad), nav)
         outside = np.hypot(x, y) > rw
@@ -88,7 +103,7 @@ def dipolar_field(
             mag = np.hypot(u, v)
             with np.errstate(invalid="ignore", divide="ignore"):
                 u, v = u / mag, v / mag
-            ax.streamplot(s, s, u, v, density=1.1, color="#1A1A1A", linewidth=0.5,
+            ax.streamplot(cx + s, cy + s, u, v, density=1.1, color="#1A1A1A", linewidth=0.5,
                           arrowsize=0.7, zorder=3)
         th = float(goal_theta_rad)
         nx, ny = -math.sin(th), math.cos(th)
@@ -98,23 +113,30 @@ def dipolar_field(
         ax.add_patch(Circle((0.0, 0.0), rw, fill=False, ec="black", lw=1.2, zorder=5))
         ax.scatter([gx], [gy], marker="*", s=110, fc=PALETTE["vermillion"], ec="black",
                    lw=0.6, zorder=6, label=r"$p^*$")
-        alen = 0.18 * rw
+        if path_xy is not None:
+            paths = np.asarray(path_xy, dtype=float)
+            for k, path in enumerate(paths.reshape(-1, *paths.shape[-2:])):
+                ax.plot(path[:, 0], path[:, 1], color=PALETTE["sky"], lw=1.8, zorder=5,
+                        label="informed robot's path" if k == 0 else None)
+        alen = 0.18 * hw
         ax.add_patch(FancyArrowPatch((gx, gy), (gx + alen * math.cos(th), gy + alen * math.sin(th)),
                                      arrowstyle="-|>", mutation_scale=12, lw=1.6,
                                      color=PALETTE["vermillion"], zorder=6))
         ax.plot([], [], color="#1A1A1A", lw=0.6, marker=">", ms=3,
                 label=r"flow of $-\nabla\varphi_d$ (direction)")
-        ax.set_xlim(-1.04 * rw, 1.04 * rw)
-        ax.set_ylim(-1.04 * rw, 1.04 * rw)
+        ax.set_xlim(cx - 1.04 * hw, cx + 1.04 * hw)
+        ax.set_ylim(cy - 1.04 * hw, cy + 1.04 * hw)
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_facecolor("white")
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=7)
+        whose = ("the paper's example" if source == "paper" else source)
         ax.set_title(
-            rf"Dipolar function $\varphi_d$: $R_w$ = {rw:g} m, $p^*$ = ({gx:g}, {gy:g}) m, "
-            rf"$\theta^*$ = {math.degrees(th):g}°" "\n"
-            rf"$\alpha$ = {nav.alpha:g}, $\delta_1$ = {nav.delta1_m:g} m, "
+            rf"Dipolar function $\varphi_d$ ({whose}): $R_w$ = {rw:g} m, "
+            rf"$p^*$ = ({gx:g}, {gy:g}) m," "\n"
+            rf"$\theta^*$ = {math.degrees(th):g}°, $\alpha$ = {nav.alpha:g}, "
+            rf"$\delta_1$ = {nav.delta1_m:g} m, "
             rf"$\epsilon$ = {nav.epsilon:g}, $\epsilon_{{nh}}$ = {nav.epsilon_nh:g}"
         )
     return ax
@@ -129,7 +151,8 @@ WEIGHT_FIGURE_PARAMS = NavParams(sensing_radius_m=2.0, delta1_m=0.5, delta2_m=1.
 
 
 def weights(*, ax: Axes | None = None, params: NavParams = WEIGHT_FIGURE_PARAMS,
-            d_max_m: float | None = None, samples: int = 601) -> Axes:
+            d_max_m: float | None = None, samples: int = 601,
+            source: str | None = None) -> Axes:
     """The connectivity weight b_ij and the collision weight B_ij (paper Fig. ``fig:weight``).
 
     Both against the inter-robot distance d (m), with the caption's constants
@@ -144,6 +167,8 @@ def weights(*, ax: Axes | None = None, params: NavParams = WEIGHT_FIGURE_PARAMS,
       params: the constants (R, delta1, delta2, epsilon are used).
       d_max_m: right end of the distance axis, m; default R + delta2 / 2.
       samples: number of distances.
+      source: what the constants are, for the title (a run's name); default "the
+        paper's Fig. 3 caption" for :data:`WEIGHT_FIGURE_PARAMS`.
 
     Returns:
       the Axes.
@@ -177,8 +202,12 @@ def weights(*, ax: Axes | None = None, params: NavParams = WEIGHT_FIGURE_PARAMS,
         ax.set_ylim(-0.03, 1.05)
         ax.set_xlabel(r"inter-robot distance $d_{ij}$ (m)")
         ax.set_ylabel("weight (dimensionless)")
-        ax.set_title(rf"Weights $b_{{ij}}$, $B_{{ij}}$: $\delta_1$ = {d1:g} m, "
-                     rf"$\delta_2$ = {d2:g} m, $R$ = {r:g} m, $\epsilon$ = {eps:g}")
+        if source is None:
+            source = ("the paper's caption" if params == WEIGHT_FIGURE_PARAMS
+                      else "given constants")
+        ax.set_title(rf"Weights $b_{{ij}}$, $B_{{ij}}$ ({source}):" "\n"
+                     rf"$\delta_1$ = {d1:g} m, $\delta_2$ = {d2:g} m, $R$ = {r:g} m, "
+                     rf"$\epsilon$ = {eps:g}")
         pts = np.array([[0.0, eps], [d1, 1 - eps], [r - d2, 1 - eps], [r, eps]])
         ax.plot(pts[:, 0], pts[:, 1], ls="", marker="o", ms=3.5, mfc="white", mec="black",
                 mew=0.8, zorder=4, label=r"$\epsilon$ and $1-\epsilon$")

@@ -6,10 +6,13 @@
   time, R and delta1 marked, the phase with collision avoidance on shaded.
 * :func:`interaction_graph` (Fig. ``fig:graph``): the initial directed graph,
   child -> parent.
-* :func:`dipolar_field` (Fig. ``fig:dipolar``): phi_d over a disk workspace of
-  R_w = 5 m with the flow of -grad phi_d.
-* :func:`weights` (Fig. ``fig:weight``): b_ij and B_ij against distance with
-  the caption's delta1 = 0.5 m, delta2 = 1 m, R = 2 m, epsilon = 0.01.
+* :func:`dipolar_field` (Fig. ``fig:dipolar``): phi_d over a disk workspace with
+  the flow of -grad phi_d; alone, the paper's example (R_w = 5 m); in a run's
+  figures, the run's constants over the square its informed robots cross, with
+  their paths.
+* :func:`weights` (Fig. ``fig:weight``): b_ij and B_ij against distance; alone, the
+  caption's delta1 = 0.5 m, delta2 = 1 m, R = 2 m, epsilon = 0.01; in a run's
+  figures, the run's.
 
 :func:`make_figures` writes all five as PNG files (``trajectories.png``,
 ``distances.png``, ``graph.png``, ``dipolar.png``, ``weights.png``) into
@@ -67,6 +70,7 @@ __all__ = [
     "WEIGHT_FIGURE_PARAMS",
     "dipolar_field",
     "distances",
+    "figure_axes",
     "interaction_graph",
     "make_figures",
     "trajectories",
@@ -579,20 +583,48 @@ def make_figures(run_dir, *, out_dir: Path | str | None = None) -> list[Path]:
     return [out / FIGURE_FILES[key] for key in FIGURE_FILES]
 
 
+def _run_dipolar(run: _Run) -> Axes:
+    """The dipolar function with the run's constants (R_w, p*, theta*, alpha, delta1,
+    epsilon, epsilon_nh), over the square its informed robots cross and p*, with their
+    paths."""
+    nav = run.scenario.nav_params()
+    gx, gy, gth = (float(v) for v in run.goal)
+    paths = run.pose[:, run.informed, :2].transpose(1, 0, 2)  # (K, T, 2)
+    pts = np.concatenate([paths.reshape(-1, 2), [[gx, gy]]])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    half = min(max(0.5 * float(np.max(hi - lo)) * 1.15, 2.0), nav.workspace_radius_m)
+    mid = 0.5 * (lo + hi)
+    return dipolar_field(workspace_radius_m=nav.workspace_radius_m, goal_xy=(gx, gy),
+                         goal_theta_rad=gth, params=nav, window_m=(mid[0], mid[1], half),
+                         path_xy=paths, source=f"run {run.scenario.name!r}")
+
+
+_MAKERS: dict[str, Callable[[_Run], Axes]] = {
+    "trajectories": lambda run: trajectories(run),
+    "distances": lambda run: distances(run),
+    "graph": lambda run: interaction_graph(run),
+    "dipolar": _run_dipolar,
+    "weights": lambda run: weights(params=run.scenario.nav_params(),
+                                   source=f"run {run.scenario.name!r}"),
+}
+
+
+def figure_axes(run_dir, key: str) -> Axes:
+    """The Axes of the run's figure ``key`` (a key of :data:`FIGURE_FILES`), as
+    :func:`make_figures` draws it (``ax.figure`` is the whole figure)."""
+    if key not in _MAKERS:
+        raise RendezvousError(f"figure: unknown {key!r}; valid: {', '.join(_MAKERS)}")
+    with _style():
+        return _MAKERS[key](_as_run(run_dir))
+
+
 def _write_figures(run: _Run, out: Path) -> None:
-    makers: dict[str, Callable[[], Axes]] = {
-        "trajectories": lambda: trajectories(run),
-        "distances": lambda: distances(run),
-        "graph": lambda: interaction_graph(run),
-        "dipolar": lambda: dipolar_field(),
-        "weights": lambda: weights(),
-    }
-    for key, maker in makers.items():
-        with _style():
-            ax = maker()
-            fig = ax.figure
-            try:
+    for key in _MAKERS:
+        fig = figure_axes(run, key).figure
+        try:
+            with _style():
                 _save_atomic(fig, out / FIGURE_FILES[key])
-            finally:
-                fig.clear()
+        finally:
+            fig.clear()
 
