@@ -240,3 +240,28 @@ def test_backend_names_match_the_run_registry():
     from rendezvous.scenario import BACKEND_NAMES
 
     assert set(BACKENDS) == set(BACKEND_NAMES)
+
+
+def test_a_scenario_builds_on_the_files_it_includes(tmp_path):
+    """include = a file (relative to the including one) or a shipped name; tables merge
+    key by key, the including file on top; every file read is listed (what a sweep's run
+    ids hash, rendezvous.lab.inputs)."""
+    from rendezvous.scenario.files import read_sources
+
+    base = tmp_path / "base.toml"
+    base.write_text('include = "paper"\nduration_s = 7.0\n[goal]\ny_m = 2.0\n')
+    top = tmp_path / "sub" / "top.toml"
+    top.parent.mkdir()
+    top.write_text('include = ["../base.toml"]\n[goal]\nx_m = -1.0\n')
+    sc = load_scenario(top)
+    assert sc.duration_s == 7.0 and (sc.goal.x_m, sc.goal.y_m) == (-1.0, 2.0)
+    assert [r.x_m for r in sc.robots] == [r.x_m for r in load_scenario("paper").robots]
+    assert [p.name for p, _ in read_sources(top)[2]] == ["top.toml", "base.toml", "paper.toml"]
+    base.write_text('include = "sub/top.toml"\n')
+    with pytest.raises(ScenarioError, match="includes itself"):
+        load_scenario(top)
+    for bad, match in (('include = "nowhere.toml"\n', "nowhere.toml"),
+                       ("include = 3\n", "must be a file name")):
+        base.write_text(bad)
+        with pytest.raises(ScenarioError, match=match):
+            load_scenario(top)

@@ -1,4 +1,5 @@
-"""Scenario files: the shipped presets, reading a document, loading a scenario."""
+"""Scenario files: the shipped presets, reading a document (and the files it includes),
+loading a scenario."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from .document import apply_overrides
 from .parse import parse_scenario
 from .spec import Scenario
 
-__all__ = ["shipped_scenarios", "read_document", "load_scenario"]
+__all__ = ["shipped_scenarios", "read_document", "read_sources", "load_scenario",
+           "scenario_from_document", "INCLUDE_KEY"]
 
 
 # ----------------------------------------------------------------------------
@@ -25,18 +27,33 @@ def shipped_scenarios() -> dict[str, Path]:
     return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
 
 
-def read_document(name_or_path: str | Path) -> tuple[dict, str]:
-    """The raw TOML document of a shipped scenario name or a file path."""
+INCLUDE_KEY = "include"
+"""A scenario's top-level key naming the files it builds on (module :func:`read_sources`)."""
+
+
+def _locate(name_or_path: str | Path, *, base: Path | None = None,
+            field: str | None = None) -> Path:
+    """The file of a shipped scenario name or a path (relative to ``base``, an including
+    file's folder)."""
     shipped = shipped_scenarios()
+    text = str(name_or_path)
     path = Path(name_or_path)
-    if str(name_or_path) in shipped:
-        path = shipped[str(name_or_path)]
-    elif not path.exists():
-        raise UnknownNameError("scenario (shipped name or existing .toml path)",
-                               str(name_or_path), shipped)
+    if base is not None and not path.is_absolute():
+        path = base / path
+    if text in shipped:
+        return shipped[text]
+    if not path.exists():
+        if field is not None:
+            raise ScenarioError(field, f"{text!r} is neither a file (relative to {base}) nor a "
+                                       f"shipped scenario ({', '.join(sorted(shipped))})")
+        raise UnknownNameError("scenario (shipped name or existing .toml path)", text, shipped)
     if path.is_dir():
-        raise ScenarioError(str(path), "is a folder; give a scenario .toml file or a shipped "
-                                       f"name ({', '.join(sorted(shipped))})")
+        raise ScenarioError(field or str(path), f"{path} is a folder; give a scenario .toml file "
+                                                f"or a shipped name ({', '.join(sorted(shipped))})")
+    return path
+
+
+def _read_toml(path: Path) -> tuple[dict, bytes]:
     try:
         with open(path, "rb") as f:
             data = f.read()
@@ -49,18 +66,76 @@ def read_document(name_or_path: str | Path) -> tuple[dict, str]:
                                        f"{data[e.start:e.start + 1]!r}); a scenario is a TOML "
                                        "file") from None
     try:
-        return tomllib.loads(text), str(path)
+        return tomllib.loads(text), data
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(str(path), f"not valid TOML: {e}") from None
 
 
-def load_scenario(name_or_path: str | Path, *, overrides: list[str] | None = None,
-                  seed: int | None = None) -> Scenario:
-    """Load, override (``key=value`` strings) and validate a scenario."""
-    doc, source = read_document(name_or_path)
+def _merge(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base``: tables merged key by key, anything else replaced."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_sources(name_or_path: str | Path, *, _chain: tuple[Path, ...] = (),
+                 _field: str | None = None) -> tuple[dict, str, tuple[tuple[Path, bytes], ...]]:
+    """The TOML document of a shipped scenario name or a file path, its includes merged,
+    where it came from, and every file read: ``(doc, source, ((path, bytes), ...))``.
+
+    ``include = "base.toml"`` (or a list of them; paths relative to the including file,
+    or shipped scenario names) at the top of a scenario: the included documents, in
+    order, then this one on top (tables merged key by key, other values replaced).
+    Includes may include; a file that includes itself is refused.
+
+    Raises:
+      ScenarioError: an unreadable file, bad TOML, a bad or circular include.
+      UnknownNameError: neither a shipped scenario nor an existing file.
+    """
+    base = _chain[-1].parent if _chain else None
+    path = _locate(name_or_path, base=base, field=_field)
+    real = path.resolve()
+    if real in _chain:
+        raise ScenarioError(_field or INCLUDE_KEY, "includes itself: " + " -> ".join(
+            str(p) for p in (*_chain, real)))
+    doc, data = _read_toml(path)
+    files: list[tuple[Path, bytes]] = [(path, data)]
+    names = doc.pop(INCLUDE_KEY, None)
+    if names is None:
+        return doc, str(path), tuple(files)
+    field = f"{path}: {INCLUDE_KEY}"
+    if isinstance(names, str):
+        names = [names]
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names):
+        raise ScenarioError(field, f"must be a file name or a list of file names, got {names!r}")
+    merged: dict = {}
+    for name in names:
+        sub, _, more = read_sources(name, _chain=(*_chain, real), _field=field)
+        merged = _merge(merged, sub)
+        files.extend(more)
+    return _merge(merged, doc), str(path), tuple(files)
+
+
+def read_document(name_or_path: str | Path) -> tuple[dict, str]:
+    """The raw TOML document of a shipped scenario name or a file path (its includes
+    merged: :func:`read_sources`)."""
+    doc, source, _ = read_sources(name_or_path)
+    return doc, source
+
+
+def scenario_from_document(doc: dict, *, source: str, overrides: list[str] | None = None,
+                           seed: int | None = None) -> Scenario:
+    """Override (``key=value`` strings) and validate a scenario document."""
     user = list(overrides or [])
     if seed is not None:
         user.append(f"seed={int(seed)}")
     sc = parse_scenario(apply_overrides(doc, user), source=source)
     return dataclasses.replace(sc, source=doc, overrides=tuple(user))
 
+
+def load_scenario(name_or_path: str | Path, *, overrides: list[str] | None = None,
+                  seed: int | None = None) -> Scenario:
+    """Load, override (``key=value`` strings) and validate a scenario."""
+    doc, source = read_document(name_or_path)
+    return scenario_from_document(doc, source=source, overrides=overrides, seed=seed)
