@@ -11,8 +11,9 @@ A run writes::
 
 :func:`write_run_dir` writes it; :func:`read_run` reads it back (figures, video
 replay, the lab). The directory is written as a whole (:mod:`rendezvous.run.outdir`):
-built in a hidden sibling, then swapped in, so a folder always holds exactly one
-run; a folder that holds anything but a run is refused. Single files are written
+built in a hidden sibling, its manifest written last (:mod:`rendezvous.run.manifest`),
+then swapped in, so a folder always holds exactly one run; a folder that holds
+anything rendezvous cannot prove it wrote is refused. Single files are written
 atomically (a temporary file in the same folder, then a rename): a crash leaves
 the last complete file, never a truncated one. :func:`atomic_write_bytes` /
 :func:`atomic_write_text` / :func:`atomic_savez` are the package's one atomic
@@ -29,12 +30,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import platform
 import shutil
-import tempfile
 import zipfile
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,47 +41,23 @@ import numpy as np
 from .. import __version__
 from ..errors import RendezvousError
 from ..scenario import Scenario, load_scenario
-from .outdir import UMASK, staged_dir
+from .atomic import atomic_write, atomic_write_bytes, atomic_write_text
+from .outdir import staged_dir
 
-__all__ = ["RUN_FILES", "RunData", "read_run", "write_run_dir", "write_run_files", "atomic_write",
+__all__ = ["RUN_FILES", "RESULT_VERSION", "RunData", "read_run", "write_run_dir",
+           "write_run_files", "atomic_write",
            "atomic_write_bytes", "atomic_write_text", "atomic_savez", "dumps_json", "strict_json",
            "RunDirError"]
 
 RUN_FILES = ("scenario.toml", "trajectory.npz", "metrics.json", "run.json", "model.xml")
 """The files of the run contract (model.xml for the MuJoCo backend only)."""
+RESULT_VERSION = 1
+"""The version of what a run computes from its inputs: raise it with any change of the code
+that changes a run's recording or metrics. It is in ``run.json`` and in every sweep run id
+and table identity (rendezvous.lab.inputs), so a sweep never serves rows of older code."""
 
 
 # ----------------------------------------------------------------------------- atomic files
-
-
-def atomic_write(path: Path | str, write: Callable, *, fsync: bool = False) -> None:
-    """Write ``path`` atomically: ``write(f)`` fills a temporary binary file beside it,
-    which is then renamed over ``path`` (with ``fsync``, flushed to disk first)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            if fsync:
-                f.flush()
-                os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~UMASK)  # mkstemp makes 0600; a file gets the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def atomic_write_bytes(path: Path | str, data: bytes, *, fsync: bool = False) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then rename)."""
-    atomic_write(path, lambda f: f.write(data), fsync=fsync)
-
-
-def atomic_write_text(path: Path | str, text: str, *, fsync: bool = False) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    atomic_write_bytes(path, text.encode("utf-8"), fsync=fsync)
 
 
 def atomic_savez(path: Path | str, arrays: dict[str, np.ndarray]) -> None:
@@ -217,6 +191,7 @@ def write_run_files(
         "duration_s": scenario.duration_s,
         "fast_path": bool(traj.fast_path),
         "rendezvous_version": __version__,
+        "result_version": RESULT_VERSION,
         "python": platform.python_version(),
         "numpy": np.__version__,
         "perturbations": list(scenario.perturbations.active()),
