@@ -69,8 +69,13 @@ def _until(text: str):
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
+    """runs/KIND/NAME[-BACKEND]-TIMESTAMP, NAME (a scenario's) made a safe file name."""
+    from .run.outdir import path_name
+
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    parts = [Path(name).stem] + ([backend] if backend else []) + [stamp]
+    stem = name[:-5] if name.endswith(".toml") else name
+    parts = [path_name(Path(stem).name if "/" in stem else stem)] + (
+        [backend] if backend else []) + [stamp]
     return Path("runs") / kind / "-".join(parts)
 
 
@@ -149,7 +154,15 @@ def _cmd_sweep(args) -> int:
         if bad:
             raise ScenarioError("--set", f"must be KEY=VALUE, got {bad[0]!r}")
         spec = dataclasses.replace(spec, fixed=spec.fixed + tuple(args.overrides))
-    out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
+    from .run.outdir import path_name
+
+    out = Path(args.out) if args.out else Path("runs") / "sweep" / path_name(spec.name)
+    media = Path(args.media) / path_name(spec.name) if args.media and not args.no_summary \
+        else None
+    if media is not None:  # a file of the user's in the way is found before anything runs
+        from .lab.summary import media_slots
+
+        media_slots(media)
     report = None
     if not args.summary_only:
         try:
@@ -173,8 +186,7 @@ def _cmd_sweep(args) -> int:
                  else "")
               + (f", {report.retried} retried" if report.retried else ""))
     if not args.no_summary:
-        path = summarize(spec, out, report=report,
-                         media_prefix=Path(args.media) / spec.name if args.media else None)
+        path = summarize(spec, out, report=report, media_prefix=media)
         print(f"summary: {path}")
     if report is not None and report.failed:
         first = next(r for r in report.rows if r["status"] == "error")
@@ -198,6 +210,14 @@ def _cmd_run(args) -> int:
         print(f"rendezvous: fault during the run: {e}", file=sys.stderr)
         print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
         return 1
+    except Interrupted as e:
+        if e.committed is None or not args.figures:
+            raise
+        _interrupted(e)  # the run is whole, the figures were not drawn: still interrupted
+        print(f"rendezvous: the figures were not drawn (`rendezvous figures {out}` draws "
+              "them)", file=sys.stderr)
+        return e.exit_code
+    _say_dropped(out, res.dropped)
     if args.figures:
         from .viz.figures import make_figures
 
@@ -205,6 +225,13 @@ def _cmd_run(args) -> int:
     print(json.dumps(res.metrics, indent=2))
     print(f"run directory: {res.run_dir}")
     return 0
+
+
+def _say_dropped(out: Path, dropped) -> None:
+    """Name what the previous run in ``out`` held that was drawn from it (now removed)."""
+    if dropped:
+        print(f"rendezvous: {out} held a previous run, now replaced; removed with it, as "
+              f"drawn from it: {', '.join(dropped)}", file=sys.stderr)
 
 
 def _cmd_figures(args) -> int:
@@ -255,7 +282,7 @@ def _cmd_video(args) -> int:
     from .errors import RenderError
     from .run.outdir import check_output_file
     from .viz.render import Style
-    from .viz.video import parse_size, render_video
+    from .viz.video import check_video_out, parse_size, render_video
 
     target = Path(args.target)
     is_run = target.is_dir() and (target / "trajectory.npz").is_file()
@@ -273,22 +300,34 @@ def _cmd_video(args) -> int:
         run_dir = target
     else:
         from .run.loop import run
+        from .run.manifest import check_location, check_owned
         from .scenario.files import load_scenario
 
-        if args.out:  # found before the run, not after it
-            check_output_file(args.out)
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"
         run_dir = Path(args.run_dir) if args.run_dir else _default_out("run", sc.name, backend)
+        # both places are checked before the run, not after it
+        check_owned(check_location(run_dir, "run", flag="--run-dir"), ("run",), flag="--run-dir")
+        if args.out:
+            check_output_file(check_video_out(args.out, run_dir, replaced=True).path)
         print(f"rendezvous: running {sc.name} on {backend} into {run_dir}", file=sys.stderr)
         try:
-            run(sc, backend=backend, out=run_dir, progress=not args.quiet)
+            _say_dropped(run_dir, run(sc, backend=backend, out=run_dir,
+                                      progress=not args.quiet).dropped)
         except SimulationError as e:
             fault = e
             print(f"rendezvous: fault during the run: {e}; rendering what was recorded",
                   file=sys.stderr)
+        except Interrupted as e:
+            if e.committed is None:
+                raise
+            _interrupted(e)  # the run is whole; the video was not rendered
+            print(f"rendezvous: no video was rendered (`rendezvous video {run_dir}` renders "
+                  "it)", file=sys.stderr)
+            return e.exit_code
         print(f"run directory: {run_dir}")
-    out = check_output_file(Path(args.out) if args.out else run_dir / "video.mp4")
+    out = Path(args.out) if args.out else run_dir / "video.mp4"
+    check_output_file(check_video_out(out, run_dir).path)
     cameras = args.cameras if args.cameras else [args.camera or "overview"]
     try:
         res = render_video(run_dir, out, cameras=cameras,
@@ -486,6 +525,11 @@ def _interrupted(e: KeyboardInterrupt) -> int:
         import signal
 
         e = Interrupted(signal.SIGINT)  # a plain KeyboardInterrupt
+    if e.committed is not None:  # too late to stop it: what was asked for is complete
+        status = f" (run.json: status \"{e.status}\")" if e.status else ""
+        print(f"rendezvous: {e.signal_name} came as {e.committed} was being written; it was "
+              f"written whole{status}", file=sys.stderr)
+        return 0
     print(f"rendezvous: {e}", file=sys.stderr)
     if e.run_dir is not None:
         print(f"rendezvous: what was recorded is in {e.run_dir} (run.json: status "

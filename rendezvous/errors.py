@@ -76,6 +76,13 @@ class OutputError(RendezvousError, OSError):
     wanted, or a folder that holds another kind of output (the message names it)."""
 
 
+class OwnershipError(OutputError):
+    """An output location holding something rendezvous cannot prove it wrote: a file
+    its folder's manifest does not list, a file changed since, a symbolic link, a
+    manifest that is not valid, or a folder with no manifest that is not empty
+    (rendezvous.run.manifest). Nothing was changed; the message names the first one."""
+
+
 class Interrupted(KeyboardInterrupt):
     """A run or a command ended by a signal (SIGINT, SIGTERM).
 
@@ -87,12 +94,18 @@ class Interrupted(KeyboardInterrupt):
       signum: the signal number.
       time_s: simulated time the run reached, s (None outside a run).
       run_dir: the directory holding what was recorded, if any.
+      committed: the output folder the signal came too late to stop: it holds the
+        complete new output (the signal arrived while it was being committed).
+      status: with ``committed`` a run's, its ``run.json`` status (``ok``, ``fault``).
     """
 
-    def __init__(self, signum: int, *, time_s: float | None = None, run_dir=None):
+    def __init__(self, signum: int, *, time_s: float | None = None, run_dir=None,
+                 committed=None, status: str | None = None):
         self.signum = int(signum)
         self.time_s = None if time_s is None else float(time_s)
         self.run_dir = run_dir
+        self.committed = committed
+        self.status = status
         super().__init__(self.message)
 
     @property

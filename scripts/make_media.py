@@ -82,8 +82,10 @@ def main(argv=None) -> int:
             files[p.name] = sha256(MEDIA / p.name)
             print(MEDIA / p.name)
         gif = MEDIA / GIF["file"]
-        render_video(run_dir, out=gif, size=tuple(GIF["size"]), fps=GIF["fps"],
+        drawn = Path(tmp) / GIF["file"]  # media/ is no output folder: the GIF is copied in
+        render_video(run_dir, out=drawn, size=tuple(GIF["size"]), fps=GIF["fps"],
                      speed=GIF["speed"], until=GIF["until"], progress=True)
+        shutil.copy(drawn, gif)
         files[gif.name] = sha256(gif)
         print(gif, f"{gif.stat().st_size / 1e6:.1f} MB")
         manifest = {

@@ -7,6 +7,29 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def owned_table(spec, out, rows=()):
+    """A sweep folder rendezvous owns (its manifest and ``sweep.json``) holding ``spec``'s
+    table, written by rendezvous empty, then ``rows`` appended by hand (as a sweep appends
+    them; metrics an ``ok`` or ``fault`` row does not set are null). Returns the folder."""
+    import json
+
+    from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
+    from rendezvous.core.metrics import METRIC_KEYS
+    from rendezvous.lab.inputs import sweep_inputs
+    from rendezvous.lab.sweep import check_table_spec, columns
+    from rendezvous.lab.table import RESULTS_JSONL, open_sweep_folder, rewrite_table
+
+    out = open_sweep_folder(out)
+    check_table_spec(out, spec, sweep_inputs(spec.scenario, spec.backend))
+    rewrite_table(out, [], columns(spec))
+    with open(out / RESULTS_JSONL, "a") as f:
+        for row in rows:
+            if row.get("status") in ("ok", "fault"):
+                row = {**dict.fromkeys((*METRIC_KEYS, *DIAGNOSTIC_KEYS)), **row}
+            f.write(json.dumps(row) + "\n")
+    return out
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)

@@ -78,8 +78,8 @@ def test_a_reused_folder_holds_only_the_new_run(tmp_path):
     make_figures(d)
     assert (d / "model.xml").is_file() and (d / "figures").is_dir()
     run(sc, backend="kinematic", out=d)
-    assert sorted(p.name for p in d.iterdir()) == ["metrics.json", "run.json", "scenario.toml",
-                                                   "trajectory.npz"]
+    assert sorted(p.name for p in d.iterdir()) == [".rendezvous-manifest.json", "metrics.json",
+                                                   "run.json", "scenario.toml", "trajectory.npz"]
     data = read_run(d)
     assert data.backend == "kinematic" and data.model_xml is None
     assert [p.name for p in tmp_path.iterdir()] == ["x"]  # no staging folder left behind
@@ -159,8 +159,11 @@ def _cpu_s(pid: int) -> float:
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_ends_the_run_and_keeps_what_was_recorded(tmp_path, sig, code):
     """SIGINT / SIGTERM a few seconds into a run: the run directory holds what was
-    recorded and says so; exit 130 / 143 (before: no directory at all)."""
+    recorded and says so; exit 130 / 143 (before: no directory at all). The folder held
+    a run: nothing of it, and no staging folder, is left beside the new one."""
     d = tmp_path / "run"
+    assert main(["run", "paper", "--backend", "kinematic", "--set", "duration_s=0.2",
+                 "--quiet", "--out", str(d)]) == 0
     p = start("run", "paper", "--backend", "kinematic", "--set", LONG, "--quiet",
               "--out", str(d))
     try:
@@ -304,4 +307,13 @@ def test_bad_inputs_give_one_line_and_exit_2(tmp_path, capsys):
     table.mkdir()
     (table / "results.jsonl").write_text('{"run_id": "a", "status": "ok"}\n[1, 2]\n{}\n')
     line = _error_of(capsys, ["sweep", "slip_vs_torque", "--out", str(table), "--summary-only"])
+    assert "holds results.jsonl, which rendezvous did not write" in line  # a hand-made table
+    assert main(["sweep", "slip_vs_torque", "--out", str(table.with_name("t")), "--quiet",
+                 "--workers", "1", "--max-runs", "1", "--set", "duration_s=0.1",
+                 "--no-summary"]) == 0
+    capsys.readouterr()
+    with open(table.with_name("t") / "results.jsonl", "a") as f:
+        f.write("[1, 2]\n{}\n")  # lines added by hand to a table rendezvous wrote
+    line = _error_of(capsys, ["sweep", "slip_vs_torque", "--out", str(table.with_name("t")),
+                              "--summary-only"])
     assert "results.jsonl: line 2 is not a row" in line

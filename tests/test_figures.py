@@ -50,7 +50,8 @@ def test_make_figures_writes_five_pngs(run_dir):
     for p in paths:
         _check_png(p)
     # atomic writes leave no temporary files; no figure registered with pyplot
-    assert sorted(f.name for f in (run_dir / "figures").iterdir()) == sorted(EXPECTED)
+    assert sorted(f.name for f in (run_dir / "figures").iterdir()) == sorted(
+        [".rendezvous-manifest.json", *EXPECTED])
     assert plt.get_fignums() == before
 
 
@@ -59,7 +60,8 @@ def test_make_figures_out_dir_and_rewrite(run_dir, tmp_path):
     first = figures.make_figures(run_dir, out_dir=out)
     again = figures.make_figures(run_dir, out_dir=out)
     assert first == again and all(p.parent == out for p in again)
-    assert sorted(f.name for f in out.iterdir()) == sorted(EXPECTED)
+    assert sorted(f.name for f in out.iterdir()) == sorted([".rendezvous-manifest.json",
+                                                            *EXPECTED])
 
 
 def _line(ax, gid):

@@ -74,8 +74,10 @@ def test_sweep_summary_reports_each_rate_with_n_and_its_interval(tmp_path):
     """A hand-made results table: cell A 5/10, cell B 0/10, cell C 10/10 (known Wilson values)."""
     import json
 
+    from conftest import owned_table
+
     from rendezvous.lab.summary import summarize
-    from rendezvous.lab.sweep import RESULTS_JSONL, expand_runs, load_sweep
+    from rendezvous.lab.sweep import expand_runs, load_sweep
 
     spec_path = tmp_path / "s.toml"
     spec_path.write_text('name = "known"\nscenario = "paper"\nbackend = "kinematic"\n'
@@ -83,8 +85,6 @@ def test_sweep_summary_reports_each_rate_with_n_and_its_interval(tmp_path):
                          '"perturbations.sensing.position_noise_m" = [0.0, 0.01, 0.02]\n'
                          '"perturbations.sensing.dropout_probability" = [0.0]\n')
     spec = load_sweep(spec_path)
-    out = tmp_path / "out"
-    out.mkdir()
     wins = {0.0: 5, 0.01: 0, 0.02: 10}
     rows = []
     for r in expand_runs(spec):
@@ -94,7 +94,7 @@ def test_sweep_summary_reports_each_rate_with_n_and_its_interval(tmp_path):
                      "message": "", "success": ok,
                      "first_broken_guarantee": None if ok else "connectivity",
                      "max_edge_length_m": 1.5, "wall_time_s": 1.0})
-    (out / RESULTS_JSONL).write_text("".join(json.dumps(x) + "\n" for x in rows))
+    out = owned_table(spec, tmp_path / "out", rows)
     text = summarize(spec, out).read_text()
     assert "15/30 = 50 % [33, 67]" in text  # overall (Wilson 15/30: 0.3315-0.6685)
     for cell in ("5/10 = 50 % [24, 76]", "0/10 = 0 % [0, 28] (connectivity)",

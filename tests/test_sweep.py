@@ -246,6 +246,11 @@ def test_effort_column_is_the_integral_of_the_wheel_torques_and_old_tables_resum
     assert all(r["tip_overs"] == 0 for r in rows)  # MuJoCo: the tip-over columns too
     # the same table as older versions wrote it: no effort column and no tip-over columns
     # (before effort_torque_sq), or effort but no tip-over columns (before TIP_KEYS)
+    from rendezvous.run.manifest import record_owned
+
+    def as_written(*names):  # as an older rendezvous wrote them: listed in the manifest
+        record_owned(out, names, kind="sweep", append=names[0] == RESULTS_JSONL)
+
     first = json.loads((out / RESULTS_JSONL).read_text().splitlines()[0])
     for dropped in (ROW_KEYS, TIP_KEYS):
         meta = json.loads((out / "sweep.json").read_text())
@@ -253,6 +258,8 @@ def test_effort_column_is_the_integral_of_the_wheel_torques_and_old_tables_resum
         (out / "sweep.json").write_text(json.dumps(meta))
         old = {k: v for k, v in first.items() if k not in dropped}
         (out / RESULTS_JSONL).write_text(json.dumps(old) + "\n")  # the other seed runs again
+        as_written("sweep.json")
+        as_written(RESULTS_JSONL)
         run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False)
         rows = {r["seed"]: r for r in read_results(out)}
         assert len(rows) == 2 and all(rows[old["seed"]].get(k) is None for k in dropped)
@@ -265,5 +272,6 @@ def test_effort_column_is_the_integral_of_the_wheel_torques_and_old_tables_resum
     # a table with other columns is still refused
     meta["columns"] = meta["columns"][:-1] + ["something_else"]
     (out / "sweep.json").write_text(json.dumps(meta))
+    as_written("sweep.json")
     with pytest.raises(ScenarioError, match="holds the results of another sweep"):
         run_sweep(load_sweep(str(spec)), out=out, workers=1, progress=False)

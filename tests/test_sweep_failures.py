@@ -161,15 +161,23 @@ def test_workers_end_within_seconds_when_the_parent_dies(tmp_path, sig):
 
 
 def test_a_run_that_failed_outside_its_scenario_is_retried(tmp_path, capsys):
-    """A run directory that cannot be written (here: a file in its place) makes an
-    error row; the sweep says so (exit 1) and the next run retries it. Before: the
-    error row counted as done forever, and the summary as a failure."""
+    """A run directory that cannot be written (here: a kept run whose metrics.json was
+    edited by hand is in its place, which rendezvous does not replace) makes an error
+    row; the sweep says so (exit 1) and the next run retries it. Before: the error row
+    counted as done forever, and the summary as a failure."""
+    import shutil
+
+    from rendezvous.run.loop import run
+    from rendezvous.scenario import load_scenario
+
     spec_path = write_spec(tmp_path)
     out = tmp_path / "out"
     spec = load_sweep(spec_path)
     run_sweep(spec, out=out, workers=1, progress=False, keep_runs=True, max_runs=2)
     blocked = expand_runs(spec)[3].run_id
-    (out / "runs" / blocked).write_text("in the way")
+    run(load_scenario("paper", overrides=["duration_s=0.1"]), backend="kinematic",
+        out=out / "runs" / blocked)
+    (out / "runs" / blocked / "metrics.json").write_text("{}")  # edited: no longer ours
     argv = ["sweep", str(spec_path), "--out", str(out), "--workers", "1", "--quiet",
             "--keep-runs"]
     assert main(argv) == 1
@@ -179,7 +187,7 @@ def test_a_run_that_failed_outside_its_scenario_is_retried(tmp_path, capsys):
     assert rows[blocked]["status"] == "error" and len(rows) == 8
     assert "not counted: 1 runs" in (out / "summary.md").read_text()
     assert json.loads((out / "summary.json").read_text())["runs"] == 7
-    (out / "runs" / blocked).unlink()
+    shutil.rmtree(out / "runs" / blocked)
     assert main(argv) == 0
     assert "1 retried" in capsys.readouterr().out
     rows = read_results(out)
@@ -215,10 +223,11 @@ def test_a_lock_left_by_a_dead_process_is_taken_over(tmp_path):
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
     out = tmp_path / "out"
-    out.mkdir()
+    argv = ["sweep", str(write_spec(tmp_path)), "--out", str(out), "--workers", "1", "--quiet",
+            "--no-summary"]
+    assert main([*argv, "--max-runs", "1"]) == 0
     (out / ".lock").write_text(json.dumps({"pid": gone.pid, "host": "here", "since": 0}))
-    assert main(["sweep", str(write_spec(tmp_path)), "--out", str(out), "--workers", "1",
-                 "--quiet", "--no-summary"]) == 0
+    assert main(argv) == 0
     assert len(read_results(out)) == 8
 
 

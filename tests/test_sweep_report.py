@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import owned_table
 
 from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
 from rendezvous.core.metrics import METRIC_KEYS
@@ -178,8 +179,8 @@ def _cells(row: str) -> list:
 
 
 def _write_table(spec, out: Path, table, *, extra=None) -> list[dict]:
-    """results.jsonl with one hand-made row per run of ``spec``."""
-    out.mkdir(parents=True, exist_ok=True)
+    """results.jsonl with one hand-made row per run of ``spec`` (metrics it does not set
+    null), in a folder rendezvous owns."""
     rows = []
     for k, run in enumerate(expand_runs(spec)):
         vals = dict(run.values)
@@ -192,9 +193,7 @@ def _write_table(spec, out: Path, table, *, extra=None) -> list[dict]:
         if extra:
             row.update(extra(run))
         rows.append(row)
-    with open(out / RESULTS_JSONL, "w") as f:
-        for row in rows:
-            f.write(json.dumps(row) + "\n")
+    owned_table(spec, out, rows)
     return rows
 
 
@@ -258,10 +257,8 @@ def test_summary_counts_only_this_specs_runs_and_reports_partial_tables(tmp_path
     spec = _spec(tmp_path, TABLE_SPEC)
     out = tmp_path / "out"
     rows = _write_table(spec, out, TABLE)
-    stranger = dict(rows[0], run_id="not-of-this-spec", success=False)
-    with open(out / RESULTS_JSONL, "w") as f:  # drop the last three runs, add a stranger
-        for row in [*rows[:9], stranger]:
-            f.write(json.dumps(row) + "\n")
+    stranger = dict(rows[0], run_id="0123456789abcdef", success=False)  # not of this spec
+    out = owned_table(spec, tmp_path / "out2", [*rows[:9], stranger])  # the last three gone
     summarize(spec, out)
     summary = json.loads((out / "summary.json").read_text())
     assert (summary["runs"], summary["total"]) == (9, 12)
@@ -271,7 +268,7 @@ def test_summary_counts_only_this_specs_runs_and_reports_partial_tables(tmp_path
 
 def test_an_empty_table_gives_a_summary_without_rates(tmp_path):
     spec = _spec(tmp_path, TABLE_SPEC)
-    (tmp_path / "out").mkdir()
+    owned_table(spec, tmp_path / "out")
     summarize(spec, tmp_path / "out")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary == {"name": "table", "runs": 0, "total": 12, "to_retry": 0}
@@ -668,8 +665,10 @@ def test_spec_scenario_paths_are_relative_to_the_spec(tmp_path):
 def test_run_ids_hash_every_input():
     from rendezvous.lab.sweep import run_id
 
-    base = dict(scenario="paper", backend="mujoco", overrides=["a=1", "b=2"], seed=0)
+    base = dict(scenario="paper", backend="mujoco", overrides=["a=1", "b=2"], seed=0,
+                inputs="d0")
     ids = {run_id(**base),
+           run_id(**(base | {"inputs": "d1"})),  # the scenario's content, the result version
            run_id(**(base | {"scenario": "paper-tree"})),
            run_id(**(base | {"backend": "kinematic"})),
            run_id(**(base | {"overrides": ["b=2", "a=1"]})),  # order matters
@@ -677,13 +676,13 @@ def test_run_ids_hash_every_input():
            run_id(**(base | {"seed": 1})),
            run_id(**base, policy="nf"),  # naming the policy changes the id
            run_id(**base, policy="barrier")}
-    assert len(ids) == 8 and all(len(i) == 16 and int(i, 16) >= 0 for i in ids)
+    assert len(ids) == 9 and all(len(i) == 16 and int(i, 16) >= 0 for i in ids)
     assert run_id(**base) == run_id(**base, policy=None)  # ids of sweeps without policies
     # the id is sha256 of the sorted JSON document (stable across versions)
     import hashlib
 
     doc = json.dumps({"scenario": "paper", "backend": "mujoco", "overrides": ["a=1", "b=2"],
-                      "seed": 0}, sort_keys=True)
+                      "seed": 0, "inputs": "d0"}, sort_keys=True)
     assert run_id(**base) == hashlib.sha256(doc.encode()).hexdigest()[:16]
 
 
@@ -769,9 +768,12 @@ def test_the_table_files_and_a_resumed_progress_bar(tmp_path, capsys, monkeypatc
                                               'seeds = [0, 1]\nset = ["duration_s=0.1"]'))
     out = tmp_path / "out"
     run_sweep(spec, out=out, workers=1, progress=False, max_runs=5)
+    from rendezvous.lab.inputs import sweep_inputs
+
     meta = json.loads((out / "sweep.json").read_text())
     assert meta == {"name": "table", "scenario": "paper", "backend": "kinematic",
-                    "columns": columns(spec)}
+                    "columns": columns(spec),
+                    "inputs": sweep_inputs("paper", "kinematic").as_meta()}
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE((out / RESULTS_JSONL).stat().st_mode) == 0o644 & ~umask
@@ -916,8 +918,8 @@ def test_bookkeeping_details_against_hand_worked_answers(tmp_path):
     from rendezvous.lab.sweep import run_id
 
     doc = json.dumps({"scenario": "paper", "backend": "kinematic", "overrides": ["a=1"],
-                      "seed": 3, "policy": "barrier"}, sort_keys=True)
-    assert run_id(scenario="paper", backend="kinematic", overrides=["a=1"], seed=3,
+                      "seed": 3, "inputs": "d", "policy": "barrier"}, sort_keys=True)
+    assert run_id(scenario="paper", backend="kinematic", overrides=["a=1"], seed=3, inputs="d",
                   policy="barrier") == hashlib.sha256(doc.encode()).hexdigest()[:16]
     spec = _spec(tmp_path, 'name = "f"\nscenario = "paper"\nbackend = "kinematic"\n'
                            'seeds = [0]\n[parameters]\n"gains.k_v" = [3.0]\n')
@@ -985,15 +987,18 @@ def test_expand_runs_ids_seeds_and_a_scenario_file(tmp_path):
     the seeds after it still run); a scenario file is named by its file name."""
     import shutil
 
+    from rendezvous.lab.inputs import sweep_inputs
     from rendezvous.lab.sweep import run_id
     from rendezvous.scenario import shipped_scenarios
+
+    paper = sweep_inputs("paper", "kinematic").digest
 
     spec = _spec(tmp_path, 'name = "e"\nscenario = "paper"\nbackend = "kinematic"\n'
                            'set = ["duration_s=2.0"]\nseeds = [0, 1]\n'
                            '[parameters]\n"gains.k_v" = [3.0, 4.0]\n')
     runs = expand_runs(spec)
     want = [(run_id(scenario="paper", backend="kinematic",
-                    overrides=["duration_s=2.0", f"gains.k_v={kv}"], seed=s), s)
+                    overrides=["duration_s=2.0", f"gains.k_v={kv}"], seed=s, inputs=paper), s)
             for kv in ("3.0", "4.0") for s in (0, 1)]
     assert [(r.run_id, r.seed) for r in runs] == want
     assert [r.overrides for r in runs] == [("duration_s=2.0", "gains.k_v=3.0")] * 2 + [
@@ -1006,12 +1011,13 @@ def test_expand_runs_ids_seeds_and_a_scenario_file(tmp_path):
     assert Path(own.scenario).is_absolute()
     assert [r.run_id for r in expand_runs(own)] == [
         run_id(scenario="mine.toml", backend="kinematic", overrides=["gains.k_v=3.0"],
-               seed=0)]
+               seed=0, inputs=paper)]  # the same content: the same inputs
 
 
 def test_rewrite_table_writes_both_files_by_default_and_the_csv_alone_on_request(tmp_path):
-    from rendezvous.lab.table import read_table, rewrite_table
+    from rendezvous.lab.table import open_sweep_folder, read_table, rewrite_table
 
+    tmp_path = open_sweep_folder(tmp_path / "t")  # a sweep folder of rendezvous's
     rows = [{"run_id": "a", "seed": 0, "x": None}, {"run_id": "b", "seed": 1, "x": 2.5}]
     rewrite_table(tmp_path, rows, ["run_id", "seed", "x"])
     assert (tmp_path / RESULTS_CSV).read_text() == "run_id,seed,x\na,0,\nb,1,2.5\n"

@@ -18,22 +18,44 @@ from pathlib import Path
 import numpy as np
 
 from ..core.stats import format_rate, median_interval, wilson_interval
-from ..run.rundir import atomic_write_text, dumps_json
+from ..run.manifest import FileSlot, check_file_slot, write_file, write_owned
+from ..run.outdir import path_name
+from ..run.rundir import dumps_json
+from .inputs import sweep_inputs
 from .sweep import (
     POLICY_KEY,
     RETRY_STATUSES,
     STATUSES,
     SweepReport,
     SweepSpec,
+    check_table_spec,
     expand_runs,
     read_results,
 )
+from .table import open_sweep_folder
 
-__all__ = ["summarize"]
+__all__ = ["summarize", "media_slots"]
+
+_FIGURES = ("heatmap_success.png", "distributions.png")
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    atomic_write_text(path, text, fsync=True)
+def media_slots(media_prefix: Path | str) -> dict[str, FileSlot]:
+    """Where ``--media`` copies the summary figures: ``<prefix>_heatmap.png`` and
+    ``<prefix>_distributions.png`` (the prefix's name made a safe file name), checked
+    (rendezvous.run.manifest.check_file_slot: a file of the user's there is refused)."""
+    prefix = Path(media_prefix)
+    name = path_name(prefix.name)
+    return {f: check_file_slot(prefix.parent / f"{name}_{f.split('_')[0]}.png"
+                               if f.startswith("heatmap") else prefix.parent / f"{name}_{f}",
+                               kind="figure", flag="--media") for f in _FIGURES}
+
+
+def _png(fig) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
 
 
 def _values_of(rows, key):
@@ -83,12 +105,12 @@ def _short(key: str) -> str:
     return key.split(".")[-1]
 
 
-def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+def _heatmaps(spec: SweepSpec, rows: list[dict]) -> bytes | None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     if len(spec.heatmap) != 2:
-        return False
+        return None
     xk, yk = spec.heatmap
     facets = _values_of(rows, spec.facet) if spec.facet else [None]
     xs, ys = _values_of(rows, xk), _values_of(rows, yk)
@@ -109,8 +131,7 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
                 ax.set_title(f"{_short(spec.facet)} = {_fmt(fv)}", fontsize=9)
             ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(path)
-        return True
+        return _png(fig)
     fig = Figure(figsize=(1.6 + 0.62 * len(xs) * len(facets) + 0.5 * len(facets),
                           1.3 + 0.45 * len(ys)), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
@@ -142,17 +163,16 @@ def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
     cb.ax.tick_params(labelsize=7)
     fig.suptitle(f"{spec.name}: success rate % with its 95 % Wilson interval and n\n(below: the "
                  "guarantee that broke first most often)", fontsize=8)
-    fig.savefig(path)
-    return True
+    return _png(fig)
 
 
-def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+def _distributions(spec: SweepSpec, rows: list[dict]) -> bytes | None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     metrics = [m for m in spec.metrics if any(r.get(m) is not None for r in rows)]
     if not metrics:
-        return False
+        return None
     group = spec.heatmap[0] if spec.heatmap else spec.keys[0]
     gvals = _values_of(rows, group)
     cols = min(3, len(metrics))
@@ -172,8 +192,7 @@ def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
         ax.set_title(m, fontsize=8)
         ax.set_xlabel(_short(group), fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
-    return True
+    return _png(fig)
 
 
 def _flip_section(spec: SweepSpec, rows: list[dict], summary: dict) -> list[str]:
@@ -207,26 +226,35 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
               media_prefix: Path | None = None) -> Path:
     """Write the summary of ``out``'s table (report, heatmaps, distributions).
 
+    Only into a sweep folder rendezvous owns (rendezvous.run.manifest), whose table is
+    this spec's, of the inputs the spec reads now (rendezvous.lab.inputs): a folder of
+    anything else, a table of other inputs, a row that is not valid, or a ``--media``
+    file of the user's in the way are refused before anything is written.
+
     Args:
       spec: the sweep.
       out: its results directory.
       report: timings of the call that just ran (added to the report).
       media_prefix: also copy the figures to ``<prefix>_heatmap.png`` and
-        ``<prefix>_distributions.png`` (e.g. ``media/slip_vs_torque``).
+        ``<prefix>_distributions.png`` (e.g. ``media/slip_vs_torque``; :func:`media_slots`).
 
     Returns:
       the path of ``summary.md``.
     """
-    out = Path(out)
+    given = Path(out)
+    out = open_sweep_folder(given, create=False)
+    inputs = sweep_inputs(spec.scenario, spec.backend)
+    check_table_spec(out, spec, inputs, create=False)
+    media = media_slots(media_prefix) if media_prefix is not None else {}
     table = read_results(out)
     # the spec's points with its seeds and any seed the table holds (adaptive seeding)
     seeds = sorted(set(spec.seed_universe) | {int(r["seed"]) for r in table if "seed" in r})
-    runs = expand_runs(spec, seeds=seeds)
+    runs = expand_runs(spec, seeds=seeds, inputs=inputs)
     ids = {r.run_id for r in runs}
     table = [r for r in table if r["run_id"] in ids]
     rows = [r for r in table if r.get("status") not in RETRY_STATUSES]
     failed = len(table) - len(rows)
-    runs = expand_runs(spec, seeds=spec.seed_universe)
+    runs = expand_runs(spec, seeds=spec.seed_universe, inputs=inputs)
     n = len(rows)
     lines = [f"# Sweep `{spec.name}`", "", spec.description, "",
              f"- scenario: `{Path(spec.scenario).name}`, backend: `{spec.backend}`",
@@ -337,21 +365,16 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                              f"{st['p10']:.4g} | "
                              f"{st['p90']:.4g} | {st['min']:.4g} | {st['max']:.4g} |")
         lines.append("")
-        figs = []
-        if _heatmaps(spec, rows, out / "heatmap_success.png"):
-            figs.append("heatmap_success.png")
-        if _distributions(spec, rows, out / "distributions.png"):
-            figs.append("distributions.png")
+        figs = {f: png for f, png in zip(_FIGURES, (_heatmaps(spec, rows),
+                                                     _distributions(spec, rows)), strict=True)
+                if png is not None}
+        for f, png in figs.items():
+            write_owned(out, f, png, kind="sweep")
+            if f in media:
+                write_file(media[f], png)
         lines += [f"![{f}]({f})" for f in figs] + [""]
-        if media_prefix is not None:
-            import shutil
-
-            media_prefix = Path(media_prefix)
-            media_prefix.parent.mkdir(parents=True, exist_ok=True)
-            for f in figs:
-                shutil.copyfile(out / f, f"{media_prefix}_{f.split('_')[0]}.png"
-                                if f.startswith("heatmap") else f"{media_prefix}_{f}")
-    _atomic_write(out / "summary.json", dumps_json(json.loads(json.dumps(summary, default=str))))
-    path = out / "summary.md"
-    _atomic_write(path, "\n".join(lines) + "\n")
+    write_owned(out, "summary.json",
+                dumps_json(json.loads(json.dumps(summary, default=str))).encode(), kind="sweep")
+    path = given / "summary.md"
+    write_owned(out, "summary.md", ("\n".join(lines) + "\n").encode(), kind="sweep")
     return path

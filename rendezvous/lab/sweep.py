@@ -33,8 +33,9 @@ A sweep SPEC is a TOML file (shipped ones in ``rendezvous/lab/sweeps/``)::
     facet = "perturbations.sensing.delay_steps"              # optional: one panel per value
     metrics = ["time_to_rendezvous_s", "slip_p95_abs"]       # distributions to plot
 
-Each run has a stable id: a hash of the scenario, the backend, every override
-and the seed. The table (``DIR/results.jsonl``, one JSON object per line, and
+Each run has a stable id: a hash of the scenario's content (its file and every
+file it includes, the code's result version: rendezvous.lab.inputs), the backend,
+every override and the seed. The table (``DIR/results.jsonl``, one JSON object per line, and
 ``DIR/results.csv``) gets one line per finished run, written with a single
 ``write`` on a file opened for appending, then flushed and fsync'd: a kill leaves
 at most one truncated last line, which the next start drops (the CSV is rebuilt
@@ -95,30 +96,36 @@ import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
-from ..errors import OutputError, ScenarioError, UnknownNameError
+from ..errors import ScenarioError, UnknownNameError
 from ..run.interrupt import check_raised_signal
-from ..run.outdir import check_output_dir
+from ..run.manifest import check_owned
 from .adaptive import plan_round
 from .executor import make_executor
+from .inputs import SweepInputs, sweep_inputs
 from .lock import folder_lock
 from .sweep_run import ROW_KEYS, run_one
 from .table import (
+    FLIP_COLUMNS,
     RESULTS_CSV,
     RESULTS_JSONL,
     RETRY_STATUSES,
+    STATUSES,
     append_row,
+    check_runs_folder,
     check_table_meta,
+    open_sweep_folder,
     read_results,
     read_table,
+    record_tables,
     rewrite_table,
 )
 
 __all__ = ["ROW_KEYS", "SweepSpec", "SweepRun", "load_sweep", "shipped_sweeps", "expand_runs",
            "run_sweep", "run_one", "lost_row", "read_results", "validate_runs", "RESULTS_JSONL",
+           "STATUSES", "FLIP_COLUMNS", "run_id", "check_table_spec",
            "RESULTS_CSV", "RETRY_STATUSES"]
 
 MODES = ("grid", "random")
-STATUSES = ("ok", "fault", "invalid", "error")
 _SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "target_ci",
               "max_seeds", "flip_seeds", "flip_shift_m", "mode", "samples",
               "sample_seed", "parameters", "summary", "conditions")
@@ -418,7 +425,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
         metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
         flip_seeds=flip_seeds, flip_shift_m=float(flip_shift), conditions=conditions)
-    n = len(expand_runs(spec))
+    n = len(expand_runs(spec, inputs=""))  # the count: the same for any inputs
     if n > _MAX_RUNS:
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
@@ -499,13 +506,14 @@ def _points(spec: SweepSpec) -> list[tuple[tuple[str, object], ...]]:
     return pts
 
 
-def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | None = None,
-           init: str | None = None) -> str:
-    """Stable id of one run: sha256 of scenario, backend, overrides (in order), seed and,
-    when the sweep names them, the policy and the layout (ids of sweeps without them are
-    unchanged)."""
+def run_id(*, scenario: str, backend: str, overrides, seed: int, inputs: str,
+           policy: str | None = None, init: str | None = None) -> str:
+    """Stable id of one run: sha256 of scenario, backend, overrides (in order), seed, the
+    digest of the inputs every run of the sweep shares (the scenario's content, the
+    files it includes, the code's result version: rendezvous.lab.inputs) and, when the
+    sweep names them, the policy and the layout."""
     doc = {"scenario": scenario, "backend": backend, "overrides": list(overrides),
-           "seed": int(seed)}
+           "seed": int(seed), "inputs": inputs}
     if policy is not None:
         doc["policy"] = policy
     if init is not None:
@@ -514,10 +522,15 @@ def run_id(*, scenario: str, backend: str, overrides, seed: int, policy: str | N
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
-def expand_runs(spec: SweepSpec, *, seeds=None) -> list[SweepRun]:
+def expand_runs(spec: SweepSpec, *, seeds=None, inputs: SweepInputs | str | None = None
+                ) -> list[SweepRun]:
     """Every run of the sweep (parameter points x ``seeds``, default the spec's), without
-    duplicate ids. ``seeds=spec.seed_universe`` gives every run adaptive seeding may add."""
+    duplicate ids. ``seeds=spec.seed_universe`` gives every run adaptive seeding may add.
+    ``inputs``: :func:`rendezvous.lab.inputs.sweep_inputs` of the spec (read when None)."""
     seeds = spec.seeds if seeds is None else tuple(seeds)
+    if inputs is None:
+        inputs = sweep_inputs(spec.scenario, spec.backend)
+    digest = inputs if isinstance(inputs, str) else inputs.digest
     out, seen = [], set()
     scen = Path(spec.scenario).name if Path(spec.scenario).is_absolute() else spec.scenario
     bundles = dict(spec.conditions)
@@ -529,18 +542,13 @@ def expand_runs(spec: SweepSpec, *, seeds=None) -> list[SweepRun]:
         policy, init = named.get(POLICY_KEY), named.get(LAYOUT_KEY)
         for seed in seeds:
             rid = run_id(scenario=scen, backend=spec.backend, overrides=overrides, seed=seed,
-                         policy=policy, init=init)
+                         inputs=digest, policy=policy, init=init)
             if rid in seen:  # a random sample may draw one point twice
                 continue
             seen.add(rid)
             out.append(SweepRun(rid, int(seed), pt, overrides, policy or "nf",
                                 init or "scenario"))
     return out
-
-
-FLIP_COLUMNS = ("success_shifted", "success_reference", "outcome_flipped")
-"""Row fields of the flip check (``flip_seeds``): the outcome with the initial poses
-shifted, on the numpy reference loop, and whether either differs from ``success``."""
 
 
 def columns(spec: SweepSpec) -> list[str]:
@@ -563,9 +571,12 @@ def lost_row(task: dict, message: str) -> dict:
 # ----------------------------------------------------------------------------- driver
 
 
-def _check_table_spec(out: Path, spec: SweepSpec) -> None:
+def check_table_spec(out: Path, spec: SweepSpec, inputs: SweepInputs, *,
+                     create: bool = True) -> None:
+    """Write or check ``out``'s table identity (:func:`rendezvous.lab.table.check_table_meta`)."""
     check_table_meta(out, name=spec.name, scenario=Path(spec.scenario).name,
-                     backend=spec.backend, columns=columns(spec), row_keys=ROW_KEYS)
+                     backend=spec.backend, columns=columns(spec), row_keys=ROW_KEYS,
+                     inputs=inputs.as_meta(), create=create)
 
 
 def _run_label(r: SweepRun) -> str:
@@ -573,8 +584,10 @@ def _run_label(r: SweepRun) -> str:
     return f"run {r.run_id} ({vals}, seed {r.seed})"
 
 
-def validate_runs(spec: SweepSpec, runs: list[SweepRun]) -> None:
-    """Resolve and validate the scenario of every run before any of them starts.
+def validate_runs(spec: SweepSpec, runs: list[SweepRun], inputs: SweepInputs | None = None
+                  ) -> None:
+    """Resolve and validate the scenario of every run (from ``inputs``, read when None)
+    before any of them starts.
 
     Raises:
       ScenarioError: the first run whose scenario is refused (the message names the
@@ -582,25 +595,18 @@ def validate_runs(spec: SweepSpec, runs: list[SweepRun]) -> None:
         whose size is above the run limits (rendezvous.run.backends.check_run_size).
     """
     from ..run.backends import check_run_size
-    from ..scenario import load_scenario
+    from ..scenario.files import scenario_from_document
 
+    inputs = inputs or sweep_inputs(spec.scenario, spec.backend)
     for r in runs:
         try:
-            sc = load_scenario(spec.scenario, overrides=list(r.overrides),
-                               seed=r.seed).for_backend(spec.backend)
+            sc = scenario_from_document(inputs.document, source=inputs.source,
+                                        overrides=list(r.overrides),
+                                        seed=r.seed).for_backend(spec.backend)
             check_run_size(sc, spec.backend)
         except ScenarioError as e:
             message = str(e)[len(e.field) + 2:] if str(e).startswith(f"{e.field}: ") else str(e)
             raise ScenarioError(f"sweep {_run_label(r)}: {e.field}", message) from None
-
-
-def _check_runs_folder(out: Path) -> None:
-    from ..run.outdir import check_output_file
-
-    runs = out / "runs"
-    if runs.exists() and not runs.is_dir():
-        raise OutputError(f"--keep-runs: {runs} is a file, not a folder")
-    check_output_file(runs / ".probe", flag="--keep-runs")
 
 
 @dataclass(frozen=True)
@@ -665,40 +671,38 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise ScenarioError("workers", f"must be an integer >= 1, got {workers!r}")
-    out = Path(out)
-    check_output_dir(out, "sweep")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise OutputError(f"--out {out}: cannot be written ({e.strerror})") from None
+    inputs = sweep_inputs(spec.scenario, spec.backend)
+    out = open_sweep_folder(out, keep_runs=keep_runs)
     with folder_lock(out, command=f"rendezvous sweep {spec.name}"):
+        check_owned(out, ("sweep",))  # again, now that it is ours alone
         if runs is None and spec.target_ci is not None:
             return _run_adaptive(spec, out=out, workers=workers, keep_runs=keep_runs,
                                  progress=progress, max_runs=max_runs, engine=engine,
-                                 address=address)
+                                 address=address, inputs=inputs)
         return _run_locked(spec, out, workers=workers, keep_runs=keep_runs,
                            progress=progress, max_runs=max_runs, runs=runs, engine=engine,
-                           address=address)
+                           address=address, inputs=inputs)
 
 
-def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
-                max_runs, runs=None, engine="process", address=None) -> SweepReport:
-    _check_table_spec(out, spec)
+def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress, max_runs,
+                runs=None, engine="process", address=None, inputs: SweepInputs) -> SweepReport:
+    check_table_spec(out, spec, inputs)
     cols = columns(spec)
     table, dirty, _ = read_table(out)
     done_rows = [r for r in table if r.get("status") not in RETRY_STATUSES]
     retry = {r["run_id"] for r in table} - {r["run_id"] for r in done_rows}
     rewrite_table(out, done_rows, cols, jsonl=dirty or bool(retry))
     done = {r["run_id"] for r in done_rows}
-    runs = expand_runs(spec) if runs is None else list(runs)
+    runs = expand_runs(spec, inputs=inputs) if runs is None else list(runs)
     todo = [r for r in runs if r.run_id not in done]
     if max_runs is not None:
         todo = todo[:max_runs]
-    validate_runs(spec, todo)
+    validate_runs(spec, todo, inputs)
     if keep_runs and todo:
-        _check_runs_folder(out)
+        check_runs_folder(out)
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
-    tasks = [dict(scenario=spec.scenario, backend=spec.backend, overrides=list(r.overrides),
+    tasks = [dict(scenario=spec.scenario, document=inputs.document, source=inputs.source,
+                  backend=spec.backend, overrides=list(r.overrides),
                   seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
                   policy=r.policy, init=r.init,
                   flip_shift_m=(spec.flip_shift_m if spec.flip_seeds
@@ -735,6 +739,8 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
     finally:
         if bar is not None:
             bar.close()
+        if tasks:  # the rows appended: listed in the manifest
+            record_tables(out)
     wall = time.perf_counter() - t0
     return SweepReport(total=len(runs), skipped=skipped, ran=len(tasks), wall_s=wall, rows=rows,
                        retried=len(retry & {r.run_id for r in todo}), failed=len(failed),
@@ -743,7 +749,7 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
 
 def _run_adaptive(spec: SweepSpec, *, out: Path, max_runs: int | None, **kw) -> SweepReport:
     """Rounds of :func:`rendezvous.lab.adaptive.plan_round` until every cell is done."""
-    universe = expand_runs(spec, seeds=spec.seed_universe)
+    universe = expand_runs(spec, seeds=spec.seed_universe, inputs=kw["inputs"])
     skipped = len({r["run_id"] for r in read_results(out)} & {r.run_id for r in universe})
     ran, wall, rows = 0, 0.0, []
     while max_runs is None or ran < max_runs:

@@ -23,16 +23,24 @@ reports as effort); the tip-over keys of :data:`rendezvous.core.diagnostics.TIP_
 resumed with it (its older rows hold null)."""
 
 
+def _load(task: dict, overrides):
+    """The task's scenario with ``overrides``: from the document the sweep hashed
+    (``document``, rendezvous.lab.inputs), else read from ``scenario``."""
+    from ..scenario.files import load_scenario, scenario_from_document
+
+    if task.get("document") is not None:
+        return scenario_from_document(task["document"], source=task.get("source", "<sweep>"),
+                                      overrides=list(overrides), seed=task["seed"])
+    return load_scenario(task["scenario"], overrides=list(overrides), seed=task["seed"])
+
+
 def _task_row(task: dict):
     """The row's head and the task's scenario (None, and the row ``invalid``, if refused)."""
-    from ..scenario import load_scenario
-
     row: dict = {"run_id": task["run_id"], "seed": task["seed"]}
     row.update({k: v for k, v in task["values"]})
     row.update(status="ok", message="", success=False)
     try:
-        sc = load_scenario(task["scenario"], overrides=list(task["overrides"]),
-                           seed=task["seed"])
+        sc = _load(task, task["overrides"])
         if task.get("init", "scenario") != "scenario":  # the start of `compare --init`
             from ..env import InitConfig, sample_initial_poses
 
@@ -42,7 +50,7 @@ def _task_row(task: dict):
             task["overrides"] = list(task["overrides"]) + [
                 f"robots[{i}].{k}={float(v)!r}" for i, pose in enumerate(poses)
                 for k, v in zip(("x_m", "y_m", "theta_rad"), pose, strict=True)]
-            sc = load_scenario(task["scenario"], overrides=task["overrides"], seed=task["seed"])
+            sc = _load(task, task["overrides"])
         sc = sc.for_backend(task["backend"])
     except RendezvousError as e:
         row.update(status="invalid", message=str(e))
@@ -93,8 +101,9 @@ def run_one(task: dict) -> dict:
     """Run one sweep run (in a worker process) and return its row.
 
     Args:
-      task: ``scenario``, ``backend``, ``overrides`` (list), ``seed``, ``run_id``,
-        ``values`` (list of [key, value]), ``run_dir`` (str or None).
+      task: ``scenario``, ``document`` and ``source`` (the scenario as the sweep read
+        it; None: read ``scenario``), ``backend``, ``overrides`` (list), ``seed``,
+        ``run_id``, ``values`` (list of [key, value]), ``run_dir`` (str or None).
     """
     from ..run.loop import make_plant, simulate
 
@@ -158,12 +167,9 @@ def _outcome(task: dict, sc, *, fast_path: bool) -> bool:
 
 def _flip_check(task: dict, sc, success: bool) -> dict:
     """The outcome with every initial x moved by ``flip_shift_m`` and on the reference loop."""
-    from ..scenario import load_scenario
-
     shift = float(task["flip_shift_m"])
     moved = [f"robots[{i}].x_m={float(x) + shift!r}" for i, x in enumerate(sc.poses()[:, 0])]
-    shifted = load_scenario(task["scenario"], overrides=list(task["overrides"]) + moved,
-                            seed=task["seed"]).for_backend(task["backend"])
+    shifted = _load(task, list(task["overrides"]) + moved).for_backend(task["backend"])
     a = _outcome(task, shifted, fast_path=True)
     b = _outcome(task, sc, fast_path=False)
     return {"success_shifted": a, "success_reference": b,

@@ -9,9 +9,10 @@ second signal abandons the run at once (:class:`rendezvous.errors.Interrupted`
 is raised where the program is; the run directory is then not written and the
 previous content of the folder stays as it was).
 
-:func:`signals_deferred` holds every signal back (its handlers only note them)
-for the few system calls that swap a finished folder into place
-(:mod:`rendezvous.run.outdir`), then raises the first one noted.
+:func:`signals_held` holds every signal back (its handlers only note them) for
+the few system calls that swap a finished folder into place
+(:mod:`rendezvous.run.outdir`); the folder is then whole, and the command says so
+(:attr:`rendezvous.errors.Interrupted.committed`).
 
 Outside both, the process's own handlers apply (the CLI turns SIGTERM into
 :class:`~rendezvous.errors.Interrupted` too, so it ends like Ctrl-C). Signal
@@ -37,7 +38,7 @@ from collections.abc import Iterator
 
 from ..errors import Interrupted
 
-__all__ = ["STOP_SIGNALS", "catch_stop_signals", "signals_deferred", "stop_requested",
+__all__ = ["STOP_SIGNALS", "catch_stop_signals", "signals_held", "stop_requested",
            "raise_on_signal", "raised_signal", "clear_raised_signal", "check_raised_signal",
            "interrupt_in", "StopGuard"]
 
@@ -137,16 +138,17 @@ def catch_stop_signals() -> Iterator[StopGuard]:
 
 
 @contextlib.contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT/SIGTERM back for the block; raise Interrupted for the first one after it.
+def signals_held() -> Iterator[list[int]]:
+    """Hold SIGINT/SIGTERM back for the block; yields the list of those that came.
 
-    Inside :func:`catch_stop_signals` a signal noted here only sets the stop flag
-    (the run in progress ends as if it had come a moment later).
+    Inside :func:`catch_stop_signals` a signal held here also sets the stop flag (the
+    run in progress ends as if it had come a moment later); the caller decides what
+    the others mean.
     """
-    if not _main_thread():
-        yield
-        return
     noted: list[int] = []
+    if not _main_thread():
+        yield noted
+        return
 
     def handler(signum, frame):
         noted.append(signum)
@@ -155,13 +157,11 @@ def signals_deferred() -> Iterator[None]:
     for s in STOP_SIGNALS:
         signal.signal(s, handler)
     try:
-        yield
+        yield noted
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-    if noted:
-        if _state["active"]:
-            if _state["signum"] is None:
-                _state["signum"] = noted[0]
-        else:
-            raise Interrupted(noted[0])
+        if noted and _state["active"] and _state["signum"] is None:
+            _state["signum"] = noted[0]
+    if _state["active"]:
+        noted.clear()  # the run's guard has it

@@ -271,9 +271,19 @@ def metrics_of(scenario: Scenario, traj: Trajectory) -> dict:
 
 @dataclass
 class RunResult:
+    """What :func:`run` wrote.
+
+    Attributes:
+      run_dir: the run directory (as given). metrics: metrics.json.
+      trajectory: the recording.
+      dropped: what the previous run in the folder held that was drawn from it
+        (``figures/``, videos), removed with it (rendezvous.run.outdir).
+    """
+
     run_dir: Path
     metrics: dict
     trajectory: Trajectory
+    dropped: tuple[str, ...] = ()
 
 
 def run(
@@ -295,15 +305,18 @@ def run(
     which). ``policy`` names any policy of :data:`rendezvous.policies.POLICIES`
     (default ``"nf"``, the paper's law).
 
-    The folder ``out`` is checked first (a run directory there is replaced, a
-    folder holding anything else is refused), and the sizes of the run
+    The folder ``out`` is checked first (a run directory there is replaced, with what
+    was drawn from it: ``RunResult.dropped``; a folder holding anything rendezvous
+    cannot prove it wrote is refused, rendezvous.run.manifest), and the sizes of the run
     (:func:`rendezvous.run.backends.check_run_size`) and whether its recording fits this
     machine (:func:`rendezvous.run.record.check_recording`), before anything is built.
 
     Raises:
       SimulationError: after writing what was recorded, with ``run_dir`` set.
       Interrupted: SIGINT/SIGTERM, after writing what was recorded (``run_dir``,
-        ``time_s`` set); a second signal raises it at once, without writing.
+        ``time_s`` set); a second signal raises it at once, without writing. A signal
+        that came after the loop (while the complete run was written) raises it with
+        ``committed`` set instead: the folder holds the whole run, status ``ok``.
       OutputError: ``out`` cannot be written or holds another kind of output.
       ScenarioError: ``log_every`` < 1, or a run larger than the limits.
       RecordingTooLarge: the recording would not fit (before anything is built; the
@@ -334,9 +347,9 @@ def run(
         late = guard.signum if traj.interrupted is None else None
     if traj.interrupted is not None:
         raise Interrupted(traj.interrupted, time_s=traj.end_time_s, run_dir=out)
-    if late is not None:  # the signal came after the loop: the run is complete and written
-        raise Interrupted(late, run_dir=out)
     if traj.fault is not None:
         traj.fault.run_dir = out
         raise traj.fault
-    return RunResult(out, metrics, traj)
+    if late is not None:  # the signal came after the loop: the run is complete and written
+        raise Interrupted(late, committed=out, status="ok")
+    return RunResult(out, metrics, traj, stage.dropped)

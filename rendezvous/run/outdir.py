@@ -1,24 +1,28 @@
-"""Output folders: one kind of output per folder, written as a whole.
+"""Output folders: one kind of output per folder, written as a whole, owned by its manifest.
 
 The one convention of every command that writes a folder (``run``, ``figures``,
-``compare``, ``compare-backends``, ``sweep``; ``video`` writes a file):
+``compare``, ``compare-backends``; ``sweep`` resumes its folder in place,
+rendezvous.lab.table):
 
+* the output location is resolved and checked before any work starts
+  (:func:`rendezvous.run.manifest.check_location`: no symbolic link, not the
+  current folder or one holding it, not inside another output but in its slots);
 * a folder that does not exist, or is empty, is used;
-* a folder that holds output of the same kind is **replaced as a whole**
-  (``run``, ``figures``, ``compare``, ``compare-backends``): the new output is
-  built in a hidden sibling (``.NAME.staging-PID-XXXX``) and swapped in with one
-  rename (``renameat2(RENAME_EXCHANGE)`` on Linux, else two renames), so at
-  every instant the folder holds the previous output or the new one, never a
-  mix; a ``sweep`` folder is **resumed** instead (rendezvous.lab.sweep);
-* a folder that holds anything else (another kind of output, or files that
-  rendezvous did not write) is **refused** with an :class:`OutputError` (exit
-  2) and left untouched.
+* a folder whose manifest proves it holds output of the same kind, and nothing
+  else, is **replaced as a whole**: the new output is built in a hidden sibling
+  (``.NAME.staging-PID-XXXX``), its manifest is written last, and it is swapped in
+  with one rename (``renameat2(RENAME_EXCHANGE)`` on Linux, else two renames), so
+  at every instant the folder holds the previous output or the new one, never a
+  mix. What the previous output held that was drawn from it (a run's ``figures/``
+  and videos) goes with it: :attr:`StagedDir.dropped` names it;
+* anything else is **refused** (:class:`~rendezvous.errors.OwnershipError`, exit 2)
+  and left untouched (rendezvous.run.manifest: what rendezvous can prove it wrote).
 
-The kind of a folder is read from the file that marks it (:data:`KIND_MARKERS`);
-a figures folder is one that holds only the figure files (rendezvous.viz.figures).
 The staging sibling is made before any work starts, so an output location that
-cannot be written is reported at once, not after the simulation. A staging
-sibling left by a killed process is removed by the next writer of that folder.
+cannot be written is reported at once, not after the simulation; every failure
+(an error, a fault, Ctrl-C, SIGTERM) removes it. A staging sibling left by a
+killed process (its note names a pid that is gone) is removed by the next writer
+of that folder.
 """
 
 from __future__ import annotations
@@ -26,86 +30,39 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
+import json
 import os
-import re
 import shutil
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import OutputError
-from .interrupt import signals_deferred
+from ..errors import Interrupted, OutputError, OwnershipError
+from .atomic import UMASK
+from .interrupt import signals_held
+from .manifest import (
+    STAGING_NOTE,
+    check_location,
+    check_owned,
+    is_our_staging,
+    scan_entries,
+    update_manifest,
+    write_manifest,
+)
 
-__all__ = ["UMASK", "KIND_MARKERS", "OutputError", "output_kind", "check_output_dir", "staged_dir",
-           "StagedDir", "check_output_file"]
-
-KIND_MARKERS: dict[str, tuple[str, ...]] = {
-    "run": ("run.json", "trajectory.npz"),
-    "sweep": ("sweep.json", "results.jsonl", ".lock"),
-    "compare": ("episodes.csv",),
-    "compare-backends": ("report.json",),
-}
-"""Output kinds and the files that mark a folder as one (any of them)."""
-
-UMASK = os.umask(0o022)
-os.umask(UMASK)
-"""The process's umask (read once at import): staged folders and atomic files get the
-usual modes (mkdtemp and mkstemp make 0700 / 0600)."""
-
-_STAGING = re.compile(r"^\.(?P<name>.+)\.(?:staging|old)-(?P<pid>\d+)-[A-Za-z0-9_]+$")
+__all__ = ["UMASK", "OutputError", "staged_dir", "StagedDir", "check_output_file",
+           "path_name"]
 
 
-def _describe(path: Path) -> str:
-    entries = sorted(p.name for p in path.iterdir())
-    shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
-    return f"{len(entries)} entries: {shown}"
+def path_name(text: str, *, default: str = "unnamed") -> str:
+    """``text`` (a name from a spec or a scenario) as one safe file name: every run of
+    characters outside ``A-Z a-z 0-9 . _ -`` becomes ``_``, leading dots and dashes go
+    (no ``..``, no hidden name, no option), at most 100 characters."""
+    import re
 
-
-def output_kind(path: Path | str) -> str | None:
-    """The kind of output ``path`` holds: a key of :data:`KIND_MARKERS`, ``"other"``
-    (files rendezvous did not write, or a file), or None (missing or empty)."""
-    path = Path(path)
-    if not path.exists():
-        return None
-    if not path.is_dir():
-        return "other"
-    names = {p.name for p in path.iterdir()}
-    if not names:
-        return None
-    for kind, markers in KIND_MARKERS.items():
-        if names.intersection(markers):
-            return kind
-    return "other"
-
-
-def check_output_dir(path: Path | str, kind: str, *, flag: str = "--out",
-                     owned: bool = False) -> Path:
-    """Check that ``path`` may receive output of ``kind`` (module docstring).
-
-    Args:
-      path: the folder.
-      kind: a key of :data:`KIND_MARKERS`.
-      flag: how the user named the folder (for the message).
-      owned: the folder belongs to this output whatever it holds (a run's own
-        ``figures/``): only "not a folder" is refused.
-
-    Raises:
-      OutputError: a file, or a folder of another kind (the message names what it holds).
-    """
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise OutputError(f"{flag} {path}: is a file, not a folder")
-    if path.is_dir() and os.path.ismount(path):
-        raise OutputError(f"{flag} {path}: is a mount point, which cannot be swapped out as a "
-                          "whole; give a folder inside it")
-    found = output_kind(path)
-    if found is None or found == kind or owned:
-        return path
-    what = (f"the output of `rendezvous {found}`" if found != "other"
-            else f"files rendezvous did not write ({_describe(path)})")
-    raise OutputError(f"{flag} {path}: holds {what}, not a {kind} folder; give a new or "
-                      f"empty folder (nothing was changed)")
+    name = re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).lstrip(".-_")[:100].rstrip(".")
+    return name or default
 
 
 def _why_not_writable(path: Path, e: OSError) -> str:
@@ -118,16 +75,6 @@ def _why_not_writable(path: Path, e: OSError) -> str:
     return f"cannot be written ({e.strerror or type(e).__name__}: {e.filename or path})"
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _remove_stale_siblings(out: Path) -> None:
     """Remove staging siblings of ``out`` left by processes that no longer exist."""
     try:
@@ -135,8 +82,7 @@ def _remove_stale_siblings(out: Path) -> None:
     except OSError:
         return
     for p in siblings:
-        m = _STAGING.match(p.name)
-        if m and m["name"] == out.name and not _pid_alive(int(m["pid"])):
+        if p.name.startswith(f".{out.name}.") and is_our_staging(p, dead_only=True):
             shutil.rmtree(p, ignore_errors=True)
 
 
@@ -167,9 +113,11 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
-def _swap_in(stage: Path, out: Path) -> None:
-    """Put the folder ``stage`` at ``out`` (replacing a folder there); remove the old one."""
-    with signals_deferred():
+def _swap_in(stage: Path, out: Path) -> int | None:
+    """Put the folder ``stage`` at ``out`` (replacing a folder there); remove the old one.
+
+    SIGINT/SIGTERM are held back meanwhile; returns the first one that came (None)."""
+    with signals_held() as noted:
         if out.is_dir():
             if _exchange(stage, out):
                 old = stage  # now holds the previous folder
@@ -180,51 +128,88 @@ def _swap_in(stage: Path, out: Path) -> None:
         else:
             os.rename(stage, out)
             old = None
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return noted[0] if noted else None
 
 
 class StagedDir:
     """A folder built beside its destination and swapped in as a whole.
 
     Attributes:
-      out: the destination. path: the staging folder (write the output here).
+      out: the destination (resolved). path: the staging folder (write the output here).
+      previous: the manifest of what ``out`` held (None: nothing).
+      dropped: after :meth:`commit`, the entries of the previous output drawn from it
+        (``figures/``, videos) that the new one replaced, by name.
     """
 
-    def __init__(self, out: Path | str, *, kind: str, flag: str = "--out", owned: bool = False):
-        out = Path(out)
-        if out.is_symlink():
-            out = out.resolve()
-        check_output_dir(out, kind, flag=flag, owned=owned)
-        self.out = out
-        self.kind = kind
+    def __init__(self, out: Path | str, *, kind: str, flag: str = "--out"):
+        self.out = check_location(out, kind, flag=flag)
+        self.previous = check_owned(self.out, (kind,), flag=flag, shown=out)
+        self.kind, self.flag, self.given = kind, flag, out
+        self.dropped: tuple[str, ...] = ()
+        self.path = None
         try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            _remove_stale_siblings(out)
-            self.path = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-{os.getpid()}-",
-                                              dir=out.parent))
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            _remove_stale_siblings(self.out)
+            self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.staging-{os.getpid()}-",
+                                              dir=self.out.parent))
             os.chmod(self.path, 0o777 & ~UMASK)  # mkdtemp makes 0700
+            (self.path / STAGING_NOTE).write_text(json.dumps({"pid": os.getpid()}) + "\n")
         except OSError as e:
-            raise OutputError(f"{flag} {out}: {_why_not_writable(out, e)}") from None
+            if self.path is not None:
+                shutil.rmtree(self.path, ignore_errors=True)
+            raise OutputError(f"{flag} {out}: {_why_not_writable(self.out, e)}") from None
         self.done = False
 
+    def register_in_owner(self) -> None:
+        """List this output in the manifest of the output it is a slot of (a run's
+        ``figures/``), before it is swapped in, so the owner stays provably whole."""
+        from .manifest import nearest_owner
+
+        owner = nearest_owner(self.out)
+        if owner is None or owner.folder != self.out.parent:
+            return
+        name = self.out.name
+        update_manifest(owner.folder, lambda entries: entries.__setitem__(
+            name, {"path": name, "kind": "dir", "holds": self.kind}), kind=owner.kind)
+
     def commit(self) -> Path:
-        """Swap the staging folder in at ``out``; returns ``out``."""
-        if not self.done:
-            check_output_dir(self.out, self.kind, owned=True)
+        """Write the manifest, then swap the staging folder in at ``out``; returns ``out``.
+
+        Raises:
+          Interrupted: SIGINT/SIGTERM came while it was swapped in; it was, whole
+            (``committed`` is ``out``).
+          OutputError: ``out`` changed meanwhile (the new output is kept beside it,
+            named in the message) or cannot be replaced.
+        """
+        if self.done:
+            return self.out
+        os.unlink(self.path / STAGING_NOTE)
+        write_manifest(self.path, self.kind, scan_entries(self.path))
+        try:
+            current = check_owned(self.out, (self.kind,), flag=self.flag, shown=self.given)
+            self.register_in_owner()
+            signum = _swap_in(self.path, self.out)
+        except OSError as e:
+            self.done = True  # keep the new output, under a name no cleanup removes
+            kept = self.out.with_name(f"{self.out.name}.new-{time.strftime('%Y%m%d-%H%M%S')}")
             try:
-                _swap_in(self.path, self.out)
-            except OSError as e:
-                self.done = True  # keep the new output, under a name no cleanup removes
-                kept = self.out.with_name(f"{self.out.name}.new-{time.strftime('%Y%m%d-%H%M%S')}")
-                try:
-                    os.rename(self.path, kept)
-                except OSError:
-                    kept = self.path
-                raise OutputError(f"{self.out}: cannot be replaced ({e.strerror}); the "
-                                  f"previous content is unchanged and the new output is in "
-                                  f"{kept}") from None
-            self.done = True
+                os.rename(self.path, kept)
+            except OSError:
+                kept = self.path
+            if isinstance(e, OwnershipError):
+                raise OwnershipError(f"{e} (it changed while the output was made; the new "
+                                     f"output is in {kept})") from None
+            raise OutputError(f"{self.out}: cannot be replaced ({e.strerror}); the "
+                              f"previous content is unchanged and the new output is in "
+                              f"{kept}") from None
+        self.done = True
+        if current is not None:
+            new = set(os.listdir(self.out))
+            self.dropped = tuple(n for n in current.derived() if n.rstrip("/") not in new)
+        if signum is not None:
+            raise Interrupted(signum, committed=self.out)
         return self.out
 
     def discard(self) -> None:
@@ -235,8 +220,7 @@ class StagedDir:
 
 
 @contextlib.contextmanager
-def staged_dir(out: Path | str, *, kind: str, flag: str = "--out",
-               owned: bool = False) -> Iterator[StagedDir]:
+def staged_dir(out: Path | str, *, kind: str, flag: str = "--out") -> Iterator[StagedDir]:
     """Build output of ``kind`` for the folder ``out`` (see :class:`StagedDir`).
 
     The staging folder is made on entry (so an unusable ``out`` raises
@@ -244,7 +228,7 @@ def staged_dir(out: Path | str, *, kind: str, flag: str = "--out",
     in, an exception (KeyboardInterrupt included) removes it and leaves ``out``
     as it was.
     """
-    stage = StagedDir(out, kind=kind, flag=flag, owned=owned)
+    stage = StagedDir(out, kind=kind, flag=flag)
     try:
         yield stage
     except BaseException:

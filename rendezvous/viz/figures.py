@@ -41,8 +41,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrowPatch
 
-from ..errors import RendezvousError
-from ..run.outdir import staged_dir
+from ..errors import OutputError, RendezvousError
 from ..run.rundir import RunData, atomic_write, read_run
 from .fields import WEIGHT_FIGURE_PARAMS, dipolar_field, weights  # noqa: E402
 from .plotting import (  # noqa: E402
@@ -559,23 +558,36 @@ def make_figures(run_dir, *, out_dir: Path | str | None = None) -> list[Path]:
 
     Files (see :data:`FIGURE_FILES`): ``trajectories.png``, ``distances.png``,
     ``graph.png``, ``dipolar.png``, ``weights.png``, in ``out_dir`` (default
-    ``run_dir/figures``). The folder is written as a whole (rendezvous.run.outdir:
-    built beside, swapped in): the run's own ``figures/`` or a folder holding only
-    these files is replaced, a folder holding anything else is refused. Every figure
-    is released after saving.
+    ``run_dir/figures``, listed in the run's manifest). The folder is written as a
+    whole (rendezvous.run.outdir: built beside, its manifest written last, swapped
+    in): a figures folder rendezvous wrote is replaced; one holding anything else, a
+    symbolic link, or a place inside another output is refused before anything is
+    drawn (rendezvous.run.manifest). Every figure is released after saving.
 
     Raises:
       RendezvousError: ``run_dir`` lacks trajectory.npz or scenario.toml (the
         message names the missing file).
-      OutputError: ``out_dir`` cannot be written or holds another kind of output.
+      OutputError: ``out_dir`` cannot be written or holds something rendezvous cannot
+        prove it wrote.
     """
+    from ..run.manifest import resolve_out
+    from ..run.outdir import StagedDir
+
     run = _load(run_dir)
     out = Path(out_dir) if out_dir is not None else run.path / "figures"
-    # the run's own figures/ folder, or a folder that holds only our figure files, is ours
-    owned = out_dir is None or (out.is_dir() and all(
-        p.name in FIGURE_FILES.values() for p in out.iterdir()))
-    with staged_dir(out, kind="figures", owned=owned) as stage:
+    src, where = resolve_out(run.path), resolve_out(out)
+    if where == src or where in src.parents or (src in where.parents
+                                                and where != src / "figures"):
+        raise OutputError(f"--out {out}: {'holds' if src not in where.parents else 'is inside'} "
+                          f"the run directory {run.path}; its figures go to "
+                          f"{run.path / 'figures'} (the default) or to a folder outside it")
+    stage = StagedDir(out, kind="figures", flag="--out" if out_dir is not None else "figures")
+    try:
         _write_figures(run, stage.path)
+    except BaseException:
+        stage.discard()
+        raise
+    stage.commit()
     return [out / FIGURE_FILES[key] for key in FIGURE_FILES]
 
 

@@ -31,7 +31,9 @@ quarters, last) and the overlay colours, so frames still stream.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import queue
 import re
 import shutil
@@ -53,6 +55,7 @@ from .style import Style, edge_colour
 
 __all__ = [
     "VIDEO_SUFFIXES",
+    "check_video_out",
     "DEFAULTS",
     "GIF_DEFAULTS",
     "VideoResult",
@@ -135,6 +138,24 @@ def _check_out(out) -> tuple[Path, str]:
     if path.is_dir():
         raise RenderError(f"out: {str(path)!r} is a directory; give a file name")
     return path, suffix[1:]
+
+
+def check_video_out(out, run_dir, *, flag: str = "--out", replaced: bool = False):
+    """Check where the video ``out`` of ``run_dir`` goes, before anything is rendered (or
+    run, with ``replaced``: ``run_dir`` is about to be written): a run directory's own
+    video, or a file in a folder that is no output; a file rendezvous cannot prove it
+    wrote, a symbolic link, a place elsewhere inside the run directory are refused
+    (rendezvous.run.manifest). Returns the checked FileSlot."""
+    from ..errors import OutputError
+    from ..run.manifest import check_file_slot, resolve_out
+
+    path, _ = _check_out(out)
+    src, where = resolve_out(run_dir), resolve_out(path)
+    if src in where.parents and where.parent != src:
+        raise OutputError(f"{flag} {path}: is inside the run directory {run_dir}; its video "
+                          f"goes into {run_dir} itself or outside it")
+    return check_file_slot(path, kind="video", flag=flag,
+                           replaced=run_dir if replaced else None)
 
 
 def _check_video_size(size, n_cameras: int, kind: str) -> tuple[int, int]:
@@ -369,7 +390,10 @@ def render_video(
       is closed, with a note giving the frames written.
     """
     t_start = time.perf_counter()
+    from ..run.manifest import begin_file, end_file
+
     path, kind = _check_out(out)
+    slot = check_video_out(path, run_dir, flag="out")
     defaults = GIF_DEFAULTS if kind == "gif" else DEFAULTS
     cameras = _check_cameras(cameras)
     size = _check_video_size(defaults["size"] if size is None else size, len(cameras), kind)
@@ -385,7 +409,28 @@ def render_video(
             raise RenderError(f"max_frames: must be >= 1, got {max_frames!r}")
         n = min(n, int(max_frames))
     w, h = size
-    path.parent.mkdir(parents=True, exist_ok=True)
+    # ffmpeg writes a hidden file beside the video (an absolute path: never read as an
+    # option), moved onto it at the end; both listed in the owner's manifest meanwhile
+    temp = slot.path.with_name(f".{slot.path.name}.partial-{os.getpid()}{slot.path.suffix}")
+    begin_file(slot, temp)
+    written = False
+    try:
+        res = _render(replay, plan, temp, kind=kind, size=size, cameras=cameras, style=style,
+                      gl=gl, progress=progress, on_frame=on_frame, queue_frames=queue_frames,
+                      n=n, shown=path, t_start=t_start)
+        written = True
+    except BaseException as e:
+        written = getattr(e, "_frames_written", 0) > 0
+        raise
+    finally:
+        end_file(slot, temp, keep=written)
+    return dataclasses.replace(res, path=path)
+
+
+def _render(replay, plan, path: Path, *, kind, size, cameras, style, gl, progress, on_frame,
+            queue_frames, n, shown: Path, t_start: float) -> VideoResult:
+    """Render ``n`` frames of ``plan`` into the file ``path`` (the video ``shown``)."""
+    w, h = size
     with SceneRenderer(replay, plan, width=w, height=h, cameras=cameras, style=style,
                        gl=gl) as sr:
         palette = _gif_palette(sr) if kind == "gif" else None
@@ -395,7 +440,7 @@ def render_video(
         if progress:
             from ..run.progress import progress_bar
 
-            bar = progress_bar(total=n, unit="frame", desc=path.name, leave=False)
+            bar = progress_bar(total=n, unit="frame", desc=shown.name, leave=False)
         writer = _Writer(sr, enc, maxsize=int(queue_frames), bar=bar)
         writer.start()
         t_loop, cpu_loop = time.perf_counter(), _cpu_s()
@@ -409,8 +454,11 @@ def render_video(
             writer.finish()
             if bar is not None:
                 bar.close()
-            e.add_note(f"video: {writer.written} of {n} frames written to {path} "
-                       f"(playable); run data in {replay.run_dir} kept")
+            e._frames_written = writer.written if writer.error is None else 0
+            e.add_note(f"video: {writer.written} of {n} frames written to {shown} (playable); "
+                       f"run data in {replay.run_dir} kept" if e._frames_written else
+                       f"video: no video was written ({shown} is as it was); run data in "
+                       f"{replay.run_dir} kept")
             raise
         writer.finish()
         if bar is not None:
