@@ -32,6 +32,7 @@ import ctypes
 import errno
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -59,8 +60,6 @@ def path_name(text: str, *, default: str = "unnamed") -> str:
     """``text`` (a name from a spec or a scenario) as one safe file name: every run of
     characters outside ``A-Z a-z 0-9 . _ -`` becomes ``_``, leading dots and dashes go
     (no ``..``, no hidden name, no option), at most 100 characters."""
-    import re
-
     name = re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).lstrip(".-_")[:100].rstrip(".")
     return name or default
 
