@@ -19,22 +19,44 @@ import numpy as np
 
 from ..core.stats import format_rate, median_interval, wilson_interval
 from ..errors import ScenarioError
-from ..run.rundir import atomic_write_text, dumps_json
+from ..run.manifest import FileSlot, check_file_slot, write_file, write_owned
+from ..run.outdir import path_name
+from ..run.rundir import dumps_json
+from .inputs import sweep_inputs
 from .sweep import (
     POLICY_KEY,
     RETRY_STATUSES,
     STATUSES,
     SweepReport,
     SweepSpec,
+    check_table_spec,
     expand_runs,
     read_results,
 )
+from .table import open_sweep_folder
 
-__all__ = ["summarize", "heatmap_figure", "distributions_figure", "run_settings"]
+__all__ = ["summarize", "media_slots", "heatmap_figure", "distributions_figure", "run_settings"]
+
+_FIGURES = ("heatmap_success.png", "distributions.png")
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    atomic_write_text(path, text, fsync=True)
+def media_slots(media_prefix: Path | str) -> dict[str, FileSlot]:
+    """Where ``--media`` copies the summary figures: ``<prefix>_heatmap.png`` and
+    ``<prefix>_distributions.png`` (the prefix's name made a safe file name), checked
+    (rendezvous.run.manifest.check_file_slot: a file of the user's there is refused)."""
+    prefix = Path(media_prefix)
+    name = path_name(prefix.name)
+    return {f: check_file_slot(prefix.parent / f"{name}_{f.split('_')[0]}.png"
+                               if f.startswith("heatmap") else prefix.parent / f"{name}_{f}",
+                               kind="figure", flag="--media") for f in _FIGURES}
+
+
+def _png(fig) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
 
 
 def _values_of(rows, key):
@@ -84,12 +106,9 @@ def _short(key: str) -> str:
     return key.split(".")[-1]
 
 
-def _heatmaps(spec: SweepSpec, rows: list[dict], path: Path, settings: str = "") -> bool:
+def _heatmaps(spec: SweepSpec, rows: list[dict], settings: str = "") -> bytes | None:
     fig = heatmap_figure(spec, rows, settings=settings)
-    if fig is None:
-        return False
-    fig.savefig(path)
-    return True
+    return None if fig is None else _png(fig)
 
 
 def heatmap_figure(spec: SweepSpec, rows: list[dict], *, settings: str = ""):
@@ -169,12 +188,9 @@ def _title_width_in(text: str, fontsize: float) -> float:
     return 0.4 + longest * 0.55 * fontsize / 72.0
 
 
-def _distributions(spec: SweepSpec, rows: list[dict], path: Path) -> bool:
+def _distributions(spec: SweepSpec, rows: list[dict]) -> bytes | None:
     fig = distributions_figure(spec, rows)
-    if fig is None:
-        return False
-    fig.savefig(path)
-    return True
+    return None if fig is None else _png(fig)
 
 
 def distributions_figure(spec: SweepSpec, rows: list[dict]):
@@ -259,26 +275,35 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
               media_prefix: Path | None = None) -> Path:
     """Write the summary of ``out``'s table (report, heatmaps, distributions).
 
+    Only into a sweep folder rendezvous owns (rendezvous.run.manifest), whose table is
+    this spec's, of the inputs the spec reads now (rendezvous.lab.inputs): a folder of
+    anything else, a table of other inputs, a row that is not valid, or a ``--media``
+    file of the user's in the way are refused before anything is written.
+
     Args:
       spec: the sweep.
       out: its results directory.
       report: timings of the call that just ran (added to the report).
       media_prefix: also copy the figures to ``<prefix>_heatmap.png`` and
-        ``<prefix>_distributions.png`` (e.g. ``media/slip_vs_torque``).
+        ``<prefix>_distributions.png`` (e.g. ``media/slip_vs_torque``; :func:`media_slots`).
 
     Returns:
       the path of ``summary.md``.
     """
-    out = Path(out)
+    given = Path(out)
+    out = open_sweep_folder(given, create=False)
+    inputs = sweep_inputs(spec.scenario, spec.backend)
+    check_table_spec(out, spec, inputs, create=False)
+    media = media_slots(media_prefix) if media_prefix is not None else {}
     table = read_results(out)
     # the spec's points with its seeds and any seed the table holds (adaptive seeding)
     seeds = sorted(set(spec.seed_universe) | {int(r["seed"]) for r in table if "seed" in r})
-    runs = expand_runs(spec, seeds=seeds)
+    runs = expand_runs(spec, seeds=seeds, inputs=inputs)
     ids = {r.run_id for r in runs}
     table = [r for r in table if r["run_id"] in ids]
     rows = [r for r in table if r.get("status") not in RETRY_STATUSES]
     failed = len(table) - len(rows)
-    runs = expand_runs(spec, seeds=spec.seed_universe)
+    runs = expand_runs(spec, seeds=spec.seed_universe, inputs=inputs)
     n = len(rows)
     settings = run_settings(spec, runs)
     lines = [f"# Sweep `{spec.name}` ({settings} runs)", "",
@@ -392,21 +417,16 @@ def summarize(spec: SweepSpec, out: Path | str, *, report: SweepReport | None = 
                              f"{st['p10']:.4g} | "
                              f"{st['p90']:.4g} | {st['min']:.4g} | {st['max']:.4g} |")
         lines.append("")
-        figs = []
-        if _heatmaps(spec, rows, out / "heatmap_success.png", settings=f" ({settings})"):
-            figs.append("heatmap_success.png")
-        if _distributions(spec, rows, out / "distributions.png"):
-            figs.append("distributions.png")
+        figs = {f: png for f, png in zip(_FIGURES, (_heatmaps(spec, rows, f" ({settings})"),
+                                                     _distributions(spec, rows)), strict=True)
+                if png is not None}
+        for f, png in figs.items():
+            write_owned(out, f, png, kind="sweep")
+            if f in media:
+                write_file(media[f], png)
         lines += [f"![{f}]({f})" for f in figs] + [""]
-        if media_prefix is not None:
-            import shutil
-
-            media_prefix = Path(media_prefix)
-            media_prefix.parent.mkdir(parents=True, exist_ok=True)
-            for f in figs:
-                shutil.copyfile(out / f, f"{media_prefix}_{f.split('_')[0]}.png"
-                                if f.startswith("heatmap") else f"{media_prefix}_{f}")
-    _atomic_write(out / "summary.json", dumps_json(json.loads(json.dumps(summary, default=str))))
-    path = out / "summary.md"
-    _atomic_write(path, "\n".join(lines) + "\n")
+    write_owned(out, "summary.json",
+                dumps_json(json.loads(json.dumps(summary, default=str))).encode(), kind="sweep")
+    path = given / "summary.md"
+    write_owned(out, "summary.md", ("\n".join(lines) + "\n").encode(), kind="sweep")
     return path
