@@ -243,6 +243,16 @@ def _cmd_figures(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    from .viz.report import write_report
+
+    page = write_report(Path(args.dir), out=Path(args.out) if args.out else None,
+                        clips=args.clips, spec=args.spec, overrides=args.overrides,
+                        progress=not args.quiet)
+    print(f"report: {page} (open it in a browser; it fetches nothing)")
+    return 0
+
+
 def _cmd_compare_backends(args) -> int:
     from .lab.backends import compare_backends, format_report
     from .scenario.files import load_scenario
@@ -427,10 +437,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("figures", help="write the paper's figures for a run directory")
+    p = sub.add_parser("figures", help="write the paper's figures for a run directory",
+                       description="Write the paper's five figures of a run as PNG (dpi 150): "
+                                   "trajectories.png, distances.png, graph.png, dipolar.png "
+                                   "and weights.png, drawn with the run's own constants, into "
+                                   "RUN_DIR/figures (or --out), replaced as a whole.")
     p.add_argument("run_dir", help="a run directory written by `rendezvous run`")
     p.add_argument("--out", help="output folder (default RUN_DIR/figures)")
     p.set_defaults(func=_cmd_figures)
+
+    p = sub.add_parser(
+        "report", help="one HTML page of a sweep or comparison: where and how it broke",
+        description="Write DIR/report/index.html (or --out): the success-rate heatmaps of a "
+                    "sweep (or the policies of a comparison), every cell clickable for its "
+                    "runs, and for the worst failing runs of each cell a clip of a few seconds "
+                    "around the first broken guarantee, made by running the run again from "
+                    "its seed and overrides, and its figures. Clips are cached: a report made "
+                    "again renders only new ones. The page opens from disk and fetches nothing.")
+    p.add_argument("dir", help="a results folder of `rendezvous sweep` or `rendezvous compare`")
+    p.add_argument("--clips", type=int, default=1, metavar="K",
+                   help="clips per failing cell, the worst runs first (the earliest broken "
+                        "guarantee), 0 to 100 (default 1; 0: the page only)")
+    p.add_argument("--spec", help="the sweep's spec, a shipped name or a .toml path (default: "
+                                  "the shipped spec DIR/sweep.json names)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a --set override the sweep ran with (repeatable; part of its run ids)")
+    p.add_argument("--out", help="the report folder (default DIR/report)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("compare-backends",
                        help="run a scenario on both backends and compare them",

@@ -64,7 +64,9 @@ def shortened(command: str) -> list[str]:
         argv += ["--time-limit", "2"]
     if sub == "sweep":
         argv += ["--set", "duration_s=1", "--max-runs", "2"]
-    if sub in ("run", "compare-backends", "compare", "sweep", "video"):
+    if sub == "report":  # of a sweep shortened as above
+        argv += ["--set", "duration_s=1"]
+    if sub in ("run", "compare-backends", "compare", "sweep", "video", "report"):
         argv.append("--quiet")
     return argv
 

@@ -63,6 +63,7 @@ from ..scenario.spec import Scenario
 
 __all__ = [
     "compare_figure",
+    "run_episode_dir",
     "HarnessConfig",
     "EpisodeResult",
     "CompareResult",
@@ -300,6 +301,13 @@ def _episode(job) -> EpisodeResult:
     rng = np.random.default_rng(sc.seed)
     plant = make_plant(sc, "mujoco", rng=rng)
     return _episode_result(job, sc, plant, simulate(sc, plant, rng=rng, policy=name))
+
+
+def run_episode_dir(config: HarnessConfig, policy: str, episode: int, seed: int,
+                    run_dir: Path | str) -> EpisodeResult:
+    """Episode ``episode`` (seed ``seed``) of ``policy`` run again, as :func:`compare` runs
+    it, with its run directory written to ``run_dir`` (what ``rendezvous report`` renders)."""
+    return _episode((config, policy, int(episode), int(seed), str(run_dir)))
 
 
 def _episodes_batched(jobs, *, threads: int | None = None):

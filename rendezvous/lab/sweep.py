@@ -579,6 +579,19 @@ def check_table_spec(out: Path, spec: SweepSpec, inputs: SweepInputs, *,
                      inputs=inputs.as_meta(), create=create)
 
 
+def run_task(spec: SweepSpec, inputs: SweepInputs, r: SweepRun, *,
+             run_dir: Path | None = None) -> dict:
+    """The task a worker runs for ``r`` (:func:`rendezvous.lab.sweep_run.run_one`): the
+    run's row, and with ``run_dir`` its run directory there."""
+    return dict(scenario=spec.scenario, document=inputs.document, source=inputs.source,
+                backend=spec.backend, overrides=list(r.overrides), seed=r.seed,
+                run_id=r.run_id, values=[list(kv) for kv in r.values], policy=r.policy,
+                init=r.init,
+                flip_shift_m=(spec.flip_shift_m if spec.flip_seeds
+                              and spec.seed_universe.index(r.seed) < spec.flip_seeds else None),
+                run_dir=None if run_dir is None else str(run_dir))
+
+
 def _run_label(r: SweepRun) -> str:
     vals = ", ".join(f"{k}={_literal(v)}" for k, v in r.values)
     return f"run {r.run_id} ({vals}, seed {r.seed})"
@@ -701,14 +714,7 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress, max
     if keep_runs and todo:
         check_runs_folder(out)
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
-    tasks = [dict(scenario=spec.scenario, document=inputs.document, source=inputs.source,
-                  backend=spec.backend, overrides=list(r.overrides),
-                  seed=r.seed, run_id=r.run_id, values=[list(kv) for kv in r.values],
-                  policy=r.policy, init=r.init,
-                  flip_shift_m=(spec.flip_shift_m if spec.flip_seeds
-                                and spec.seed_universe.index(r.seed) < spec.flip_seeds
-                                else None),
-                  run_dir=str(out / "runs" / r.run_id) if keep_runs else None)
+    tasks = [run_task(spec, inputs, r, run_dir=out / "runs" / r.run_id if keep_runs else None)
              for r in todo]
     executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address)
     if keep_runs and tasks:

@@ -96,16 +96,19 @@ larger ones with their size and mtime_ns."""
 HASH_RULE = f"sha256 of each file up to {HASH_MAX_BYTES} bytes; above, its size and mtime_ns"
 
 FOLDER_KINDS: dict[str, tuple[tuple[str, str], ...]] = {
-    "run": (("figures", "figures"), ("*.mp4", "video"), ("*.gif", "video")),
+    "run": (("figures", "figures"), ("*.mp4", "video"), ("*.gif", "video"),
+            ("*.webm", "video")),
     "figures": (),
-    "compare": (("runs/*", "run"),),
+    "compare": (("runs/*", "run"), ("report", "report")),
     "compare-backends": (("kinematic", "run"), ("mujoco", "run")),
-    "sweep": (("runs/*", "run"),),
+    "sweep": (("runs/*", "run"), ("report", "report")),
+    "report": (),
     "files": (),
 }
 """Each kind of folder and its slots: ``(path pattern, kind)`` of the outputs that may
 be written inside one (a run's ``figures/`` and videos, the runs a sweep or a comparison
-keeps). ``files``: a folder of the user's holding single files rendezvous wrote."""
+keeps, their ``report/``). ``files``: a folder of the user's holding single files
+rendezvous wrote."""
 DERIVED = ("figures", "video")
 """Kinds drawn from a run: a new run that replaces the folder removes them (they show
 the previous run), and says so."""
@@ -122,7 +125,8 @@ _FILE_KINDS = {"scenario.toml": "scenario", "trajectory.npz": "trajectory",
                "results.jsonl": "table", "results.csv": "table", "episodes.csv": "table",
                "summary.csv": "table", "summary.md": "summary", "summary.json": "summary",
                "config.json": "config", ".lock": "lock"}
-_SUFFIX_KINDS = {".png": "figure", ".mp4": "video", ".gif": "video"}
+_SUFFIX_KINDS = {".png": "figure", ".mp4": "video", ".gif": "video", ".webm": "video",
+                 ".html": "page"}
 _FILE_ENTRY_KINDS = ("dir", "runs", "lock")
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 _OLD_MARKERS = ("run.json", "trajectory.npz", "sweep.json", "results.jsonl", "episodes.csv",

@@ -184,8 +184,12 @@ class StagedDir:
         """
         if self.done:
             return self.out
-        os.unlink(self.path / STAGING_NOTE)
-        write_manifest(self.path, self.kind, scan_entries(self.path))
+        try:  # before the swap, a failure leaves nothing behind
+            os.unlink(self.path / STAGING_NOTE)
+            write_manifest(self.path, self.kind, scan_entries(self.path))
+        except BaseException:
+            self.discard()
+            raise
         try:
             current = check_owned(self.out, (self.kind,), flag=self.flag, shown=self.given)
             self.register_in_owner()

@@ -31,7 +31,8 @@ LOG_EVERY_S = 30.0
 
 class LineProgress:
     """The bar of a log: ``desc: k/total unit (p %), t s`` at most every ``every_s``
-    seconds, and a last line at :meth:`close` when any line was written.
+    seconds, and a last line at :meth:`close` when any line was written (and the count
+    moved since).
 
     The subset of tqdm's interface the package uses: :meth:`update`,
     :meth:`set_description`, :meth:`close`, ``n``, ``total``.
@@ -46,7 +47,7 @@ class LineProgress:
         self.every_s = float(every_s)
         self.file = file
         self._t0 = self._last = time.monotonic()
-        self._wrote = False
+        self._wrote: int | None = None
         self._closed = False
 
     def _line(self, now: float) -> None:
@@ -54,7 +55,7 @@ class LineProgress:
         print(f"{self.desc}: {self.n}/{self.total} {self.unit}s{pct}, {now - self._t0:.0f} s",
               file=self.file or sys.stderr, flush=True)
         self._last = now
-        self._wrote = True
+        self._wrote = self.n  # what the last line said
 
     def update(self, n: int = 1) -> None:
         self.n += int(n)
@@ -68,7 +69,7 @@ class LineProgress:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            if self._wrote:
+            if self._wrote is not None and self._wrote != self.n:
                 self._line(time.monotonic())
 
 

@@ -86,18 +86,21 @@ def video_end_time(t: np.ndarray, until, *, rendezvous_s: float | None) -> float
     return min(last, end)
 
 
-def plan_frames(t: np.ndarray, *, fps: float, speed: float,
-                end_s: float | None = None) -> FramePlan:
+def plan_frames(t: np.ndarray, *, fps: float, speed: float, end_s: float | None = None,
+                start_s: float | None = None) -> FramePlan:
     """The :class:`FramePlan` of recorded times ``t`` (T,) s at ``fps`` and ``speed``,
-    up to ``end_s`` (default: the last record; :func:`video_end_time`)."""
+    from ``start_s`` (default: the first record) up to ``end_s`` (default: the last
+    record; :func:`video_end_time`)."""
     fps = _check_positive("fps", fps)
     speed = _check_positive("speed", speed)
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or len(t) == 0:
         raise RenderError(f"t: must be a non-empty 1-D array of times, got shape {t.shape}")
-    duration = float((t[-1] if end_s is None else min(float(end_s), t[-1])) - t[0])
+    t0 = float(t[0]) if start_s is None else min(max(float(start_s), float(t[0])),
+                                                  float(t[-1]))
+    duration = float((t[-1] if end_s is None else min(float(end_s), t[-1])) - t0)
     n = max(1, math.floor(duration * fps / speed + 1e-6))
-    times = t[0] + np.arange(n) * (speed / fps)
+    times = t0 + np.arange(n) * (speed / fps)
     tol = 1e-9 * max(1.0, abs(float(t[-1])))
     sample = np.clip(np.searchsorted(t, times + tol, side="right") - 1, 0, len(t) - 1)
     return FramePlan(fps=fps, speed=speed, times=times, sample=sample.astype(np.int64))

@@ -159,10 +159,12 @@ class RunReplay:
         v = m.get("time_to_rendezvous_s")
         return float(v) if isinstance(v, int | float) else None
 
-    def plan(self, *, fps: float, speed: float, until="end") -> FramePlan:
-        """Frames up to ``until`` (:func:`rendezvous.viz.plan.video_end_time`)."""
+    def plan(self, *, fps: float, speed: float, until="end",
+             start: float | None = None) -> FramePlan:
+        """Frames from ``start`` (s; default the first record) up to ``until``
+        (:func:`rendezvous.viz.plan.video_end_time`)."""
         end = video_end_time(self.t, until, rendezvous_s=self.rendezvous_s)
-        return plan_frames(self.t, fps=fps, speed=speed, end_s=end)
+        return plan_frames(self.t, fps=fps, speed=speed, end_s=end, start_s=start)
 
     def set_state(self, data: mujoco.MjData, i: int) -> None:
         """Write sample ``i`` into ``data`` and compute what rendering reads (no dynamics)."""

@@ -1,4 +1,4 @@
-"""Videos of a run directory: H.264 MP4 (or GIF) streamed through imageio-ffmpeg.
+"""Videos of a run directory: H.264 MP4 (or GIF, or VP9 WebM) streamed through imageio-ffmpeg.
 
 :func:`render_video` replays the recorded states of ``RUN_DIR`` (it never
 simulates: two videos of one run are identical) with
@@ -63,7 +63,7 @@ __all__ = [
     "render_video",
 ]
 
-VIDEO_SUFFIXES = (".mp4", ".gif")
+VIDEO_SUFFIXES = (".mp4", ".gif", ".webm")
 DEFAULTS = {"size": (640, 360), "fps": 30.0, "speed": 4.0}
 """MP4 defaults: 640x360 panels, 30 fps, 4x time-lapse (CPU rendering runs ~20 fps)."""
 GIF_DEFAULTS = {"size": (400, 224), "fps": 10.0, "speed": 12.0}
@@ -76,6 +76,7 @@ _MP4_PRESET = "veryfast"
 # for one input and one thread count, so two videos of one run are byte-identical).
 _MP4_X264 = "ref=1:bframes=2:subme=1:me=dia:trellis=0:partitions=none"
 _GIF_PALETTE_FRAMES = (0.0, 0.25, 0.5, 0.75, 1.0)
+_WEBM_CRF = 34  # VP9 constant quality: small clips (rendezvous report), still sharp
 
 
 @dataclass(frozen=True)
@@ -202,6 +203,14 @@ class _Encoder:
                 ffmpeg_log_level="error",
                 output_params=["-crf", str(_MP4_CRF), "-preset", _MP4_PRESET,
                                "-x264-params", _MP4_X264, "-movflags", "+faststart"])
+        elif kind == "webm":  # VP9 on one thread: the same frames give the same bytes
+            gen = imageio_ffmpeg.write_frames(
+                str(path), size, fps=fps, codec="libvpx-vp9", pix_fmt_in="rgb24",
+                pix_fmt_out="yuv420p", quality=None, macro_block_size=1,
+                ffmpeg_log_level="error",
+                output_params=["-b:v", "0", "-crf", str(_WEBM_CRF), "-deadline", "good",
+                               "-cpu-used", "4", "-row-mt", "0", "-threads", "1",
+                               "-fflags", "+bitexact", "-flags", "+bitexact"])
         else:
             from PIL import Image
 
@@ -354,6 +363,7 @@ def render_video(
     queue_frames: int = 6,
     max_frames: int | None = None,
     until="rendezvous",
+    start: float | None = None,
 ) -> VideoResult:
     """Render the video of the run directory ``run_dir`` into ``out`` (.mp4 or .gif).
 
@@ -379,6 +389,8 @@ def render_video(
       until: where the video ends: ``"rendezvous"`` (default: 5 s of simulated time
         after the team gathered, the whole run when it never did), ``"end"`` (the
         whole run) or a simulated time, s (:func:`rendezvous.viz.plan.video_end_time`).
+      start: the simulated time of the first frame, s (default: the first record; a
+        clip of a few seconds, as ``rendezvous report`` makes them).
 
     Returns:
       A :class:`VideoResult`.
@@ -402,7 +414,7 @@ def render_video(
     if int(queue_frames) < 1:
         raise RenderError(f"queue_frames: must be >= 1, got {queue_frames!r}")
     replay = RunReplay(run_dir)
-    plan: FramePlan = replay.plan(fps=fps, speed=speed, until=until)
+    plan: FramePlan = replay.plan(fps=fps, speed=speed, until=until, start=start)
     n = plan.n_frames
     if max_frames is not None:
         if int(max_frames) < 1:
