@@ -1,0 +1,61 @@
+"""Sphinx configuration of the rendezvous docs (``make docs``: warnings are errors).
+
+MyST Markdown pages and the executed tutorial notebook (myst-nb), the Furo theme, the
+CLI reference from the argparse parser (sphinx-argparse), the API reference from the
+docstrings (autodoc, Google style through napoleon), and the scenario field reference
+generated from the schema the validator reads (``_ext/fields.py``). Nothing is fetched
+at build time or by the built pages: no intersphinx, no MathJax (formulas are Unicode),
+no web fonts.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent / "_ext"))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import rendezvous  # noqa: E402
+
+project = "rendezvous"
+author = "rendezvous developers"
+copyright = "2026, rendezvous developers"
+release = version = rendezvous.__version__
+
+extensions = [
+    "myst_nb",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinxarg.ext",
+    "fields",
+]
+source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
+exclude_patterns = ["_build", "**.ipynb_checkpoints", "jupyter_execute"]
+myst_enable_extensions = ["colon_fence", "deflist"]
+myst_heading_anchors = 3
+
+# the tutorial runs as the docs are built (a few minutes on 2 cores); RENDEZVOUS_DOCS_EXECUTE=off
+# builds the pages without running it (outputs then missing)
+nb_execution_mode = os.environ.get("RENDEZVOUS_DOCS_EXECUTE", "force")
+nb_execution_timeout = 900
+nb_execution_raise_on_error = True
+nb_merge_streams = True
+
+autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
+autodoc_member_order = "bysource"
+autodoc_typehints = "description"
+napoleon_google_docstring = True
+napoleon_numpy_docstring = False
+
+html_theme = "furo"
+html_title = f"rendezvous {release}"
+html_static_path: list[str] = []
+html_show_sourcelink = False
+html_copy_source = False
+html_last_updated_fmt = None
+
+nitpicky = False
+suppress_warnings: list[str] = []
