@@ -7,9 +7,10 @@ BIN := $(VENV)/bin
 BASE := $(VENV)/.installed-base
 TEST := $(VENV)/.installed-test
 DEV := $(VENV)/.installed-dev
+DOCS := $(VENV)/.installed-docs
 OUT ?= runs/demo
 
-.PHONY: demo test lint media clean venv mutation
+.PHONY: demo test lint media clean venv mutation docs
 
 venv: $(BASE)
 
@@ -27,6 +28,10 @@ $(DEV): $(TEST)
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	touch $@
 
+$(DOCS): $(BASE)
+	$(BIN)/python -m pip install -q -e '.[docs]'
+	touch $@
+
 demo: $(BASE)
 	$(BIN)/python scripts/demo.py --out $(OUT)
 
@@ -42,8 +47,13 @@ mutation: $(DEV)
 lint: $(DEV)
 	$(BIN)/ruff check .
 
+# The Sphinx site into docs/_build/html (open docs/_build/html/index.html from disk);
+# warnings are errors; the tutorial notebook is executed as the site is built.
+docs: $(DOCS)
+	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+
 media: $(BASE)
 	$(BIN)/python scripts/make_media.py
 
 clean:
-	rm -rf $(VENV) runs build *.egg-info mutants
+	rm -rf $(VENV) runs build *.egg-info mutants docs/_build docs/jupyter_execute
