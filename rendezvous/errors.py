@@ -19,10 +19,12 @@ class ScenarioError(RendezvousError, ValueError):
 
     Attributes:
       field: dotted path of the offending field, e.g. ``"robots[2].x_m"``.
+      message: what is wrong with it (the text after ``field: ``).
     """
 
     def __init__(self, field: str, message: str):
         self.field = field
+        self.message = message
         super().__init__(f"{field}: {message}")
 
 
@@ -64,6 +66,21 @@ class RenderError(RendezvousError, RuntimeError):
 class OutputError(RendezvousError, OSError):
     """An output location that cannot be used: not writable, a file where a folder is
     wanted, or a folder that holds another kind of output (the message names it)."""
+
+
+class ClusterLost(RendezvousError, RuntimeError):
+    """The cluster that jobs ran on stopped answering, or failed, while they were in flight.
+
+    Not a fault of the input: the CLI exits 1 (what finished is kept: a sweep's rows),
+    and the same command, on this cluster or another engine, goes on.
+
+    Attributes:
+      address: the cluster's address.
+    """
+
+    def __init__(self, address: str, message: str):
+        self.address = str(address)
+        super().__init__(message)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -42,6 +42,7 @@ from ..core.graph import disk_pairs, find_cycle, unreachable_from
 from ..core.rates import whole_multiple
 from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
 from ..errors import AssumptionError, ScenarioError
+from ..limits import check_depth, check_name
 from .perturb import parse_perturbations
 from .robot import PRESETS, RobotPhysics
 from .spec import BACKEND_NAMES, Constants, Controller, Goal, RobotConfig, Scenario, Timing
@@ -77,14 +78,17 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
     """
     if not isinstance(doc, dict):
         raise ScenarioError(source, "a scenario must be a TOML table")
+    check_depth(doc, "")
+    known = set(_TOP) | set(_TABLES) | {"gains", "robot", "robots", "backends", "perturbations"}
+    unknown = sorted(set(doc) - known - ({"swarm"} if "swarm" in doc else set()))
+    if unknown:
+        raise ScenarioError(str(unknown[0])[:80],
+                            f"unknown field; valid fields: {', '.join(sorted(known))}")
     if "swarm" in doc:
         doc = _expand_swarm(doc)
-    known = set(_TOP) | set(_TABLES) | {"gains", "robot", "robots", "backends", "perturbations"}
-    unknown = sorted(set(doc) - known)
-    if unknown:
-        raise ScenarioError(unknown[0], f"unknown field; valid fields: {', '.join(sorted(known))}")
 
     top = _table(doc, "", _TOP, "")
+    check_name(top["name"], "name")
     _check_choice("topology", top["topology"], TOPOLOGIES)
     _check_choice("collision_scope", top["collision_scope"], COLLISION_SCOPES)
     _check_range("duration_s", top["duration_s"], lo=0.0)
@@ -100,17 +104,8 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
         tables[key] = _table(doc, key, schema, key)
     gains = _table(doc, "gains", _GAINS, "gains")
 
-    robot_doc = doc.get("robot", {})
-    if not isinstance(robot_doc, dict):
-        raise ScenarioError("robot", "must be a table")
-    preset_name = robot_doc.get("preset", "turtlebot3_burger")
-    if preset_name not in PRESETS:
-        raise ScenarioError(
-            "robot.preset", f"unknown preset {preset_name!r}; valid: {', '.join(PRESETS)}"
-        )
-    base_phys = _physics(
-        {k: v for k, v in robot_doc.items() if k != "preset"}, PRESETS[preset_name], "robot"
-    )
+    base_phys = _robot_defaults(doc)
+    preset_name = doc.get("robot", {}).get("preset", "turtlebot3_burger")
 
     # -- robots --
     robots_doc = doc.get("robots")
@@ -275,6 +270,12 @@ _SWARM = {
 
 MAX_SWARM_N = 100_000
 """The largest generated team (rendezvous.run.backends.RUN_LIMITS caps each backend)."""
+MAX_SWARM_GAP_M = 10_000.0
+"""The largest ``swarm.gap_m`` between the team and p*, m."""
+MAX_SWARM_SPACING_M = 1_000.0
+"""The largest ``swarm.spacing_max_m``, m (the generated team spans about N times it)."""
+MAX_ENCODER_WINDOW_S = 1.0
+"""The longest ``encoder_window_s``, s."""
 
 
 def _expand_swarm(doc: dict) -> dict:
@@ -283,6 +284,8 @@ def _expand_swarm(doc: dict) -> dict:
     The team is placed behind p* (x < 0 for theta* = 0) with ``gap_m`` between its
     rim and p*. Missing constants are derived from N: R_r = R (N - 1) + 1.5 m
     (switch radius 1.5 m, as in the paper) and R_w large enough for the team.
+    Everything the generator reads (``[swarm]``, ``seed``, ``[goal]``, ``[constants]``,
+    ``[robot]``) is validated before anything is generated.
     """
     from .swarm import generate_swarm
 
@@ -292,15 +295,26 @@ def _expand_swarm(doc: dict) -> dict:
     if not 1 <= sw["n"] <= MAX_SWARM_N:
         raise ScenarioError("swarm.n", f"must be >= 1 and at most {MAX_SWARM_N:,} robots, "
                                        f"got {sw['n']}")
+    _check_range("swarm.gap_m", sw["gap_m"], lo=0.0, lo_open=False, hi=MAX_SWARM_GAP_M,
+                 hi_open=False)
+    _check_range("swarm.spacing_max_m", sw["spacing_max_m"], lo=0.0, hi=MAX_SWARM_SPACING_M,
+                 hi_open=False)
+    top = _table(doc, "", _TOP, "")
+    seed = sw["seed"] if sw["seed"] is not None else top["seed"]
+    if seed < 0:
+        raise ScenarioError("swarm.seed" if sw["seed"] is not None else "seed",
+                            f"must be >= 0, got {seed}")
+    c = _table(doc, "constants", _dataclass_schema(Constants) | {"switch_radius_m": (_FLOAT, None)},
+               "constants")
+    R = c["sensing_radius_m"]
+    _check_range("constants.sensing_radius_m", R, lo=0.0)
+    goal = _table(doc, "goal", _dataclass_schema(Goal), "goal")
+    body = _robot_defaults(doc).body_radius_m
+    _check_range("robot.body_radius_m", body, lo=0.0)
     doc = copy.deepcopy(doc)
     del doc["swarm"]
     consts = doc.setdefault("constants", {})
-    R = float(consts.get("sensing_radius_m", Constants.sensing_radius_m))
-    body = float(doc.get("robot", {}).get("body_radius_m", RobotPhysics.body_radius_m))
-    goal = doc.get("goal", {})
-    gx, gy = float(goal.get("x_m", 0.0)), float(goal.get("y_m", 0.0))
-    th = float(goal.get("theta_rad", 0.0))
-    seed = sw["seed"] if sw["seed"] is not None else int(doc.get("seed", 0))
+    gx, gy, th = goal["x_m"], goal["y_m"], goal["theta_rad"]
     poses, parents = generate_swarm(
         n=sw["n"], rng=np.random.default_rng(seed), sensing_radius_m=R, body_radius_m=body,
         spacing_min_m=sw["spacing_min_m"], spacing_max_m=sw["spacing_max_m"])
@@ -312,7 +326,7 @@ def _expand_swarm(doc: dict) -> dict:
     rr = float(consts["rendezvous_radius_m"])
     far = float(np.max(np.linalg.norm(poses[:, :2], axis=1))) + body
     consts.setdefault("workspace_radius_m", float(np.ceil(max(50.0, 1.5 * rr, far + 5.0))))
-    tree = doc.get("topology", "proximity") == "tree"
+    tree = top["topology"] == "tree"
     robots = []
     for i in range(sw["n"]):
         r = {"name": f"r{i}", "x_m": float(poses[i, 0]), "y_m": float(poses[i, 1]),
@@ -324,6 +338,20 @@ def _expand_swarm(doc: dict) -> dict:
         robots.append(r)
     doc["robots"] = robots
     return doc
+
+
+def _robot_defaults(doc: dict) -> RobotPhysics:
+    """The ``[robot]`` table of ``doc`` validated: every robot's figures (preset, overrides)."""
+    robot_doc = doc.get("robot", {})
+    if not isinstance(robot_doc, dict):
+        raise ScenarioError("robot", f"must be a table, got {type(robot_doc).__name__}")
+    preset_name = robot_doc.get("preset", "turtlebot3_burger")
+    if not isinstance(preset_name, str) or preset_name not in PRESETS:
+        raise ScenarioError(
+            "robot.preset", f"unknown preset {preset_name!r}; valid: {', '.join(PRESETS)}"
+        )
+    return _physics({k: v for k, v in robot_doc.items() if k != "preset"},
+                    PRESETS[preset_name], "robot")
 
 
 def _backends(value) -> dict:
@@ -370,6 +398,8 @@ def _physics(values: dict, base: RobotPhysics, where: str) -> RobotPhysics:
             _check_range(f"{where}.{k}", val, lo=0.0, lo_open=False)
         elif k == "wheel_accel_max_radps2":
             _check_range(f"{where}.{k}", val, lo=0.0)
+        elif k == "encoder_window_s":
+            _check_range(f"{where}.{k}", val, lo=0.0, hi=MAX_ENCODER_WINDOW_S, hi_open=False)
         else:
             _check_range(f"{where}.{k}", val, lo=0.0)
     return phys

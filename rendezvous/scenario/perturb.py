@@ -25,7 +25,7 @@ TOML (every table and field optional; the defaults perturb nothing)::
     wheel_mu_scale = 0.3         # x each selected robot's wheel mu, (0, 10]
     wheel_mu_spread = 0.1        # mu_i x U(1 - s, 1 + s), drawn per robot from the seed, [0, 1)
     robots = []                  # names or indices the scale applies to; [] = every robot
-    patches = [{x_m = -8.0, y_m = 4.0, radius_m = 1.0, mu = 0.05}]   # disks on the floor
+    patches = [{x_m = -8.0, y_m = 4.0, radius_m = 1.0, mu = 0.05}]   # disks, radius >= 1 mm
 
     [perturbations.motor]
     torque_limit_scale = 0.1     # driver clamps |tau| <= scale x stall torque, (0, 1]
@@ -99,6 +99,9 @@ __all__ = [
 
 WHEEL_NAMES = ("left", "right")
 MAX_DELAY_STEPS = 100_000
+MIN_PATCH_RADIUS_M = 1e-3
+"""The smallest floor patch, m (the model writes sizes to 6 significant digits, and MuJoCo
+refuses a geom smaller than 1e-15 m)."""
 
 
 # ----------------------------------------------------------------------------- dataclasses
@@ -110,7 +113,7 @@ class FloorPatch:
 
     Attributes:
       x_m, y_m: centre, m.
-      radius_m: radius, m, > 0.
+      radius_m: radius, m, in [1 mm, R_w].
       mu: sliding friction of a wheel whose centre is over the disk, (0, 10].
     """
 
@@ -392,8 +395,8 @@ def _parse_patches(field: str, value, workspace_radius_m: float) -> tuple[FloorP
             if name not in item:
                 raise ScenarioError(f"{where}.{name}", "missing required field")
             vals[name] = _check_number(f"{where}.{name}", item[name])
-        _check_range(f"{where}.radius_m", vals["radius_m"], lo=0.0, hi=workspace_radius_m,
-                     lo_open=True, hi_open=False)
+        _check_range(f"{where}.radius_m", vals["radius_m"], lo=MIN_PATCH_RADIUS_M,
+                     hi=workspace_radius_m, lo_open=False, hi_open=False)
         _check_range(f"{where}.mu", vals["mu"], lo=0.0, hi=10.0, lo_open=True, hi_open=False)
         if math.hypot(vals["x_m"], vals["y_m"]) >= workspace_radius_m:
             raise ScenarioError(where, f"centre ({vals['x_m']:g}, {vals['y_m']:g}) must lie "

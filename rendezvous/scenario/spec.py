@@ -20,6 +20,7 @@ from ..core.control import ControlParams
 from ..core.graph import disk_pairs
 from ..core.kinematics import CommandLimits
 from ..core.navigation import NavParams
+from ..errors import ScenarioError
 from .document import apply_overrides, to_toml
 from .perturb import Perturbations
 from .robot import RobotPhysics
@@ -229,6 +230,13 @@ class Scenario:
             track_m=np.array([p.track_m for p in ph]),
         )
 
+    def robot_field(self, i: int, name: str) -> str:
+        """The field robot ``i``'s figure ``name`` comes from, as a user writes it:
+        ``robots[i].NAME`` when that robot sets its own value, else ``robot.NAME``."""
+        robots = self.raw.get("robots", [])
+        own = i < len(robots) and name in robots[i]
+        return f"robots[{i}].{name}" if own else f"robot.{name}"
+
     def backend_overrides(self, backend: str) -> tuple[str, ...]:
         """The ``[backends.<backend>] set`` adaptations of this scenario."""
         return tuple(self.raw.get("backends", {}).get(backend, {}).get("set", []))
@@ -242,7 +250,10 @@ class Scenario:
             raise ValueError("this Scenario was not made by parse_scenario (no parser to "
                              "re-parse it with); build scenarios with load_scenario")
         src = self.source if self.source is not None else self.raw
-        doc = apply_overrides(src, list(self.backend_overrides(backend)))
+        try:
+            doc = apply_overrides(src, list(self.backend_overrides(backend)))
+        except ScenarioError as e:  # the scenario's own adaptation: say where it is
+            raise ScenarioError(f"backends.{backend}.set: {e.field}", e.message) from None
         doc = apply_overrides(doc, list(self.overrides))
         doc.pop("backends", None)
         return self.parser(doc)

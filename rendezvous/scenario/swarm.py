@@ -25,6 +25,9 @@ __all__ = ["generate_swarm"]
 
 _FULL_AFTER = 16
 """A robot stops being drawn as a parent after this many places around it were taken."""
+_MAX_TRIES_PER_ROBOT = 10_000
+"""The generator gives up (ScenarioError) after this many draws per robot on average; a
+free place is found in a few draws (a robot at the rim of the team has room all round)."""
 
 
 def generate_swarm(
@@ -52,6 +55,9 @@ def generate_swarm(
     """
     if n < 1:
         raise ScenarioError("swarm.n", f"must be >= 1, got {n}")
+    if not (math.isfinite(body_radius_m) and body_radius_m > 0.0):
+        raise ScenarioError("robot.body_radius_m", f"must be a finite number > 0, got "
+                                                   f"{body_radius_m!r}")
     clear = 2.0 * body_radius_m + 0.01
     if not clear <= spacing_min_m <= spacing_max_m < sensing_radius_m:
         raise ScenarioError(
@@ -81,7 +87,15 @@ def generate_swarm(
     open_ids = [0]  # robots that may still take a child
     fails = [0] * n
     placed = 1
+    most = _MAX_TRIES_PER_ROBOT * n
+    tries = 0
     while placed < n:
+        tries += 1
+        if tries > most:  # a bound, never reached by a valid spacing (module docstring)
+            raise ScenarioError(
+                "swarm", f"placed {placed} of {n} robots in {most:,} tries "
+                         f"({_MAX_TRIES_PER_ROBOT} per robot): the spacing leaves no room; "
+                         "widen swarm.spacing_max_m or shrink robot.body_radius_m")
         j = int(rng.integers(len(open_ids)))
         par = open_ids[j]
         ang = rng.uniform(-np.pi, np.pi)
