@@ -12,7 +12,11 @@ import numpy as np
 
 from ..errors import RenderError
 
-__all__ = ["FramePlan", "plan_frames", "video_end_time", "AFTER_RENDEZVOUS_S"]
+__all__ = ["FramePlan", "plan_frames", "video_end_time", "check_frames", "AFTER_RENDEZVOUS_S",
+           "MAX_VIDEO_FRAMES"]
+
+MAX_VIDEO_FRAMES = 100_000
+"""The most frames of one video (55 min at 30 fps; the CPU renders about 20 a second)."""
 
 
 @dataclass(frozen=True)
@@ -86,17 +90,36 @@ def video_end_time(t: np.ndarray, until, *, rendezvous_s: float | None) -> float
     return min(last, end)
 
 
+def check_frames(duration_s: float, *, fps, speed) -> int:
+    """The frames of a video of ``duration_s`` simulated seconds at ``fps`` and ``speed``
+    (:class:`FramePlan`), counted before anything is allocated.
+
+    Raises:
+      RenderError: fps or speed not a finite number > 0, or more than
+        :data:`MAX_VIDEO_FRAMES` frames (naming --fps, --speed and --until).
+    """
+    fps = _check_positive("fps", fps)
+    speed = _check_positive("speed", speed)
+    frames = max(0.0, float(duration_s)) * fps / speed + 1e-6
+    if not frames <= MAX_VIDEO_FRAMES:  # (inf and NaN too)
+        raise RenderError(f"frames: {float(duration_s):g} s simulated x fps {fps:g} / speed "
+                          f"{speed:g} = {frames:.3g} frames; at most {MAX_VIDEO_FRAMES:,} "
+                          "(lower --fps, raise --speed, or end earlier with --until)")
+    return max(1, math.floor(frames))
+
+
 def plan_frames(t: np.ndarray, *, fps: float, speed: float,
                 end_s: float | None = None) -> FramePlan:
     """The :class:`FramePlan` of recorded times ``t`` (T,) s at ``fps`` and ``speed``,
-    up to ``end_s`` (default: the last record; :func:`video_end_time`)."""
+    up to ``end_s`` (default: the last record; :func:`video_end_time`), at most
+    :data:`MAX_VIDEO_FRAMES` frames (:func:`check_frames`)."""
     fps = _check_positive("fps", fps)
     speed = _check_positive("speed", speed)
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or len(t) == 0:
         raise RenderError(f"t: must be a non-empty 1-D array of times, got shape {t.shape}")
     duration = float((t[-1] if end_s is None else min(float(end_s), t[-1])) - t[0])
-    n = max(1, math.floor(duration * fps / speed + 1e-6))
+    n = check_frames(duration, fps=fps, speed=speed)
     times = t[0] + np.arange(n) * (speed / fps)
     tol = 1e-9 * max(1.0, abs(float(t[-1])))
     sample = np.clip(np.searchsorted(t, times + tol, side="right") - 1, 0, len(t) - 1)

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RenderError
-from .plan import FramePlan
+from .plan import FramePlan, check_frames
 from .priority import BACKGROUND_NICE, lower_priority  # noqa: F401 - re-exported
 from .renderer import SceneRenderer
 from .replay import RunReplay
@@ -55,7 +55,10 @@ __all__ = [
     "VIDEO_SUFFIXES",
     "DEFAULTS",
     "GIF_DEFAULTS",
+    "MAX_FRAME_PIXELS",
+    "MAX_QUEUE_FRAMES",
     "VideoResult",
+    "check_video_options",
     "parse_size",
     "render_video",
 ]
@@ -65,6 +68,12 @@ DEFAULTS = {"size": (640, 360), "fps": 30.0, "speed": 4.0}
 """MP4 defaults: 640x360 panels, 30 fps, 4x time-lapse (CPU rendering runs ~20 fps)."""
 GIF_DEFAULTS = {"size": (400, 224), "fps": 10.0, "speed": 12.0}
 """GIF defaults: small and short, for a README."""
+
+MAX_FRAME_PIXELS = 3840 * 2160
+"""The most pixels of one frame (every panel): rendering holds about 70 bytes a pixel
+(the GL buffers, the frames in the queue, the HUD), about 1 GB at 4K."""
+MAX_QUEUE_FRAMES = 64
+"""The most frames buffered between rendering and encoding (``queue_frames``)."""
 
 _MP4_CRF = 20
 _MP4_PRESET = "veryfast"
@@ -148,7 +157,48 @@ def _check_video_size(size, n_cameras: int, kind: str) -> tuple[int, int]:
         raise RenderError(f"size: H.264 (yuv420p) needs an even width and height, got {w}x{h}")
     if w * n_cameras > 8192 or h > 8192:
         raise RenderError(f"size: {w * n_cameras}x{h} (all panels) exceeds 8192 pixels per side")
+    if w * n_cameras * h > MAX_FRAME_PIXELS:
+        raise RenderError(f"size: {w * n_cameras}x{h} (all panels) is {w * n_cameras * h:,} "
+                          f"pixels a frame; at most {MAX_FRAME_PIXELS:,} (3840x2160: rendering "
+                          "holds about 70 bytes a pixel)")
     return w, h
+
+
+def check_video_options(*, out, cameras=("overview",), size=None, fps=None, speed=None,
+                        until="rendezvous", duration_s: float | None = None,
+                        queue_frames: int = 6) -> tuple[tuple[int, int], float, float]:
+    """Validate the options of :func:`render_video` before anything is run or rendered.
+
+    Args:
+      out, cameras, size, fps, speed, until, queue_frames: as :func:`render_video`
+        (``size`` may be ``"WxH"``).
+      duration_s: the longest record the video may show, s (a scenario's ``duration_s``):
+        its frames are counted against :data:`~rendezvous.viz.plan.MAX_VIDEO_FRAMES`.
+
+    Returns:
+      ((width, height) of a panel, fps, speed), the defaults of the format filled in.
+
+    Raises:
+      RenderError: naming the option and its valid range.
+    """
+    _, kind = _check_out(out)
+    defaults = GIF_DEFAULTS if kind == "gif" else DEFAULTS
+    cameras = _check_cameras(cameras)
+    if isinstance(size, str):
+        size = parse_size(size)
+    size = _check_video_size(defaults["size"] if size is None else size, len(cameras), kind)
+    fps = defaults["fps"] if fps is None else fps
+    speed = defaults["speed"] if speed is None else speed
+    if isinstance(queue_frames, bool) or not isinstance(queue_frames, int) or not (
+            1 <= queue_frames <= MAX_QUEUE_FRAMES):
+        raise RenderError(f"queue_frames: must be an integer in [1, {MAX_QUEUE_FRAMES}], got "
+                          f"{queue_frames!r}")
+    if duration_s is not None:
+        end = duration_s if until in ("rendezvous", "end") else min(duration_s, float(until))
+        check_frames(end, fps=fps, speed=speed)
+    else:
+        check_frames(0.0, fps=fps, speed=speed)  # fps and speed
+    return size, float(fps), float(speed)
 
 
 def _check_cameras(cameras) -> list[str]:
@@ -369,13 +419,9 @@ def render_video(
     """
     t_start = time.perf_counter()
     path, kind = _check_out(out)
-    defaults = GIF_DEFAULTS if kind == "gif" else DEFAULTS
     cameras = _check_cameras(cameras)
-    size = _check_video_size(defaults["size"] if size is None else size, len(cameras), kind)
-    fps = defaults["fps"] if fps is None else fps
-    speed = defaults["speed"] if speed is None else speed
-    if int(queue_frames) < 1:
-        raise RenderError(f"queue_frames: must be >= 1, got {queue_frames!r}")
+    size, fps, speed = check_video_options(out=out, cameras=cameras, size=size, fps=fps,
+                                           speed=speed, queue_frames=queue_frames)
     replay = RunReplay(run_dir)
     plan: FramePlan = replay.plan(fps=fps, speed=speed, until=until)
     n = plan.n_frames
