@@ -45,9 +45,9 @@ from ..errors import RendezvousError
 from ..scenario import Scenario, load_scenario
 from .outdir import UMASK, staged_dir
 
-__all__ = ["RUN_FILES", "RunData", "read_run", "write_run_dir", "write_run_files", "atomic_write",
-           "atomic_write_bytes", "atomic_write_text", "atomic_savez", "dumps_json", "strict_json",
-           "RunDirError"]
+__all__ = ["RUN_FILES", "RunData", "read_run", "check_arrays", "write_run_dir", "write_run_files",
+           "atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_savez", "dumps_json",
+           "strict_json", "RunDirError"]
 
 RUN_FILES = ("scenario.toml", "trajectory.npz", "metrics.json", "run.json", "model.xml")
 """The files of the run contract (model.xml for the MuJoCo backend only)."""
@@ -387,11 +387,143 @@ class RunData:
         return tuple(f"r{i}" for i in range(self.n))
 
 
+MAX_JSON_BYTES = 64 * 2**20
+"""The largest run.json / metrics.json read (larger: read as absent)."""
+MAX_TRAJECTORY_BYTES = 8 * 2**30
+"""The most bytes the arrays of one trajectory.npz may hold once loaded (the largest run
+:data:`~rendezvous.run.backends.RUN_LIMITS` lets start records about 3.2 GB)."""
+
+_PER_SAMPLE = {  # key: the shape after the sample axis T (N: the team size)
+    "pose": ("N", 3), "cmd": ("N", 2), "cmd_limited": ("N", 2), "cmd_applied": ("N", 2),
+    "phi": ("N",), "collision_avoidance": (), "adjacency": ("N", "N"), "lambda2": (),
+    "wheel_ref": ("N", 2), "wheel_speed": ("N", 2), "wheel_speed_estimate": ("N", 2),
+    "torque": ("N", 2), "slip": ("N", 2), "contact_force": ("N", "N"), "wall_force": ("N",),
+    "torque_saturated": ("N", 2), "tilt": ("N",), "qpos": (None,),
+}
+_PER_ROBOT = ("informed", "k_v", "k_w", "body_radius")
+_PAIRWISE = ("adjacency", "contact_force")
+
+
 def _read_json(path: Path):
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
+        with open(path, "rb") as f:
+            data = f.read(MAX_JSON_BYTES + 1)
+        if len(data) > MAX_JSON_BYTES:
+            return None
+        return json.loads(data)
+    except (OSError, ValueError, RecursionError):  # (RecursionError: nested too deep)
         return None
+
+
+def _npz_sizes(traj: Path) -> int:
+    """The bytes the arrays of ``traj`` hold once loaded, read from their headers (no
+    data is read: a small compressed file can declare a huge array).
+
+    Raises:
+      RunDirError: not an npz of plain arrays, or larger than :data:`MAX_TRAJECTORY_BYTES`.
+    """
+    total = 0
+    with zipfile.ZipFile(traj) as zf:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                        else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read(f)
+            if dtype.hasobject:
+                raise RunDirError(f"{traj}: array {info.filename[:-4]!r} holds Python objects "
+                                  "(a run's arrays are numbers)")
+            total += math.prod(shape) * dtype.itemsize
+    if total > MAX_TRAJECTORY_BYTES:
+        raise RunDirError(f"{traj}: its arrays would take {total / 1e9:.3g} GB; at most "
+                          f"{MAX_TRAJECTORY_BYTES / 1e9:.3g} GB (rendezvous.run.rundir."
+                          "MAX_TRAJECTORY_BYTES)")
+    return total
+
+
+def _shape_text(shape) -> str:
+    return "(" + ", ".join(str(d) for d in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def check_arrays(arrays: dict, *, n_scenario: int, where: str = "trajectory.npz") -> None:
+    """Check the arrays of a trajectory against the run contract (:mod:`rendezvous.run.loop`):
+    real numbers; ``t`` (T,) with T >= 1, finite and non-decreasing; ``pose`` (T, N, 3) with
+    N >= 1; every per-sample array (T, ...), every per-robot one (N,), ``goal`` (3,),
+    ``edges`` (E, 2) of robot indices, the sparse pairwise arrays consistent. Arrays the
+    contract does not name are not checked (nothing reads them).
+
+    Raises:
+      RunDirError: naming ``where``, the array and what is wrong.
+    """
+    def bad(key: str, what: str) -> RunDirError:
+        return RunDirError(f"{where}: {key}: {what}")
+
+    for key, a in arrays.items():
+        if a.dtype.kind not in "biuf":
+            raise bad(key, f"must hold real numbers, got dtype {a.dtype}")
+    t, pose = arrays["t"], arrays["pose"]
+    if t.ndim != 1 or len(t) == 0:
+        raise bad("t", f"must have shape (T,) with T >= 1, got {_shape_text(t.shape)}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise bad("t", "must be finite and non-decreasing (the recorded times, s)")
+    samples = len(t)
+    if pose.ndim != 3 or pose.shape[0] != samples or pose.shape[2] != 3 or pose.shape[1] < 1:
+        raise bad("pose", f"must have shape (T, N, 3) with T = {samples} (the samples of t) "
+                          f"and N >= 1, got {_shape_text(pose.shape)}")
+    n = pose.shape[1]
+    for key, rest in _PER_SAMPLE.items():
+        a = arrays.get(key)
+        if a is None:
+            continue
+        want = (samples, *(n if d == "N" else d for d in rest))
+        if a.ndim != len(want) or any(w is not None and w != d for w, d in zip(want, a.shape,
+                                                                               strict=False)):
+            shown = _shape_text(tuple("nq" if w is None else w for w in want))
+            raise bad(key, f"must have shape {shown} (T = {samples} samples of t, N = {n} "
+                           f"robots of pose), got {_shape_text(a.shape)}")
+    for key in _PER_ROBOT:
+        a = arrays.get(key)
+        if a is not None and a.shape != (n,):
+            raise bad(key, f"must have shape ({n},) (N robots of pose), got "
+                           f"{_shape_text(a.shape)}")
+    goal = arrays.get("goal")
+    if goal is not None and (goal.shape != (3,) or not np.all(np.isfinite(goal))):
+        raise bad("goal", f"must be 3 finite numbers (x*, y*, theta*), got shape "
+                          f"{_shape_text(goal.shape)}")
+    edges = arrays.get("edges")
+    if edges is not None:
+        if edges.size and (edges.ndim != 2 or edges.shape[1] != 2):
+            raise bad("edges", f"must have shape (E, 2), got {_shape_text(edges.shape)}")
+        if edges.size and (edges.dtype.kind not in "iu" or edges.min() < 0 or edges.max() >= n):
+            raise bad("edges", f"must hold robot indices in [0, {n - 1}], got "
+                               f"{edges.min()} .. {edges.max()}")
+    for key in _PAIRWISE:
+        pairs, offsets = arrays.get(f"{key}_pairs"), arrays.get(f"{key}_offsets")
+        if pairs is None and offsets is None:
+            continue
+        if pairs is None or offsets is None:
+            raise bad(key, f"a sparse pairwise array needs both {key}_pairs and {key}_offsets")
+        if pairs.size and (pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.dtype.kind not in "iu"
+                           or pairs.min() < 0 or pairs.max() >= n):
+            raise bad(f"{key}_pairs", f"must be (M, 2) robot indices in [0, {n - 1}], got "
+                                      f"shape {_shape_text(pairs.shape)}")
+        m = pairs.size // 2
+        if (offsets.shape != (samples + 1,) or offsets.dtype.kind not in "iu"
+                or offsets[0] != 0 or offsets[-1] != m or np.any(np.diff(offsets) < 0)):
+            raise bad(f"{key}_offsets", f"must be {samples + 1} non-decreasing indices from 0 "
+                                        f"to {m} (the rows of {key}_pairs), got shape "
+                                        f"{_shape_text(offsets.shape)}")
+        values = arrays.get(f"{key}_values")
+        if values is not None and values.shape != (m,):
+            raise bad(f"{key}_values", f"must have shape ({m},) (one per pair), got "
+                                       f"{_shape_text(values.shape)}")
+    if n != n_scenario:
+        missing = [k for k in ("informed", "body_radius", "edges", "goal") if k not in arrays]
+        if missing:
+            raise RunDirError(f"{where}: pose has {n} robots and scenario.toml {n_scenario}, "
+                              f"and there is no {', '.join(missing)} to read instead")
 
 
 def read_run(run_dir: Path | str, *, need: tuple[str, ...] = ("t", "pose")) -> RunData:
@@ -403,7 +535,10 @@ def read_run(run_dir: Path | str, *, need: tuple[str, ...] = ("t", "pose")) -> R
 
     Raises:
       RunDirError: a missing file (named, with a hint when the directory itself
-        does not exist), an unreadable trajectory.npz, or a missing array.
+        does not exist), an unreadable trajectory.npz (or one whose arrays would take
+        more than :data:`MAX_TRAJECTORY_BYTES`), a missing array, or arrays that break
+        the run contract (:func:`check_arrays`).
+      ScenarioError: scenario.toml is not a valid scenario.
     """
     path = Path(run_dir)
     missing = [f for f in ("trajectory.npz", "scenario.toml") if not (path / f).is_file()]
@@ -415,13 +550,18 @@ def read_run(run_dir: Path | str, *, need: tuple[str, ...] = ("t", "pose")) -> R
     scenario = load_scenario(path / "scenario.toml")
     traj = path / "trajectory.npz"
     try:
+        _npz_sizes(traj)
         with np.load(traj) as z:
             arrays = {k: z[k] for k in z.files}
+    except RunDirError:
+        raise
     except Exception as e:  # noqa: BLE001 - truncated, corrupt (zlib, CRC), not an npz
         raise RunDirError(f"{traj}: cannot be read ({type(e).__name__}: {e})") from None
     absent = [k for k in need if k not in arrays]
     if absent:
         raise RunDirError(f"{traj}: missing array(s) {', '.join(absent)}")
+    if "t" in arrays and "pose" in arrays:
+        check_arrays(arrays, n_scenario=scenario.n, where=str(traj))
     xml = path / "model.xml"
     info = _read_json(path / "run.json")
     metrics = _read_json(path / "metrics.json")
