@@ -32,7 +32,8 @@ from ..sim.plants.kinematic import KinematicPlant
 
 __all__ = ["BACKENDS", "make_plant", "make_plants", "build_scenario_model",
            "mujoco_plant_parts", "ModelCache", "model_cache", "use_model_cache",
-           "active_model_cache", "check_run_size", "RUN_LIMITS"]
+           "active_model_cache", "check_run_size", "check_mujoco_scenario", "RUN_LIMITS",
+           "MUJOCO_LIMITS"]
 
 RUN_LIMITS = {
     "control_steps": 10_000_000,
@@ -65,7 +66,8 @@ def check_run_size(scenario: Scenario, backend: str, *, log_every: int = 1) -> N
 
     Raises:
       ScenarioError: ``log_every`` < 1, or a size above :data:`RUN_LIMITS` (the
-        message names the field, the size and the limit).
+        message names the field, the size and the limit), or on MuJoCo a figure
+        outside :data:`MUJOCO_LIMITS` (:func:`check_mujoco_scenario`).
     """
     if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
         raise ScenarioError("log_every", f"must be an integer >= 1, got {log_every!r}")
@@ -86,6 +88,7 @@ def check_run_size(scenario: Scenario, backend: str, *, log_every: int = 1) -> N
             raise ScenarioError("timing.physics_dt_s",
                                 f"duration_s / timing.physics_dt_s = {phys:.3g} physics steps; "
                                 f"at most {lim['physics_steps']:.0e}")
+        check_mujoco_scenario(scenario)
     records = steps // log_every + 2
     values = records * _values_per_record(n, backend)
     if values > lim["recorded_values"]:
@@ -94,6 +97,49 @@ def check_run_size(scenario: Scenario, backend: str, *, log_every: int = 1) -> N
                                          f"{values * 8 / 1e9:.0f} GB); at most "
                                          f"{lim['recorded_values']:.0e}: record every K-th "
                                          f"step (--log-every K) or shorten duration_s")
+
+
+MUJOCO_LIMITS = {
+    "physics_dt_s": 0.01,
+    "wheel_radius_m": 1e-3,
+    "encoder_window_ticks": 10_000,
+}
+"""What the MuJoCo backend needs of a scenario besides :data:`RUN_LIMITS`
+(:func:`check_mujoco_scenario`): a physics step of at most 10 ms (MuJoCo's contacts have
+a time constant of 20 ms and need two steps of it; a longer step softens every contact,
+and at 0.5 s a wheel sinks into the floor by more than its radius), wheels of at least
+1 mm (a wheel sinks about 0.4 mm into the floor at rest) and an encoder window of at
+most 10,000 motor ticks (the driver keeps one reading per tick and wheel)."""
+
+
+def check_mujoco_scenario(scenario: Scenario) -> None:
+    """Refuse a scenario the MuJoCo backend cannot run faithfully (:data:`MUJOCO_LIMITS`),
+    before anything is built, naming the field as the user wrote it.
+
+    Raises:
+      ScenarioError: naming ``timing.physics_dt_s``, ``robot.wheel_radius_m`` (or
+        ``robots[i].wheel_radius_m``) or ``robot.encoder_window_s``, and the limit.
+    """
+    lim = MUJOCO_LIMITS
+    t = scenario.timing
+    if t.physics_dt_s > lim["physics_dt_s"]:
+        raise ScenarioError("timing.physics_dt_s",
+                            f"must be at most {lim['physics_dt_s']:g} s on the MuJoCo backend "
+                            f"(its contacts' time constant is 0.02 s and needs two steps), "
+                            f"got {t.physics_dt_s:g}")
+    for i, phys in enumerate(scenario.physics()):
+        if phys.wheel_radius_m < lim["wheel_radius_m"]:
+            raise ScenarioError(scenario.robot_field(i, "wheel_radius_m"),
+                                f"must be at least {lim['wheel_radius_m']:g} m on the MuJoCo "
+                                f"backend (a wheel sinks about 0.4 mm into the floor at rest), "
+                                f"got {phys.wheel_radius_m:g}")
+        ticks = phys.encoder_window_s / t.motor_dt_s
+        if ticks > lim["encoder_window_ticks"]:
+            raise ScenarioError(scenario.robot_field(i, "encoder_window_s"),
+                                f"= {phys.encoder_window_s:g} s is {ticks:.3g} motor ticks of "
+                                f"timing.motor_dt_s = {t.motor_dt_s:g} s; at most "
+                                f"{lim['encoder_window_ticks']:,} on the MuJoCo backend (the "
+                                "driver keeps one reading per tick)")
 
 
 def _kinematic(scenario: Scenario, rng: np.random.Generator, fast_path: bool = True):
@@ -151,6 +197,7 @@ def mujoco_plant_parts(scenario: Scenario, rng: np.random.Generator, *,
     """
     from ..sim.model import calibrate_rolling_radius
 
+    check_mujoco_scenario(scenario)
     calibrate = calibrate_rolling_radius if calibrate is None else calibrate
     pp = plant_perturbation(scenario.physics(), scenario.perturbations, rng=rng)
     built = (build_scenario_model if build is None else build)(

@@ -500,6 +500,8 @@ def calibrate_rolling_radius(built: BuiltModel, *, settle_s: float = 0.3) -> np.
 
     Raises:
       SimulationError: a wheel does not touch the floor after settling.
+      ScenarioError: a robot's wheels sink so far that r - p/2 is not above r/2 (tiny
+        wheels, or a physics step that softens the contacts).
     """
     settle_s = _check_positive("settle_s", settle_s)
     model = built.model
@@ -525,4 +527,14 @@ def calibrate_rolling_radius(built: BuiltModel, *, settle_s: float = 0.3) -> np.
             f"calibrate_rolling_radius: {built.names[i]}/{WHEELS[k]} does not touch the floor "
             f"after settling {settle_s} s", time_s=data.time)
     radius = model.geom_size[built.wheel_geom_ids, 0]
-    return (radius - pen / 2.0).mean(axis=1)
+    r_eff = (radius - pen / 2.0).mean(axis=1)
+    sunk = ~(r_eff > radius.mean(axis=1) / 2.0)  # (NaN too)
+    if np.any(sunk):
+        i = int(np.argmax(sunk))
+        raise ScenarioError(
+            f"robots[{i}].wheel_radius_m",
+            f"robot {built.names[i]!r}: its wheels (radius {radius[i].mean():g} m) sink "
+            f"{pen[i].mean() * 1e3:.3g} mm into the floor at rest in MuJoCo (at a physics step "
+            f"of {model.opt.timestep:g} s): the rolling radius r - p/2 = {r_eff[i]:.3g} m is "
+            "not above r/2; larger wheels, a lighter robot or a shorter physics step")
+    return r_eff
