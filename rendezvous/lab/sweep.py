@@ -86,7 +86,6 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -96,8 +95,10 @@ import numpy as np
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
 from ..errors import OutputError, ScenarioError, UnknownNameError
+from ..limits import MAX_JOBS, check_name
 from ..run.interrupt import check_raised_signal
 from ..run.outdir import check_output_dir
+from ..scenario.files import read_toml
 from .adaptive import plan_round
 from .executor import make_executor
 from .lock import folder_lock
@@ -125,7 +126,9 @@ _SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "tar
 _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
                     "slip_p95_abs", "torque_saturation_fraction", "tracking_v_rms_mps")
-_MAX_RUNS = 100_000
+_MAX_RUNS = MAX_JOBS
+_MAX_VALUES = 10_000
+"""The most values of one grid parameter (``num``, an ``int_range``)."""
 POLICY_KEY = "policy"
 """The parameter that names the policy (rendezvous.policies) instead of a scenario field."""
 LAYOUT_KEY = "init"
@@ -294,6 +297,9 @@ def _check_parameter(key: str, value, mode: str):
             raise ScenarioError(f"{field}.int_range", f"must be [lo, hi] integers with lo <= hi, "
                                                       f"got {b!r}")
         if mode == "grid":
+            if b[1] - b[0] + 1 > _MAX_VALUES:
+                raise ScenarioError(f"{field}.int_range", f"gives {b[1] - b[0] + 1:,} values in "
+                                                          f"grid mode; at most {_MAX_VALUES:,}")
             return tuple(range(b[0], b[1] + 1))
         return {"int_range": (b[0], b[1])}
     lo, hi = _check_bounds(f"{field}.{kind}", value[kind], positive=kind == "log_range")
@@ -301,7 +307,7 @@ def _check_parameter(key: str, value, mode: str):
         if "num" not in value:
             raise ScenarioError(f"{field}.num", "missing required field (grid mode: the number "
                                                 "of points)")
-        num = _check_int(f"{field}.num", value["num"], 1, 10_000)
+        num = _check_int(f"{field}.num", value["num"], 1, _MAX_VALUES)
         pts = (np.geomspace(lo, hi, num) if kind == "log_range" else np.linspace(lo, hi, num))
         return tuple(_round(float(x)) for x in pts)
     if "num" in value:
@@ -329,18 +335,15 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     elif not path.is_file():
         raise UnknownNameError("sweep (shipped name or existing .toml path)", str(name_or_path),
                                shipped)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(str(path), f"not valid TOML: {e}") from None
+    doc = read_toml(path, what="a sweep spec")
     unknown = sorted(set(doc) - set(_SPEC_KEYS))
     if unknown:
-        raise ScenarioError(_where(unknown[0]),
+        raise ScenarioError(_where(str(unknown[0])[:80]),
                             f"unknown field; valid fields: {', '.join(_SPEC_KEYS)}")
     for k in ("name", "scenario"):
         if not isinstance(doc.get(k), str) or not doc.get(k):
             raise ScenarioError(_where(k), "missing required field (a non-empty string)")
+    check_name(doc["name"], _where("name"))
     from ..run.loop import BACKENDS
     from ..scenario import shipped_scenarios
 
@@ -418,10 +421,31 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
         metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
         flip_seeds=flip_seeds, flip_shift_m=float(flip_shift), conditions=conditions)
+    _check_count(spec)
     n = len(expand_runs(spec))
-    if n > _MAX_RUNS:
+    if n > _MAX_RUNS:  # (the count above bounds it; a random sample may draw a point twice)
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
+
+
+def _check_count(spec: SweepSpec) -> None:
+    """Refuse a sweep of more than ``_MAX_RUNS`` runs, counted (a product of sizes) before
+    any run is listed."""
+    seeds = len(spec.seed_universe)
+    if spec.mode == "grid":
+        sizes = [len(v) for _, v in spec.parameters]
+        points = math.prod(sizes)
+        what = " x ".join(f"{k:,}" for k in sizes) + " values"
+    else:
+        points = spec.samples
+        what = f"{points:,} samples"
+    total = points * seeds
+    if total > _MAX_RUNS:
+        seeds_what = f"{seeds:,} seed{'s' if seeds != 1 else ''}" + (
+            " (max_seeds)" if spec.target_ci is not None else "")
+        raise ScenarioError(_where("parameters"),
+                            f"{what} x {seeds_what} = {total:,} runs; at most {_MAX_RUNS:,} "
+                            "(rendezvous.limits.MAX_JOBS)")
 
 
 def _check_conditions(table, names) -> tuple[tuple[str, tuple[str, ...]], ...]:
@@ -630,7 +654,8 @@ class SweepReport:
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
               max_runs: int | None = None, runs: list[SweepRun] | None = None,
-              engine: str = "process", address: str | None = None) -> SweepReport:
+              engine: str = "process", address: str | None = None,
+              ray_timeout_s: float | None = None) -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
 
     Before any run starts: ``out`` is checked (a folder holding another kind of
@@ -654,6 +679,8 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         (:func:`rendezvous.lab.executor.make_executor`).
       address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``, ``ray start``
         or a local Ray with ``workers`` CPUs).
+      ray_timeout_s: engine ray: the bound on joining the cluster and on a cluster that
+        stopped answering (:func:`rendezvous.lab.ray_engine.ray_timeout_s`).
 
     Raises:
       FolderLockedError: another live process writes to ``out``.
@@ -661,6 +688,7 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         holds another kind of output.
       ScenarioError: a run's scenario is invalid (nothing has run).
       KeyboardInterrupt: after stopping the workers; every finished row is in the table.
+      ClusterLost: the Ray cluster stopped answering; every finished row is in the table.
     """
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
@@ -675,14 +703,15 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         if runs is None and spec.target_ci is not None:
             return _run_adaptive(spec, out=out, workers=workers, keep_runs=keep_runs,
                                  progress=progress, max_runs=max_runs, engine=engine,
-                                 address=address)
+                                 address=address, ray_timeout_s=ray_timeout_s)
         return _run_locked(spec, out, workers=workers, keep_runs=keep_runs,
                            progress=progress, max_runs=max_runs, runs=runs, engine=engine,
-                           address=address)
+                           address=address, ray_timeout_s=ray_timeout_s)
 
 
 def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
-                max_runs, runs=None, engine="process", address=None) -> SweepReport:
+                max_runs, runs=None, engine="process", address=None,
+                ray_timeout_s=None) -> SweepReport:
     _check_table_spec(out, spec)
     cols = columns(spec)
     table, dirty, _ = read_table(out)
@@ -706,7 +735,8 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress,
                                 else None),
                   run_dir=str(out / "runs" / r.run_id) if keep_runs else None)
              for r in todo]
-    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address)
+    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address,
+                             timeout_s=ray_timeout_s)
     if keep_runs and tasks:
         executor.check_shared_dir(out / "runs")
     bar = None
