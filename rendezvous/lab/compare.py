@@ -55,6 +55,7 @@ from ..core.metrics import compute_metrics, pair_distances_min
 from ..core.stats import format_rate, median_interval, wilson_interval
 from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
+from ..limits import MAX_JOBS, check_workers
 from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
 from ..run.rundir import dumps_json
@@ -148,8 +149,12 @@ def _check_config(cfg: HarnessConfig) -> HarnessConfig:
         raise ScenarioError("episodes", f"must be an integer >= 1, got {cfg.episodes!r}")
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise ScenarioError("seed", f"must be an integer >= 0, got {cfg.seed!r}")
-    if isinstance(cfg.jobs, bool) or not isinstance(cfg.jobs, int) or cfg.jobs < 1:
-        raise ScenarioError("jobs", f"must be an integer >= 1, got {cfg.jobs!r}")
+    total = cfg.episodes * len(cfg.policies)
+    if total > MAX_JOBS:
+        raise ScenarioError("episodes", f"{cfg.episodes:,} episodes x {len(cfg.policies)} "
+                                        f"policies = {total:,} episodes; at most {MAX_JOBS:,} "
+                                        "(rendezvous.limits.MAX_JOBS)")
+    check_workers(cfg.jobs, "jobs")
     if cfg.time_limit_s is not None and not (math.isfinite(cfg.time_limit_s)
                                              and cfg.time_limit_s > 0):
         raise ScenarioError("time_limit_s", f"must be a finite number > 0 (s), "
@@ -346,7 +351,7 @@ def _episode_result(job, sc, plant, traj) -> EpisodeResult:
 
 def compare(config: HarnessConfig, *, out: Path | str | None = None,
             progress: bool = True, keep_runs: bool = False, engine: str = "process",
-            address: str | None = None) -> CompareResult:
+            address: str | None = None, ray_timeout_s: float | None = None) -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
 
     ``out`` is written as a whole (rendezvous.run.outdir: a previous comparison there
@@ -369,11 +374,13 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
       engine: ``"process"`` (``jobs`` worker processes), ``"batch"`` (batches of
         worlds on ``jobs`` threads, :mod:`rendezvous.lab.batch`: the same episodes) or
         ``"ray"``; address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``,
-        ``ray start`` or a local Ray with ``jobs`` CPUs).
+        ``ray start`` or a local Ray with ``jobs`` CPUs); ray_timeout_s: the bound on
+        joining it and on its silence (:func:`rendezvous.lab.ray_engine.ray_timeout_s`).
 
     Raises:
       UnknownNameError: a policy name is not known (the message lists them).
       ScenarioError: a bad argument.
+      ClusterLost: the Ray cluster stopped answering (nothing is written).
     """
     from ..run.outdir import StagedDir
 
@@ -387,7 +394,7 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
     stage = None if out is None else StagedDir(out, kind="compare")
     try:
         res = _compare(cfg, scenario, seeds, stage, progress=progress, keep_runs=keep_runs,
-                       engine=engine, address=address)
+                       engine=engine, address=address, ray_timeout_s=ray_timeout_s)
         if stage is not None:
             write_outputs(res, stage.path)
             stage.commit()
@@ -399,14 +406,16 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
 
 
 def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: bool,
-             keep_runs: bool, engine: str, address: str | None) -> CompareResult:
+             keep_runs: bool, engine: str, address: str | None,
+             ray_timeout_s: float | None = None) -> CompareResult:
     from ..run.interrupt import check_raised_signal
     from .executor import make_executor
 
     jobs = [(cfg, name, e, s,
              str(stage.path / "runs" / f"{name}-{e:03d}") if keep_runs else None)
             for e, s in enumerate(seeds) for name in cfg.policies]
-    executor = make_executor(engine, workers=cfg.jobs, jobs=len(jobs), address=address)
+    executor = make_executor(engine, workers=cfg.jobs, jobs=len(jobs), address=address,
+                             timeout_s=ray_timeout_s)
     if keep_runs:
         executor.check_shared_dir(stage.path / "runs")
     bar = None

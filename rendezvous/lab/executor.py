@@ -48,9 +48,10 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Protocol
 
 from ..errors import ScenarioError, UnknownNameError
+from ..limits import check_workers, cpu_count
 
 __all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "BatchExecutor", "ENGINES",
-           "make_executor", "worker_setup", "worker_init", "WATCHDOG_PERIOD_S"]
+           "make_executor", "worker_setup", "worker_init", "warn_above_cpus", "WATCHDOG_PERIOD_S"]
 
 WATCHDOG_PERIOD_S = 0.5
 """How often a worker checks that its parent still lives, s."""
@@ -244,24 +245,35 @@ ENGINES = ("process", "batch", "ray")
 
 
 def _check_workers(workers) -> int:
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ScenarioError("workers", f"must be an integer >= 1, got {workers!r}")
-    return workers
+    return check_workers(workers, "workers")
+
+
+def warn_above_cpus(workers: int, what: str = "workers") -> None:
+    """One line on stderr when ``workers`` exceeds this machine's CPUs (they share them)."""
+    cpus = cpu_count()
+    if workers > cpus:
+        print(f"rendezvous: warning: {workers} {what} on {cpus} CPU{'s' if cpus != 1 else ''}: "
+              f"they share the cores (each job runs about {workers / cpus:.1f}x slower)",
+              file=sys.stderr)
 
 
 def make_executor(engine: str = "process", *, workers: int | None = None,
-                  jobs: int | None = None, address: str | None = None) -> Executor:
+                  jobs: int | None = None, address: str | None = None,
+                  timeout_s: float | None = None) -> Executor:
     """The executor ``engine`` with ``workers`` (default: the CPU count, at most ``jobs``).
 
     ``engine="ray"`` connects now (:class:`rendezvous.lab.ray_engine.RayExecutor`):
     to ``address``; without one to the cluster named by ``RAY_ADDRESS`` or started
     with ``ray start``, else to a local Ray started with ``workers`` CPUs
-    (``address="local"`` always starts one).
+    (``address="local"`` always starts one), within ``timeout_s`` (default
+    :func:`rendezvous.lab.ray_engine.ray_timeout_s`). More workers than this machine's
+    CPUs print a warning (they share the cores).
 
     Raises:
       UnknownNameError: an unknown engine (the message lists them).
-      ScenarioError: workers is not an integer >= 1; an address for another
-        engine than ray; ray not installed or not reachable.
+      ScenarioError: workers is not an integer in [1, WORKERS_PER_CPU x the CPUs]
+        (rendezvous.limits); an address for another engine than ray; ray not
+        installed or not reachable.
     """
     if engine not in ENGINES:
         raise UnknownNameError("engine", engine, ENGINES)
@@ -271,10 +283,11 @@ def make_executor(engine: str = "process", *, workers: int | None = None,
     if engine == "ray":
         from .ray_engine import RayExecutor
 
-        return RayExecutor(address=address, workers=n)
+        return RayExecutor(address=address, workers=n, timeout_s=timeout_s)
     if address is not None:
         raise ScenarioError("address", f"names a Ray cluster; it needs --engine ray "
                                        f"(got --engine {engine})")
+    warn_above_cpus(n, "worker threads" if engine == "batch" else "worker processes")
     if engine == "batch":
         return BatchExecutor(n)
     return InlineExecutor() if n == 1 else ProcessExecutor(n)
