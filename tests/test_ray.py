@@ -12,9 +12,11 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -271,3 +273,148 @@ def test_without_a_cluster_a_local_ray_with_the_workers_cpus(cluster, tmp_path):
     ref = run_sweep(load_sweep(spec_path), out=tmp_path / "inline", workers=1, progress=False)
     assert ref.ran == 4
     assert by_id(read_results(tmp_path / "ray")) == by_id(read_results(tmp_path / "inline"))
+
+
+# ----------------------------------------------------------------------------- a lost head
+
+# A Ray head of its own (ray.cluster_utils, one CPU, its own temp folder), in a child
+# process that prints its address and the PIDs of the head's processes, then waits.
+_HEAD = """
+import json, os, sys
+import ray._private.ray_constants as rc
+rc.ENABLE_RAY_CLUSTER = False
+from ray.cluster_utils import Cluster
+c = Cluster(initialize_head=True, head_node_args=dict(num_cpus=1, include_dashboard=False,
+                                                      object_store_memory=80 * 2**20))
+pids = [p.process.pid for procs in c.head_node.all_processes.values() for p in procs]
+print(json.dumps({"address": c.address, "pids": pids}), flush=True)
+sys.stdin.read()
+"""
+
+LOST_SPEC = """
+name = "lost_head"
+scenario = "paper"
+backend = "kinematic"
+seeds = [0, 1, 2, 3]
+
+[parameters]
+"duration_s" = [30.0]
+"gains.k_v" = [2.0, 3.0]
+"""
+
+
+def _children(pids) -> set[int]:
+    """Every live descendant of ``pids`` (read from /proc)."""
+    parent = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            parent[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, frontier = set(), set(pids)
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - found
+        found |= frontier
+    return found
+
+
+def _kill(pids) -> None:
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+@pytest.mark.parametrize("how", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "hung"])
+def test_a_lost_head_ends_the_sweep_within_the_bound_and_the_process_engine_finishes_it(
+        tmp_path, how):
+    """A CLI sweep on a head of its own; once 2 rows are in, the head's processes are
+    killed (or stopped: a hung head, which Ray retries for ever), by PID. The driver ends
+    within --ray-timeout (plus one poll of the cluster) with exit 1 and a message naming
+    the address, every row it wrote intact; then (once: how the head went does not
+    matter there) the same command on the process engine completes the table, no run
+    twice. Before: the hung case never ended (13 minutes seen), the killed one was ended
+    by Ray after 60 s without a word."""
+    bound = 5.0
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    # its own temp folder (ray_current_cluster, sessions), short: Ray's socket paths in it
+    # must fit AF_UNIX's 107 bytes
+    ray_tmp = tempfile.mkdtemp(prefix="rz-", dir="/tmp" if os.path.isdir("/tmp") else None)
+    env["RAY_TMPDIR"] = ray_tmp
+    head = subprocess.Popen([sys.executable, "-c", _HEAD], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=open(tmp_path / "head.txt", "w"),
+                            env=env, text=True)
+    driver = None
+    started = [head.pid]
+    try:
+        line = head.stdout.readline()
+        while line and not line.startswith("{"):  # (Ray may print a line of its own)
+            line = head.stdout.readline()
+        info = json.loads(line)
+        spec = tmp_path / "lost.toml"
+        spec.write_text(LOST_SPEC)
+        out = tmp_path / "out"
+        err = tmp_path / "stderr.txt"
+        with open(err, "wb") as f:
+            driver = subprocess.Popen(
+                [sys.executable, "-m", "rendezvous.cli", "sweep", str(spec), "--out", str(out),
+                 "--engine", "ray", "--address", info["address"], "--ray-timeout", str(bound),
+                 "--quiet", "--no-summary"], stdout=subprocess.DEVNULL, stderr=f, env=env,
+                start_new_session=True)
+        started.append(driver.pid)
+        jsonl = out / RESULTS_JSONL
+        deadline = time.monotonic() + 240
+        while driver.poll() is None and time.monotonic() < deadline:
+            if jsonl.exists() and len(jsonl.read_bytes().splitlines()) >= 2:
+                break
+            time.sleep(0.05)
+        assert driver.poll() is None, err.read_text()
+        doomed = set(info["pids"]) | _children(info["pids"])  # the head's own, and workers
+        started.extend(doomed)
+        for pid in doomed:
+            try:
+                os.kill(pid, how)
+            except ProcessLookupError:
+                pass
+        t0 = time.monotonic()
+        rc = driver.wait(timeout=bound + 60)
+        took = time.monotonic() - t0
+        text = err.read_text()
+        assert rc == 1, text
+        assert took < bound + 6, (took, text)  # the bound, one poll (bound / 4) and slack
+        assert "Traceback" not in text
+        assert f"the Ray cluster at {info['address']} has not answered" in text
+        rows = read_results(out)
+        lines = jsonl.read_text().splitlines()
+        assert 2 <= len(rows) < 8 and len(lines) == len(rows)  # no half-written row
+        assert all(r["status"] == "ok" for r in rows)
+        kept = by_id(rows)
+        if how == signal.SIGSTOP:  # joining the hung head is bounded too
+            t0 = time.monotonic()
+            done = subprocess.run(
+                [sys.executable, "-m", "rendezvous.cli", "sweep", str(spec), "--out",
+                 str(tmp_path / "again"), "--engine", "ray", "--address", info["address"],
+                 "--quiet", "--no-summary"], capture_output=True, text=True,
+                env=dict(env, RENDEZVOUS_RAY_TIMEOUT_S=str(bound)), timeout=bound + 60)
+            assert done.returncode == 2 and time.monotonic() - t0 < bound + 20, done.stderr
+            assert f"did not answer within {bound:g} s" in done.stderr.splitlines()[-1]
+    finally:
+        _kill(started[1:])
+        if driver is not None and driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        head.stdin.close()
+        head.kill()
+        head.wait()
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    if how == signal.SIGSTOP:
+        return
+    assert main(["sweep", str(spec), "--out", str(out), "--engine", "process", "--workers", "1",
+                 "--quiet", "--no-summary"]) == 0
+    rows = read_results(out)
+    assert sorted(r["run_id"] for r in rows) == sorted(r.run_id for r in
+                                                       expand_runs(load_sweep(spec)))
+    assert len(jsonl.read_text().splitlines()) == 8
+    assert all(by_id(rows)[k] == v for k, v in kept.items())  # the Ray rows as they were
