@@ -1,7 +1,8 @@
 """The ``rendezvous`` command line.
 
-Exit status: 0 success; 1 a fault during a run (what was recorded is kept) or
-sweep runs that failed for a reason outside their scenario (rerun to retry them);
+Exit status: 0 success; 1 a fault during a run (what was recorded is kept),
+sweep runs that failed for a reason outside their scenario (rerun to retry them),
+or a Ray cluster that stopped answering (a sweep's finished rows are kept);
 2 a user error (bad scenario, unknown name, an output folder that cannot be
 used), one line without a traceback; 130 / 143 interrupted by SIGINT / SIGTERM
 (what was recorded is kept).
@@ -17,7 +18,8 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .errors import Interrupted, RendezvousError, ScenarioError, SimulationError
+from .errors import ClusterLost, Interrupted, RendezvousError, ScenarioError, SimulationError
+from .limits import MAX_JOBS, WORKERS_PER_CPU, check_path_length, cpu_count, max_workers
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random", "ji_egerstedt",
@@ -53,6 +55,41 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
     return value
+
+
+def _bounded_int(most: int, why: str):
+    """argparse type: an integer in [1, most] (``why``: where the limit comes from)."""
+    def parse(text: str) -> int:
+        value = _positive_int(text)
+        if value > most:
+            raise argparse.ArgumentTypeError(f"must be an integer in [1, {most:,}] ({why}), "
+                                             f"got {value:,}")
+        return value
+    return parse
+
+
+def _worker_count(text: str) -> int:
+    """argparse type of --workers / --jobs: [1, WORKERS_PER_CPU x the CPUs]."""
+    return _bounded_int(max_workers(), f"{WORKERS_PER_CPU} x the {cpu_count()} CPUs of this "
+                                       "machine")(text)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not 1.0 <= value <= 86_400.0:  # rendezvous.lab.ray_engine.MAX_TIMEOUT_S
+        raise argparse.ArgumentTypeError(f"must be in [1, 86400] s, got {text!r}")
+    return value
+
+
+def _out_path(args, default: Path, *, source: str, flag: str = "--out") -> Path:
+    """``args.out`` or ``default``, refused up front when the file system cannot hold the
+    name (rendezvous.limits.check_path_length)."""
+    if getattr(args, "out", None):
+        return check_path_length(args.out, flag)
+    return check_path_length(default, flag, source=source)
 
 
 def _until(text: str):
@@ -94,6 +131,11 @@ def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
                         "--head` prints it, or 'local' to start a local Ray (default: the "
                         "cluster named by RAY_ADDRESS or started here with `ray start`, "
                         f"else a local Ray with {workers} CPUs)")
+    p.add_argument("--ray-timeout", type=_seconds, default=None, metavar="S",
+                   help="with --engine ray: how long joining the cluster, or a cluster that "
+                        "stopped answering, is waited for (default: $RENDEZVOUS_RAY_TIMEOUT_S, "
+                        "else 60 s); a cluster lost mid-sweep ends it with exit 1, every "
+                        "finished row kept")
 
 
 def _cmd_scenarios(args) -> int:
@@ -129,16 +171,27 @@ def _cmd_sweep(args) -> int:
         if bad:
             raise ScenarioError("--set", f"must be KEY=VALUE, got {bad[0]!r}")
         spec = dataclasses.replace(spec, fixed=spec.fixed + tuple(args.overrides))
-    out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
+    out = _out_path(args, Path("runs") / "sweep" / spec.name, source="the spec's name")
+    if args.media:
+        check_path_length(Path(args.media) / f"{spec.name}_distributions.png", "--media")
     report = None
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
                                progress=not args.quiet, engine=args.engine,
-                               address=args.address, max_runs=args.max_runs)
+                               address=args.address, max_runs=args.max_runs,
+                               ray_timeout_s=args.ray_timeout)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
                   "rerun to go on (the unfinished runs are run again)", file=sys.stderr)
+            return 1
+        except ClusterLost as e:
+            from .lab.sweep import read_results
+
+            rows = len(read_results(out)) if (out / "results.jsonl").exists() else 0
+            print(f"rendezvous: {e}; the sweep stopped: {rows} finished rows are kept in "
+                  f"{out}; rerun the same command to go on (on this machine: --engine process)",
+                  file=sys.stderr)
             return 1
         except KeyboardInterrupt:
             from .lab.sweep import read_results
@@ -170,13 +223,15 @@ def _cmd_run(args) -> int:
     from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
-    out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
+    out = _out_path(args, _default_out("run", sc.name, args.backend),
+                    source="the scenario's name")
     try:
         res = run(sc, backend=args.backend, out=out, log_every=args.log_every,
                   progress=not args.quiet, fast_path=not args.reference, policy=args.policy)
     except SimulationError as e:
         print(f"rendezvous: fault during the run: {e}", file=sys.stderr)
-        print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
+        if e.run_dir is not None:
+            print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
         return 1
     if args.figures:
         from .viz.figures import make_figures
@@ -190,7 +245,8 @@ def _cmd_run(args) -> int:
 def _cmd_figures(args) -> int:
     from .viz.figures import make_figures
 
-    paths = make_figures(Path(args.run_dir), out_dir=Path(args.out) if args.out else None)
+    out = check_path_length(args.out, "--out") if args.out else None
+    paths = make_figures(Path(args.run_dir), out_dir=out)
     for p in paths:
         print(p)
     return 0
@@ -201,7 +257,7 @@ def _cmd_compare_backends(args) -> int:
     from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
-    out = Path(args.out) if args.out else _default_out("compare", sc.name)
+    out = _out_path(args, _default_out("compare", sc.name), source="the scenario's name")
     report = compare_backends(sc, out=out, progress=not args.quiet)
     print(format_report(report))
     print(f"report: {out / 'report.json'}")
@@ -218,9 +274,15 @@ def _cmd_compare(args) -> int:
         overrides=tuple(args.overrides), time_limit_s=args.time_limit,
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
-    out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
-                  engine=args.engine, address=args.address)
+    out = _out_path(args, _default_out("compare-policies", args.scenario),
+                    source="--scenario")
+    try:
+        res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
+                      engine=args.engine, address=args.address, ray_timeout_s=args.ray_timeout)
+    except ClusterLost as e:
+        print(f"rendezvous: {e}; the comparison stopped, nothing written to {out}; rerun the "
+              "same command (on this machine: --engine process)", file=sys.stderr)
+        return 1
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -235,7 +297,7 @@ def _cmd_video(args) -> int:
     from .errors import RenderError
     from .run.outdir import check_output_file
     from .viz.render import Style
-    from .viz.video import parse_size, render_video
+    from .viz.video import check_video_options, parse_size, render_video
 
     target = Path(args.target)
     is_run = target.is_dir() and (target / "trajectory.npz").is_file()
@@ -256,10 +318,16 @@ def _cmd_video(args) -> int:
         from .scenario.files import load_scenario
 
         if args.out:  # found before the run, not after it
-            check_output_file(args.out)
+            check_output_file(check_path_length(args.out, "--out"))
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"
-        run_dir = Path(args.run_dir) if args.run_dir else _default_out("run", sc.name, backend)
+        run_dir = (check_path_length(args.run_dir, "--run-dir") if args.run_dir else
+                   check_path_length(_default_out("run", sc.name, backend), "--run-dir",
+                                     source="the scenario's name"))
+        check_video_options(fps=args.fps, speed=args.speed, size=args.size,
+                            cameras=args.cameras or [args.camera or "overview"],
+                            out=args.out or run_dir / "video.mp4", until=args.until,
+                            duration_s=sc.duration_s)
         print(f"rendezvous: running {sc.name} on {backend} into {run_dir}", file=sys.stderr)
         try:
             run(sc, backend=backend, out=run_dir, progress=not args.quiet)
@@ -268,7 +336,8 @@ def _cmd_video(args) -> int:
             print(f"rendezvous: fault during the run: {e}; rendering what was recorded",
                   file=sys.stderr)
         print(f"run directory: {run_dir}")
-    out = check_output_file(Path(args.out) if args.out else run_dir / "video.mp4")
+    out = check_output_file(check_path_length(args.out, "--out") if args.out
+                            else run_dir / "video.mp4")
     cameras = args.cameras if args.cameras else [args.camera or "overview"]
     try:
         res = render_video(run_dir, out, cameras=cameras,
@@ -308,10 +377,11 @@ def build_parser() -> argparse.ArgumentParser:
                                 "beyond_paper, beyond_paper_ablation) or a "
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
-    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--workers", type=_worker_count, default=None, metavar="N",
                    help="worker processes, or threads with --engine batch (default: the CPU "
-                        "count; 1 = in this process); with --engine ray, the CPUs of a local "
-                        "Ray it starts")
+                        f"count; 1 = in this process; at most {WORKERS_PER_CPU} x the CPUs, a "
+                        "warning above the CPUs); with --engine ray, the CPUs of a local Ray "
+                        "it starts")
     p.add_argument("--target-ci", type=float, default=None, metavar="W",
                    help="adaptive seeding: add seeds to each cell until its 95 %% Wilson "
                         "interval is at most W wide (e.g. 0.15), widest cells first")
@@ -383,8 +453,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "summary.csv, summary.md and compare.png to --out.")
     p.add_argument("--policies", default="nf,consensus,barrier,random", metavar="A,B",
                    help="comma-separated policy names (default nf,consensus,barrier,random)")
-    p.add_argument("--episodes", type=_positive_int, default=20, metavar="K",
-                   help="episodes per policy (default 20)")
+    p.add_argument("--episodes", type=_bounded_int(MAX_JOBS, "rendezvous.limits.MAX_JOBS"),
+                   default=20, metavar="K",
+                   help=f"episodes per policy (default 20; at most {MAX_JOBS:,} episodes of "
+                        "all policies)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument("--scenario", default="paper",
                    help="shipped scenario name or .toml path (default paper)")
@@ -398,8 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=_positive_int, default=1,
-                   help="worker processes, or threads with --engine batch (default 1); with "
+    p.add_argument("--jobs", type=_worker_count, default=1,
+                   help="worker processes, or threads with --engine batch (default 1; at most "
+                        f"{WORKERS_PER_CPU} x the CPUs, a warning above the CPUs); with "
                         "--engine ray, the CPUs of a local Ray it starts")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
@@ -471,18 +544,38 @@ def main(argv: list[str] | None = None) -> int:
     # off-screen rendering unless asked otherwise, before anything imports mujoco (else
     # dm_control's import tries GLFW and warns about a missing X11 DISPLAY)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    status = _main(args)
+    if argv is None and _ray_abandoned():
+        # the program's own exit would run Ray's core worker down against a cluster that
+        # does not answer (it crashed with SIGSEGV, measured): end here, status kept
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+def _ray_abandoned() -> bool:
+    """Whether this process gave up a Ray connection (rendezvous.lab.ray_engine.abandon)."""
+    engine = sys.modules.get("rendezvous.lab.ray_engine")
+    return engine is not None and engine.abandoned()
+
+
+def _main(args) -> int:
     import signal
 
     from .run.interrupt import clear_raised_signal, interrupt_in, raise_on_signal
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
     previous = None
     clear_raised_signal()
     if threading.current_thread() is threading.main_thread():  # SIGTERM ends like Ctrl-C
         previous = signal.signal(signal.SIGTERM, raise_on_signal)
     try:
         return args.func(args)
+    except ClusterLost as e:  # not the input's fault: what finished is kept (exit 1)
+        print(f"rendezvous: {e}", file=sys.stderr)
+        return 1
     except RendezvousError as e:
         print(f"rendezvous: error: {e}", file=sys.stderr)
         return 2
