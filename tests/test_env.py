@@ -259,8 +259,8 @@ def test_physics_fault_is_raised_and_cleared_by_reset():
 
 
 def test_bad_arguments():
-    with pytest.raises(UnknownNameError, match="valid: unicycle, wheels"):
-        renv.load("paper", action="torque")
+    with pytest.raises(UnknownNameError, match="valid: command, unicycle, wheels$"):
+        renv.load("paper", action="torque")  # every mode (command was left out, issue 28)
     with pytest.raises(UnknownNameError, match="valid: global, local"):
         renv.load("paper", observation="pixels")
     with pytest.raises(ScenarioError, match="control_timestep"):

@@ -10,10 +10,33 @@ import mujoco
 import numpy as np
 from dm_control import mujoco as dm_mujoco
 
+from ..errors import ScenarioError
 from ..scenario import Scenario
 from ..sim.model import CAMERAS
 
-__all__ = ["free_rendering", "render_overview", "overview_position"]
+__all__ = ["free_rendering", "render_overview", "overview_position", "check_render_size"]
+
+MAX_RENDER_SIDE = 8192
+"""The largest height or width of a rendered frame, px."""
+
+
+def check_render_size(size) -> tuple[int, int]:
+    """``size`` as (height, width), two integers in [1, :data:`MAX_RENDER_SIDE`].
+
+    Raises:
+      ScenarioError: naming ``render_size``.
+    """
+    try:
+        h, w = size
+    except (TypeError, ValueError):
+        raise ScenarioError("render_size", f"must be (height, width) in pixels, got {size!r}"
+                            ) from None
+    for v in (h, w):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or not (
+                1 <= v <= MAX_RENDER_SIDE):
+            raise ScenarioError("render_size", f"must be (height, width), integers in [1, "
+                                               f"{MAX_RENDER_SIDE}], got {size!r}")
+    return int(h), int(w)
 
 
 def free_rendering(physics: dm_mujoco.Physics) -> None:

@@ -119,6 +119,7 @@ from ..scenario import Scenario, load_scenario
 from ..sim.model import CAMERAS, BuiltModel
 from ..sim.plants.mujoco import MujocoPlant
 from .camera import overview_position
+from .checks import check_action_array, check_max_neighbours, check_real, check_seed
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import (
     RewardConfig,
@@ -128,7 +129,6 @@ from .reward import (
     reward_terms,
     termination,
 )
-from .vector_base import check_max_neighbours
 
 __all__ = [
     "ACTIONS",
@@ -158,7 +158,7 @@ _WARNING_NAMES = tuple(
 
 
 def _check_finite_positive(field: str, value: float) -> float:
-    value = float(value)
+    value = check_real(value, field)
     if not (math.isfinite(value) and value > 0.0):
         raise ScenarioError(field, f"must be a finite number > 0, got {value!r}")
     return value
@@ -419,8 +419,7 @@ class RendezvousTask(control.Task):
         neighbour_headings: bool = False,
     ):
         self.scenario = scenario
-        self.action_mode = action if action == COMMAND_ACTION \
-            else _check_name("action", action, ACTIONS)
+        self.action_mode = _check_name("action", action, (*ACTIONS, COMMAND_ACTION))
         self.observation_mode = _check_name("observation", observation, OBSERVATIONS)
         if not isinstance(neighbour_headings, bool):
             raise ScenarioError("neighbour_headings",
@@ -437,7 +436,7 @@ class RendezvousTask(control.Task):
         max_neighbours = check_max_neighbours(max_neighbours, n)
         self.max_neighbours = max_neighbours
         self._random = random if isinstance(random, np.random.RandomState) \
-            else np.random.RandomState(random)
+            else np.random.RandomState(None if random is None else check_seed(random, "random"))
         ph = scenario.physics()
         self.informed = scenario.informed()
         self.body_radii = scenario.body_radii()
@@ -473,8 +472,12 @@ class RendezvousTask(control.Task):
         return self._random
 
     def reseed(self, seed: int) -> None:
-        """Re-seed the random state (the next episode's draw depends on ``seed`` only)."""
-        self._random.seed(int(seed))
+        """Re-seed the random state (the next episode's draw depends on ``seed`` only).
+
+        Raises:
+          ScenarioError: ``seed`` is not an integer in [0, 2**32 - 1] (1.5 is not 1).
+        """
+        self._random.seed(check_seed(seed))
 
     # -- specs
 
@@ -540,14 +543,10 @@ class RendezvousTask(control.Task):
         """(N, 2) (v m/s, omega rad/s) of an action (clipped to the action box).
 
         Raises:
-          ScenarioError: wrong shape or non-finite values.
+          ScenarioError: not real numbers (complex, strings, objects), the wrong shape or
+            non-finite values (:func:`rendezvous.env.checks.check_action_array`).
         """
-        a = np.asarray(action, dtype=float)
-        if a.shape != (self.n_robots, 2):
-            raise ScenarioError("action", f"must have shape ({self.n_robots}, 2), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            i = int(np.argwhere(~np.isfinite(a))[0, 0])
-            raise ScenarioError("action", f"must be finite; robot {i} has {a[i].tolist()}")
+        a = check_action_array(action, (self.n_robots, 2), "action")
         if self.action_mode == "command":
             hi = self.action_bounds()
             return np.clip(a, -hi, hi)
@@ -761,15 +760,23 @@ def load(
     if steps < 1:
         raise ScenarioError("time_limit", f"= {limit!r} s is shorter than one control period "
                                           f"{dt!r} s")
+    if environment_kwargs is not None and not isinstance(environment_kwargs, Mapping):
+        raise ScenarioError("environment_kwargs", f"must be a mapping, got "
+                                                  f"{type(environment_kwargs).__name__}")
     kwargs = dict(environment_kwargs or {})
     for key in ("time_limit", "control_timestep", "n_sub_steps"):
         if key in kwargs:
             raise ScenarioError(f"environment_kwargs.{key}",
                                 "is set by load() from the scenario (use time_limit=)")
+    # the task's arguments, checked before the model is built (the task checks them again)
+    random = check_seed(sc.seed, "seed (the scenario's)") if seed is None else check_seed(seed)
+    _check_name("action", action, (*ACTIONS, COMMAND_ACTION))
+    _check_name("observation", observation, OBSERVATIONS)
+    check_max_neighbours(max_neighbours, sc.n)
     physics = RendezvousPhysics.from_scenario(sc, rng=np.random.default_rng(sc.seed),
                                               fast_path=fast_path)
     task = RendezvousTask(
-        sc, random=sc.seed if seed is None else int(seed), action=action,
+        sc, random=random, action=action,
         observation=observation, random_init=random_init, init=init, reward=reward,
         max_neighbours=max_neighbours, neighbour_headings=neighbour_headings,
     )

@@ -29,7 +29,8 @@ from dm_env import specs
 from gymnasium import spaces
 
 from ..errors import UnknownNameError
-from .camera import free_rendering, render_overview
+from .camera import check_render_size, free_rendering, render_overview
+from .checks import check_action_array, check_seed
 from .dmc import load
 
 __all__ = ["RendezvousGymEnv", "GYM_IDS", "register"]
@@ -61,10 +62,10 @@ class RendezvousGymEnv(gymnasium.Env):
     def __init__(self, render_mode: str | None = None, render_size=(360, 640), **kwargs):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise UnknownNameError("render_mode", render_mode, self.metadata["render_modes"])
+        self.render_size = check_render_size(render_size)
         self.dm_env = load(**kwargs)
         self.task = self.dm_env.task
         self.render_mode = render_mode
-        self.render_size = tuple(int(x) for x in render_size)
         self.metadata = dict(self.metadata,
                              render_fps=round(1.0 / self.dm_env.control_timestep()))
         self.observation_space = spaces.Dict(
@@ -81,14 +82,16 @@ class RendezvousGymEnv(gymnasium.Env):
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            check_seed(seed)  # before Gymnasium's own check (its error is not ours)
         super().reset(seed=seed)
         if seed is not None:
-            self.task.reseed(int(seed))
+            self.task.reseed(seed)
         ts = self.dm_env.reset()
         return self._obs(ts), self._info()
 
     def step(self, action):
-        ts = self.dm_env.step(np.asarray(action, dtype=np.float64))
+        ts = self.dm_env.step(check_action_array(action, self.action_space.shape, "action"))
         terminated = bool(ts.last() and ts.discount == 0.0)
         truncated = bool(ts.last() and not terminated)
         reason = self.task.termination_reason if terminated else (

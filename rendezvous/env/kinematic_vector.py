@@ -30,6 +30,7 @@ from ..core.batch_kernels import batch_limit_kernel, batch_reward_kernel, batch_
 from ..errors import ScenarioError
 from ..scenario import Scenario
 from ..sim.plants.kinematic_batch import KinematicBatchPlant
+from .checks import check_real
 from .dmc import _check_reward_config
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import RewardConfig
@@ -54,15 +55,16 @@ class KinematicVectorEnv(VectorEnv):
                  time_limit=None, random_init=False, init: InitConfig | None = None,
                  reward: RewardConfig | None = None, reward_sharing="team",
                  max_neighbours=None):
-        num_envs = check_num_envs(num_envs)
         sc = scenario.for_backend("kinematic")
+        max_neighbours = check_max_neighbours(max_neighbours, sc.n)
+        num_envs = check_num_envs(num_envs, n=sc.n, k=max_neighbours, backend="kinematic")
         loop = [k for k in sc.perturbations.active() if k in ("sensing", "actuation")]
         if loop:
             raise ScenarioError(f"perturbations.{loop[0]}",
                                 "the kinematic vector env does not apply sensing or actuation "
                                 "faults yet; use backend='mujoco' (every perturbation applies)")
         dt = sc.timing.control_dt_s
-        limit = sc.duration_s if time_limit is None else float(time_limit)
+        limit = sc.duration_s if time_limit is None else check_real(time_limit, "time_limit")
         if not (np.isfinite(limit) and limit > 0.0):
             raise ScenarioError("time_limit", f"must be a finite number > 0, got {time_limit!r}")
         steps = round(limit / dt)
@@ -70,7 +72,6 @@ class KinematicVectorEnv(VectorEnv):
             raise ScenarioError("time_limit", f"= {limit!r} s is shorter than one control "
                                               f"period {dt!r} s")
         n = sc.n
-        max_neighbours = check_max_neighbours(max_neighbours, n)
         ph = sc.physics()
         arr = np.array
         self._setup(sc, num_envs, action, reward_sharing, max_neighbours, steps,

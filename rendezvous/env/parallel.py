@@ -58,6 +58,7 @@ spread, ...) are drawn once, from the scenario's seed, when the env is made (as
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +70,8 @@ from ..policies import make as make_core
 from ..policies.base import LocalView, Observation, Team
 from ..run.pipeline import command_limiter
 from ..scenario import Scenario
-from .camera import free_rendering, render_overview
+from .camera import check_render_size, free_rendering, render_overview
+from .checks import check_action_array
 from .dmc import load
 from .init import InitConfig
 from .reward import REWARD_SHARING, RewardConfig
@@ -104,9 +106,7 @@ class RendezvousParallelEnv(ParallelEnv):
             raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise UnknownNameError("render_mode", render_mode, RENDER_MODES)
-        h, w = (int(x) for x in render_size)
-        if h < 1 or w < 1:
-            raise ScenarioError("render_size", f"must be (height, width) >= 1, got {render_size}")
+        h, w = check_render_size(render_size)
         self.dm_env = load(scenario, seed=seed, action=action, observation="local",
                            time_limit=time_limit, random_init=random_init, overrides=overrides,
                            init=init, reward=reward, max_neighbours=max_neighbours,
@@ -168,7 +168,7 @@ class RendezvousParallelEnv(ParallelEnv):
           (observations, infos), dicts keyed by agent.
         """
         if seed is not None:
-            self.task.reseed(int(seed))
+            self.task.reseed(seed)
         ts = self.dm_env.reset()
         self.agents = list(self.possible_agents)
         return self._split(ts.observation), self._infos(None)
@@ -180,21 +180,27 @@ class RendezvousParallelEnv(ParallelEnv):
           (observations, rewards, terminations, truncations, infos), dicts keyed by agent.
 
         Raises:
-          ScenarioError: an agent's action is missing, of the wrong shape, or not finite;
-            or the episode has ended (call reset()).
+          ScenarioError: ``actions`` is not a dict of the live agents (one missing, or a
+            key that is not a live agent's name), an agent's action is not real numbers,
+            of the wrong shape, or not finite; or the episode has ended (call reset()).
           PhysicsFault: a MuJoCo warning or non-finite state (call reset()).
         """
         if not self.agents:
             raise ScenarioError("step", "the episode has ended; call reset()")
+        if not isinstance(actions, Mapping):
+            raise ScenarioError("actions", f"must be a dict of agent name -> action, got "
+                                           f"{type(actions).__name__}")
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            more = f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else ""
+            raise ScenarioError("actions", f"unknown agent {unknown[0]!r}{more}; the agents: "
+                                           f"{', '.join(self.agents)}")
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ScenarioError("actions", f"missing an action for agents {missing}")
         act = np.zeros((len(self.possible_agents), 2))
         for a in self.agents:
-            row = np.asarray(actions[a], dtype=float)
-            if row.shape != (2,):
-                raise ScenarioError(f"actions[{a!r}]", f"must have shape (2,), got {row.shape}")
-            act[self._index[a]] = row
+            act[self._index[a]] = check_action_array(actions[a], (2,), f"actions[{a!r}]")
         ts = self.dm_env.step(act)
         agents = self.agents
         obs = self._split(ts.observation)

@@ -89,13 +89,15 @@ class MujocoVectorEnv(VectorEnv):
                  reward_sharing="team", max_neighbours=None, fast_path=True):
         from .dmc import load
 
-        num_envs = check_num_envs(num_envs)
+        check_num_envs(num_envs)
         if action not in VECTOR_ACTIONS:
             raise UnknownNameError("action", action, VECTOR_ACTIONS)
         if reward_sharing not in REWARD_SHARING:
             raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
-        self.envs = [load(scenario, action=action, observation="local", time_limit=time_limit,
-                          random_init=random_init, overrides=overrides, init=init, reward=reward,
+        sc = _scenario(scenario, overrides)  # its size is checked before any world is built
+        num_envs = check_num_envs(num_envs, n=sc.n, backend="mujoco")
+        self.envs = [load(sc, action=action, observation="local", time_limit=time_limit,
+                          random_init=random_init, init=init, reward=reward,
                           max_neighbours=max_neighbours, fast_path=fast_path)
                      for _ in range(num_envs)]
         task = self.envs[0].task
@@ -163,6 +165,16 @@ class MujocoVectorEnv(VectorEnv):
 # ----------------------------------------------------------------------------- factory
 
 
+def _scenario(scenario, overrides) -> Scenario:
+    """The :class:`Scenario` of a name, a path (with ``overrides``) or a Scenario."""
+    if not isinstance(scenario, Scenario):
+        return load_scenario(scenario, overrides=overrides)
+    if overrides:
+        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
+                                         "(load_scenario(..., overrides=...))")
+    return scenario
+
+
 def vector_env(
     scenario: str | Path | Scenario = "paper",
     *,
@@ -209,11 +221,7 @@ def vector_env(
                                fast_path=fast_path)
     from .kinematic_vector import KinematicVectorEnv
 
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario, overrides=overrides)
-    elif overrides:
-        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
-                                         "(load_scenario(..., overrides=...))")
+    scenario = _scenario(scenario, overrides)
     return KinematicVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
                               time_limit=time_limit, random_init=random_init, init=init,
                               reward=reward, reward_sharing=reward_sharing,

@@ -6,15 +6,15 @@ arrays, auto-reset and seeds).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from ..errors import ScenarioError, UnknownNameError
 from ..scenario import Scenario
+from .checks import check_action_array, check_max_neighbours, check_seeds
 from .reward import REWARD_SHARING
 
-__all__ = ["VectorEnv", "VECTOR_ACTIONS", "OBS_KEYS", "obs_shapes", "seeds_of", "check_num_envs"]
+__all__ = ["VectorEnv", "VECTOR_ACTIONS", "VECTOR_LIMITS", "OBS_KEYS", "obs_shapes", "seeds_of",
+           "check_num_envs", "check_max_neighbours"]
 
 VECTOR_ACTIONS = ("unicycle", "wheels", "command")
 OBS_KEYS = ("heading", "wheel_speeds", "neighbour_rel", "neighbour_mask", "neighbour_in_set",
@@ -29,22 +29,45 @@ def obs_shapes(n: int, k: int) -> dict[str, tuple[int, ...]]:
             "goal_rel": (n, 3), "collision_avoidance": (n,)}
 
 
-def seeds_of(seed, num_envs: int, default: int) -> list[int]:
-    """One seed per world: None -> default + b; an int s -> s + b; a sequence as given."""
-    if seed is None:
-        return [int(default) + b for b in range(num_envs)]
-    if isinstance(seed, Sequence | np.ndarray):
-        seeds = [int(s) for s in seed]
-        if len(seeds) != num_envs:
-            raise ScenarioError("seed", f"needs one seed per world ({num_envs}), got {len(seeds)}")
-        return seeds
-    return [int(seed) + b for b in range(num_envs)]
+seeds_of = check_seeds
+"""One seed per world (:func:`rendezvous.env.checks.check_seeds`)."""
+
+VECTOR_LIMITS = {
+    "kinematic_entries": 50_000_000,
+    "mujoco_robots": 2_000,
+}
+"""The largest vector envs: on the kinematic backend B x N x (N + K) entries (the pairwise
+and slot arrays of every world, about 40 bytes an entry: 2 GB), on MuJoCo B x N robots
+(a world of 6 robots takes about 12 MB and 0.3 s to build)."""
 
 
-def check_num_envs(num_envs) -> int:
+def check_num_envs(num_envs, *, n: int | None = None, k: int | None = None,
+                   backend: str = "kinematic") -> int:
+    """B, an integer >= 1, and with the team size ``n`` (and slots ``k``) within
+    :data:`VECTOR_LIMITS` for ``backend``.
+
+    Raises:
+      ScenarioError: naming ``num_envs`` and the limit.
+    """
     if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
         raise ScenarioError("num_envs", f"must be an integer >= 1, got {num_envs!r}")
-    return int(num_envs)
+    b = int(num_envs)
+    if n is None:
+        return b
+    if backend == "mujoco":
+        most = VECTOR_LIMITS["mujoco_robots"]
+        if b * n > most:
+            raise ScenarioError("num_envs", f"{b:,} worlds x {n} robots = {b * n:,} MuJoCo robots; "
+                                            f"at most {most:,} (VECTOR_LIMITS): at most "
+                                            f"{max(1, most // n):,} worlds of this scenario")
+        return b
+    entries = b * n * (n + (k if k is not None else max(1, n - 1)))
+    most = VECTOR_LIMITS["kinematic_entries"]
+    if entries > most:
+        raise ScenarioError("num_envs", f"{b:,} worlds x {n} robots x (N + K) = {entries:,} "
+                                        f"entries of the worlds' arrays; at most {most:,} "
+                                        f"(VECTOR_LIMITS, about 2 GB)")
+    return b
 
 
 class VectorEnv:
@@ -89,13 +112,7 @@ class VectorEnv:
                            self.action_low.shape)
 
     def _check_actions(self, actions) -> np.ndarray:
-        a = np.asarray(actions, dtype=float)
-        shape = (self.num_envs, self.n_agents, 2)
-        if a.shape != shape:
-            raise ScenarioError("actions", f"must have shape {shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            b = int(np.argwhere(~np.isfinite(a))[0, 0])
-            raise ScenarioError("actions", f"must be finite; world {b} has non-finite values")
+        a = check_action_array(actions, (self.num_envs, self.n_agents, 2), "actions")
         return np.clip(a, self.action_low, self.action_high)
 
     def _book(self, reward: np.ndarray, code: np.ndarray, final_obs: dict) -> tuple:
@@ -115,16 +132,3 @@ class VectorEnv:
 
     def close(self) -> None:
         pass
-
-
-def check_max_neighbours(value, n: int) -> int:
-    """K, the neighbour rows of a local observation: ``value``, or N - 1 (at least 1) if None.
-
-    Raises:
-      ScenarioError: ``value`` is not an integer >= 1.
-    """
-    if value is None:
-        return max(1, n - 1)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ScenarioError("max_neighbours", f"must be an integer >= 1, got {value!r}")
-    return value
