@@ -18,7 +18,7 @@ from .errors import OutputError, ScenarioError
 
 __all__ = ["MAX_DEPTH", "MAX_DOCUMENT_BYTES", "MAX_NAME_CHARS", "MAX_FILE_NAME_BYTES",
            "MAX_PATH_BYTES", "WORKERS_PER_CPU", "MAX_JOBS", "check_depth", "check_name",
-           "check_path_length", "check_workers", "max_workers", "cpu_count"]
+           "check_path_length", "check_workers", "max_workers", "cpu_count", "read_at_most"]
 
 MAX_DEPTH = 32
 """How deep tables and arrays may nest in a scenario, a sweep spec or a ``--set`` value,
@@ -70,6 +70,27 @@ def check_depth(value, field: str, *, limit: int = MAX_DEPTH) -> None:
             stack.extend((v, depth + 1, (chain, str(k))) for k, v in node.items())
         elif isinstance(node, list | tuple):
             stack.extend((v, depth + 1, (chain, f"[{i}]")) for i, v in enumerate(node))
+
+
+def read_at_most(path, limit: int) -> bytes | None:
+    """The bytes of the file ``path``, or None when it holds more than ``limit`` (read in
+    pieces: a FIFO or ``/dev/zero`` stops at the limit, and nothing of ``limit``'s size is
+    allocated up front).
+
+    Raises:
+      OSError: the file cannot be opened or read.
+    """
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size > limit:  # (0 for a FIFO or a device)
+            return None
+        chunks, total = [], 0
+        while total <= limit:
+            chunk = f.read(min(2**20, limit + 1 - total))
+            if not chunk:
+                return b"".join(chunks)
+            chunks.append(chunk)
+            total += len(chunk)
+    return None
 
 
 def check_name(value: str, field: str) -> str:

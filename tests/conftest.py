@@ -6,6 +6,21 @@ import pytest
 # Rendering tests use EGL (Mesa on the CPU here); must be set before mujoco is imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# Hypothesis (tests/test_fuzz.py): `make test` runs the "rendezvous" profile, a few hundred
+# examples per target from a fixed seed and no example database (the same examples every
+# run, nothing written); HYPOTHESIS_PROFILE=fuzz runs many more, randomly seeded, keeping
+# failures in .hypothesis/ to replay them (README, Development).
+try:
+    from hypothesis import settings as _hypothesis
+
+    _hypothesis.register_profile("rendezvous", max_examples=200, derandomize=True,
+                                 database=None, deadline=None, print_blob=True)
+    _hypothesis.register_profile("fuzz", max_examples=20_000, derandomize=False,
+                                 deadline=None, print_blob=True)
+    _hypothesis.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "rendezvous"))
+except ImportError:  # pragma: no cover - the test extra installs it
+    pass
+
 
 @pytest.fixture
 def rng():

@@ -348,7 +348,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     from ..scenario import shipped_scenarios
 
     backend = doc.get("backend", "mujoco")
-    if backend not in BACKENDS:
+    if not isinstance(backend, str) or backend not in BACKENDS:
         raise ScenarioError(_where("backend"), f"must be one of {', '.join(sorted(BACKENDS))}; "
                                                f"got {backend!r}")
     scenario = doc["scenario"]
@@ -404,8 +404,10 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
                                                      f"(of {', '.join(keys)}), got {facet!r}")
     valid_metrics = set(METRIC_KEYS) | set(DIAGNOSTIC_KEYS) | set(ROW_KEYS)
     metrics = summ.get("metrics", list(_DEFAULT_METRICS))
-    if not isinstance(metrics, list) or any(m not in valid_metrics for m in metrics):
-        bad = [m for m in metrics if m not in valid_metrics] if isinstance(metrics, list) else []
+    if not isinstance(metrics, list) or any(not isinstance(m, str) or m not in valid_metrics
+                                            for m in metrics):
+        bad = [m for m in metrics if not isinstance(m, str) or m not in valid_metrics
+               ] if isinstance(metrics, list) else []
         raise ScenarioError(_where("summary.metrics"), f"unknown metric {bad[:1]!r}; valid: "
                                                        f"{', '.join(sorted(valid_metrics))}")
     target_ci, max_seeds = check_adaptive(doc.get("target_ci"), doc.get("max_seeds"))

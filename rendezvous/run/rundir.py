@@ -42,6 +42,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import RendezvousError
+from ..limits import read_at_most
 from ..scenario import Scenario, load_scenario
 from .outdir import UMASK, staged_dir
 
@@ -406,11 +407,8 @@ _PAIRWISE = ("adjacency", "contact_force")
 
 def _read_json(path: Path):
     try:
-        with open(path, "rb") as f:
-            data = f.read(MAX_JSON_BYTES + 1)
-        if len(data) > MAX_JSON_BYTES:
-            return None
-        return json.loads(data)
+        data = read_at_most(path, MAX_JSON_BYTES)
+        return None if data is None else json.loads(data)
     except (OSError, ValueError, RecursionError):  # (RecursionError: nested too deep)
         return None
 

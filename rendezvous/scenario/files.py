@@ -8,7 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import ScenarioError, UnknownNameError
-from ..limits import MAX_DEPTH, MAX_DOCUMENT_BYTES, check_depth
+from ..limits import MAX_DEPTH, MAX_DOCUMENT_BYTES, check_depth, read_at_most
 from .document import apply_overrides
 from .parse import parse_scenario
 from .spec import Scenario
@@ -65,11 +65,10 @@ def read_toml(path: Path, *, what: str) -> dict:
         nested too deep.
     """
     try:
-        with open(path, "rb") as f:
-            data = f.read(MAX_DOCUMENT_BYTES + 1)  # at most the limit (a FIFO, /dev/zero)
+        data = read_at_most(path, MAX_DOCUMENT_BYTES)
     except OSError as e:
         raise ScenarioError(_shown(path), f"cannot be read ({e.strerror or e})") from None
-    if len(data) > MAX_DOCUMENT_BYTES:
+    if data is None:
         raise ScenarioError(str(path), f"is larger than {MAX_DOCUMENT_BYTES // 2**20} MiB "
                                        f"(rendezvous.limits.MAX_DOCUMENT_BYTES); {what} is a "
                                        "TOML file")
