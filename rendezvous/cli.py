@@ -134,8 +134,8 @@ def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
     p.add_argument("--ray-timeout", type=_seconds, default=None, metavar="S",
                    help="with --engine ray: how long joining the cluster, or a cluster that "
                         "stopped answering, is waited for (default: $RENDEZVOUS_RAY_TIMEOUT_S, "
-                        "else 60 s); a cluster lost mid-sweep ends it with exit 1, every "
-                        "finished row kept")
+                        "else 60 s); a cluster lost while jobs run ends the command with exit "
+                        "1 (a sweep keeps every finished row)")
 
 
 def _cmd_scenarios(args) -> int:
