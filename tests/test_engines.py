@@ -12,7 +12,14 @@ import pytest
 from rendezvous.errors import ScenarioError, UnknownNameError
 from rendezvous.lab.compare import HarnessConfig, compare
 from rendezvous.lab.executor import InlineExecutor, ProcessExecutor, make_executor
-from rendezvous.lab.ray_engine import probe_dir, resolve_address
+from rendezvous.lab.ray_engine import (
+    DEFAULT_TIMEOUT_S,
+    TIMEOUT_ENV,
+    probe_dir,
+    ray_timeout_s,
+    resolve_address,
+)
+from rendezvous.limits import WORKERS_PER_CPU
 from rendezvous.run.backends import active_model_cache, model_cache
 from rendezvous.run.loop import make_plant, simulate
 from rendezvous.scenario import load_scenario
@@ -68,6 +75,35 @@ def test_engine_arguments_are_checked():
         make_executor("process", workers=2, address="127.0.0.1:6379")
     assert e.value.field == "address" and "--engine ray" in str(e.value)
     assert isinstance(make_executor("process", workers=4, jobs=1), InlineExecutor)
+
+
+def test_workers_are_capped_at_a_multiple_of_the_cpus_with_a_warning_above_them(capsys):
+    """Before: --workers had no cap (8 worker processes of 130 MB on 2 cores, silently)."""
+    cpus = os.cpu_count() or 1
+    most = WORKERS_PER_CPU * cpus
+    with pytest.raises(ScenarioError, match=rf"^workers: must be an integer in \[1, {most}\] "
+                                            rf"\({WORKERS_PER_CPU} x the {cpus} CPUs"):
+        make_executor("process", workers=most + 1)
+    ex = make_executor("process", workers=cpus)
+    assert ex.workers == cpus and capsys.readouterr().err == ""  # at the CPU count: no word
+    ex = make_executor("batch", workers=cpus + 1)
+    assert ex.workers == cpus + 1
+    err = capsys.readouterr().err
+    assert err == (f"rendezvous: warning: {cpus + 1} worker threads on {cpus} CPU"
+                   f"{'s' if cpus != 1 else ''}: they share the cores (each job runs about "
+                   f"{(cpus + 1) / cpus:.1f}x slower)\n")
+
+
+def test_the_ray_bound_comes_from_the_option_then_the_environment_then_60_s():
+    assert ray_timeout_s(None, environ={}) == DEFAULT_TIMEOUT_S == 60.0
+    assert ray_timeout_s(None, environ={TIMEOUT_ENV: "12.5"}) == 12.5
+    assert ray_timeout_s(5, environ={TIMEOUT_ENV: "12.5"}) == 5.0  # the option wins
+    for bad in ("soon", "0", "nan", "1e9"):
+        with pytest.raises(ScenarioError, match=f"^{TIMEOUT_ENV}: must be"):
+            ray_timeout_s(None, environ={TIMEOUT_ENV: bad})
+    for bad in (0.5, float("inf"), True, "5"):
+        with pytest.raises(ScenarioError, match="^--ray-timeout: must be"):
+            ray_timeout_s(bad, environ={})
 
 
 def test_ray_address_resolution(tmp_path):
