@@ -157,13 +157,14 @@ def _cmd_sweep(args) -> int:
     if args.target_ci is not None or args.max_seeds is not None:
         import dataclasses
 
-        from .lab.sweep import check_adaptive
+        from .lab.sweep import check_adaptive, check_count
 
         target, most = check_adaptive(args.target_ci if args.target_ci is not None
                                       else spec.target_ci,
                                       args.max_seeds if args.max_seeds is not None
                                       else spec.max_seeds)
         spec = dataclasses.replace(spec, target_ci=target, max_seeds=most)
+        check_count(spec)  # every run the adaptive seeding may add, counted
     if args.overrides:
         import dataclasses
 

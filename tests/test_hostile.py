@@ -76,6 +76,9 @@ CASES = [
     ("grid int_range of 1e12 [MemoryError]", ["sweep", "{F}/int_range.toml", "--quiet",
                                               "--no-summary", "--out", "{T}/sweep"],
      "sweep.parameters.seed.int_range", True),
+    ("adaptive seeds of 100,000 a cell [over 60 s, 1.1 GB]", [
+        "sweep", "beyond_paper", "--target-ci", "0.1", "--max-seeds", "100000", "--quiet",
+        "--out", "{T}/sweep"], "(max_seeds) = 3,000,000 runs; at most 100,000", True),
     ("compare --episodes 1e8 [40 s, 1.6 GB]", ["compare", "--episodes", "100000000", "--quiet",
                                                "--out", "{T}/cmp"], "--episodes", True),
     ("sweep --workers 1000 [1000 processes]", ["sweep", "slip_vs_torque", "--workers", "1000",

@@ -115,8 +115,8 @@ from .table import (
 )
 
 __all__ = ["ROW_KEYS", "SweepSpec", "SweepRun", "load_sweep", "shipped_sweeps", "expand_runs",
-           "run_sweep", "run_one", "lost_row", "read_results", "validate_runs", "RESULTS_JSONL",
-           "RESULTS_CSV", "RETRY_STATUSES"]
+           "run_sweep", "run_one", "lost_row", "read_results", "validate_runs", "check_count",
+           "RESULTS_JSONL", "RESULTS_CSV", "RETRY_STATUSES"]
 
 MODES = ("grid", "random")
 STATUSES = ("ok", "fault", "invalid", "error")
@@ -423,16 +423,20 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
         metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
         flip_seeds=flip_seeds, flip_shift_m=float(flip_shift), conditions=conditions)
-    _check_count(spec)
+    check_count(spec)
     n = len(expand_runs(spec))
     if n > _MAX_RUNS:  # (the count above bounds it; a random sample may draw a point twice)
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
 
 
-def _check_count(spec: SweepSpec) -> None:
-    """Refuse a sweep of more than ``_MAX_RUNS`` runs, counted (a product of sizes) before
-    any run is listed."""
+def check_count(spec: SweepSpec) -> None:
+    """Refuse a sweep of more than ``_MAX_RUNS`` runs (with adaptive seeding: every run it
+    may add), counted as a product of sizes before any run is listed.
+
+    Raises:
+      ScenarioError: naming ``sweep.parameters``, the sizes and the limit.
+    """
     seeds = len(spec.seed_universe)
     if spec.mode == "grid":
         sizes = [len(v) for _, v in spec.parameters]
