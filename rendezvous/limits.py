@@ -12,13 +12,15 @@ No numpy, no MuJoCo: any layer may import it.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from .errors import OutputError, ScenarioError
 
 __all__ = ["MAX_DEPTH", "MAX_DOCUMENT_BYTES", "MAX_NAME_CHARS", "MAX_FILE_NAME_BYTES",
            "MAX_PATH_BYTES", "WORKERS_PER_CPU", "MAX_JOBS", "check_depth", "check_name",
-           "check_path_length", "check_workers", "max_workers", "cpu_count", "read_at_most"]
+           "check_path_length", "check_workers", "max_workers", "cpu_count", "read_at_most",
+           "warn_above_cpus"]
 
 MAX_DEPTH = 32
 """How deep tables and arrays may nest in a scenario, a sweep spec or a ``--set`` value,
@@ -139,6 +141,15 @@ def max_workers() -> int:
     """The most worker processes (or threads) a command may start: :data:`WORKERS_PER_CPU`
     x :func:`cpu_count`."""
     return WORKERS_PER_CPU * cpu_count()
+
+
+def warn_above_cpus(workers: int, what: str = "workers") -> None:
+    """One line on stderr when ``workers`` exceeds this machine's CPUs (they share them)."""
+    cpus = cpu_count()
+    if workers > cpus:
+        print(f"rendezvous: warning: {workers} {what} on {cpus} CPU{'s' if cpus != 1 else ''}: "
+              f"they share the cores (each job runs about {workers / cpus:.1f}x slower)",
+              file=sys.stderr)
 
 
 def check_workers(value, field: str = "workers") -> int:

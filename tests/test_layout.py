@@ -15,7 +15,8 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "rendezvous"
 MAX_LINES = 800
 
-LAYERS = ["errors", "core", "scenario", "policies", "sim", "run", "env", "lab", "viz", "cli"]
+LAYERS = ["errors", "limits", "core", "scenario", "policies", "sim", "run", "env", "lab", "viz",
+          "cli"]
 """Each top-level part of the package may import only the parts before it (and itself);
 the package's own ``__init__`` (version, deprecation aliases) imports nothing of ours."""
 

@@ -634,11 +634,14 @@ def test_spec_defaults_and_accepted_forms(tmp_path):
 
 def test_the_number_of_runs_is_limited(tmp_path, monkeypatch):
     import rendezvous.lab.sweep as sweep
+    import rendezvous.lab.sweep_size as sweep_size
 
     monkeypatch.setattr(sweep, "_MAX_RUNS", 12)  # (100000: too many to expand in a test)
+    monkeypatch.setattr(sweep_size, "MAX_JOBS", 12)  # counted before any run is listed
     grid = f'{{"{NOISE}" = [0.0, 0.1, 0.2], "{DROP}" = [0.0, 0.5]}}'
     assert len(expand_runs(_load(tmp_path, parameters=grid, seeds="[0, 1]"))) == 12
-    with pytest.raises(ScenarioError, match="sweep.parameters: gives 18 runs, more than 12"):
+    with pytest.raises(ScenarioError, match=r"sweep.parameters: 3 x 2 values x 3 seeds = 18 "
+                                            r"runs; at most 12"):
         _load(tmp_path, parameters=grid, seeds="[0, 1, 2]")
     with pytest.raises(ScenarioError, match=r"sweep.samples: must be an integer in \[1, 12\]"):
         _load(tmp_path, samples="13")

@@ -48,10 +48,10 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Protocol
 
 from ..errors import ScenarioError, UnknownNameError
-from ..limits import check_workers, cpu_count
+from ..limits import check_workers, warn_above_cpus
 
 __all__ = ["Executor", "InlineExecutor", "ProcessExecutor", "BatchExecutor", "ENGINES",
-           "make_executor", "worker_setup", "worker_init", "warn_above_cpus", "WATCHDOG_PERIOD_S"]
+           "make_executor", "worker_setup", "worker_init", "WATCHDOG_PERIOD_S"]
 
 WATCHDOG_PERIOD_S = 0.5
 """How often a worker checks that its parent still lives, s."""
@@ -248,13 +248,6 @@ def _check_workers(workers) -> int:
     return check_workers(workers, "workers")
 
 
-def warn_above_cpus(workers: int, what: str = "workers") -> None:
-    """One line on stderr when ``workers`` exceeds this machine's CPUs (they share them)."""
-    cpus = cpu_count()
-    if workers > cpus:
-        print(f"rendezvous: warning: {workers} {what} on {cpus} CPU{'s' if cpus != 1 else ''}: "
-              f"they share the cores (each job runs about {workers / cpus:.1f}x slower)",
-              file=sys.stderr)
 
 
 def make_executor(engine: str = "process", *, workers: int | None = None,

@@ -71,7 +71,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from ..errors import ClusterLost, RendezvousError, ScenarioError
-from ..limits import cpu_count
+from ..limits import warn_above_cpus
 
 __all__ = ["RayExecutor", "connect", "resolve_address", "probe_dir", "ray_timeout_s", "abandoned",
            "DEFAULT_MAX_RETRIES", "OBJECT_STORE_BYTES", "DEFAULT_TIMEOUT_S", "TIMEOUT_ENV"]
@@ -270,10 +270,7 @@ def connect(address: str | None = None, *, workers: int | None = None,
     t0 = time.perf_counter()
     if target is None:
         n = workers or os.cpu_count() or 1
-        if n > cpu_count():
-            from .executor import warn_above_cpus
-
-            warn_above_cpus(n, "CPUs of a local Ray")
+        warn_above_cpus(n, "CPUs of a local Ray")
         kwargs = dict(address="local", num_cpus=n, include_dashboard=False,
                       object_store_memory=OBJECT_STORE_BYTES,
                       _system_config={"worker_niceness": 0}, **common)

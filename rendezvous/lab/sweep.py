@@ -103,6 +103,8 @@ from .adaptive import plan_round
 from .executor import make_executor
 from .lock import folder_lock
 from .sweep_run import ROW_KEYS, run_one
+from .sweep_size import MAX_VALUES as _MAX_VALUES
+from .sweep_size import check_count
 from .table import (
     RESULTS_CSV,
     RESULTS_JSONL,
@@ -127,8 +129,6 @@ _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
                     "slip_p95_abs", "torque_saturation_fraction", "tracking_v_rms_mps")
 _MAX_RUNS = MAX_JOBS
-_MAX_VALUES = 10_000
-"""The most values of one grid parameter (``num``, an ``int_range``)."""
 POLICY_KEY = "policy"
 """The parameter that names the policy (rendezvous.policies) instead of a scenario field."""
 LAYOUT_KEY = "init"
@@ -428,30 +428,6 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     if n > _MAX_RUNS:  # (the count above bounds it; a random sample may draw a point twice)
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
-
-
-def check_count(spec: SweepSpec) -> None:
-    """Refuse a sweep of more than ``_MAX_RUNS`` runs (with adaptive seeding: every run it
-    may add), counted as a product of sizes before any run is listed.
-
-    Raises:
-      ScenarioError: naming ``sweep.parameters``, the sizes and the limit.
-    """
-    seeds = len(spec.seed_universe)
-    if spec.mode == "grid":
-        sizes = [len(v) for _, v in spec.parameters]
-        points = math.prod(sizes)
-        what = " x ".join(f"{k:,}" for k in sizes) + " values"
-    else:
-        points = spec.samples
-        what = f"{points:,} samples"
-    total = points * seeds
-    if total > _MAX_RUNS:
-        seeds_what = f"{seeds:,} seed{'s' if seeds != 1 else ''}" + (
-            " (max_seeds)" if spec.target_ci is not None else "")
-        raise ScenarioError(_where("parameters"),
-                            f"{what} x {seeds_what} = {total:,} runs; at most {_MAX_RUNS:,} "
-                            "(rendezvous.limits.MAX_JOBS)")
 
 
 def _check_conditions(table, names) -> tuple[tuple[str, tuple[str, ...]], ...]:
