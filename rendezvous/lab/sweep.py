@@ -87,7 +87,6 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -97,13 +96,17 @@ import numpy as np
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
 from ..errors import ScenarioError, UnknownNameError
+from ..limits import MAX_JOBS, check_name
 from ..run.interrupt import check_raised_signal
 from ..run.manifest import check_owned
+from ..scenario.files import read_toml
 from .adaptive import plan_round, seed_major
 from .executor import make_executor
 from .inputs import SweepInputs, sweep_inputs
 from .lock import folder_lock
 from .sweep_run import ROW_KEYS, run_one
+from .sweep_size import MAX_VALUES as _MAX_VALUES
+from .sweep_size import check_count
 from .table import (
     FLIP_COLUMNS,
     RESULTS_CSV,
@@ -119,10 +122,11 @@ from .table import (
     record_tables,
     rewrite_table,
 )
+from .table import sanitize_row as _sanitize
 
 __all__ = ["ROW_KEYS", "SweepSpec", "SweepRun", "load_sweep", "shipped_sweeps", "expand_runs",
-           "run_sweep", "run_one", "lost_row", "read_results", "validate_runs", "RESULTS_JSONL",
-           "STATUSES", "FLIP_COLUMNS", "run_id", "check_table_spec",
+           "run_sweep", "run_one", "lost_row", "read_results", "validate_runs", "check_count",
+           "RESULTS_JSONL", "STATUSES", "FLIP_COLUMNS", "run_id", "check_table_spec",
            "RESULTS_CSV", "RETRY_STATUSES"]
 
 MODES = ("grid", "random")
@@ -132,7 +136,7 @@ _SPEC_KEYS = ("name", "description", "scenario", "backend", "set", "seeds", "tar
 _SUMMARY_KEYS = ("heatmap", "facet", "metrics")
 _DEFAULT_METRICS = ("time_to_rendezvous_s", "final_max_distance_to_goal_m", "max_edge_length_m",
                     "slip_p95_abs", "torque_saturation_fraction", "tracking_v_rms_mps")
-_MAX_RUNS = 100_000
+_MAX_RUNS = MAX_JOBS
 POLICY_KEY = "policy"
 """The parameter that names the policy (rendezvous.policies) instead of a scenario field."""
 LAYOUT_KEY = "init"
@@ -301,6 +305,9 @@ def _check_parameter(key: str, value, mode: str):
             raise ScenarioError(f"{field}.int_range", f"must be [lo, hi] integers with lo <= hi, "
                                                       f"got {b!r}")
         if mode == "grid":
+            if b[1] - b[0] + 1 > _MAX_VALUES:
+                raise ScenarioError(f"{field}.int_range", f"gives {b[1] - b[0] + 1:,} values in "
+                                                          f"grid mode; at most {_MAX_VALUES:,}")
             return tuple(range(b[0], b[1] + 1))
         return {"int_range": (b[0], b[1])}
     lo, hi = _check_bounds(f"{field}.{kind}", value[kind], positive=kind == "log_range")
@@ -308,7 +315,7 @@ def _check_parameter(key: str, value, mode: str):
         if "num" not in value:
             raise ScenarioError(f"{field}.num", "missing required field (grid mode: the number "
                                                 "of points)")
-        num = _check_int(f"{field}.num", value["num"], 1, 10_000)
+        num = _check_int(f"{field}.num", value["num"], 1, _MAX_VALUES)
         pts = (np.geomspace(lo, hi, num) if kind == "log_range" else np.linspace(lo, hi, num))
         return tuple(_round(float(x)) for x in pts)
     if "num" in value:
@@ -336,23 +343,20 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     elif not path.is_file():
         raise UnknownNameError("sweep (shipped name or existing .toml path)", str(name_or_path),
                                shipped)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(str(path), f"not valid TOML: {e}") from None
+    doc = read_toml(path, what="a sweep spec")
     unknown = sorted(set(doc) - set(_SPEC_KEYS))
     if unknown:
-        raise ScenarioError(_where(unknown[0]),
+        raise ScenarioError(_where(str(unknown[0])[:80]),
                             f"unknown field; valid fields: {', '.join(_SPEC_KEYS)}")
     for k in ("name", "scenario"):
         if not isinstance(doc.get(k), str) or not doc.get(k):
             raise ScenarioError(_where(k), "missing required field (a non-empty string)")
+    check_name(doc["name"], _where("name"))
     from ..run.loop import BACKENDS
     from ..scenario import shipped_scenarios
 
     backend = doc.get("backend", "mujoco")
-    if backend not in BACKENDS:
+    if not isinstance(backend, str) or backend not in BACKENDS:
         raise ScenarioError(_where("backend"), f"must be one of {', '.join(sorted(BACKENDS))}; "
                                                f"got {backend!r}")
     scenario = doc["scenario"]
@@ -408,8 +412,10 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
                                                      f"(of {', '.join(keys)}), got {facet!r}")
     valid_metrics = set(METRIC_KEYS) | set(DIAGNOSTIC_KEYS) | set(ROW_KEYS)
     metrics = summ.get("metrics", list(_DEFAULT_METRICS))
-    if not isinstance(metrics, list) or any(m not in valid_metrics for m in metrics):
-        bad = [m for m in metrics if m not in valid_metrics] if isinstance(metrics, list) else []
+    if not isinstance(metrics, list) or any(not isinstance(m, str) or m not in valid_metrics
+                                            for m in metrics):
+        bad = [m for m in metrics if not isinstance(m, str) or m not in valid_metrics
+               ] if isinstance(metrics, list) else []
         raise ScenarioError(_where("summary.metrics"), f"unknown metric {bad[:1]!r}; valid: "
                                                        f"{', '.join(sorted(valid_metrics))}")
     target_ci, max_seeds = check_adaptive(doc.get("target_ci"), doc.get("max_seeds"))
@@ -425,8 +431,9 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
         sample_seed=sample_seed, parameters=parameters, heatmap=tuple(heat), facet=facet,
         metrics=tuple(metrics), source=str(path), target_ci=target_ci, max_seeds=max_seeds,
         flip_seeds=flip_seeds, flip_shift_m=float(flip_shift), conditions=conditions)
+    check_count(spec)
     n = len(expand_runs(spec, inputs=""))  # the count: the same for any inputs
-    if n > _MAX_RUNS:
+    if n > _MAX_RUNS:  # (the count above bounds it; a random sample may draw a point twice)
         raise ScenarioError(_where("parameters"), f"gives {n} runs, more than {_MAX_RUNS}")
     return spec
 
@@ -649,7 +656,8 @@ class SweepReport:
 def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
               keep_runs: bool = False, progress: bool = True,
               max_runs: int | None = None, runs: list[SweepRun] | None = None,
-              engine: str = "process", address: str | None = None) -> SweepReport:
+              engine: str = "process", address: str | None = None,
+              ray_timeout_s: float | None = None) -> SweepReport:
     """Run every run of ``spec`` not yet in ``out``'s table and append its row.
 
     Before any run starts: ``out`` is checked (a folder holding another kind of
@@ -673,6 +681,8 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         (:func:`rendezvous.lab.executor.make_executor`).
       address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``, ``ray start``
         or a local Ray with ``workers`` CPUs).
+      ray_timeout_s: engine ray: the bound on joining the cluster and on a cluster that
+        stopped answering (:func:`rendezvous.lab.ray_engine.ray_timeout_s`).
 
     Raises:
       FolderLockedError: another live process writes to ``out``.
@@ -680,6 +690,7 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         holds another kind of output.
       ScenarioError: a run's scenario is invalid (nothing has run).
       KeyboardInterrupt: after stopping the workers; every finished row is in the table.
+      ClusterLost: the Ray cluster stopped answering; every finished row is in the table.
     """
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
@@ -691,14 +702,16 @@ def run_sweep(spec: SweepSpec, *, out: Path | str, workers: int | None = None,
         if runs is None and spec.target_ci is not None:
             return _run_adaptive(spec, out=out, workers=workers, keep_runs=keep_runs,
                                  progress=progress, max_runs=max_runs, engine=engine,
-                                 address=address, inputs=inputs)
+                                 address=address, inputs=inputs,
+                                 ray_timeout_s=ray_timeout_s)
         return _run_locked(spec, out, workers=workers, keep_runs=keep_runs,
                            progress=progress, max_runs=max_runs, runs=runs, engine=engine,
-                           address=address, inputs=inputs)
+                           address=address, inputs=inputs, ray_timeout_s=ray_timeout_s)
 
 
 def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress, max_runs,
-                runs=None, engine="process", address=None, inputs: SweepInputs) -> SweepReport:
+                runs=None, engine="process", address=None, inputs: SweepInputs,
+                ray_timeout_s=None) -> SweepReport:
     check_table_spec(out, spec, inputs)
     cols = columns(spec)
     table, dirty, _ = read_table(out)
@@ -716,7 +729,8 @@ def _run_locked(spec: SweepSpec, out: Path, *, workers, keep_runs, progress, max
     skipped = len(runs) - len([r for r in runs if r.run_id not in done])
     tasks = [run_task(spec, inputs, r, run_dir=out / "runs" / r.run_id if keep_runs else None)
              for r in todo]
-    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address)
+    executor = make_executor(engine, workers=workers, jobs=len(tasks) or 1, address=address,
+                             timeout_s=ray_timeout_s)
     if keep_runs and tasks:
         executor.check_shared_dir(out / "runs")
     bar = None
@@ -777,18 +791,6 @@ def _finished(rows: list[dict], runs: list[SweepRun]) -> int:
     """How many of ``runs`` have a row in ``rows`` whose status is not retried."""
     ids = {r.run_id for r in runs}
     return len({r["run_id"] for r in rows if r.get("status") not in RETRY_STATUSES} & ids)
-
-
-def _sanitize(row: dict) -> dict:
-    """JSON-safe row: numpy scalars to Python, non-finite floats to None."""
-    out = {}
-    for k, v in row.items():
-        if isinstance(v, np.generic):
-            v = v.item()
-        if isinstance(v, float) and not math.isfinite(v):
-            v = None
-        out[k] = v
-    return out
 
 
 def spec_as_dict(spec: SweepSpec) -> dict:

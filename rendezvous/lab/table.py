@@ -26,8 +26,11 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 from pathlib import Path
+
+import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS, ENDS, GUARANTEES, TIP_KEYS
 from ..core.metrics import METRIC_KEYS
@@ -46,7 +49,7 @@ from .lock import LOCK_FILE
 __all__ = ["RESULTS_JSONL", "RESULTS_CSV", "SWEEP_META", "RETRY_STATUSES", "STATUSES",
            "FLIP_COLUMNS", "read_results", "read_table", "append_row", "rewrite_table",
            "csv_line", "check_table_meta", "row_problem", "open_sweep_folder",
-           "record_tables", "check_runs_folder", "TableError"]
+           "record_tables", "check_runs_folder", "TableError", "sanitize_row"]
 
 RESULTS_JSONL = "results.jsonl"
 RESULTS_CSV = "results.csv"
@@ -350,3 +353,15 @@ def _extends(old, new: list[str], row_keys: tuple[str, ...]) -> bool:
         return False
     added = [c for c in new if c not in old]
     return [c for c in new if c in old] == old and all(c in row_keys for c in added)
+
+
+def sanitize_row(row: dict) -> dict:
+    """JSON-safe row: numpy scalars to Python, non-finite floats to None."""
+    out = {}
+    for k, v in row.items():
+        if isinstance(v, np.generic):
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None
+        out[k] = v
+    return out

@@ -9,12 +9,13 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import ScenarioError, UnknownNameError
+from ..limits import MAX_DEPTH, MAX_DOCUMENT_BYTES, check_depth, read_at_most
 from .document import apply_overrides
 from .parse import parse_scenario
 from .spec import Scenario
 
 __all__ = ["shipped_scenarios", "read_document", "read_sources", "load_scenario",
-           "scenario_from_document", "INCLUDE_KEY"]
+           "scenario_from_document", "INCLUDE_KEY", "parse_toml", "read_toml"]
 
 
 # ----------------------------------------------------------------------------
@@ -42,33 +43,78 @@ def _locate(name_or_path: str | Path, *, base: Path | None = None,
         path = base / path
     if text in shipped:
         return shipped[text]
-    if not path.exists():
+    if not _exists(path):
         if field is not None:
-            raise ScenarioError(field, f"{text!r} is neither a file (relative to {base}) nor a "
-                                       f"shipped scenario ({', '.join(sorted(shipped))})")
-        raise UnknownNameError("scenario (shipped name or existing .toml path)", text, shipped)
+            raise ScenarioError(field, f"{_shown(text)!r} is neither a file (relative to {base}) "
+                                       f"nor a shipped scenario ({', '.join(sorted(shipped))})")
+        raise UnknownNameError("scenario (shipped name or existing .toml path)", _shown(text),
+                               shipped)
     if path.is_dir():
         raise ScenarioError(field or str(path), f"{path} is a folder; give a scenario .toml file "
                                                 f"or a shipped name ({', '.join(sorted(shipped))})")
     return path
 
 
-def _read_toml(path: Path) -> tuple[dict, bytes]:
+def _shown(name) -> str:
+    text = str(name)
+    return text if len(text) <= 80 else f"{text[:77]}... ({len(text):,} characters)"
+
+
+def _exists(path: Path) -> bool:
+    """Whether ``path`` exists (False for a name the file system cannot hold)."""
     try:
-        with open(path, "rb") as f:
-            data = f.read()
+        return path.exists()
+    except OSError:  # ENAMETOOLONG and the like: no such file can exist
+        return False
+
+
+def read_toml(path: Path, *, what: str) -> dict:
+    """The TOML document in the file ``path`` (``what`` it should be, for messages): at
+    most :data:`~rendezvous.limits.MAX_DOCUMENT_BYTES` of UTF-8 text, at most
+    :data:`~rendezvous.limits.MAX_DEPTH` levels deep.
+
+    Raises:
+      ScenarioError: naming the file: unreadable, too large, not UTF-8, not valid TOML,
+        nested too deep.
+    """
+    return _read_toml(path, what=what)[0]
+
+
+def _read_toml(path: Path, *, what: str = "a scenario") -> tuple[dict, bytes]:
+    """:func:`read_toml`, and the file's bytes (what a sweep's inputs hash)."""
+    try:
+        data = read_at_most(path, MAX_DOCUMENT_BYTES)
     except OSError as e:
-        raise ScenarioError(str(path), f"cannot be read ({e.strerror or e})") from None
+        raise ScenarioError(_shown(path), f"cannot be read ({e.strerror or e})") from None
+    if data is None:
+        raise ScenarioError(str(path), f"is larger than {MAX_DOCUMENT_BYTES // 2**20} MiB "
+                                       f"(rendezvous.limits.MAX_DOCUMENT_BYTES); {what} is a "
+                                       "TOML file")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise ScenarioError(str(path), f"is not UTF-8 text (byte {e.start}: "
-                                       f"{data[e.start:e.start + 1]!r}); a scenario is a TOML "
+                                       f"{data[e.start:e.start + 1]!r}); {what} is a TOML "
                                        "file") from None
+    return parse_toml(text, str(path)), data
+
+
+def parse_toml(text: str, source: str) -> dict:
+    """The TOML document ``text`` (from ``source``, named in errors), at most
+    :data:`~rendezvous.limits.MAX_DEPTH` levels deep.
+
+    Raises:
+      ScenarioError: not valid TOML, or nested too deep (naming ``source``).
+    """
     try:
-        return tomllib.loads(text), data
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(str(path), f"not valid TOML: {e}") from None
+        raise ScenarioError(source, f"not valid TOML: {e}") from None
+    except RecursionError:  # tomllib recurses once per nested array or inline table
+        raise ScenarioError(source, f"nested more than {MAX_DEPTH} levels deep (tables and "
+                                    "arrays; rendezvous.limits.MAX_DEPTH)") from None
+    check_depth(doc, "")
+    return doc
 
 
 def _merge(base: dict, over: dict) -> dict:
