@@ -1,7 +1,8 @@
 """The ``rendezvous`` command line.
 
-Exit status: 0 success; 1 a fault during a run (what was recorded is kept) or
-sweep runs that failed for a reason outside their scenario (rerun to retry them);
+Exit status: 0 success; 1 a fault during a run (what was recorded is kept),
+sweep runs that failed for a reason outside their scenario (rerun to retry them),
+or a Ray cluster that stopped answering (a sweep's finished rows are kept);
 2 a user error (bad scenario, unknown name, an output folder that cannot be
 used), one line without a traceback; 130 / 143 interrupted by SIGINT / SIGTERM
 (what was recorded is kept).
@@ -17,7 +18,8 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .errors import Interrupted, RendezvousError, ScenarioError, SimulationError
+from .errors import ClusterLost, Interrupted, RendezvousError, ScenarioError, SimulationError
+from .limits import MAX_JOBS, WORKERS_PER_CPU, check_path_length, cpu_count, max_workers
 
 BACKEND_CHOICES = ("mujoco", "kinematic")
 POLICY_CHOICES = ("nf", "consensus", "barrier", "random", "ji_egerstedt",
@@ -55,6 +57,41 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _bounded_int(most: int, why: str):
+    """argparse type: an integer in [1, most] (``why``: where the limit comes from)."""
+    def parse(text: str) -> int:
+        value = _positive_int(text)
+        if value > most:
+            raise argparse.ArgumentTypeError(f"must be an integer in [1, {most:,}] ({why}), "
+                                             f"got {value:,}")
+        return value
+    return parse
+
+
+def _worker_count(text: str) -> int:
+    """argparse type of --workers / --jobs: [1, WORKERS_PER_CPU x the CPUs]."""
+    return _bounded_int(max_workers(), f"{WORKERS_PER_CPU} x the {cpu_count()} CPUs of this "
+                                       "machine")(text)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not 1.0 <= value <= 86_400.0:  # rendezvous.lab.ray_engine.MAX_TIMEOUT_S
+        raise argparse.ArgumentTypeError(f"must be in [1, 86400] s, got {text!r}")
+    return value
+
+
+def _out_path(args, default: Path, *, source: str, flag: str = "--out") -> Path:
+    """``args.out`` or ``default``, refused up front when the file system cannot hold the
+    name (rendezvous.limits.check_path_length)."""
+    if getattr(args, "out", None):
+        return check_path_length(args.out, flag)
+    return check_path_length(default, flag, source=source)
+
+
 def _until(text: str):
     if text in ("rendezvous", "end"):
         return text
@@ -69,8 +106,13 @@ def _until(text: str):
 
 
 def _default_out(kind: str, name: str, backend: str | None = None) -> Path:
+    """runs/KIND/NAME[-BACKEND]-TIMESTAMP, NAME (a scenario's) made a safe file name."""
+    from .run.outdir import path_name
+
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    parts = [Path(name).stem] + ([backend] if backend else []) + [stamp]
+    stem = name[:-5] if name.endswith(".toml") else name
+    parts = [path_name(Path(stem).name if "/" in stem else stem)] + (
+        [backend] if backend else []) + [stamp]
     return Path("runs") / kind / "-".join(parts)
 
 
@@ -95,6 +137,11 @@ def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
                         "--head` prints it, or 'local' to start a local Ray (default: the "
                         "cluster named by RAY_ADDRESS or started here with `ray start`, "
                         f"else a local Ray with {workers} CPUs)")
+    p.add_argument("--ray-timeout", type=_seconds, default=None, metavar="S",
+                   help="with --engine ray: how long joining the cluster, or a cluster that "
+                        "stopped answering, is waited for (default: $RENDEZVOUS_RAY_TIMEOUT_S, "
+                        "else 60 s); a cluster lost while jobs run ends the command with exit "
+                        "1 (a sweep keeps every finished row)")
 
 
 def _cmd_scenarios(args) -> int:
@@ -135,13 +182,14 @@ def _cmd_sweep(args) -> int:
     if args.target_ci is not None or args.max_seeds is not None:
         import dataclasses
 
-        from .lab.sweep import check_adaptive
+        from .lab.sweep import check_adaptive, check_count
 
         target, most = check_adaptive(args.target_ci if args.target_ci is not None
                                       else spec.target_ci,
                                       args.max_seeds if args.max_seeds is not None
                                       else spec.max_seeds)
         spec = dataclasses.replace(spec, target_ci=target, max_seeds=most)
+        check_count(spec)  # every run the adaptive seeding may add, counted
     if args.overrides:
         import dataclasses
 
@@ -149,16 +197,35 @@ def _cmd_sweep(args) -> int:
         if bad:
             raise ScenarioError("--set", f"must be KEY=VALUE, got {bad[0]!r}")
         spec = dataclasses.replace(spec, fixed=spec.fixed + tuple(args.overrides))
-    out = Path(args.out) if args.out else Path("runs") / "sweep" / spec.name
+    from .run.outdir import path_name
+
+    out = _out_path(args, Path("runs") / "sweep" / path_name(spec.name),
+                    source="the spec's name")
+    media = Path(args.media) / path_name(spec.name) if args.media and not args.no_summary \
+        else None
+    if media is not None:  # a file of the user's in the way is found before anything runs
+        from .lab.summary import media_slots
+
+        check_path_length(media / f"{spec.name}_distributions.png", "--media")
+        media_slots(media)
     report = None
     if not args.summary_only:
         try:
             report = run_sweep(spec, out=out, workers=args.workers, keep_runs=args.keep_runs,
                                progress=not args.quiet, engine=args.engine,
-                               address=args.address, max_runs=args.max_runs)
+                               address=args.address, max_runs=args.max_runs,
+                               ray_timeout_s=args.ray_timeout)
         except BrokenProcessPool as e:
             print(f"rendezvous: a sweep worker died ({e}); finished rows are kept in {out}, "
                   "rerun to go on (the unfinished runs are run again)", file=sys.stderr)
+            return 1
+        except ClusterLost as e:
+            from .lab.sweep import read_results
+
+            rows = len(read_results(out)) if (out / "results.jsonl").exists() else 0
+            print(f"rendezvous: {e}; the sweep stopped: {rows} finished rows are kept in "
+                  f"{out}; rerun the same command to go on (on this machine: --engine process)",
+                  file=sys.stderr)
             return 1
         except KeyboardInterrupt:
             from .lab.sweep import read_results
@@ -173,8 +240,7 @@ def _cmd_sweep(args) -> int:
                  else "")
               + (f", {report.retried} retried" if report.retried else ""))
     if not args.no_summary:
-        path = summarize(spec, out, report=report,
-                         media_prefix=Path(args.media) / spec.name if args.media else None)
+        path = summarize(spec, out, report=report, media_prefix=media)
         print(f"summary: {path}")
     if report is not None and report.failed:
         first = next(r for r in report.rows if r["status"] == "error")
@@ -190,14 +256,24 @@ def _cmd_run(args) -> int:
     from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
-    out = Path(args.out) if args.out else _default_out("run", sc.name, args.backend)
+    out = _out_path(args, _default_out("run", sc.name, args.backend),
+                    source="the scenario's name")
     try:
         res = run(sc, backend=args.backend, out=out, log_every=args.log_every,
                   progress=not args.quiet, fast_path=not args.reference, policy=args.policy)
     except SimulationError as e:
         print(f"rendezvous: fault during the run: {e}", file=sys.stderr)
-        print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
+        if e.run_dir is not None:
+            print(f"rendezvous: what was recorded is in {e.run_dir}", file=sys.stderr)
         return 1
+    except Interrupted as e:
+        if e.committed is None or not args.figures:
+            raise
+        _interrupted(e)  # the run is whole, the figures were not drawn: still interrupted
+        print(f"rendezvous: the figures were not drawn (`rendezvous figures {out}` draws "
+              "them)", file=sys.stderr)
+        return e.exit_code
+    _say_dropped(out, res.dropped)
     if args.figures:
         from .viz.figures import make_figures
 
@@ -207,12 +283,30 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _say_dropped(out: Path, dropped) -> None:
+    """Name what the previous run in ``out`` held that was drawn from it (now removed)."""
+    if dropped:
+        print(f"rendezvous: {out} held a previous run, now replaced; removed with it, as "
+              f"drawn from it: {', '.join(dropped)}", file=sys.stderr)
+
+
 def _cmd_figures(args) -> int:
     from .viz.figures import make_figures
 
-    paths = make_figures(Path(args.run_dir), out_dir=Path(args.out) if args.out else None)
+    out = check_path_length(args.out, "--out") if args.out else None
+    paths = make_figures(Path(args.run_dir), out_dir=out)
     for p in paths:
         print(p)
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .viz.report import write_report
+
+    page = write_report(Path(args.dir), out=Path(args.out) if args.out else None,
+                        clips=args.clips, spec=args.spec, overrides=args.overrides,
+                        progress=not args.quiet)
+    print(f"report: {page} (open it in a browser; it fetches nothing)")
     return 0
 
 
@@ -221,7 +315,7 @@ def _cmd_compare_backends(args) -> int:
     from .scenario.files import load_scenario
 
     sc = load_scenario(args.scenario, overrides=args.overrides, seed=args.seed)
-    out = Path(args.out) if args.out else _default_out("compare", sc.name)
+    out = _out_path(args, _default_out("compare", sc.name), source="the scenario's name")
     report = compare_backends(sc, out=out, progress=not args.quiet)
     print(format_report(report))
     print(f"report: {out / 'report.json'}")
@@ -238,9 +332,15 @@ def _cmd_compare(args) -> int:
         overrides=tuple(args.overrides), time_limit_s=args.time_limit,
         random_init=not args.fixed_init, followers_behind=args.init == "behind", jobs=args.jobs,
     )
-    out = Path(args.out) if args.out else _default_out("compare-policies", args.scenario)
-    res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
-                  engine=args.engine, address=args.address)
+    out = _out_path(args, _default_out("compare-policies", args.scenario),
+                    source="--scenario")
+    try:
+        res = compare(cfg, out=out, progress=not args.quiet, keep_runs=args.keep_runs,
+                      engine=args.engine, address=args.address, ray_timeout_s=args.ray_timeout)
+    except ClusterLost as e:
+        print(f"rendezvous: {e}; the comparison stopped, nothing written to {out}; rerun the "
+              "same command (on this machine: --engine process)", file=sys.stderr)
+        return 1
     print(format_markdown(res.summary), end="")
     print(f"tables and figure: {out} (wall time {res.wall_time_s:.0f} s)")
     return 0
@@ -255,7 +355,7 @@ def _cmd_video(args) -> int:
     from .errors import RenderError
     from .run.outdir import check_output_file
     from .viz.render import Style
-    from .viz.video import parse_size, render_video
+    from .viz.video import check_video_options, check_video_out, parse_size, render_video
 
     target = Path(args.target)
     is_run = target.is_dir() and (target / "trajectory.npz").is_file()
@@ -273,22 +373,42 @@ def _cmd_video(args) -> int:
         run_dir = target
     else:
         from .run.loop import run
+        from .run.manifest import check_location, check_owned
         from .scenario.files import load_scenario
 
         if args.out:  # found before the run, not after it
-            check_output_file(args.out)
+            check_path_length(args.out, "--out")
         sc = load_scenario(args.target, overrides=args.overrides, seed=args.seed)
         backend = args.backend or "mujoco"
-        run_dir = Path(args.run_dir) if args.run_dir else _default_out("run", sc.name, backend)
+        run_dir = (check_path_length(args.run_dir, "--run-dir") if args.run_dir else
+                   check_path_length(_default_out("run", sc.name, backend), "--run-dir",
+                                     source="the scenario's name"))
+        # both places are checked before the run, not after it
+        check_owned(check_location(run_dir, "run", flag="--run-dir"), ("run",), flag="--run-dir")
+        if args.out:
+            check_output_file(check_video_out(args.out, run_dir, replaced=True).path)
+        check_video_options(fps=args.fps, speed=args.speed, size=args.size,
+                            cameras=args.cameras or [args.camera or "overview"],
+                            out=args.out or run_dir / "video.mp4", until=args.until,
+                            duration_s=sc.duration_s)
         print(f"rendezvous: running {sc.name} on {backend} into {run_dir}", file=sys.stderr)
         try:
-            run(sc, backend=backend, out=run_dir, progress=not args.quiet)
+            _say_dropped(run_dir, run(sc, backend=backend, out=run_dir,
+                                      progress=not args.quiet).dropped)
         except SimulationError as e:
             fault = e
             print(f"rendezvous: fault during the run: {e}; rendering what was recorded",
                   file=sys.stderr)
+        except Interrupted as e:
+            if e.committed is None:
+                raise
+            _interrupted(e)  # the run is whole; the video was not rendered
+            print(f"rendezvous: no video was rendered (`rendezvous video {run_dir}` renders "
+                  "it)", file=sys.stderr)
+            return e.exit_code
         print(f"run directory: {run_dir}")
-    out = check_output_file(Path(args.out) if args.out else run_dir / "video.mp4")
+    out = check_path_length(args.out, "--out") if args.out else run_dir / "video.mp4"
+    check_output_file(check_video_out(out, run_dir).path)
     cameras = args.cameras if args.cameras else [args.camera or "overview"]
     try:
         res = render_video(run_dir, out, cameras=cameras,
@@ -336,10 +456,11 @@ def build_parser() -> argparse.ArgumentParser:
                                 "sensing_faults, beyond_paper, beyond_paper_ablation) or a "
                                 "sweep .toml path")
     p.add_argument("--out", help="results directory (default runs/sweep/NAME)")
-    p.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--workers", type=_worker_count, default=None, metavar="N",
                    help="worker processes, or threads with --engine batch (default: the CPU "
-                        "count; 1 = in this process); with --engine ray, the CPUs of a local "
-                        "Ray it starts")
+                        f"count; 1 = in this process; at most {WORKERS_PER_CPU} x the CPUs, a "
+                        "warning above the CPUs); with --engine ray, the CPUs of a local Ray "
+                        "it starts")
     p.add_argument("--target-ci", type=float, default=None, metavar="W",
                    help="adaptive seeding: add seeds to each cell until its 95 %% Wilson "
                         "interval is at most W wide (e.g. 0.15), widest cells first")
@@ -388,10 +509,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("figures", help="write the paper's figures for a run directory")
+    p = sub.add_parser("figures", help="write the paper's figures for a run directory",
+                       description="Write the paper's five figures of a run as PNG (dpi 150): "
+                                   "trajectories.png, distances.png, graph.png, dipolar.png "
+                                   "and weights.png, drawn with the run's own constants, into "
+                                   "RUN_DIR/figures (or --out), replaced as a whole.")
     p.add_argument("run_dir", help="a run directory written by `rendezvous run`")
     p.add_argument("--out", help="output folder (default RUN_DIR/figures)")
     p.set_defaults(func=_cmd_figures)
+
+    p = sub.add_parser(
+        "report", help="one HTML page of a sweep or comparison: where and how it broke",
+        description="Write DIR/report/index.html (or --out): the success-rate heatmaps of a "
+                    "sweep (or the policies of a comparison), every cell clickable for its "
+                    "runs, and for the worst failing runs of each cell a clip of a few seconds "
+                    "around the first broken guarantee, made by running the run again from "
+                    "its seed and overrides, and its figures. Clips are cached: a report made "
+                    "again renders only new ones. The page opens from disk and fetches nothing.")
+    p.add_argument("dir", help="a results folder of `rendezvous sweep` or `rendezvous compare`")
+    p.add_argument("--clips", type=int, default=1, metavar="K",
+                   help="clips per failing cell, the worst runs first (the earliest broken "
+                        "guarantee), 0 to 100 (default 1; 0: the page only)")
+    p.add_argument("--spec", help="the sweep's spec, a shipped name or a .toml path (default: "
+                                  "the shipped spec DIR/sweep.json names)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a --set override the sweep ran with (repeatable; part of its run ids)")
+    p.add_argument("--out", help="the report folder (default DIR/report)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("compare-backends",
                        help="run a scenario on both backends and compare them",
@@ -411,8 +556,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "summary.csv, summary.md and compare.png to --out.")
     p.add_argument("--policies", default="nf,consensus,barrier,random", metavar="A,B",
                    help="comma-separated policy names (default nf,consensus,barrier,random)")
-    p.add_argument("--episodes", type=_positive_int, default=20, metavar="K",
-                   help="episodes per policy (default 20)")
+    p.add_argument("--episodes", type=_bounded_int(MAX_JOBS, "rendezvous.limits.MAX_JOBS"),
+                   default=20, metavar="K",
+                   help=f"episodes per policy (default 20; at most {MAX_JOBS:,} episodes of "
+                        "all policies)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument("--scenario", default="paper",
                    help="shipped scenario name or .toml path (default paper)")
@@ -426,8 +573,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", choices=("anywhere", "behind"), default="anywhere",
                    help="random layouts: followers anywhere around the informed robot, or all "
                         "behind it as seen from the goal (the paper's layout)")
-    p.add_argument("--jobs", type=_positive_int, default=1,
-                   help="worker processes, or threads with --engine batch (default 1); with "
+    p.add_argument("--jobs", type=_worker_count, default=1,
+                   help="worker processes, or threads with --engine batch (default 1; at most "
+                        f"{WORKERS_PER_CPU} x the CPUs, a warning above the CPUs); with "
                         "--engine ray, the CPUs of a local Ray it starts")
     p.add_argument("--keep-runs", action="store_true",
                    help="also keep each episode's run directory in OUT/runs/POLICY-EPISODE "
@@ -486,6 +634,11 @@ def _interrupted(e: KeyboardInterrupt) -> int:
         import signal
 
         e = Interrupted(signal.SIGINT)  # a plain KeyboardInterrupt
+    if e.committed is not None:  # too late to stop it: what was asked for is complete
+        status = f" (run.json: status \"{e.status}\")" if e.status else ""
+        print(f"rendezvous: {e.signal_name} came as {e.committed} was being written; it was "
+              f"written whole{status}", file=sys.stderr)
+        return 0
     print(f"rendezvous: {e}", file=sys.stderr)
     if e.run_dir is not None:
         print(f"rendezvous: what was recorded is in {e.run_dir} (run.json: status "
@@ -499,18 +652,38 @@ def main(argv: list[str] | None = None) -> int:
     # off-screen rendering unless asked otherwise, before anything imports mujoco (else
     # dm_control's import tries GLFW and warns about a missing X11 DISPLAY)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    status = _main(args)
+    if argv is None and _ray_abandoned():
+        # the program's own exit would run Ray's core worker down against a cluster that
+        # does not answer (it crashed with SIGSEGV, measured): end here, status kept
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    return status
+
+
+def _ray_abandoned() -> bool:
+    """Whether this process gave up a Ray connection (rendezvous.lab.ray_engine.abandon)."""
+    engine = sys.modules.get("rendezvous.lab.ray_engine")
+    return engine is not None and engine.abandoned()
+
+
+def _main(args) -> int:
     import signal
 
     from .run.interrupt import clear_raised_signal, interrupt_in, raise_on_signal
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
     previous = None
     clear_raised_signal()
     if threading.current_thread() is threading.main_thread():  # SIGTERM ends like Ctrl-C
         previous = signal.signal(signal.SIGTERM, raise_on_signal)
     try:
         return args.func(args)
+    except ClusterLost as e:  # not the input's fault: what finished is kept (exit 1)
+        print(f"rendezvous: {e}", file=sys.stderr)
+        return 1
     except RendezvousError as e:
         print(f"rendezvous: error: {e}", file=sys.stderr)
         return 2

@@ -6,6 +6,44 @@ import pytest
 # Rendering tests use EGL (Mesa on the CPU here); must be set before mujoco is imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# Hypothesis (tests/test_fuzz.py): `make test` runs the "rendezvous" profile, a few hundred
+# examples per target from a fixed seed and no example database (the same examples every
+# run, nothing written); HYPOTHESIS_PROFILE=fuzz runs many more, randomly seeded, keeping
+# failures in .hypothesis/ to replay them (README, Development).
+try:
+    from hypothesis import settings as _hypothesis
+
+    _hypothesis.register_profile("rendezvous", max_examples=200, derandomize=True,
+                                 database=None, deadline=None, print_blob=True)
+    _hypothesis.register_profile("fuzz", max_examples=20_000, derandomize=False,
+                                 deadline=None, print_blob=True)
+    _hypothesis.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "rendezvous"))
+except ImportError:  # pragma: no cover - the test extra installs it
+    pass
+
+
+def owned_table(spec, out, rows=()):
+    """A sweep folder rendezvous owns (its manifest and ``sweep.json``) holding ``spec``'s
+    table, written by rendezvous empty, then ``rows`` appended by hand (as a sweep appends
+    them; metrics an ``ok`` or ``fault`` row does not set are null). Returns the folder."""
+    import json
+
+    from rendezvous.core.diagnostics import DIAGNOSTIC_KEYS
+    from rendezvous.core.metrics import METRIC_KEYS
+    from rendezvous.lab.inputs import sweep_inputs
+    from rendezvous.lab.sweep import check_table_spec, columns
+    from rendezvous.lab.table import RESULTS_JSONL, open_sweep_folder, rewrite_table
+
+    out = open_sweep_folder(out)
+    check_table_spec(out, spec, sweep_inputs(spec.scenario, spec.backend))
+    rewrite_table(out, [], columns(spec))
+    with open(out / RESULTS_JSONL, "a") as f:
+        for row in rows:
+            if row.get("status") in ("ok", "fault"):
+                row = {**dict.fromkeys((*METRIC_KEYS, *DIAGNOSTIC_KEYS)), **row}
+            f.write(json.dumps(row) + "\n")
+    return out
+
 
 @pytest.fixture
 def rng():

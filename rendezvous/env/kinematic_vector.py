@@ -46,6 +46,7 @@ from ..core.parallel import MIN_CHUNK, WorldPool
 from ..errors import ScenarioError
 from ..scenario import Scenario
 from ..sim.plants.kinematic_batch import KinematicBatchPlant
+from .checks import check_real
 from .dmc import _check_reward_config
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import RewardConfig
@@ -76,10 +77,11 @@ class KinematicVectorEnv(VectorEnv):
                  time_limit=None, random_init=False, init: InitConfig | None = None,
                  reward: RewardConfig | None = None, reward_sharing="team",
                  max_neighbours=None, num_threads=None, _min_chunk: int = MIN_CHUNK):
-        num_envs = check_num_envs(num_envs)
         sc = scenario.for_backend("kinematic")
+        max_neighbours = check_max_neighbours(max_neighbours, sc.n)
+        num_envs = check_num_envs(num_envs, n=sc.n, k=max_neighbours, backend="kinematic")
         dt = sc.timing.control_dt_s
-        limit = sc.duration_s if time_limit is None else float(time_limit)
+        limit = sc.duration_s if time_limit is None else check_real(time_limit, "time_limit")
         if not (np.isfinite(limit) and limit > 0.0):
             raise ScenarioError("time_limit", f"must be a finite number > 0, got {time_limit!r}")
         steps = round(limit / dt)
@@ -87,7 +89,6 @@ class KinematicVectorEnv(VectorEnv):
             raise ScenarioError("time_limit", f"= {limit!r} s is shorter than one control "
                                               f"period {dt!r} s")
         n = sc.n
-        max_neighbours = check_max_neighbours(max_neighbours, n)
         self._pool = WorldPool(num_envs, num_threads, min_chunk=_min_chunk)
         self.num_threads = self._pool.num_threads
         ph = sc.physics()

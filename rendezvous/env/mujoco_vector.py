@@ -66,14 +66,18 @@ class MujocoVectorEnv(VectorEnv):
                  reward_sharing="team", max_neighbours=None, fast_path=True, num_threads=None):
         from .dmc import load
 
-        num_envs = check_num_envs(num_envs)
+        check_num_envs(num_envs)
         if action not in VECTOR_ACTIONS:
             raise UnknownNameError("action", action, VECTOR_ACTIONS)
         if reward_sharing not in REWARD_SHARING:
             raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
+        from .vector import _scenario
+
+        scenario = _scenario(scenario, overrides)  # its size is checked before any world
+        num_envs = check_num_envs(num_envs, n=scenario.n, backend="mujoco")
         pool = WorldPool(num_envs, num_threads, min_chunk=MIN_CHUNK)
         self.envs = [load(scenario, action=action, observation="local", time_limit=time_limit,
-                          random_init=random_init, overrides=overrides, init=init, reward=reward,
+                          random_init=random_init, init=init, reward=reward,
                           max_neighbours=max_neighbours, fast_path=fast_path)
                      for _ in range(num_envs)]
         task = self.envs[0].task

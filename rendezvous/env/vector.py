@@ -78,6 +78,16 @@ VECTOR_BACKENDS = ("kinematic", "mujoco")
 # ----------------------------------------------------------------------------- factory
 
 
+def _scenario(scenario, overrides) -> Scenario:
+    """The :class:`Scenario` of a name, a path (with ``overrides``) or a Scenario."""
+    if not isinstance(scenario, Scenario):
+        return load_scenario(scenario, overrides=overrides)
+    if overrides:
+        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
+                                         "(load_scenario(..., overrides=...))")
+    return scenario
+
+
 def vector_env(
     scenario: str | Path | Scenario = "paper",
     *,
@@ -128,11 +138,7 @@ def vector_env(
                                fast_path=fast_path, num_threads=num_threads)
     from .kinematic_vector import KinematicVectorEnv
 
-    if not isinstance(scenario, Scenario):
-        scenario = load_scenario(scenario, overrides=overrides)
-    elif overrides:
-        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
-                                         "(load_scenario(..., overrides=...))")
+    scenario = _scenario(scenario, overrides)
     return KinematicVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
                               time_limit=time_limit, random_init=random_init, init=init,
                               reward=reward, reward_sharing=reward_sharing,

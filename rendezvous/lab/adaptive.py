@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from ..core.stats import interval_width
 
-__all__ = ["cell_status", "next_size", "plan_round"]
+__all__ = ["cell_status", "next_size", "plan_round", "seed_major"]
 
 
 def cell_status(universe, rows) -> list[dict]:
@@ -70,3 +70,15 @@ def plan_round(universe, rows, *, target_ci: float, max_seeds: int, initial: int
         fresh = [r for r in c["runs"] if r.run_id not in done_ids]
         todo += fresh[: want - c["n"]]
     return todo
+
+
+def seed_major(runs: list, every: list) -> list:
+    """``runs`` (:class:`~rendezvous.lab.sweep.SweepRun`) ordered seed by seed: the first
+    seed of every cell, then the second, ... (seeds and cells in the order of ``every``,
+    the sweep's whole list), so that ``--max-runs N`` fills the grid rather than one cell."""
+    seeds: dict[int, int] = {}
+    cells: dict[tuple, int] = {}
+    for r in every:
+        seeds.setdefault(r.seed, len(seeds))
+        cells.setdefault(r.values, len(cells))
+    return sorted(runs, key=lambda r: (seeds[r.seed], cells[r.values]))

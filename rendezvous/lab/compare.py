@@ -55,6 +55,7 @@ from ..core.metrics import compute_metrics, pair_distances_min
 from ..core.stats import format_rate, median_interval, wilson_interval
 from ..env.reward import RewardConfig
 from ..errors import ScenarioError, SimulationError
+from ..limits import MAX_JOBS, check_workers
 from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
 from ..run.rundir import dumps_json
@@ -62,6 +63,8 @@ from ..scenario.files import load_scenario
 from ..scenario.spec import Scenario
 
 __all__ = [
+    "compare_figure",
+    "run_episode_dir",
     "HarnessConfig",
     "EpisodeResult",
     "CompareResult",
@@ -148,8 +151,12 @@ def _check_config(cfg: HarnessConfig) -> HarnessConfig:
         raise ScenarioError("episodes", f"must be an integer >= 1, got {cfg.episodes!r}")
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise ScenarioError("seed", f"must be an integer >= 0, got {cfg.seed!r}")
-    if isinstance(cfg.jobs, bool) or not isinstance(cfg.jobs, int) or cfg.jobs < 1:
-        raise ScenarioError("jobs", f"must be an integer >= 1, got {cfg.jobs!r}")
+    total = cfg.episodes * len(cfg.policies)
+    if total > MAX_JOBS:
+        raise ScenarioError("episodes", f"{cfg.episodes:,} episodes x {len(cfg.policies)} "
+                                        f"policies = {total:,} episodes; at most {MAX_JOBS:,} "
+                                        "(rendezvous.limits.MAX_JOBS)")
+    check_workers(cfg.jobs, "jobs")
     if cfg.time_limit_s is not None and not (math.isfinite(cfg.time_limit_s)
                                              and cfg.time_limit_s > 0):
         raise ScenarioError("time_limit_s", f"must be a finite number > 0 (s), "
@@ -301,6 +308,13 @@ def _episode(job) -> EpisodeResult:
     return _episode_result(job, sc, plant, simulate(sc, plant, rng=rng, policy=name))
 
 
+def run_episode_dir(config: HarnessConfig, policy: str, episode: int, seed: int,
+                    run_dir: Path | str) -> EpisodeResult:
+    """Episode ``episode`` (seed ``seed``) of ``policy`` run again, as :func:`compare` runs
+    it, with its run directory written to ``run_dir`` (what ``rendezvous report`` renders)."""
+    return _episode((config, policy, int(episode), int(seed), str(run_dir)))
+
+
 def _episodes_batched(jobs, *, threads: int | None = None):
     """:func:`_episode` of every job, as batches of worlds (the ``batch`` engine's form)."""
     from .batch import WorldJob, simulate_jobs
@@ -346,7 +360,7 @@ def _episode_result(job, sc, plant, traj) -> EpisodeResult:
 
 def compare(config: HarnessConfig, *, out: Path | str | None = None,
             progress: bool = True, keep_runs: bool = False, engine: str = "process",
-            address: str | None = None) -> CompareResult:
+            address: str | None = None, ray_timeout_s: float | None = None) -> CompareResult:
     """Run every policy of ``config`` for its episodes; write the tables to ``out``.
 
     ``out`` is written as a whole (rendezvous.run.outdir: a previous comparison there
@@ -370,11 +384,13 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
       engine: ``"process"`` (``jobs`` worker processes), ``"batch"`` (batches of
         worlds on ``jobs`` threads, :mod:`rendezvous.lab.batch`: the same episodes) or
         ``"ray"``; address: the Ray cluster (engine ray; None: ``RAY_ADDRESS``,
-        ``ray start`` or a local Ray with ``jobs`` CPUs).
+        ``ray start`` or a local Ray with ``jobs`` CPUs); ray_timeout_s: the bound on
+        joining it and on its silence (:func:`rendezvous.lab.ray_engine.ray_timeout_s`).
 
     Raises:
       UnknownNameError: a policy name is not known (the message lists them).
       ScenarioError: a bad argument.
+      ClusterLost: the Ray cluster stopped answering (nothing is written).
     """
     from ..run.outdir import StagedDir
 
@@ -388,7 +404,7 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
     stage = None if out is None else StagedDir(out, kind="compare")
     try:
         res = _compare(cfg, scenario, seeds, stage, progress=progress, keep_runs=keep_runs,
-                       engine=engine, address=address)
+                       engine=engine, address=address, ray_timeout_s=ray_timeout_s)
         if stage is not None:
             write_outputs(res, stage.path)
             stage.commit()
@@ -400,14 +416,16 @@ def compare(config: HarnessConfig, *, out: Path | str | None = None,
 
 
 def _compare(cfg: HarnessConfig, scenario: Scenario, seeds, stage, *, progress: bool,
-             keep_runs: bool, engine: str, address: str | None) -> CompareResult:
+             keep_runs: bool, engine: str, address: str | None,
+             ray_timeout_s: float | None = None) -> CompareResult:
     from ..run.interrupt import check_raised_signal
     from .executor import make_executor
 
     jobs = [(cfg, name, e, s,
              str(stage.path / "runs" / f"{name}-{e:03d}") if keep_runs else None)
             for e, s in enumerate(seeds) for name in cfg.policies]
-    executor = make_executor(engine, workers=cfg.jobs, jobs=len(jobs), address=address)
+    executor = make_executor(engine, workers=cfg.jobs, jobs=len(jobs), address=address,
+                             timeout_s=ray_timeout_s)
     if keep_runs:
         executor.check_shared_dir(stage.path / "runs")
     bar = None
@@ -569,15 +587,20 @@ def _episode_rows(results: Sequence[EpisodeResult]) -> list[dict]:
     return rows
 
 
-def _figure(res: CompareResult, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def compare_figure(res: CompareResult):
+    """``compare.png`` as a Matplotlib Figure (object API, Agg canvas): success rate with
+    its 95 % Wilson interval and k/n per policy, then the distributions of time to
+    rendezvous (over the successful episodes), minimum separation, longest initial edge
+    and effort. A panel with no value to show says so instead of drawing an empty axis.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     names = list(res.config.policies)
     by = {n: [r for r in res.episodes if r.policy == n] for n in names}
-    fig, axes = plt.subplots(1, 5, figsize=(18, 3.8), constrained_layout=True)
+    fig = Figure(figsize=(max(14.0, 5 * (0.55 * len(names) + 0.8)), 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 5)
     x = np.arange(len(names))
     ks = [sum(r.success for r in by[n]) for n in names]
     ns = [len(by[n]) for n in names]
@@ -585,36 +608,51 @@ def _figure(res: CompareResult, path: Path) -> None:
     ci = np.array([wilson_interval(k, m) for k, m in zip(ks, ns, strict=True)])
     axes[0].bar(x, rates, color="tab:green",
                 yerr=[np.subtract(rates, ci[:, 0]), ci[:, 1] - rates], capsize=3)
-    for xi, k, m in zip(x, ks, ns, strict=True):
-        axes[0].text(xi, 1.02, f"{k}/{m}", ha="center", fontsize=7)
-    axes[0].set_ylim(0, 1)
-    axes[0].set_title("success rate, 95 % Wilson interval")
+    for xi, k, m, hi in zip(x, ks, ns, ci[:, 1], strict=True):
+        axes[0].annotate(f"{k}/{m}", (xi, hi), xytext=(0, 3), textcoords="offset points",
+                         ha="center", va="bottom", fontsize=7)
+    axes[0].set_ylim(0, 1.18)
+    axes[0].set_yticks(np.linspace(0.0, 1.0, 6))
+    axes[0].set_title("success rate\n(95 % Wilson interval, k/n)")
     panels = [
-        ("time to rendezvous (s)", lambda r: r.metrics["time_to_rendezvous_s"], None),
-        ("min separation (m)", lambda r: r.min_separation_m, res.contact_distance_m),
+        ("time to rendezvous (s)\nof the episodes that gathered",
+         lambda r: r.metrics["time_to_rendezvous_s"], None, "no episode gathered"),
+        ("min separation (m)", lambda r: r.min_separation_m, res.contact_distance_m, None),
         ("longest initial edge (m)", lambda r: r.metrics["max_edge_length_m"],
-         res.sensing_radius_m),
-        ("effort ∫|τ|² dt (N² m² s)", lambda r: r.effort_torque_sq, None),
+         res.sensing_radius_m, None),
+        ("effort ∫|τ|² dt (N² m² s)",  # none on the kinematic backend: no wheels
+         lambda r: r.effort_torque_sq if r.effort_torque_sq > 0 else None, None,
+         "no torques (kinematic backend)"),
     ]
-    for ax, (title, get, line) in zip(axes[1:], panels, strict=True):
+    for ax, (title, get, line, empty) in zip(axes[1:], panels, strict=True):
         data = [[v for v in (get(r) for r in by[n]) if v is not None] for n in names]
+        ax.set_title(title)
+        if not any(data):
+            ax.set_yticks([])
+            ax.text(0.5, 0.5, empty or "no values", transform=ax.transAxes, ha="center",
+                    va="center", fontsize=9, color="0.35")
+            continue
         ax.boxplot([d if d else [np.nan] for d in data], positions=x, widths=0.6)
         if line is not None:
             ax.axhline(line, color="tab:red", ls="--", lw=1)
         if title.startswith("effort"):
             ax.set_yscale("log")
-        ax.set_title(title)
     for ax in axes:
-        ax.set_xticks(x, names, rotation=20)
+        ax.set_xticks(x, names, rotation=90)
+        ax.set_xlim(-0.6, len(names) - 0.4)
         ax.grid(alpha=0.3, axis="y")
     cfg = res.config
     starts = ("scenario poses" if not cfg.random_init else
               "random starts, followers behind" if cfg.followers_behind else "random starts")
     fig.suptitle(f"{cfg.scenario}: {cfg.episodes} episodes per policy, {starts}, seed {cfg.seed}"
                  " (dashed: bodies touch / R)")
+    return fig
+
+
+def _figure(res: CompareResult, path: Path) -> None:
+    fig = compare_figure(res)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     _atomic_bytes(path, buf.getvalue())
 
 

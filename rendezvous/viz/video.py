@@ -1,4 +1,4 @@
-"""Videos of a run directory: H.264 MP4 (or GIF) streamed through imageio-ffmpeg.
+"""Videos of a run directory: H.264 MP4 (or GIF, or VP9 WebM) streamed through imageio-ffmpeg.
 
 :func:`render_video` replays the recorded states of ``RUN_DIR`` (it never
 simulates: two videos of one run are identical) with
@@ -31,7 +31,9 @@ quarters, last) and the overlay colours, so frames still stream.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import queue
 import re
 import shutil
@@ -45,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RenderError
-from .plan import FramePlan
+from .plan import FramePlan, check_frames
 from .priority import BACKGROUND_NICE, lower_priority  # noqa: F401 - re-exported
 from .renderer import SceneRenderer
 from .replay import RunReplay
@@ -53,18 +55,28 @@ from .style import Style, edge_colour
 
 __all__ = [
     "VIDEO_SUFFIXES",
+    "check_video_out",
     "DEFAULTS",
     "GIF_DEFAULTS",
+    "MAX_FRAME_PIXELS",
+    "MAX_QUEUE_FRAMES",
     "VideoResult",
+    "check_video_options",
     "parse_size",
     "render_video",
 ]
 
-VIDEO_SUFFIXES = (".mp4", ".gif")
+VIDEO_SUFFIXES = (".mp4", ".gif", ".webm")
 DEFAULTS = {"size": (640, 360), "fps": 30.0, "speed": 4.0}
 """MP4 defaults: 640x360 panels, 30 fps, 4x time-lapse (CPU rendering runs ~20 fps)."""
 GIF_DEFAULTS = {"size": (400, 224), "fps": 10.0, "speed": 12.0}
 """GIF defaults: small and short, for a README."""
+
+MAX_FRAME_PIXELS = 3840 * 2160
+"""The most pixels of one frame (every panel): rendering holds about 70 bytes a pixel
+(the GL buffers, the frames in the queue, the HUD), about 1 GB at 4K."""
+MAX_QUEUE_FRAMES = 64
+"""The most frames buffered between rendering and encoding (``queue_frames``)."""
 
 _MP4_CRF = 20
 _MP4_PRESET = "veryfast"
@@ -73,6 +85,7 @@ _MP4_PRESET = "veryfast"
 # for one input and one thread count, so two videos of one run are byte-identical).
 _MP4_X264 = "ref=1:bframes=2:subme=1:me=dia:trellis=0:partitions=none"
 _GIF_PALETTE_FRAMES = (0.0, 0.25, 0.5, 0.75, 1.0)
+_WEBM_CRF = 34  # VP9 constant quality: small clips (rendezvous report), still sharp
 
 
 @dataclass(frozen=True)
@@ -137,6 +150,24 @@ def _check_out(out) -> tuple[Path, str]:
     return path, suffix[1:]
 
 
+def check_video_out(out, run_dir, *, flag: str = "--out", replaced: bool = False):
+    """Check where the video ``out`` of ``run_dir`` goes, before anything is rendered (or
+    run, with ``replaced``: ``run_dir`` is about to be written): a run directory's own
+    video, or a file in a folder that is no output; a file rendezvous cannot prove it
+    wrote, a symbolic link, a place elsewhere inside the run directory are refused
+    (rendezvous.run.manifest). Returns the checked FileSlot."""
+    from ..errors import OutputError
+    from ..run.manifest import check_file_slot, resolve_out
+
+    path, _ = _check_out(out)
+    src, where = resolve_out(run_dir), resolve_out(path)
+    if src in where.parents and where.parent != src:
+        raise OutputError(f"{flag} {path}: is inside the run directory {run_dir}; its video "
+                          f"goes into {run_dir} itself or outside it")
+    return check_file_slot(path, kind="video", flag=flag,
+                           replaced=run_dir if replaced else None)
+
+
 def _check_video_size(size, n_cameras: int, kind: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in size)
@@ -148,7 +179,48 @@ def _check_video_size(size, n_cameras: int, kind: str) -> tuple[int, int]:
         raise RenderError(f"size: H.264 (yuv420p) needs an even width and height, got {w}x{h}")
     if w * n_cameras > 8192 or h > 8192:
         raise RenderError(f"size: {w * n_cameras}x{h} (all panels) exceeds 8192 pixels per side")
+    if w * n_cameras * h > MAX_FRAME_PIXELS:
+        raise RenderError(f"size: {w * n_cameras}x{h} (all panels) is {w * n_cameras * h:,} "
+                          f"pixels a frame; at most {MAX_FRAME_PIXELS:,} (3840x2160: rendering "
+                          "holds about 70 bytes a pixel)")
     return w, h
+
+
+def check_video_options(*, out, cameras=("overview",), size=None, fps=None, speed=None,
+                        until="rendezvous", duration_s: float | None = None,
+                        queue_frames: int = 6) -> tuple[tuple[int, int], float, float]:
+    """Validate the options of :func:`render_video` before anything is run or rendered.
+
+    Args:
+      out, cameras, size, fps, speed, until, queue_frames: as :func:`render_video`
+        (``size`` may be ``"WxH"``).
+      duration_s: the longest record the video may show, s (a scenario's ``duration_s``):
+        its frames are counted against :data:`~rendezvous.viz.plan.MAX_VIDEO_FRAMES`.
+
+    Returns:
+      ((width, height) of a panel, fps, speed), the defaults of the format filled in.
+
+    Raises:
+      RenderError: naming the option and its valid range.
+    """
+    _, kind = _check_out(out)
+    defaults = GIF_DEFAULTS if kind == "gif" else DEFAULTS
+    cameras = _check_cameras(cameras)
+    if isinstance(size, str):
+        size = parse_size(size)
+    size = _check_video_size(defaults["size"] if size is None else size, len(cameras), kind)
+    fps = defaults["fps"] if fps is None else fps
+    speed = defaults["speed"] if speed is None else speed
+    if isinstance(queue_frames, bool) or not isinstance(queue_frames, int) or not (
+            1 <= queue_frames <= MAX_QUEUE_FRAMES):
+        raise RenderError(f"queue_frames: must be an integer in [1, {MAX_QUEUE_FRAMES}], got "
+                          f"{queue_frames!r}")
+    if duration_s is not None:
+        end = duration_s if until in ("rendezvous", "end") else min(duration_s, float(until))
+        check_frames(end, fps=fps, speed=speed)
+    else:
+        check_frames(0.0, fps=fps, speed=speed)  # fps and speed
+    return size, float(fps), float(speed)
 
 
 def _check_cameras(cameras) -> list[str]:
@@ -181,6 +253,14 @@ class _Encoder:
                 ffmpeg_log_level="error",
                 output_params=["-crf", str(_MP4_CRF), "-preset", _MP4_PRESET,
                                "-x264-params", _MP4_X264, "-movflags", "+faststart"])
+        elif kind == "webm":  # VP9 on one thread: the same frames give the same bytes
+            gen = imageio_ffmpeg.write_frames(
+                str(path), size, fps=fps, codec="libvpx-vp9", pix_fmt_in="rgb24",
+                pix_fmt_out="yuv420p", quality=None, macro_block_size=1,
+                ffmpeg_log_level="error",
+                output_params=["-b:v", "0", "-crf", str(_WEBM_CRF), "-deadline", "good",
+                               "-cpu-used", "4", "-row-mt", "0", "-threads", "1",
+                               "-fflags", "+bitexact", "-flags", "+bitexact"])
         else:
             from PIL import Image
 
@@ -333,6 +413,7 @@ def render_video(
     queue_frames: int = 6,
     max_frames: int | None = None,
     until="rendezvous",
+    start: float | None = None,
 ) -> VideoResult:
     """Render the video of the run directory ``run_dir`` into ``out`` (.mp4 or .gif).
 
@@ -358,6 +439,8 @@ def render_video(
       until: where the video ends: ``"rendezvous"`` (default: 5 s of simulated time
         after the team gathered, the whole run when it never did), ``"end"`` (the
         whole run) or a simulated time, s (:func:`rendezvous.viz.plan.video_end_time`).
+      start: the simulated time of the first frame, s (default: the first record; a
+        clip of a few seconds, as ``rendezvous report`` makes them).
 
     Returns:
       A :class:`VideoResult`.
@@ -369,23 +452,43 @@ def render_video(
       is closed, with a note giving the frames written.
     """
     t_start = time.perf_counter()
+    from ..run.manifest import begin_file, end_file
+
     path, kind = _check_out(out)
-    defaults = GIF_DEFAULTS if kind == "gif" else DEFAULTS
+    slot = check_video_out(path, run_dir, flag="out")
     cameras = _check_cameras(cameras)
-    size = _check_video_size(defaults["size"] if size is None else size, len(cameras), kind)
-    fps = defaults["fps"] if fps is None else fps
-    speed = defaults["speed"] if speed is None else speed
-    if int(queue_frames) < 1:
-        raise RenderError(f"queue_frames: must be >= 1, got {queue_frames!r}")
+    size, fps, speed = check_video_options(out=out, cameras=cameras, size=size, fps=fps,
+                                           speed=speed, queue_frames=queue_frames)
     replay = RunReplay(run_dir)
-    plan: FramePlan = replay.plan(fps=fps, speed=speed, until=until)
+    plan: FramePlan = replay.plan(fps=fps, speed=speed, until=until, start=start)
     n = plan.n_frames
     if max_frames is not None:
         if int(max_frames) < 1:
             raise RenderError(f"max_frames: must be >= 1, got {max_frames!r}")
         n = min(n, int(max_frames))
     w, h = size
-    path.parent.mkdir(parents=True, exist_ok=True)
+    # ffmpeg writes a hidden file beside the video (an absolute path: never read as an
+    # option), moved onto it at the end; both listed in the owner's manifest meanwhile
+    temp = slot.path.with_name(f".{slot.path.name}.partial-{os.getpid()}{slot.path.suffix}")
+    begin_file(slot, temp)
+    written = False
+    try:
+        res = _render(replay, plan, temp, kind=kind, size=size, cameras=cameras, style=style,
+                      gl=gl, progress=progress, on_frame=on_frame, queue_frames=queue_frames,
+                      n=n, shown=path, t_start=t_start)
+        written = True
+    except BaseException as e:
+        written = getattr(e, "_frames_written", 0) > 0
+        raise
+    finally:
+        end_file(slot, temp, keep=written)
+    return dataclasses.replace(res, path=path)
+
+
+def _render(replay, plan, path: Path, *, kind, size, cameras, style, gl, progress, on_frame,
+            queue_frames, n, shown: Path, t_start: float) -> VideoResult:
+    """Render ``n`` frames of ``plan`` into the file ``path`` (the video ``shown``)."""
+    w, h = size
     with SceneRenderer(replay, plan, width=w, height=h, cameras=cameras, style=style,
                        gl=gl) as sr:
         palette = _gif_palette(sr) if kind == "gif" else None
@@ -395,7 +498,7 @@ def render_video(
         if progress:
             from ..run.progress import progress_bar
 
-            bar = progress_bar(total=n, unit="frame", desc=path.name, leave=False)
+            bar = progress_bar(total=n, unit="frame", desc=shown.name, leave=False)
         writer = _Writer(sr, enc, maxsize=int(queue_frames), bar=bar)
         writer.start()
         t_loop, cpu_loop = time.perf_counter(), _cpu_s()
@@ -409,8 +512,11 @@ def render_video(
             writer.finish()
             if bar is not None:
                 bar.close()
-            e.add_note(f"video: {writer.written} of {n} frames written to {path} "
-                       f"(playable); run data in {replay.run_dir} kept")
+            e._frames_written = writer.written if writer.error is None else 0
+            e.add_note(f"video: {writer.written} of {n} frames written to {shown} (playable); "
+                       f"run data in {replay.run_dir} kept" if e._frames_written else
+                       f"video: no video was written ({shown} is as it was); run data in "
+                       f"{replay.run_dir} kept")
             raise
         writer.finish()
         if bar is not None:
