@@ -94,7 +94,9 @@ def test_clips_are_cached_and_reproducible_bit_for_bit(sweep, report, tmp_path):
     assert cached_s < 20.0
 
 
-def test_the_report_folder_follows_the_ownership_rule(sweep, report, tmp_path):
+def test_the_report_folder_follows_the_ownership_rule(sweep, report, tmp_path, capsys):
+    from test_ownership import forged_manifest, refused, user_folder
+
     spec, out = sweep
     mine = tmp_path / "mine"
     mine.mkdir()
@@ -102,6 +104,18 @@ def test_the_report_folder_follows_the_ownership_rule(sweep, report, tmp_path):
     with pytest.raises(OwnershipError, match="notes.txt"):
         write_report(out, spec=str(spec), out=mine, progress=False)
     assert (mine / "notes.txt").read_text() == "my notes" and len(list(mine.iterdir())) == 1
+    # the command, on user files, a link to a user folder and forged markers: exit 2, one
+    # line, every byte under tmp_path unchanged (the sweep folder lives elsewhere)
+    base = ["report", str(out), "--spec", str(spec), "--quiet", "--out"]
+    refused(capsys, tmp_path, [*base, str(mine)], "notes.txt")
+    u = user_folder(tmp_path / "u", **{"index.html": "<p>my page</p>", "clips.json": "{}"})
+    refused(capsys, tmp_path, [*base, str(u)], "clips.json")
+    (tmp_path / "link").symlink_to(u, target_is_directory=True)
+    refused(capsys, tmp_path, [*base, str(tmp_path / "link")], "symbolic link")
+    forged = user_folder(tmp_path / "forged", **{"index.html": "<p>mine</p>"})
+    forged_manifest(forged, "report", [])  # a valid manifest that does not list the page
+    refused(capsys, tmp_path, [*base, str(forged)], "index.html")
+    capsys.readouterr()
     with pytest.raises(ScenarioError, match="--clips: must be an integer in \\[0, 100\\]"):
         write_report(out, spec=str(spec), clips=-1, progress=False)
     assert main(["report", str(tmp_path / "nothing-here"), "--quiet"]) == 2
