@@ -45,6 +45,7 @@ from ..errors import AssumptionError, ScenarioError
 from ..limits import check_depth, check_name
 from .perturb import parse_perturbations
 from .robot import PRESETS, RobotPhysics
+from .schema import Field
 from .spec import BACKEND_NAMES, Constants, Controller, Goal, RobotConfig, Scenario, Timing
 from .tables import (
     _FLOAT,
@@ -53,6 +54,7 @@ from .tables import (
     _PHYS,
     _REQUIRED,
     _ROBOT,
+    _STR,
     _TABLES,
     _TOP,
     _check_choice,
@@ -105,7 +107,7 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
     gains = _table(doc, "gains", _GAINS, "gains")
 
     base_phys = _robot_defaults(doc)
-    preset_name = doc.get("robot", {}).get("preset", "turtlebot3_burger")
+    preset_name = doc.get("robot", {}).get("preset", _PRESET.default)
 
     # -- robots --
     robots_doc = doc.get("robots")
@@ -258,22 +260,31 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
     )
 
 
-_SWARM = {
-    "n": (_INT, _REQUIRED),
-    "seed": (_INT, None),
-    "spacing_min_m": (_FLOAT, 0.6),
-    "spacing_max_m": (_FLOAT, 1.6),
-    "gap_m": (_FLOAT, 5.0),
-    "informed_k_v": (_FLOAT, None),
-}
-
-
 MAX_SWARM_N = 100_000
 """The largest generated team (rendezvous.run.backends.RUN_LIMITS caps each backend)."""
 MAX_SWARM_GAP_M = 10_000.0
 """The largest ``swarm.gap_m`` between the team and p*, m."""
 MAX_SWARM_SPACING_M = 1_000.0
 """The largest ``swarm.spacing_max_m``, m (the generated team spans about N times it)."""
+
+_SWARM = {
+    "n": Field(_INT, _REQUIRED, "–", f"[1, {MAX_SWARM_N}], an integer",
+               "the number of robots to generate (robot r0 is informed)."),
+    "seed": Field(_INT, None, "–", "[0, inf), an integer; default the scenario's seed",
+                  "the seed of the layout."),
+    "spacing_min_m": Field(_FLOAT, 0.6, "m", "[2 x body radius, spacing_max_m]",
+                           "the shortest distance of a robot to its parent in the generated "
+                           "tree."),
+    "spacing_max_m": Field(_FLOAT, 1.6, "m", f"(0, {MAX_SWARM_SPACING_M:g}], below R",
+                           "the longest distance of a robot to its parent."),
+    "gap_m": Field(_FLOAT, 5.0, "m", f"[0, {MAX_SWARM_GAP_M:g}]",
+                   "the distance from the team's rim to p*; the team is placed behind p* "
+                   "(seen along theta*)."),
+    "informed_k_v": Field(_FLOAT, None, "1", "(0, inf); default gains.k_v",
+                          "k_v of the informed robot r0."),
+}
+
+
 MAX_ENCODER_WINDOW_S = 1.0
 """The longest ``encoder_window_s``, s."""
 
@@ -299,6 +310,8 @@ def _expand_swarm(doc: dict) -> dict:
                  hi_open=False)
     _check_range("swarm.spacing_max_m", sw["spacing_max_m"], lo=0.0, hi=MAX_SWARM_SPACING_M,
                  hi_open=False)
+    if sw["informed_k_v"] is not None:
+        _check_range("swarm.informed_k_v", sw["informed_k_v"], lo=0.0)
     top = _table(doc, "", _TOP, "")
     seed = sw["seed"] if sw["seed"] is not None else top["seed"]
     if seed < 0:
@@ -340,12 +353,22 @@ def _expand_swarm(doc: dict) -> dict:
     return doc
 
 
+_PRESET = Field(_STR, "turtlebot3_burger", "–", "one of " + ", ".join(PRESETS),
+                "the robot every figure below defaults to (sources in models/README.md).")
+_BACKEND_SET = Field("a list of strings", [], "–",
+                     "\"key=value\" strings, as --set takes them; NAME one of "
+                     + ", ".join(BACKEND_NAMES),
+                     "adaptations of the scenario that only the backend NAME applies, before "
+                     "the user's --set overrides (the shipped scenarios adapt the MuJoCo "
+                     "backend: a run directory holds the scenario with them applied).")
+
+
 def _robot_defaults(doc: dict) -> RobotPhysics:
     """The ``[robot]`` table of ``doc`` validated: every robot's figures (preset, overrides)."""
     robot_doc = doc.get("robot", {})
     if not isinstance(robot_doc, dict):
         raise ScenarioError("robot", f"must be a table, got {type(robot_doc).__name__}")
-    preset_name = robot_doc.get("preset", "turtlebot3_burger")
+    preset_name = robot_doc.get("preset", _PRESET.default)
     if not isinstance(preset_name, str) or preset_name not in PRESETS:
         raise ScenarioError(
             "robot.preset", f"unknown preset {preset_name!r}; valid: {', '.join(PRESETS)}"

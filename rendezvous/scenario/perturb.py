@@ -73,12 +73,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import zlib
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 
 import numpy as np
 
 from ..core.sensing import DROPOUT_MODES
 from ..errors import ScenarioError
+from .schema import described
 
 __all__ = [
     "FloorPatch",
@@ -109,108 +110,90 @@ refuses a geom smaller than 1e-15 m)."""
 
 @dataclass(frozen=True)
 class FloorPatch:
-    """A low-friction disk on the floor.
+    """A low-friction disk on the floor (``perturbations.friction.patches``)."""
 
-    Attributes:
-      x_m, y_m: centre, m.
-      radius_m: radius, m, in [1 mm, R_w].
-      mu: sliding friction of a wheel whose centre is over the disk, (0, 10].
-    """
-
-    x_m: float
-    y_m: float
-    radius_m: float
-    mu: float
+    x_m: float = described(MISSING, "m", "the centre inside the arena (|c| < R_w)",
+                           "x of the disk's centre.")
+    y_m: float = described(MISSING, "m", "as x_m", "y of the disk's centre.")
+    radius_m: float = described(MISSING, "m", "[0.001, R_w]", "radius of the disk.")
+    mu: float = described(MISSING, "1", "(0, 10]",
+                          "sliding friction of a wheel whose centre is over the disk.")
 
 
 @dataclass(frozen=True)
 class FrictionPerturbation:
-    """Wheel-floor friction.
+    """Wheel-floor friction (each field's meaning: its metadata)."""
 
-    Attributes:
-      wheel_mu_scale: each selected robot's wheel mu is multiplied by this, (0, 10].
-      wheel_mu_spread: every robot's mu is multiplied by U(1 - s, 1 + s), drawn per
-        robot from the run's generator, [0, 1).
-      robots: (K,) indices of the robots ``wheel_mu_scale`` applies to; () = all.
-      patches: low-friction floor disks (the plant lowers a wheel's mu to the
-        patch's while the wheel centre is over it; the floor's mu is kept at or
-        below every patch's, so the contact's mu is the patch's).
-    """
-
-    wheel_mu_scale: float = 1.0
-    wheel_mu_spread: float = 0.0
-    robots: tuple[int, ...] = ()
-    patches: tuple[FloorPatch, ...] = ()
+    wheel_mu_scale: float = described(1.0, "1", "(0, 10]",
+                                      "each selected robot's wheel mu is multiplied by this.")
+    wheel_mu_spread: float = described(
+        0.0, "1", "[0, 1)", "every robot's mu is multiplied by U(1 - s, 1 + s), drawn per "
+        "robot from the run's seed.")
+    robots: tuple[int, ...] = described(
+        (), "–", "names or indices of robots of the team, each once",
+        "the robots wheel_mu_scale applies to; [] = every robot.")
+    patches: tuple[FloorPatch, ...] = described(
+        (), "–", "a list of {x_m, y_m, radius_m, mu} tables (fields below)",
+        "low-friction floor disks: the plant lowers a wheel's mu to the patch's while the "
+        "wheel's centre is over it (the floor's mu is kept at or below every patch's).")
 
 
 @dataclass(frozen=True)
 class MotorPerturbation:
-    """Actuator limits (what the controller believes is unchanged).
+    """Actuator limits (what the controller believes is unchanged)."""
 
-    Attributes:
-      torque_limit_scale: the driver clamps |tau| <= scale x stall torque (a
-        current limit below the torque-speed line), (0, 1].
-      stall_torque_scale: stall torque x scale (driver line and actuator
-        ctrlrange), (0, 10].
-      no_load_speed_scale: no-load speed x scale (driver line), (0, 10].
-      wheel_speed_limit_scale: the driver's wheel-speed reference limit x scale;
-        the controller's command limits keep the scenario's value, (0, 10].
-      robots: (K,) robots these apply to; () = all.
-    """
-
-    torque_limit_scale: float = 1.0
-    stall_torque_scale: float = 1.0
-    no_load_speed_scale: float = 1.0
-    wheel_speed_limit_scale: float = 1.0
-    robots: tuple[int, ...] = ()
+    torque_limit_scale: float = described(
+        1.0, "1", "(0, 1]", "the driver clamps |tau| <= scale x stall torque (a current "
+        "limit below the torque-speed line).")
+    stall_torque_scale: float = described(
+        1.0, "1", "(0, 10]", "stall torque x scale (the driver's line and the actuator's "
+        "ctrlrange).")
+    no_load_speed_scale: float = described(1.0, "1", "(0, 10]",
+                                           "no-load speed x scale (the driver's line).")
+    wheel_speed_limit_scale: float = described(
+        1.0, "1", "(0, 10]", "the driver's wheel-speed reference limit x scale; the "
+        "controller's command limits keep the scenario's value.")
+    robots: tuple[int, ...] = described(
+        (), "–", "names or indices of robots of the team, each once",
+        "the robots these apply to; [] = every robot.")
 
 
 @dataclass(frozen=True)
 class MismatchPerturbation:
     """Geometry mismatch: the plant is built with scale x the scenario's figure;
     the controller (command limits) and the driver (wheel mapping) keep the
-    scenario's figure.
+    scenario's figure."""
 
-    Attributes:
-      wheel_radius_scale: true wheel radius / believed, [0.5, 2].
-      track_scale: true track / believed, [0.5, 2].
-      robots: (K,) robots these apply to; () = all.
-    """
-
-    wheel_radius_scale: float = 1.0
-    track_scale: float = 1.0
-    robots: tuple[int, ...] = ()
+    wheel_radius_scale: float = described(1.0, "1", "[0.5, 2]",
+                                          "true wheel radius / believed.")
+    track_scale: float = described(1.0, "1", "[0.5, 2]", "true track / believed.")
+    robots: tuple[int, ...] = described(
+        (), "–", "names or indices of robots of the team, each once",
+        "the robots these apply to; [] = every robot.")
 
 
 @dataclass(frozen=True)
 class BodyPerturbation:
-    """Mass and inertia of the plant's robots.
+    """Mass and inertia of the plant's robots."""
 
-    Attributes:
-      mass_scale: total mass x scale (the chassis inertia scales with its mass,
-        as the builder does for any mass), [0.2, 10].
-      inertia_scale: chassis rotational inertia x scale on top of that, (0, 10].
-      robots: (K,) robots these apply to; () = all.
-    """
-
-    mass_scale: float = 1.0
-    inertia_scale: float = 1.0
-    robots: tuple[int, ...] = ()
+    mass_scale: float = described(
+        1.0, "1", "[0.2, 10]", "total mass x scale (the chassis inertia scales with its "
+        "mass, as the builder does for any mass).")
+    inertia_scale: float = described(1.0, "1", "(0, 10]",
+                                     "chassis rotational inertia x scale, on top of that.")
+    robots: tuple[int, ...] = described(
+        (), "–", "names or indices of robots of the team, each once",
+        "the robots these apply to; [] = every robot.")
 
 
 @dataclass(frozen=True)
 class StuckWheel:
-    """One wheel jams: from ``time_s`` on its joint is braked to speed 0.
+    """One wheel jams: from ``time_s`` on its joint is braked to speed 0."""
 
-    Attributes:
-      robot: robot index; -1 = no stuck wheel.
-      wheel: ``"left"`` or ``"right"``.
-      time_s: simulated time the wheel jams, s, >= 0.
-    """
-
-    robot: int = -1
-    wheel: str = "left"
-    time_s: float = 0.0
+    robot: int = described(-1, "–", "a robot's name or index; -1 = none",
+                           "the robot whose wheel jams.")
+    wheel: str = described("left", "–", "one of " + ", ".join(WHEEL_NAMES), "which wheel.")
+    time_s: float = described(0.0, "s", "[0, inf)", "the simulated time the wheel jams.")
 
     @property
     def wheel_index(self) -> int:
@@ -220,41 +203,36 @@ class StuckWheel:
 
 @dataclass(frozen=True)
 class SensingPerturbation:
-    """Measurement faults.
+    """Measurement faults."""
 
-    Attributes:
-      position_noise_m: standard deviation of zero-mean Gaussian noise added to
-        each axis of each sensed relative position p_j - p_i, independently per
-        ordered pair and per control step, m, [0, 10]. The sensed graph is
-        decided on the noisy distance.
-      heading_noise_rad: standard deviation of Gaussian noise on each robot's own
-        heading measurement, per step, rad, [0, pi].
-      dropout_probability: each measurement (ordered pair, step) is lost with
-        this probability (Bernoulli), [0, 1).
-      dropout_mode: ``"absent"``: a lost neighbour is not in N_i for that step
-        (its hysteresis memory is kept); ``"hold"``: the follower uses the last
-        value it received.
-      delay_steps: the controller acts on measurements this many control periods
-        old (positions, headings and who is sensed), [0, 100000].
-    """
-
-    position_noise_m: float = 0.0
-    heading_noise_rad: float = 0.0
-    dropout_probability: float = 0.0
-    dropout_mode: str = "absent"
-    delay_steps: int = 0
+    position_noise_m: float = described(
+        0.0, "m", "[0, 10]", "standard deviation of zero-mean Gaussian noise added to each "
+        "axis of each sensed relative position p_j - p_i, independently per ordered pair "
+        "and control step; the sensed graph is decided on the noisy distance.")
+    heading_noise_rad: float = described(
+        0.0, "rad", "[0, pi]", "standard deviation of Gaussian noise on each robot's "
+        "own heading measurement, per step.")
+    dropout_probability: float = described(
+        0.0, "1", "[0, 1)", "each measurement (ordered pair, step) is lost with this "
+        "probability.")
+    dropout_mode: str = described(
+        "absent", "–", "one of " + ", ".join(DROPOUT_MODES), "absent: a lost neighbour is "
+        "not in N_i for that step (its hysteresis memory is kept); hold: the follower uses "
+        "the last value it received.")
+    delay_steps: int = described(
+        0, "control periods", f"[0, {MAX_DELAY_STEPS}], an integer", "the controller acts "
+        "on measurements this many control periods old (positions, headings and who is "
+        "sensed).")
 
 
 @dataclass(frozen=True)
 class ActuationPerturbation:
-    """Actuation delay.
+    """Actuation delay."""
 
-    Attributes:
-      delay_steps: the command computed at step k is applied during step k + d;
-        the robots get (0, 0) for the first d steps, [0, 100000].
-    """
-
-    delay_steps: int = 0
+    delay_steps: int = described(
+        0, "control periods", f"[0, {MAX_DELAY_STEPS}], an integer", "the command computed "
+        "at step k is applied during step k + d; the robots get (0, 0) for the first d "
+        "steps.")
 
 
 @dataclass(frozen=True)

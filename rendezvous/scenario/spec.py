@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.control import ControlParams
+from ..core.control import HEADING_MODES, ControlParams
 from ..core.graph import disk_pairs
 from ..core.kinematics import CommandLimits
 from ..core.navigation import NavParams
@@ -24,6 +24,7 @@ from ..errors import ScenarioError
 from .document import apply_overrides, to_toml
 from .perturb import Perturbations
 from .robot import RobotPhysics
+from .schema import described
 
 __all__ = [
     "BACKEND_NAMES",
@@ -46,72 +47,78 @@ registry must hold exactly these; tests/test_scenario.py checks it)."""
 
 @dataclass(frozen=True)
 class Goal:
-    """p* = (x_m, y_m) in m and theta* = theta_rad in rad."""
+    """p* = (x_m, y_m) in m and theta* = theta_rad in rad (the fields' documentation:
+    their metadata, :mod:`rendezvous.scenario.schema`)."""
 
-    x_m: float = 0.0
-    y_m: float = 0.0
-    theta_rad: float = 0.0
+    x_m: float = described(0.0, "m", "|p*| < R_w", "x of the goal p*.")
+    y_m: float = described(0.0, "m", "|p*| < R_w", "y of the goal p*.")
+    theta_rad: float = described(0.0, "rad", "any finite number",
+                                 "the goal heading theta* of the informed robots.")
 
 
 @dataclass(frozen=True)
 class Constants:
-    """The paper's constants (symbols in brackets).
+    """The paper's constants (symbol, unit, range and meaning: each field's metadata)."""
 
-    Attributes:
-      sensing_radius_m: [R] m.
-      delta1_m: [delta1] collision-region radius, m.
-      delta2_m: [delta2] escape-ring width, m.
-      alpha: [alpha] >= 1.
-      epsilon: [epsilon] sigmoid level at the constraint.
-      epsilon_nh: [epsilon_nh] dipole regularizer.
-      workspace_radius_m: [R_w] m.
-      rendezvous_radius_m: [R_r] m, > R (N - 1).
-      switch_radius_m: collision avoidance is switched off once every informed
-        robot is this close to p*; default R_r - R (N - 1) (the footnote); 0 keeps
-        it on for the whole run.
-      hysteresis_m: a sensed robot is dropped above R + h, m.
-    """
-
-    sensing_radius_m: float = 2.0
-    delta1_m: float = 0.4
-    delta2_m: float = 0.4
-    alpha: float = 1.2
-    epsilon: float = 0.01
-    epsilon_nh: float = 0.1
-    workspace_radius_m: float = 50.0
-    rendezvous_radius_m: float = 11.5
-    switch_radius_m: float = 1.5
-    hysteresis_m: float = 0.05
+    sensing_radius_m: float = described(
+        2.0, "m", "(0, inf)",
+        "R: a robot senses the robots closer than R; an edge of the graph is kept below R.")
+    delta1_m: float = described(
+        0.4, "m", "(0, R)", "delta1: radius of the collision region of the followers' "
+        "functions (B_ij is 1/2 at d = delta1 / 2).")
+    delta2_m: float = described(0.4, "m", "(0, R)",
+                                "delta2: width of the escape ring of the connectivity terms.")
+    alpha: float = described(1.2, "1", "[1, inf)", "alpha: the exponent of the followers' "
+                             "navigation functions.")
+    epsilon: float = described(0.01, "1", "(0, 0.5)", "epsilon: the level the sigmoids reach "
+                               "at their constraint (b_ij = epsilon at d = R).")
+    epsilon_nh: float = described(0.1, "1", "(0, inf)",
+                                  "epsilon_nh: the regularizer of the dipolar function.")
+    workspace_radius_m: float = described(50.0, "m", "(0, inf)",
+                                          "R_w: radius of the disk arena.")
+    rendezvous_radius_m: float = described(
+        11.5, "m", "(R (N - 1), R_w)", "R_r: radius of the rendezvous region (the paper "
+        "needs R_r > R (N - 1)).")
+    switch_radius_m: float = described(
+        1.5, "m", "[0, R_r - R (N - 1)]", "collision avoidance is switched off once every "
+        "informed robot is this close to p* (the paper's footnote); 0 keeps it on for the "
+        "whole run. Default: R_r - R (N - 1).")
+    hysteresis_m: float = described(0.05, "m", "[0, R)", "h: a sensed robot joins below R "
+                                    "and is dropped above R + h.")
 
 
 @dataclass(frozen=True)
 class Timing:
     """Rates: control period = k x motor period = m x physics step, all in s."""
 
-    control_dt_s: float = 0.02
-    motor_dt_s: float = 0.002
-    physics_dt_s: float = 0.002
+    control_dt_s: float = described(
+        0.02, "s", "(0, duration_s], a whole multiple of motor_dt_s",
+        "the control period: the policy runs and its command is held this long.")
+    motor_dt_s: float = described(
+        0.002, "s", "(0, inf), a whole multiple of physics_dt_s",
+        "the motor driver's period (its PI wheel-velocity loop and encoder ticks).")
+    physics_dt_s: float = described(
+        0.002, "s", "(0, inf); at most 0.01 on MuJoCo",
+        "the MuJoCo time step (the kinematic backend integrates at the control period).")
 
 
 @dataclass(frozen=True)
 class Controller:
-    """Controller options.
+    """Controller options (meaning: each field's metadata)."""
 
-    Attributes:
-      heading_mode: ``"paper"`` (as printed) or ``"dipole_side"`` (variant).
-      limit_commands: apply the robot's (v, omega, wheel-speed) limits, one common
-        factor per robot; the trajectory keeps the law's output before and after.
-      sampled_gain_cap: cap k_v so that one control period never steps past the
-        minimum of phi along the heading (see rendezvous.core.control); false = the
-        law exactly as printed.
-      goal_deadband_m: informed robots stop within this distance of p*, m
-        (theta_d := theta, the paper's rule at p*, on a small disk); 0 = off.
-    """
-
-    heading_mode: str = "paper"
-    limit_commands: bool = True
-    sampled_gain_cap: bool = False
-    goal_deadband_m: float = 0.0
+    heading_mode: str = described(
+        "paper", "–", "one of " + ", ".join(HEADING_MODES),
+        "paper: the law as printed; dipole_side: the informed robot drives backwards on the "
+        "far side of the dipole line, so it arrives facing theta* from both sides.")
+    limit_commands: bool = described(
+        True, "–", "true or false", "apply the robot's (v, omega, wheel-speed) limits, one "
+        "common factor per robot; the trajectory keeps the law's output before and after.")
+    sampled_gain_cap: bool = described(
+        False, "–", "true or false", "cap k_v so that one control period never steps past "
+        "the minimum of phi along the heading; false is the law exactly as printed.")
+    goal_deadband_m: float = described(
+        0.0, "m", "[0, R)", "informed robots stop within this distance of p* (theta_d := "
+        "theta, the paper's rule at p*, on a small disk); 0 = off.")
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """The typed-table helpers of the scenario parser and the schema of each table.
 
-A schema maps a field to ``(kind, default)``; :func:`_table` checks one TOML
+A schema maps a field to ``(kind, default)`` (a :class:`~.schema.Field`, which also
+documents it, or a plain pair); :func:`_table` checks one TOML
 table against it (unknown fields, TOML types, required fields) and fills in the
 defaults. The range and choice checks raise :class:`~rendezvous.errors.ScenarioError`
 naming the field and the valid range.
@@ -12,8 +13,11 @@ import math
 from dataclasses import fields
 from typing import Any
 
+from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
 from ..errors import ScenarioError
+from ..limits import MAX_NAME_CHARS
 from .robot import RobotPhysics
+from .schema import Field
 from .spec import Constants, Controller, Goal, Timing
 
 _REQUIRED = object()
@@ -28,13 +32,23 @@ _BOOL = "true or false"
 _STR = "a string"
 
 _TOP = {
-    "name": (_STR, _REQUIRED),
-    "description": (_STR, ""),
-    "seed": (_INT, 0),
-    "duration_s": (_FLOAT, _REQUIRED),
-    "topology": (_STR, "proximity"),
-    "collision_scope": (_STR, "neighbours"),
-    "rendezvous_tolerance_m": (_FLOAT, 0.05),
+    "name": Field(_STR, _REQUIRED, "–", f"at most {MAX_NAME_CHARS} characters",
+                  "the scenario's name (it names the default output folders)."),
+    "description": Field(_STR, "", "–", "any string", "one line on what the scenario is."),
+    "seed": Field(_INT, 0, "–", "[0, inf), an integer",
+                  "the run's seed: every random draw of a run (noise, dropout, a random "
+                  "start, a swarm's layout) derives from it."),
+    "duration_s": Field(_FLOAT, _REQUIRED, "s", "(0, inf)", "simulated time of a run."),
+    "topology": Field(_STR, "proximity", "–", "one of " + ", ".join(TOPOLOGIES),
+                      "proximity: N_i is every robot within R (the paper's definition); tree: "
+                      "each follower senses the parents the scenario lists (the paper's "
+                      "Fig. 1)."),
+    "collision_scope": Field(_STR, "neighbours", "–", "one of " + ", ".join(COLLISION_SCOPES),
+                             "neighbours: B_ij covers N_i only (as printed); sensed: every "
+                             "robot within R (matters in tree topology)."),
+    "rendezvous_tolerance_m": Field(_FLOAT, 0.05, "m", "(0, inf)",
+                                    "the team has gathered when every robot is this close to "
+                                    "p* (converged, time_to_rendezvous_s)."),
 }
 _TABLES = {
     "goal": Goal,
@@ -42,15 +56,29 @@ _TABLES = {
     "timing": Timing,
     "controller": Controller,
 }
-_GAINS = {"k_v": (_FLOAT, 1.0), "k_w": (_FLOAT, 1.0)}
+_GAINS = {
+    "k_v": Field(_FLOAT, 1.0, "1", "(0, inf)",
+                 "gain of the linear speed, v = k_v |grad phi| cos(theta_tilde), every "
+                 "robot's default (a robot may set its own)."),
+    "k_w": Field(_FLOAT, 1.0, "1/s", "(0, inf)",
+                 "gain of the turn rate toward theta_d, every robot's default."),
+}
 _PHYS = {f.name: (_INT if f.type in ("int", int) else _FLOAT) for f in fields(RobotPhysics)}
 _ROBOT = {
-    "name": (_STR, None),
-    "x_m": (_FLOAT, _REQUIRED),
-    "y_m": (_FLOAT, _REQUIRED),
-    "theta_rad": (_FLOAT, 0.0),
-    "informed": (_BOOL, False),
-    "parents": ("a list of robot names or indices", None),
+    "name": Field(_STR, None, "–", "an identifier, unique in the team; default robotI",
+                  "the robot's name (agents, videos, perturbations name robots by it)."),
+    "x_m": Field(_FLOAT, _REQUIRED, "m", "inside the arena: |p| + body radius < R_w; no "
+                 "two bodies overlap", "the initial x position."),
+    "y_m": Field(_FLOAT, _REQUIRED, "m", "as x_m", "the initial y position."),
+    "theta_rad": Field(_FLOAT, 0.0, "rad", "any finite number", "the initial heading."),
+    "informed": Field(_BOOL, False, "–", "true or false; at least one robot is informed",
+                      "an informed robot knows p* and theta*; the followers sense only their "
+                      "neighbours."),
+    "parents": Field("a list of robot names or indices", None, "–",
+                     "other robots of the team, each closer than R at t = 0; tree topology "
+                     "only (every follower lists one at least, informed robots none)",
+                     "the robots this follower senses in tree topology (its edges child -> "
+                     "parent)."),
 }
 
 
@@ -102,7 +130,8 @@ def _table(doc: dict, key: str, schema: dict[str, tuple[str, Any]], where: str) 
             f"unknown field; valid fields: {', '.join(sorted(schema))}",
         )
     out = {}
-    for name, (kind, default) in schema.items():
+    for name, spec in schema.items():
+        kind, default = spec[0], spec[1]
         field = f"{where}.{name}" if where else name
         if name in src:
             out[name] = _typed(field, src[name], kind)
