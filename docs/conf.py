@@ -44,11 +44,14 @@ nb_execution_timeout = 900
 nb_execution_raise_on_error = True
 nb_merge_streams = True
 
-autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
+autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False,
+                           "ignore-module-all": True}  # each object once, where it is defined
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+autodoc_inherit_docstrings = False  # third-party docstrings (Gymnasium's) are not ours to render
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
+napoleon_use_ivar = True  # a dataclass's Attributes: section and its fields are one object each
 
 html_theme = "furo"
 html_title = f"rendezvous {release}"
@@ -58,4 +61,21 @@ html_copy_source = False
 html_last_updated_fmt = None
 
 nitpicky = False
-suppress_warnings: list[str] = []
+# "more than one target found": the names of napoleon's :ivar: fields (a dataclass's
+# attributes) resolve against every class with an attribute of that name; harmless
+suppress_warnings: list[str] = ["ref.python"]
+
+
+def _plain_bars(app, what, name, obj, options, lines):
+    """The docstrings write norms and absolute values as plain text (``|p_i - p*|``),
+    which reStructuredText reads as substitutions: escape the bars outside literals."""
+    for i, line in enumerate(lines):
+        if "|" not in line or line.lstrip().startswith(("|", "+")):
+            continue
+        parts = line.split("``")
+        parts[::2] = [p.replace("|", "\\|") for p in parts[::2]]
+        lines[i] = "``".join(parts)
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _plain_bars)

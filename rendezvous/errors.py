@@ -29,7 +29,7 @@ class ScenarioError(RendezvousError, ValueError):
 
     Attributes:
       field: dotted path of the offending field, e.g. ``"robots[2].x_m"``.
-      message: what is wrong with it (the text after ``field: ``).
+      message: what is wrong with it (the text after the field's name and a colon).
     """
 
     def __init__(self, field: str, message: str):

@@ -3,25 +3,25 @@
 Every backend, the sweeps and the comparison harness read this one vocabulary.
 Keys of :func:`compute_metrics` (``metrics.json``):
 
-=====================================  =====================================================
-``converged``                          every robot within the tolerance of p* at the end
-``time_to_rendezvous_s``               first time every robot is within the tolerance (null)
-``final_max_distance_to_goal_m``       largest |p_i - p*| at the end, m
-``final_mean_distance_to_goal_m``      mean |p_i - p*| at the end, m
-``leader_final_heading_error_rad``     largest |theta_i - theta*| over informed robots, rad
-``follower_final_heading_error_rad``   largest |theta_i - theta*| over followers (null: none)
-``min_pair_distance_collision_phase_m`` smallest centre distance while avoidance is on (null)
-``max_edge_length_m``                  longest initial edge over the whole run, m
-``connectivity_preserved``             every initial edge stayed shorter than R
-``connectivity_lost_time_s``           first time an initial edge reached R (null)
-``collisions``                         pairs closer than the sum of body radii while
-                                       avoidance is on
-``first_collision_time_s``             first such time (null)
-``collision_avoidance_off_time_s``     when avoidance was switched off (null: never)
-``nan_detected``                       a non-finite pose or command was recorded
-``final_time_s``                       last recorded time, s
-``wall_time_s``                        wall-clock time of the run, s
-=====================================  =====================================================
+=======================================  =====================================================
+``converged``                            every robot within the tolerance of p* at the end
+``time_to_rendezvous_s``                 first time every robot is within the tolerance (null)
+``final_max_distance_to_goal_m``         largest |p_i - p*| at the end, m
+``final_mean_distance_to_goal_m``        mean |p_i - p*| at the end, m
+``leader_final_heading_error_rad``       largest |theta_i - theta*| over informed robots, rad
+``follower_final_heading_error_rad``     largest |theta_i - theta*| over followers (null: none)
+``min_pair_distance_collision_phase_m``  smallest centre distance while avoidance is on (null)
+``max_edge_length_m``                    longest initial edge over the whole run, m
+``connectivity_preserved``               every initial edge stayed shorter than R
+``connectivity_lost_time_s``             first time an initial edge reached R (null)
+``collisions``                           pairs closer than the sum of body radii while
+                                         avoidance is on
+``first_collision_time_s``               first such time (null)
+``collision_avoidance_off_time_s``       when avoidance was switched off (null: never)
+``nan_detected``                         a non-finite pose or command was recorded
+``final_time_s``                         last recorded time, s
+``wall_time_s``                          wall-clock time of the run, s
+=======================================  =====================================================
 """
 
 from __future__ import annotations

@@ -287,8 +287,8 @@ def parallel_env(
     """The PettingZoo ``ParallelEnv`` of ``scenario`` on the MuJoCo robots.
 
     Args:
-      scenario, seed, time_limit, random_init, overrides, init, reward,
-        max_neighbours, fast_path: as :func:`rendezvous.env.load`.
+      scenario: as :func:`rendezvous.env.load`; so are seed, time_limit, random_init,
+        overrides, init, reward, max_neighbours and fast_path.
       action: ``"unicycle"`` (default), ``"wheels"`` or ``"command"`` (module docstring).
       reward_sharing: ``"team"`` (default) or ``"individual"``.
       render_mode: None or ``"rgb_array"``.

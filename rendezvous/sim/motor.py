@@ -195,7 +195,9 @@ class MotorDriver:
         torque-speed line (a current limit; rendezvous.scenario.perturb's
         ``motor.torque_limit_scale``); None = none (the default).
 
-    Attributes (read-only views, (N, 2) [left, right] unless stated):
+    The attributes below are read-only views, (N, 2) [left, right] unless stated.
+
+    Attributes:
       wheel_target: references after common-factor saturation, rad/s.
       wheel_ref: references after the acceleration limit (what the PI tracks), rad/s.
       measured_speed: the speed the PI used at the last tick, rad/s.
