@@ -129,7 +129,7 @@ def _add_engine_args(p: argparse.ArgumentParser, workers: str) -> None:
     p.add_argument("--engine", choices=ENGINE_CHOICES, default="process",
                    help="where the jobs run: 'process' (worker processes on this machine, "
                         "default), 'batch' (runs that step in lockstep as batches of worlds in "
-                        "this process, on N threads; README 'Many worlds at once') or 'ray' "
+                        "this process, on N threads; docs: Batch engine and GPU) or 'ray' "
                         "(Ray tasks on a cluster; the 'ray' extra: pip install -e '.[ray]' "
                         "in the clone)")
     p.add_argument("--address", metavar="ADDR", default=None,

@@ -5,7 +5,7 @@ recording: ``rendezvous.run.backends.RUN_LIMITS``; a sweep's runs, a video's
 frames) name their limit in their own messages; this module holds the limits
 that several layers share, and the checks of them. Every check raises an error
 of the package's family (:mod:`rendezvous.errors`) naming the field as the user
-wrote it, the size found and the limit (README, *Failure behaviour*, Sizes).
+wrote it, the size found and the limit (docs/reference/run-contract.md, Sizes).
 No numpy, no MuJoCo: any layer may import it.
 """
 

@@ -1,25 +1,28 @@
-"""Every `rendezvous` command the README shows runs as written (shortened).
+"""Every command the README shows runs as written (shortened).
 
 The commands are read from the README itself (fenced and indented shell blocks,
 and inline code spans that are whole commands), in order, and run in a temporary
 folder, so ``figures runs/x`` finds the run that ``run ... --out runs/x`` wrote.
 Runs are shortened (``--set duration_s=2``; two episodes; sweeps stop after two
-runs), nothing else is changed. Before issue 12 the showcase line
-``run paper --set gains.k_v=2 --set 'robots[0].x_m=-10' ...`` failed Assumption 1,
-and the figures and video lines after it with it.
+runs), nothing else is changed. A command line in a README block that these tests
+would not run (a placeholder such as ``HEAD:6379``, a command other than
+``rendezvous``, ``make demo`` and ``make test``) fails
+``test_no_readme_command_goes_unrun``: put such examples in the docs.
 """
 
 from __future__ import annotations
 
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
 
 from rendezvous.cli import main
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
 POSITIONAL = ("run", "figures", "video", "compare-backends", "sweep")  # a prose fragment
 # such as `rendezvous run --reference` names an option, not a command to run
 PLACEHOLDER = re.compile(r"[A-Z]{2,}|\[|\||\.\.\.")  # SCENARIO, DIR, [--opt], a|b, ...
@@ -53,6 +56,19 @@ def readme_commands(text: str) -> list[str]:
     return cmds
 
 
+def readme_block_lines(text: str) -> list[str]:
+    """Every command line of the README's fenced and indented shell blocks, comments
+    stripped (what a reader would paste into a shell)."""
+    lines = []
+    for m in re.finditer(r"```(sh|bash|shell|console)?\n(.*?)```", text, re.S):
+        if m.group(1) is None and not m.group(2).lstrip().startswith(("rendezvous ", "make ")):
+            continue  # a plain block that is not shell (none today)
+        lines += [ln for ln in m.group(2).splitlines() if ln.strip()]
+    lines += [ln for ln in text.splitlines() if ln.startswith("    ") and ln.strip()
+              and not ln.lstrip().startswith(("-", "|", "*"))]
+    return [re.sub(r"\s+#.*$", "", ln).strip() for ln in lines]
+
+
 def shortened(command: str) -> list[str]:
     argv = shlex.split(command)[1:]
     sub = argv[0]
@@ -76,9 +92,48 @@ def test_the_readme_lists_the_commands_it_should():
     assert "rendezvous run paper --set gains.k_v=2 --set 'robots[0].x_m=-12.5' --seed 3 " \
            "--out runs/x" in cmds
     assert sum(c.startswith("rendezvous sweep") for c in cmds) >= 3
-    assert len(cmds) >= 15
+    assert len(cmds) >= 12
     quick = README.read_text().split("## Commands")[0]  # how the command is reached
     assert "`.venv/bin/rendezvous`" in quick and "source .venv/bin/activate" in quick
+
+
+MAKE_TARGETS = {"make demo": "scripts/demo.py", "make test": "-m pytest"}
+"""The make targets the README shows, and what their Makefile recipe must run
+(``make test`` is this suite; ``make demo`` is run below, shortened)."""
+
+
+def test_no_readme_command_goes_unrun():
+    text = README.read_text()
+    run = set(readme_commands(text))
+    lines = readme_block_lines(text)
+    assert "make demo" in lines and "make test" in lines
+    unrun = [ln for ln in lines if ln not in run and ln not in MAKE_TARGETS]
+    assert not unrun, f"README commands no test runs: {unrun}"
+    makefile = (ROOT / "Makefile").read_text()
+    for target, recipe in MAKE_TARGETS.items():
+        body = re.search(rf"^{target.split()[1]}:.*\n((?:\t.*\n)+)", makefile, re.M)
+        assert body and recipe in body.group(1), (target, recipe)
+
+
+def test_the_guard_catches_an_unrunnable_command():
+    text = "```sh\nrendezvous sweep slip_vs_torque --engine ray --address HEAD:6379\n```\n"
+    lines = readme_block_lines(text)
+    assert lines and lines[0] not in readme_commands(text)
+
+
+@pytest.mark.slow
+def test_make_demo_runs(tmp_path):
+    """`make demo`'s recipe (scripts/demo.py), on a 2 s version of its scenario."""
+    import subprocess
+
+    (tmp_path / "short.toml").write_text('include = ["paper"]\nname = "short"\nduration_s = 2.0\n')
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "demo.py"), "--out",
+                          str(tmp_path / "demo"), "--scenario", str(tmp_path / "short.toml")],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path,
+                         env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "demo" / "metrics.json").is_file()
+    assert any((tmp_path / "demo").rglob("*.mp4"))
 
 
 @pytest.mark.slow

@@ -33,7 +33,7 @@ plant-only diagnostics are null on the kinematic backend.
 Tip-overs (:data:`TIP_KEYS`, after these keys; plant only, null on the kinematic
 backend): a robot has tipped over when its chassis tilts more than
 :data:`TIP_OVER_RAD` (45 deg) from upright; the TurtleBot3 Burger's static tipping
-angles are 19-22 deg (README "The physical robot"), so a robot past 45 deg is on
+angles are 19-22 deg (docs/design.md, "The physical robot"), so a robot past 45 deg is on
 its way down, not on a wheelie; a tipped robot drives wherever its wheels push it.
 
 ==========================================  ================================================

@@ -1,8 +1,8 @@
 """``nf_robust``: the paper's law with ingredients designed from its measured failures.
 
 The paper's law (:class:`~.nf.NavigationFunction`, ``nf``, the default, as
-printed) breaks on wheeled robots in measured ways (README, "What the paper's
-controller does, measured" and "Comparing controllers"); each ingredient here
+printed) breaks on wheeled robots in measured ways (docs/results/claims.md and
+docs/results/beyond-the-paper.md); each ingredient here
 answers one of them and can be turned off (:class:`RobustConfig`), so a study
 can show what each buys:
 

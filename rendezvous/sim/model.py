@@ -330,7 +330,7 @@ def build_model(
 
     Composition and compilation take time about linear in N, plus MuJoCo's
     compiler's O(N^2) constants (body_invweight0: a dense solve per body): about
-    1 s for N = 1000 on this machine (README, Performance).
+    1 s for N = 1000 on this machine (docs/results/large-teams.md).
 
     Returns:
       The compiled :class:`BuiltModel`.
