@@ -36,6 +36,7 @@ source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb"}
 exclude_patterns = ["_build", "**.ipynb_checkpoints", "jupyter_execute"]
 myst_enable_extensions = ["colon_fence", "deflist"]
 myst_heading_anchors = 3
+smartquotes = False  # keep --flags and "quotes" as typed (no en dashes in the CLI reference)
 
 # the tutorial runs as the docs are built (a few minutes on 2 cores); RENDEZVOUS_DOCS_EXECUTE=off
 # builds the pages without running it (outputs then missing)
