@@ -149,6 +149,8 @@ def test_the_cli_reference_shows_every_subcommand(site):
         assert f"rendezvous {name} [-h]" in text, name
         assert " ".join(p.description.replace("`", "").split()[:8]) in text, name
         for action in p._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue  # sphinx-argparse leaves -h out (the usage line shows it)
             for opt in action.option_strings:
                 assert f"{opt}\n" in text or f"{opt} " in text, (name, opt)
     assert "–engine" not in text  # help text keeps its double hyphens (no smart quotes)
