@@ -1,5 +1,6 @@
-"""The vector environments: the kinematic one against `rendezvous run --backend kinematic`,
-the MuJoCo one against single dm_control environments, per-world auto-reset and seeds."""
+"""The vector environments: the kinematic one against `rendezvous run --backend kinematic` (with
+the sensing faults and delays too), the MuJoCo one against single dm_control environments,
+per-world auto-reset and seeds, the same bits on any number of threads."""
 
 from __future__ import annotations
 
@@ -8,10 +9,23 @@ import pytest
 
 import rendezvous.env as renv
 from rendezvous.env.init import sample_initial_poses
+from rendezvous.env.kinematic_vector import KinematicVectorEnv
 from rendezvous.env.vector import vector_policy
 from rendezvous.errors import ScenarioError, UnknownNameError
-from rendezvous.run.loop import run
+from rendezvous.run.backends import make_plant
+from rendezvous.run.loop import run, simulate
 from rendezvous.scenario import load_scenario
+
+FAULTS = {
+    "noise, hold, heading, delays": [
+        "perturbations.sensing.position_noise_m=0.02",
+        "perturbations.sensing.dropout_probability=0.1",
+        'perturbations.sensing.dropout_mode="hold"',
+        "perturbations.sensing.heading_noise_rad=0.01",
+        "perturbations.sensing.delay_steps=3", "perturbations.actuation.delay_steps=2"],
+    "dropout absent, delay": ["perturbations.sensing.dropout_probability=0.01",
+                              "perturbations.sensing.delay_steps=1"],
+}
 
 
 def test_kinematic_nf_reproduces_the_kinematic_run(tmp_path):
@@ -30,6 +44,90 @@ def test_kinematic_nf_reproduces_the_kinematic_run(tmp_path):
     assert trunc.all() and np.all(info["episode_length"] == 6000)
     np.testing.assert_array_equal(info["final_observation"]["heading"][1], pose_ref[-1][:, 2])
     assert ref.metrics["converged"]
+
+
+@pytest.mark.parametrize("faults", list(FAULTS))
+def test_faulty_kinematic_worlds_follow_their_runs(faults):
+    """With position and heading noise, dropout and delays, world b (seed 10 + b) driven by
+    the batched nf law follows `rendezvous run paper --backend kinematic --set seed=10+b`
+    with the same perturbations bit for bit, its own noise in each world."""
+    over = FAULTS[faults] + ["duration_s=30"]
+    refs = []
+    for b in range(2):
+        sc = load_scenario("paper", overrides=over, seed=10 + b).for_backend("kinematic")
+        rng = np.random.default_rng(sc.seed)
+        refs.append(simulate(sc, make_plant(sc, "kinematic", rng=rng), rng=rng).arrays["pose"])
+    venv = renv.vector_env("paper", num_envs=2, overrides=over, action="command")
+    pol = vector_policy(venv)
+    obs, _ = venv.reset(seed=10)
+    for k in range(len(refs[0]) - 1):
+        for b in range(2):
+            np.testing.assert_array_equal(venv.poses()[b], refs[b][k], err_msg=f"{b}, {k}")
+        obs, reward, term, trunc, info = venv.step(pol(obs))
+        assert not term.any()
+    assert trunc.all()
+    assert not np.array_equal(refs[0], refs[1])  # each world its own noise
+    if "heading" in faults:  # what the robots observe is not the truth
+        assert not np.array_equal(obs["heading"], venv.poses()[:, :, 2])
+
+
+def test_batched_consensus_is_the_consensus_run():
+    """The batched consensus baseline on each world's observation, (v, omega) actions:
+    `rendezvous run paper --backend kinematic --policy consensus`, bit for bit, until the
+    baseline (no connectivity terms) breaks an initial edge, at 3.3 s."""
+    sc = load_scenario("paper", overrides=["duration_s=20"]).for_backend("kinematic")
+    rng = np.random.default_rng(sc.seed)
+    ref = simulate(sc, make_plant(sc, "kinematic", rng=rng), rng=rng,
+                   policy="consensus").arrays["pose"]
+    venv = renv.vector_env("paper", num_envs=2, action="command", time_limit=20.0)
+    pol = vector_policy(venv, "consensus")
+    obs, _ = venv.reset()
+    for k in range(len(ref) - 1):
+        np.testing.assert_array_equal(venv.poses()[1], ref[k], err_msg=str(k))
+        obs, _, term, trunc, info = venv.step(pol(obs))
+        if term.any():
+            break
+    assert k == 165 and list(info["termination_code"]) == [1, 1]  # an initial edge broke
+    with pytest.raises(UnknownNameError, match="valid: consensus, nf"):
+        vector_policy(venv, "barrier")
+
+
+def test_the_bits_do_not_depend_on_the_thread_count():
+    """40 worlds in chunks of at least 8 on 1, 2 and 3 threads, with sensing faults, random
+    starts, auto-resets, random actions and the nf law: the same observations, rewards,
+    terminations and book-keeping to the last bit."""
+    over = FAULTS["noise, hold, heading, delays"]
+    outs = {}
+    for threads in (1, 2, 3):
+        venv = KinematicVectorEnv(load_scenario("paper", overrides=over), num_envs=40,
+                                  random_init=True, time_limit=2.4, seed=3,
+                                  num_threads=threads, _min_chunk=8)
+        assert len(venv._pool.bounds) == threads and venv.num_threads == threads
+        pol = vector_policy(venv)
+        rng = np.random.default_rng(1)
+        obs, _ = venv.reset()
+        rows = []
+        for k in range(160):
+            act = venv.sample_actions(rng) if k % 4 else pol(obs)
+            act[..., 0] = 1.0 if k % 4 else act[..., 0]  # full ahead: bodies meet
+            obs, reward, term, trunc, info = venv.step(act)
+            going = ~(term | trunc)
+            for key in obs:  # the worlds that go on observe what they observed before
+                np.testing.assert_array_equal(obs[key][going],
+                                              info["final_observation"][key][going])
+            rows.append((obs, reward, term, trunc, info["termination_code"],
+                         info["episode_return"], info["final_observation"]))
+        venv.close()
+        outs[threads] = rows
+    assert any(r[3].any() for r in outs[1]) and any(r[2].any() for r in outs[1])
+    for threads in (2, 3):
+        for a, b in zip(outs[1], outs[threads], strict=True):
+            for x, y in zip(a, b, strict=True):
+                if isinstance(x, dict):
+                    for key in x:
+                        np.testing.assert_array_equal(x[key], y[key], err_msg=key)
+                else:
+                    np.testing.assert_array_equal(x, y)
 
 
 def test_auto_reset_seeds_and_episode_book_keeping():
@@ -87,17 +185,23 @@ def test_a_world_that_collides_terminates_and_resets_alone():
         assert gap > 0.3
 
 
+def _single_envs(count: int, **kw):
+    """``count`` single dm_control envs of paper, env b reseeded with 5 + b and reset:
+    (envs, their first time steps)."""
+    envs = [renv.load("paper", **kw) for _ in range(count)]
+    first = []
+    for b, env in enumerate(envs):
+        env.task.reseed(5 + b)
+        first.append(env.reset())
+    return envs, first
+
+
 def test_mujoco_worlds_are_the_single_environments():
     venv = renv.vector_env("paper", num_envs=2, backend="mujoco", time_limit=0.3,
                            overrides=["perturbations.sensing.position_noise_m=0.02"], seed=[5, 6])
-    single = [renv.load("paper", time_limit=0.3,
-                        overrides=["perturbations.sensing.position_noise_m=0.02"])
-              for _ in range(2)]
+    single, ts = _single_envs(2, time_limit=0.3,
+                              overrides=["perturbations.sensing.position_noise_m=0.02"])
     obs, _ = venv.reset()
-    ts = []
-    for b, env in enumerate(single):
-        env.task.reseed(5 + b)
-        ts.append(env.reset())
     rng = np.random.default_rng(4)
     for step in range(20):
         for b in range(2):
@@ -113,6 +217,91 @@ def test_mujoco_worlds_are_the_single_environments():
             else:
                 assert reward[b, 0] == ts[b].reward
     assert not np.array_equal(obs["neighbour_rel"][0], obs["neighbour_rel"][1])  # own streams
+
+
+MUJOCO_EVERYTHING = [
+    "perturbations.friction.wheel_mu_spread=0.2",
+    "perturbations.friction.patches=[{x_m = -12.0, y_m = 6.0, radius_m = 0.5, mu = 0.05}]",
+    'perturbations.stuck_wheel.robot="f2"', "perturbations.stuck_wheel.time_s=0.1",
+    "perturbations.motor.torque_limit_scale=0.5", "perturbations.mismatch.track_scale=1.1",
+    "perturbations.sensing.position_noise_m=0.02", "perturbations.sensing.heading_noise_rad=0.02",
+    "perturbations.sensing.dropout_probability=0.3", 'perturbations.sensing.dropout_mode="hold"',
+    "perturbations.sensing.delay_steps=2", "perturbations.actuation.delay_steps=1"]
+
+
+@pytest.mark.parametrize("action,sharing", [("wheels", "individual"), ("unicycle", "team")])
+def test_mujoco_worlds_are_the_single_environments_under_every_perturbation(action, sharing):
+    """Friction spread, a floor patch under the leader, a wheel that jams mid-run, a torque
+    limit, a track mismatch, noisy lossy delayed sensing, an actuation delay, random starts
+    and auto-resets: each world of the batched MuJoCo env is its single dm_control env, bit
+    for bit, in its observation, reward and termination."""
+    kw = dict(time_limit=0.3, overrides=MUJOCO_EVERYTHING, action=action, random_init=True)
+    venv = renv.vector_env("paper", num_envs=3, backend="mujoco", seed=[5, 6, 7],
+                           reward_sharing=sharing, **kw)
+    single, ts = _single_envs(3, **kw)
+    obs, _ = venv.reset()
+    rng = np.random.default_rng(4)
+    ends = 0
+    for _ in range(35):
+        for b in range(3):
+            for key in obs:
+                np.testing.assert_array_equal(obs[key][b], ts[b].observation[key], err_msg=key)
+        act = venv.sample_actions(rng)
+        obs, reward, term, trunc, info = venv.step(act)
+        ts = [env.step(act[b]) for b, env in enumerate(single)]
+        for b in range(3):
+            want = single[b].task.agent_rewards(sharing)
+            np.testing.assert_array_equal(reward[b], want)
+            assert reward[b, 0] == ts[b].reward or sharing == "individual"
+            assert (term[b] or trunc[b]) == ts[b].last()
+            if ts[b].last():
+                ends += 1
+                ts[b] = single[b].reset()
+    assert ends >= 3
+    assert not np.array_equal(obs["neighbour_rel"][0], obs["neighbour_rel"][1])
+
+
+def test_mujoco_worlds_step_dm_controls_legacy_step_over_floor_patches():
+    """A field of small floor patches (3 cm apart) ahead of the leader: a wheel crossing an
+    edge at a period's first physics step sees the position-dependent fields dm_control's
+    ``legacy_step`` (mj_step1 after each period) leaves; the batch steps them too."""
+    pts = [f"{{x_m = {-12.0 + 0.03 * i:.4f}, y_m = {6.0 + 0.03 * j:.4f}, radius_m = 0.012, "
+           f"mu = 0.05}}" for i in range(-8, 9) for j in range(-8, 9)]
+    kw = dict(time_limit=2.0, overrides=["perturbations.friction.patches=[" + ", ".join(pts)
+                                         + "]"])
+    venv = renv.vector_env("paper", num_envs=1, backend="mujoco", **kw)
+    single = renv.load("paper", **kw)
+    obs, _ = venv.reset()
+    single.reset()
+    act = np.zeros((1, 6, 2))
+    act[0, 0] = [1.0, 0.0]
+    for _ in range(80):
+        obs, *_ = venv.step(act)
+        ts = single.step(act[0])
+        np.testing.assert_array_equal(obs["heading"][0], ts.observation["heading"])
+        np.testing.assert_array_equal(obs["wheel_speeds"][0], ts.observation["wheel_speeds"])
+
+
+def test_mujoco_bits_do_not_depend_on_the_thread_count():
+    outs = []
+    for threads in (1, 2):
+        venv = renv.vector_env("paper", num_envs=4, backend="mujoco", time_limit=0.2,
+                               overrides=MUJOCO_EVERYTHING[:3] + MUJOCO_EVERYTHING[6:],
+                               num_threads=threads)
+        assert len(venv._pool.bounds) == threads
+        rng = np.random.default_rng(2)
+        obs, _ = venv.reset(seed=1)
+        rows = [obs]
+        for _ in range(14):
+            obs, reward, term, trunc, info = venv.step(venv.sample_actions(rng))
+            rows.append((obs, reward, term | trunc))
+        venv.close()
+        outs.append(rows)
+    for a, b in zip(*outs, strict=True):
+        for x, y in zip(a if isinstance(a, tuple) else (a,), b if isinstance(b, tuple) else (b,),
+                        strict=True):
+            for key in x if isinstance(x, dict) else [None]:
+                np.testing.assert_array_equal(x[key] if key else x, y[key] if key else y)
 
 
 def test_vector_nf_gives_the_agent_policy_actions_on_mujoco():
@@ -136,8 +325,9 @@ def test_gains_per_world_and_bad_arguments():
     k_v = np.broadcast_to(load_scenario("paper").k_v(), (4, 6)) * np.array([[0.5], [1], [2], [4]])
     cmd = vector_policy(venv, k_v=k_v).commands(obs)
     assert len({tuple(c.ravel()) for c in cmd}) > 1  # the gains differ per world
-    with pytest.raises(ScenarioError, match="sensing"):
-        renv.vector_env("paper", overrides=["perturbations.sensing.delay_steps=2"])
+    for bad in (0, 1.5, "2", True):
+        with pytest.raises(ScenarioError, match=r"num_threads.*integer >= 1"):
+            renv.vector_env("paper", num_envs=4, num_threads=bad)
     with pytest.raises(ScenarioError, match="num_envs"):
         renv.vector_env("paper", num_envs=0)
     with pytest.raises(UnknownNameError, match="valid: kinematic, mujoco"):

@@ -22,20 +22,22 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["njit", "typed_list", "all_finite", "chassis_poses", "tilt_kernel", "driver_tick",
-           "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
+__all__ = ["njit", "typed_list", "typed_list_set", "all_finite", "chassis_poses", "tilt_kernel",
+           "driver_tick", "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
            "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
-def njit(fn=None, *, nogil: bool = False):
+def njit(fn=None, *, nogil: bool = False, inline: bool = False):
     """``numba.njit`` with the project's options: cached, no fastmath (exact IEEE).
 
-    ``@njit`` or ``@njit(nogil=True)`` (the call releases the GIL: loops over many
-    worlds run on several threads).
+    ``@njit``, ``@njit(nogil=True)`` (the call releases the GIL: loops over many
+    worlds run on several threads) or ``@njit(inline=True)`` (numba inlines the
+    function into its compiled callers: a helper called once per world of a hot loop).
     """
     if fn is None:
-        return lambda f: njit(f, nogil=nogil)
-    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=nogil)(fn)
+        return lambda f: njit(f, nogil=nogil, inline=inline)
+    return numba.njit(cache=True, fastmath=False, error_model="numpy", nogil=nogil,
+                      inline="always" if inline else "never")(fn)
 
 
 @njit
@@ -50,6 +52,11 @@ def _push(items, item):
     items.append(item)
 
 
+@njit
+def _set(items, i, item):
+    items[i] = item
+
+
 def typed_list(items):
     """A ``numba.typed.List`` of ``items`` (one numba type, e.g. tuples of arrays), built
     by cached kernels (``typed.List(items)`` compiles its methods anew in every process:
@@ -61,6 +68,12 @@ def typed_list(items):
     for item in items[1:]:
         _push(out, item)
     return out
+
+
+def typed_list_set(items, i: int, item) -> None:
+    """``items[i] = item`` for a list of :func:`typed_list`, by a cached kernel (the list's
+    own ``__setitem__`` compiles anew in every process)."""
+    _set(items, i, item)
 
 
 @njit
@@ -217,17 +230,15 @@ def driver_tick(angle, speed, state, saturated, hist, tick, prm, has_accel, any_
 # ----------------------------------------------------------------------------- control law
 
 
-@njit
-def _log_sigmoid(z):
-    return -(max(-z, 0.0) + math.log1p(math.exp(-abs(z))))
-
-
-@njit
-def _sigmoid(z):
+@njit(inline=True)
+def _sigmoids(z):
+    """(log sigmoid(z), sigmoid(-z), sigmoid(z)) from one exp(-|z|): log sigmoid(z) =
+    -(max(-z, 0) + log1p(exp(-|z|))), sigmoid(z) = 1 / (1 + exp(-|z|)) for z >= 0, else
+    exp(-|z|) / (1 + exp(-|z|)) (the stable forms the law has always computed)."""
     ez = math.exp(-abs(z))
-    if z >= 0:
-        return 1.0 / (1.0 + ez)
-    return ez / (1.0 + ez)
+    pos = 1.0 / (1.0 + ez)
+    neg = ez / (1.0 + ez)
+    return -(max(-z, 0.0) + math.log1p(ez)), (pos if -z >= 0 else neg), (pos if z >= 0 else neg)
 
 
 @njit
@@ -281,8 +292,11 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
       dipole_side: heading_mode == "dipole_side"; step_dt: gain-cap period, s
       (<= 0 = off); deadband: goal deadband, m (0 = off).
       cmd (N, 2), phi (N,), grad (N, 2), theta_d, theta_err, theta_d_dot (N,): outputs.
+
+    The law runs for the rows of ``cmd``: with fewer rows than ``pose`` (the first ones),
+    the other rows of ``pose`` are only neighbours (virtual rows of measured offsets).
     """
-    n = pose.shape[0]
+    n = cmd.shape[0]
     m = nbr_idx.shape[1]
     cth = math.cos(goal_theta)
     sth = math.sin(goal_theta)
@@ -319,9 +333,8 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
                 u0 = 0.0
                 u1 = 0.0
             z = k1 * (r_work - r - 0.5 * delta1)
-            ls = _log_sigmoid(z)
-            dls = _sigmoid(-z)
-            ddls = -_sigmoid(z) * dls
+            ls, dls, sz = _sigmoids(z)
+            ddls = -sz * dls
             beta = math.exp(ls)
             db_dr = -k1 * beta * dls
             d2b = k1 * k1 * beta * (dls * dls + ddls)
@@ -388,16 +401,16 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
                     gsum0 += dx
                     gsum1 += dy
                     z = k2 * (r_sense - 0.5 * delta2 - d)
-                    sn = _sigmoid(-z)
-                    log_beta += _log_sigmoid(z)
+                    lz, sn, sz = _sigmoids(z)
+                    log_beta += lz
                     ld += -k2 * sn
-                    ldd += k2 * k2 * (-_sigmoid(z) * sn)
+                    ldd += k2 * k2 * (-sz * sn)
                 if cm:
                     z = k1 * (d - 0.5 * delta1)
-                    sn = _sigmoid(-z)
-                    log_beta += _log_sigmoid(z)
+                    lz, sn, sz = _sigmoids(z)
+                    log_beta += lz
                     ld += k1 * sn
-                    ldd += k1 * k1 * (-_sigmoid(z) * sn)
+                    ldd += k1 * k1 * (-sz * sn)
                 gl0 += ld * u0
                 gl1 += ld * u1
                 hl00 += ldd * u0 * u0 + ld * c00
@@ -503,6 +516,10 @@ def limit_kernel(cmd, v_max, omega_max, wheel_max, r, track, out):
         half = 0.5 * track[i] * w
         wl = (v - half) / r[i]
         wr = (v + half) / r[i]
+        if abs(v) <= v_max[i] and abs(w) <= omega_max[i] and max(abs(wl), abs(wr)) <= wheel_max[i]:
+            out[i, 0] = v  # every ratio below is <= 1: the common factor is 1 (x / 1 = x)
+            out[i, 1] = w
+            continue
         a = _nan_to_num(abs(v) / v_max[i])
         b = _nan_to_num(abs(w) / omega_max[i])
         c = _nan_to_num(max(abs(wl), abs(wr)) / wheel_max[i])

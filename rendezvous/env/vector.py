@@ -14,10 +14,14 @@ Backends (``backend=``):
   (:class:`~rendezvous.env.kinematic_vector.KinematicVectorEnv`): limits, unicycle
   step, sensing, observation, reward and termination of all B worlds in a few
   compiled calls (:mod:`rendezvous.core.batch_kernels`).
-* ``"mujoco"``: B MuJoCo worlds (:class:`MujocoVectorEnv`), each the dm_control task
-  of :func:`rendezvous.env.load` (the run's plant, sensing and perturbations), stepped
-  in one call. For now a loop over the worlds; the interface is world-batched so a
-  batched plant can replace the loop.
+* ``"mujoco"``: B MuJoCo worlds (:class:`~rendezvous.env.mujoco_vector.MujocoVectorEnv`),
+  each the dm_control task of :func:`rendezvous.env.load` (the run's plant, sensing and
+  perturbations) and equal to it bit for bit, stepped as one lockstep batch: every
+  world's compiled control period in one compiled loop over the worlds, then the
+  batched sensing, rewards and termination.
+
+Both step chunks of worlds side by side on ``num_threads`` threads; a world's bits do
+not depend on the thread count.
 
 Arrays (B worlds, N robots = agents, K slots): ``obs`` is the ``"local"`` observation
 of :mod:`rendezvous.env.dmc` with a leading world axis (``heading`` (B, N),
@@ -39,8 +43,11 @@ every world's observation before any reset (read the rows where
 count) and ``info["episode_return"]`` (B, N) its summed reward.
 
 Seeds: one per world. ``reset(seed=s)`` seeds world b with s + b; ``reset(seed=[...])``
-one each; each world's stream then draws its later random starts (``random_init``)
-and, on the MuJoCo backend, its sensing-fault streams.
+one each; each world's stream then draws its later random starts (``random_init``).
+The sensing faults: on the kinematic backend from the sub-streams of a run seeded
+s + b (its first episode is that run's, bit for bit, under the nf law); on the MuJoCo
+backend from streams each episode's start draws from the world's stream (as the
+dm_control task does).
 """
 
 from __future__ import annotations
@@ -49,117 +56,23 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.batch_kernels import TERMINATION_CODES, batch_limit_kernel, batch_local_law_kernel
+from ..core.batch_kernels import (
+    TERMINATION_CODES,
+    batch_consensus_kernel,
+    batch_limit_kernel,
+    batch_local_law_kernel,
+)
 from ..core.control import _kernel_constants
 from ..errors import ScenarioError, UnknownNameError
 from ..scenario import Scenario, load_scenario
-from .reward import REWARD_SHARING
-from .vector_base import (
-    OBS_KEYS,
-    VECTOR_ACTIONS,
-    VectorEnv,
-    check_num_envs,
-    obs_shapes,
-    seeds_of,
-)
+from .mujoco_vector import MujocoVectorEnv
+from .vector_base import OBS_KEYS, VectorEnv, obs_shapes, seeds_of
 
 __all__ = ["VECTOR_BACKENDS", "VectorEnv", "MujocoVectorEnv", "vector_env", "VectorNF",
-           "vector_policy", "TERMINATION_CODES", "OBS_KEYS", "obs_shapes", "seeds_of"]
+           "VectorConsensus", "VECTOR_POLICIES", "vector_policy", "TERMINATION_CODES", "OBS_KEYS",
+           "obs_shapes", "seeds_of"]
 
 VECTOR_BACKENDS = ("kinematic", "mujoco")
-
-
-# ----------------------------------------------------------------------------- MuJoCo
-
-
-class MujocoVectorEnv(VectorEnv):
-    """B MuJoCo worlds, each the dm_control task of :func:`rendezvous.env.load` (module docstring).
-
-    Args: as :func:`vector_env` (``init``, ``reward``, ``fast_path``, ``overrides`` as
-    :func:`rendezvous.env.load`).
-
-    Attributes:
-      envs: the B dm_control environments (their ``physics`` and ``task``).
-    """
-
-    backend = "mujoco"
-
-    def __init__(self, scenario, *, num_envs: int, seed=None, action="unicycle", time_limit=None,
-                 random_init=False, overrides=None, init=None, reward=None,
-                 reward_sharing="team", max_neighbours=None, fast_path=True):
-        from .dmc import load
-
-        check_num_envs(num_envs)
-        if action not in VECTOR_ACTIONS:
-            raise UnknownNameError("action", action, VECTOR_ACTIONS)
-        if reward_sharing not in REWARD_SHARING:
-            raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
-        sc = _scenario(scenario, overrides)  # its size is checked before any world is built
-        num_envs = check_num_envs(num_envs, n=sc.n, backend="mujoco")
-        self.envs = [load(sc, action=action, observation="local", time_limit=time_limit,
-                          random_init=random_init, init=init, reward=reward,
-                          max_neighbours=max_neighbours, fast_path=fast_path)
-                     for _ in range(num_envs)]
-        task = self.envs[0].task
-        self._setup(task.scenario, num_envs, action, reward_sharing, task.max_neighbours,
-                    task.n_steps, task.v_max, task.omega_max, task.wheel_max)
-        self._seeds = seeds_of(seed, num_envs, task.scenario.seed)
-        self._obs: dict | None = None
-
-    def _stack(self, observations: list[dict]) -> dict:
-        return {k: np.stack([o[k] for o in observations]) for k in OBS_KEYS}
-
-    def reset(self, seed=None, options=None):
-        """Reset every world (``seed``: module docstring). Returns (obs, info)."""
-        seeds = self._seeds if seed is None else seeds_of(seed, self.num_envs, 0)
-        self._seeds = None  # later resets continue each world's stream
-        obs = []
-        for b, env in enumerate(self.envs):
-            if seeds is not None:
-                env.task.reseed(seeds[b])
-            obs.append(env.reset().observation)
-        self._length[:] = 0
-        self._return[:] = 0.0
-        self._obs = self._stack(obs)
-        return {k: v.copy() for k, v in self._obs.items()}, {}
-
-    def step(self, actions):
-        """One control period of every world (module docstring)."""
-        if self._obs is None:
-            raise ScenarioError("step", "call reset() first")
-        a = self._check_actions(actions)
-        b_n = (self.num_envs, self.n_agents)
-        reward = np.empty(b_n)
-        code = np.zeros(self.num_envs, dtype=np.int64)
-        obs = []
-        for b, env in enumerate(self.envs):
-            ts = env.step(a[b])
-            obs.append(ts.observation)
-            reward[b] = float(ts.reward) if self.reward_sharing == "team" \
-                else env.task.agent_rewards("individual")
-            if ts.last() and ts.discount == 0.0:
-                code[b] = TERMINATION_CODES.index(env.task.termination_reason)
-            elif ts.last():
-                code[b] = 3
-        final = self._stack(obs)
-        terminated, truncated, done, info = self._book(reward, code, final)
-        out = {k: v.copy() for k, v in final.items()} if done.any() else final
-        for b in np.flatnonzero(done):
-            first = self.envs[b].reset().observation
-            for k in OBS_KEYS:
-                out[k][b] = first[k]
-        self._obs = out
-        return out, reward, terminated, truncated, info
-
-    def commands_to_actions(self, cmd) -> np.ndarray:
-        """(B, N, 2) actions of (B, N, 2) (v, omega) commands (each world's task mapping)."""
-        cmd = np.asarray(cmd, dtype=float)
-        return np.stack([env.task.command_to_action(cmd[b], env.physics)
-                         for b, env in enumerate(self.envs)])
-
-    def poses(self) -> np.ndarray:
-        """(B, N, 3) the true poses."""
-        return np.stack([env.physics.poses() for env in self.envs])
 
 
 # ----------------------------------------------------------------------------- factory
@@ -190,6 +103,7 @@ def vector_env(
     reward_sharing: str = "team",
     max_neighbours: int | None = None,
     fast_path: bool = True,
+    num_threads: int | None = None,
 ) -> VectorEnv:
     """B worlds of ``scenario`` on ``backend`` (module docstring).
 
@@ -207,6 +121,9 @@ def vector_env(
       reward_sharing: ``"team"`` or ``"individual"``.
       max_neighbours: K; default N - 1.
       fast_path: the MuJoCo plant's compiled period (``"mujoco"`` only).
+      num_threads: threads stepping chunks of worlds side by side (>= 1; default the
+        CPUs this process may use). Every world's bits are the same for any count; a
+        batch below 256 worlds steps on the calling thread.
 
     Raises:
       ScenarioError, UnknownNameError: a bad argument (the message names it).
@@ -218,20 +135,63 @@ def vector_env(
                                time_limit=time_limit, random_init=random_init,
                                overrides=overrides, init=init, reward=reward,
                                reward_sharing=reward_sharing, max_neighbours=max_neighbours,
-                               fast_path=fast_path)
+                               fast_path=fast_path, num_threads=num_threads)
     from .kinematic_vector import KinematicVectorEnv
 
     scenario = _scenario(scenario, overrides)
     return KinematicVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
                               time_limit=time_limit, random_init=random_init, init=init,
                               reward=reward, reward_sharing=reward_sharing,
-                              max_neighbours=max_neighbours)
+                              max_neighbours=max_neighbours, num_threads=num_threads)
 
 
 # ----------------------------------------------------------------------------- batched nf
 
 
-class VectorNF:
+class _VectorPolicy:
+    """What the batched policies share: the robots' limits, the env's threads and mapping."""
+
+    def __init__(self, env: VectorEnv):
+        sc, n = env.scenario, env.n_agents
+        self.env = env
+        self._informed = np.ascontiguousarray(sc.informed())
+        lim = sc.command_limits()
+        self._limits = None if lim is None else tuple(
+            np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+            for x in (lim.v_max_mps, lim.omega_max_radps, lim.wheel_speed_max_radps,
+                      lim.wheel_radius_m, lim.track_m))
+
+    def _run(self, kernel, *args) -> np.ndarray:
+        """``kernel(lo, hi, *args, cmd)`` on the env's chunks, then the limits: (B, N, 2)."""
+        cmd = np.empty((self.env.num_envs, self.env.n_agents, 2))
+        out = cmd if self._limits is None else np.empty_like(cmd)
+
+        def chunk(lo, hi):
+            kernel(lo, hi, *args, cmd)
+            if self._limits is not None:
+                batch_limit_kernel(lo, hi, cmd, *self._limits, -1.0, out)
+
+        pool = getattr(self.env, "_pool", None)
+        if pool is None:
+            chunk(0, self.env.num_envs)
+        else:
+            pool.run(chunk)
+        return out
+
+    def commands(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        raise NotImplementedError
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""
+        return self.env.commands_to_actions(self.commands(obs))
+
+
+def _floats(obs: dict, key: str) -> np.ndarray:
+    return np.ascontiguousarray(obs[key], dtype=float)
+
+
+class VectorNF(_VectorPolicy):
     """The paper's law per robot, on each world's local observation, for a vector env.
 
     Each robot's (v, omega) comes from its own row of the observation only
@@ -240,7 +200,8 @@ class VectorNF:
     every sensed robot by the scenario's ``collision_scope`` while
     ``collision_avoidance`` is 1; informed i's at p* - ``goal_rel``), then the
     robots' command limits and the env's action mapping: what
-    :class:`rendezvous.policies.NavigationFunction` gives, world by world.
+    :class:`rendezvous.policies.NavigationFunction` gives, world by world. Chunks of
+    worlds run on the env's threads (its ``num_threads``).
 
     Args:
       env: a :class:`VectorEnv`.
@@ -249,21 +210,15 @@ class VectorNF:
     """
 
     def __init__(self, env: VectorEnv, *, k_v=None, k_w=None):
+        super().__init__(env)
         sc = env.scenario
-        self.env = env
         b, n = env.num_envs, env.n_agents
         self.k_v = np.ascontiguousarray(np.broadcast_to(
             sc.k_v() if k_v is None else np.asarray(k_v, dtype=float), (b, n)), dtype=float)
         self.k_w = np.ascontiguousarray(np.broadcast_to(
             sc.k_w() if k_w is None else np.asarray(k_w, dtype=float), (b, n)), dtype=float)
-        self._informed = np.ascontiguousarray(sc.informed())
         self._consts = _kernel_constants(sc.control_params())
         self._sensed_scope = sc.collision_scope == "sensed"
-        lim = sc.command_limits()
-        self._limits = None if lim is None else tuple(
-            np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
-            for x in (lim.v_max_mps, lim.omega_max_radps, lim.wheel_speed_max_radps,
-                      lim.wheel_radius_m, lim.track_m))
 
     def commands(self, obs: dict) -> np.ndarray:
         """(B, N, 2) limited (v, omega) of the observation ``obs``."""
@@ -271,26 +226,51 @@ class VectorNF:
         in_set = np.ascontiguousarray(obs["neighbour_in_set"] > 0.5)
         sensed = np.asarray(obs["neighbour_mask"] > 0.5) if self._sensed_scope else in_set
         col = np.ascontiguousarray(sensed & (obs["collision_avoidance"] > 0.5)[:, :, None])
-        cmd = np.empty((b, n, 2))
+        heading, rel, goal_rel = (_floats(obs, k) for k in ("heading", "neighbour_rel",
+                                                            "goal_rel"))
         phi = np.empty((b, n))
-        batch_local_law_kernel(
-            np.ascontiguousarray(obs["heading"], dtype=float),
-            np.ascontiguousarray(obs["neighbour_rel"], dtype=float), in_set, col,
-            np.ascontiguousarray(obs["goal_rel"], dtype=float), self._informed, self.k_v,
-            self.k_w, *self._consts, cmd, phi)
-        if self._limits is None:
-            return cmd
-        out = np.empty_like(cmd)
-        batch_limit_kernel(cmd, *self._limits, out)
-        return out
 
-    def __call__(self, obs: dict) -> np.ndarray:
-        """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""
-        return self.env.commands_to_actions(self.commands(obs))
+        def law(lo, hi, cmd):
+            batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, self._informed,
+                                   self.k_v, self.k_w, *self._consts, cmd, phi)
+
+        return self._run(law)
 
 
-def vector_policy(env: VectorEnv, name: str = "nf", **kwargs) -> VectorNF:
-    """The batched policy ``name`` (``"nf"``) for ``env``; kwargs: :class:`VectorNF`'s."""
-    if name != "nf":
-        raise UnknownNameError("vector policy", name, ("nf",))
-    return VectorNF(env, **kwargs)
+class VectorConsensus(_VectorPolicy):
+    """The consensus baseline per robot on each world's local observation
+    (:func:`rendezvous.core.batch_kernels.batch_consensus_kernel`), then the robots'
+    limits and the env's action mapping: what :class:`rendezvous.policies.Consensus`
+    gives, world by world.
+
+    Args:
+      env: a :class:`VectorEnv`. config: :class:`rendezvous.policies.ConsensusConfig`.
+    """
+
+    def __init__(self, env: VectorEnv, *, config=None):
+        from ..policies import ConsensusConfig
+
+        super().__init__(env)
+        self.config = ConsensusConfig() if config is None else config
+
+    def commands(self, obs: dict) -> np.ndarray:
+        """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        c = self.config
+        return self._run(batch_consensus_kernel, _floats(obs, "heading"),
+                         _floats(obs, "neighbour_rel"), _floats(obs, "neighbour_mask"),
+                         _floats(obs, "goal_rel"), self._informed, float(c.k_v), float(c.k_w),
+                         float(c.stop_radius_m))
+
+
+VECTOR_POLICIES = {"nf": VectorNF, "consensus": VectorConsensus}
+"""The batched policies by name: the policies of :data:`rendezvous.policies.POLICIES` whose
+law is a closed form of a robot's local view (``barrier`` solves a QP per robot,
+``ji_egerstedt`` and ``nf_robust`` are not batched; ``random`` draws per world)."""
+
+
+def vector_policy(env: VectorEnv, name: str = "nf", **kwargs) -> _VectorPolicy:
+    """The batched policy ``name`` (:data:`VECTOR_POLICIES`) for ``env``; kwargs: its
+    class's (:class:`VectorNF`: ``k_v``, ``k_w``; :class:`VectorConsensus`: ``config``)."""
+    if name not in VECTOR_POLICIES:
+        raise UnknownNameError("vector policy", name, tuple(VECTOR_POLICIES))
+    return VECTOR_POLICIES[name](env, **kwargs)
