@@ -38,7 +38,7 @@ from ..errors import ScenarioError, SimulationError, UnknownNameError
 from ..sim.plants import _fastloop
 from ..sim.plants.base import arena_exit
 from .reward import REWARD_SHARING
-from .vector_base import OBS_KEYS, VECTOR_ACTIONS, VectorEnv, check_num_envs, seeds_of
+from .vector_base import OBS_KEYS, VECTOR_ACTIONS, VectorEnv, check_num_envs, scenario_of, seeds_of
 from .vector_sensing import VectorSensing
 
 __all__ = ["MujocoVectorEnv"]
@@ -71,9 +71,7 @@ class MujocoVectorEnv(VectorEnv):
             raise UnknownNameError("action", action, VECTOR_ACTIONS)
         if reward_sharing not in REWARD_SHARING:
             raise UnknownNameError("reward_sharing", reward_sharing, REWARD_SHARING)
-        from .vector import _scenario
-
-        scenario = _scenario(scenario, overrides)  # its size is checked before any world
+        scenario = scenario_of(scenario, overrides)  # its size is checked before any world
         num_envs = check_num_envs(num_envs, n=scenario.n, backend="mujoco")
         pool = WorldPool(num_envs, num_threads, min_chunk=MIN_CHUNK)
         self.envs = [load(scenario, action=action, observation="local", time_limit=time_limit,

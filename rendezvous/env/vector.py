@@ -63,10 +63,10 @@ from ..core.batch_kernels import (
     batch_local_law_kernel,
 )
 from ..core.control import _kernel_constants
-from ..errors import ScenarioError, UnknownNameError
-from ..scenario import Scenario, load_scenario
+from ..errors import UnknownNameError
+from ..scenario import Scenario
 from .mujoco_vector import MujocoVectorEnv
-from .vector_base import OBS_KEYS, VectorEnv, obs_shapes, seeds_of
+from .vector_base import OBS_KEYS, VectorEnv, obs_shapes, scenario_of, seeds_of
 
 __all__ = ["VECTOR_BACKENDS", "VectorEnv", "MujocoVectorEnv", "vector_env", "VectorNF",
            "VectorConsensus", "VECTOR_POLICIES", "vector_policy", "TERMINATION_CODES", "OBS_KEYS",
@@ -76,16 +76,6 @@ VECTOR_BACKENDS = ("kinematic", "mujoco")
 
 
 # ----------------------------------------------------------------------------- factory
-
-
-def _scenario(scenario, overrides) -> Scenario:
-    """The :class:`Scenario` of a name, a path (with ``overrides``) or a Scenario."""
-    if not isinstance(scenario, Scenario):
-        return load_scenario(scenario, overrides=overrides)
-    if overrides:
-        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
-                                         "(load_scenario(..., overrides=...))")
-    return scenario
 
 
 def vector_env(
@@ -138,7 +128,7 @@ def vector_env(
                                fast_path=fast_path, num_threads=num_threads)
     from .kinematic_vector import KinematicVectorEnv
 
-    scenario = _scenario(scenario, overrides)
+    scenario = scenario_of(scenario, overrides)
     return KinematicVectorEnv(scenario, num_envs=num_envs, seed=seed, action=action,
                               time_limit=time_limit, random_init=random_init, init=init,
                               reward=reward, reward_sharing=reward_sharing,

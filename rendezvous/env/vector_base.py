@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ScenarioError, UnknownNameError
-from ..scenario import Scenario
+from ..scenario import Scenario, load_scenario
 from .checks import check_action_array, check_max_neighbours, check_seeds
 from .reward import REWARD_SHARING
 
@@ -132,3 +132,13 @@ class VectorEnv:
 
     def close(self) -> None:
         pass
+
+
+def scenario_of(scenario, overrides) -> Scenario:
+    """The :class:`Scenario` of a name, a path (with ``overrides``) or a Scenario."""
+    if not isinstance(scenario, Scenario):
+        return load_scenario(scenario, overrides=overrides)
+    if overrides:
+        raise ScenarioError("overrides", "apply overrides when loading the Scenario "
+                                         "(load_scenario(..., overrides=...))")
+    return scenario
