@@ -360,6 +360,8 @@ def envs():
     dm.reset()
     vec = renv.vector_env("paper", num_envs=2, time_limit=1.0)
     vec.reset(seed=0)
+    vec.step(np.zeros((2, 6, 2)))  # its kernels compiled (on a cold cache) outside the bound
+    vec.reset(seed=0)
     return dm, vec
 
 
