@@ -1,0 +1,135 @@
+"""compare's success rule, counts and intervals on hand-made episodes.
+
+Trajectories are written by hand (two robots, five samples) and go through the code
+compare runs on every episode (:func:`rendezvous.lab.compare._episode_result`: the run's
+metrics, the env's score, the success rule), then :func:`summarize`. The expected
+success of each is worked out from its poses; the Wilson intervals from the formula
+(Wilson 1927) with z = 1.959963984540054, and checked against published values.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from rendezvous.lab.compare import (
+    CompareResult,
+    HarnessConfig,
+    _episode_result,
+    format_markdown,
+    summarize,
+    write_outputs,
+)
+from rendezvous.run.loop import Trajectory, finish_arrays, make_plant
+from rendezvous.scenario import load_scenario
+
+TWO = ("robots=[{name='leader', x_m=1.0, y_m=0.0, theta_rad=0.0, informed=true}, "
+       "{name='f1', x_m=1.5, y_m=0.0, theta_rad=0.0}]")
+Z95 = 1.959963984540054
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    p = k / n
+    c = (p + Z95 ** 2 / (2 * n)) / (1 + Z95 ** 2 / n)
+    h = Z95 / (1 + Z95 ** 2 / n) * math.sqrt(p * (1 - p) / n + Z95 ** 2 / (4 * n * n))
+    return (0.0 if k == 0 else c - h), (1.0 if k == n else c + h)
+
+
+def test_wilson_formula_of_this_file_matches_published_values():
+    # Newcombe (1998), Table I: 15/148 -> 0.0624, 0.1605; 0/20 -> 0, 0.1611
+    lo, hi = wilson(15, 148)
+    assert (round(lo, 4), round(hi, 4)) == (0.0624, 0.1605)
+    assert round(wilson(0, 20)[1], 4) == 0.1611
+
+
+@pytest.fixture(scope="module")
+def two():
+    sc = load_scenario("paper", overrides=[TWO, "duration_s=2.0", "rendezvous_tolerance_m=0.6"])
+    sc = sc.for_backend("mujoco")
+    return sc, make_plant(sc, "mujoco", rng=np.random.default_rng(0))
+
+
+START = np.array([[1.0, 0.0, 0.0], [1.5, 0.0, 0.0]])
+END = np.array([[-0.1, 0.0, 0.0], [0.15, 0.0, 0.0]])  # 0.1 and 0.15 m from p*, 0.25 apart
+
+
+def poses(kind: str) -> np.ndarray:
+    """(5, 2, 3) samples at t = 0, 0.5, .., 2 s; avoidance on for the first three."""
+    s = np.linspace(0.0, 1.0, 5)[:, None, None]
+    p = START + s * (END - START)  # straight to p*: never closer than 0.25 m, edge <= 0.5 m
+    if kind == "collided":  # f1 drives into the leader at t = 0.5 (0.1 m < 2 x 0.1 m)
+        p[1, 1, :2] = p[1, 0, :2] + [0.1, 0.0]
+    elif kind == "far":  # nobody moves: not within 0.6 m of p*
+        p[:] = START
+    elif kind == "edge":  # f1 2.5 m from the leader at t = 1 s (R = 2 m)
+        p[2, 1, :2] = p[2, 0, :2] + [2.5, 0.0]
+    elif kind == "late_collision":  # the same overlap, but after avoidance is off
+        p[3, 1, :2] = p[3, 0, :2] + [0.1, 0.0]
+    return p
+
+
+def episode(two, name: str, e: int, kind: str):
+    sc, plant = two
+    arrays = {"t": np.arange(5) * 0.5, "pose": poses(kind), "cmd": np.zeros((5, 2, 2)),
+              "cmd_limited": np.zeros((5, 2, 2)), "cmd_applied": np.zeros((5, 2, 2)),
+              "collision_avoidance": np.array([True, True, True, False, False])}
+    traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=None, wall_time_s=0.01)
+    cfg = HarnessConfig(policies=(name,), episodes=1)
+    return _episode_result((cfg, name, e, 100 + e, None), sc, plant, traj)
+
+
+@pytest.mark.parametrize("kind, success, converged, collisions, connected", [
+    ("good", True, True, 0, True),
+    ("collided", False, True, 1, True),   # converged, but it collided: a failure
+    ("far", False, False, 0, True),
+    ("edge", False, True, 0, False),
+    ("late_collision", True, True, 0, True),  # overlap with avoidance off is no collision
+])
+def test_success_is_every_guarantee_kept(two, kind, success, converged, collisions, connected):
+    r = episode(two, "p", 0, kind)
+    m = r.metrics
+    assert (m["converged"], m["collisions"], m["connectivity_preserved"]) == (
+        converged, collisions, connected)
+    assert r.success is success
+    assert r.termination == {"collided": "collision", "edge": "edge"}.get(kind, "")
+
+
+def test_counts_and_wilson_intervals_of_several_policies(two, tmp_path):
+    eps = ([episode(two, "alpha", e, k) for e, k in enumerate(("good", "collided", "good"))]
+           + [episode(two, "beta", e, k) for e, k in enumerate(("far", "good", "edge", "good"))]
+           + [episode(two, "gamma", 0, "collided")])
+    rows = summarize(eps, ["alpha", "beta", "gamma"])
+    want = {  # key: (alpha k/3, beta k/4, gamma k/1)
+        "success": (2, 2, 0), "rendezvous": (3, 3, 1), "connectivity_kept": (3, 3, 1),
+        "collision_free": (2, 4, 0), "upright": (3, 4, 1)}
+    assert [r["policy"] for r in rows] == ["alpha", "beta", "gamma"]
+    assert [r["episodes"] for r in rows] == [3, 4, 1]
+    for key, ks in want.items():
+        for row, k in zip(rows, ks, strict=True):
+            n = row["episodes"]
+            assert row[f"{key}_count"] == k, (row["policy"], key)
+            assert row[f"{key}_rate"] == pytest.approx(k / n)
+            lo, hi = wilson(k, n)
+            assert row[f"{key}_ci95_lo"] == pytest.approx(lo, abs=1e-12), (row["policy"], key)
+            assert row[f"{key}_ci95_hi"] == pytest.approx(hi, abs=1e-12), (row["policy"], key)
+    # by hand: 2/3 -> [0.2077, 0.9385], 2/4 -> [0.1500, 0.8500]
+    assert (round(rows[0]["success_ci95_lo"], 4), round(rows[0]["success_ci95_hi"], 4)) == (
+        0.2077, 0.9385)
+    assert (round(rows[1]["success_ci95_lo"], 4), round(rows[1]["success_ci95_hi"], 4)) == (
+        0.15, 0.85)
+    md = format_markdown(rows)
+    assert "| alpha | 3 | 2/3 = 67 % [21, 94] |" in md
+    assert "| beta | 4 | 2/4 = 50 % [15, 85] |" in md
+    # the tables written: success per episode, the counts per policy
+    res = CompareResult(HarnessConfig(policies=("alpha", "beta", "gamma"), episodes=4),
+                        tuple(eps), tuple(rows), 0.1, 0.2, 2.0, None)
+    write_outputs(res, tmp_path)
+    ep_rows = list(csv.DictReader(open(tmp_path / "episodes.csv")))
+    assert [r["success"] for r in ep_rows] == ["True", "False", "True", "False", "True",
+                                               "False", "True", "False"]
+    summ = list(csv.DictReader(open(tmp_path / "summary.csv")))
+    assert [int(r["success_count"]) for r in summ] == [2, 2, 0]
+    assert [int(r["collision_free_count"]) for r in summ] == [2, 4, 0]
