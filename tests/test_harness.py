@@ -110,25 +110,45 @@ def test_run_episode_uses_the_metrics_vocabulary():
 
 
 def test_compare_same_starts_tables_and_figure(tmp_path):
-    cfg = HarnessConfig(policies=("nf", "random"), episodes=2, seed=1, time_limit_s=1.0)
+    """Three 1 s episodes of two policies with a rendezvous tolerance of 13 m, between
+    the episodes' final distances to p* (measured: nf 12.58, 12.96, 15.09 m; random
+    12.70, 13.06, 15.21 m), so the success counts differ and are not 0: nf 2/3,
+    random 1/3; each count is that of the episodes.csv rows, each interval Wilson's."""
+    cfg = HarnessConfig(policies=("nf", "random"), episodes=3, seed=1, time_limit_s=1.0,
+                        overrides=("rendezvous_tolerance_m=13.0",))
     res = compare(cfg, out=tmp_path, progress=False)
-    assert [r.policy for r in res.episodes] == ["nf", "nf", "random", "random"]
-    for e in range(2):
+    assert [r.policy for r in res.episodes] == ["nf"] * 3 + ["random"] * 3
+    for e in range(3):
         starts = [r.initial_poses for r in res.episodes if r.episode == e]
         np.testing.assert_array_equal(starts[0], starts[1])
     assert not np.array_equal(res.episodes[0].initial_poses, res.episodes[1].initial_poses)
     for name in ("episodes.csv", "summary.csv", "summary.md", "compare.png", "config.json"):
         assert (tmp_path / name).stat().st_size > 0
+    eps = list(csv.DictReader(open(tmp_path / "episodes.csv")))
+    for r in eps:  # success is the rule on the episode's own numbers
+        want = (float(r["final_max_distance_to_goal_m"]) <= 13.0
+                and r["connectivity_preserved"] == "True" and r["collisions"] == "0")
+        assert (r["success"] == "True") is want
     rows = list(csv.DictReader(open(tmp_path / "summary.csv")))
     assert [r["policy"] for r in rows] == ["nf", "random"]
-    assert all(float(r["success_rate"]) == 0.0 for r in rows)  # 1 s is far too short
-    assert [r["upright_count"] for r in rows] == ["2", "2"]  # nobody tips over in 1 s
-    assert all(r["tip_overs"] == "0" for r in csv.DictReader(open(tmp_path / "episodes.csv")))
+    assert [int(r["success_count"]) for r in rows] == [2, 1]
+    z = 1.959963984540054
+    for row in rows:
+        k = sum(r["success"] == "True" for r in eps if r["policy"] == row["policy"])
+        n = 3
+        assert int(row["success_count"]) == k and float(row["success_rate"]) == k / n
+        c = (k / n + z * z / (2 * n)) / (1 + z * z / n)
+        h = z / (1 + z * z / n) * np.sqrt(k / n * (1 - k / n) / n + z * z / (4 * n * n))
+        assert float(row["success_ci95_lo"]) == pytest.approx(c - h, abs=1e-9)
+        assert float(row["success_ci95_hi"]) == pytest.approx(c + h, abs=1e-9)
+    assert [r["upright_count"] for r in rows] == ["3", "3"]  # nobody tips over in 1 s
+    assert all(r["tip_overs"] == "0" for r in eps)
     md = (tmp_path / "summary.md").read_text()
     assert "| collision-free | upright |" in md.splitlines()[0]
-    assert md.startswith("| policy |") and "| nf | 2 |" in md and "| random | 2 |" in md
+    assert md.startswith("| policy |") and "| nf | 3 | 2/3 = 67 % [21, 94] |" in md
+    assert "| random | 3 | 1/3 = 33 % [6, 79] |" in md
     info = json.loads((tmp_path / "config.json").read_text())
-    assert info["episode_seeds"] == episode_seeds(1, 2)
+    assert info["episode_seeds"] == episode_seeds(1, 3)
 
 
 def test_summary_counts_episodes_with_a_tip_over_as_not_upright():

@@ -55,13 +55,32 @@ def test_compare_episode_is_the_run_bit_for_bit(tmp_path, kind):
             "--set", f"duration_s={T!r}"]
     for s in sets:
         argv += ["--set", s]
-    assert main(argv) in (0, 1)
+    assert main(argv) == 0  # no fault: the comparison is of two whole runs
     ref = read_run(tmp_path / "run")
+    assert ref.info["status"] == "ok" and res.episodes[0].fault is None
     assert ref.info["perturbations"] == ep.info["perturbations"] != []
     assert sorted(ref.arrays) == sorted(ep.arrays)
     for key, a in ref.arrays.items():
         np.testing.assert_array_equal(ep.arrays[key], a, err_msg=key)
     assert res.episodes[0].metrics["final_time_s"] == ref.metrics["final_time_s"]
+    # the episode's success, worked out by hand from the run's own arrays (not compare's code)
+    assert res.episodes[0].success is _kept_every_guarantee(ref)
+
+
+def _kept_every_guarantee(run) -> bool:
+    """Rendezvous (every robot within the tolerance of p* at the end), every initial edge
+    below R at every sample, no two bodies overlapping while avoidance is on."""
+    sc, p = run.scenario, run.pose[..., :2]
+    goal = np.array([sc.goal.x_m, sc.goal.y_m])
+    converged = bool(np.all(np.linalg.norm(p[-1] - goal, axis=1) <= sc.rendezvous_tolerance_m))
+    e = run.edges
+    edges = bool(np.all(np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1)
+                        < sc.constants.sensing_radius_m))
+    r = run.body_radius
+    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+    touch = (d < r[:, None] + r[None, :]) & ~np.eye(len(r), dtype=bool)
+    collided = bool(np.any(touch[run.collision_avoidance]))
+    return converged and edges and not collided
 
 
 def test_perturbations_change_the_comparison(tmp_path):

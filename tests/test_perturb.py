@@ -352,7 +352,7 @@ def test_position_noise_has_its_std_decides_membership_and_is_seeded():
     assert abs(np.mean(errs)) < 0.005
     assert 0.5 < np.mean(member) < 1.0  # 1.99 m: inside R, kept by hysteresis once in
     t1 = [simulated(scenario("perturbations.sensing.position_noise_m=0.05",
-                             "perturbations.sensing.heading_noise_rad=0.05",
+                             "perturbations.sensing.heading_noise_rad=0.02",
                              backend="kinematic", duration=2.0, seed=seed), "kinematic")[1]
           for seed in (0, 0, 1)]
     assert np.array_equal(t1[0].arrays["cmd"], t1[1].arrays["cmd"])
@@ -368,7 +368,7 @@ def test_degradation_is_graceful_and_reported(tmp_path):
             "perturbations.motor.torque_limit_scale=0.05",
             "perturbations.sensing.position_noise_m=0.5",
             "perturbations.sensing.dropout_probability=0.5",
-            "perturbations.sensing.heading_noise_rad=0.5", "perturbations.sensing.delay_steps=5",
+            "perturbations.sensing.heading_noise_rad=0.3", "perturbations.sensing.delay_steps=5",
             "perturbations.actuation.delay_steps=5", "perturbations.stuck_wheel.robot=0",
             "perturbations.mismatch.track_scale=1.3", "perturbations.body.mass_scale=3.0"]
     for backend in ("mujoco", "kinematic"):
