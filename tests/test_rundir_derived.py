@@ -1,0 +1,96 @@
+"""What the run folder's reader derives (rendezvous.run.rundir.RunData) and what the
+recorder stores (rendezvous.run.record), on hand-made samples with hand-worked answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rendezvous.run.record import Recorder, samples_of
+from rendezvous.run.rundir import RunData
+from rendezvous.scenario import load_scenario
+from rendezvous.sim.plants.base import PairValues
+
+T = np.array([0.0, 0.3, 0.7, 1.6, 2.0])  # uneven, so an index is not a time
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper")
+
+
+def data(sc, **arrays) -> RunData:
+    base = {"t": T, "pose": np.zeros((len(T), sc.n, 3))}
+    return RunData(path=None, scenario=sc, arrays=base | arrays)
+
+
+@pytest.mark.parametrize("on, off", [
+    ([True, True, True, False, False], 1.6),   # the first sample that is off
+    ([True, False, False, False, False], 0.3),
+    ([False, False, False, False, False], 0.0),
+    ([True, True, True, True, False], 2.0),
+    ([True] * 5, None),
+])
+def test_avoidance_off_time_is_the_first_sample_that_is_off(paper, on, off):
+    assert data(paper, collision_avoidance=np.array(on)).avoidance_off_time() == off
+
+
+def test_avoidance_off_time_of_a_run_without_the_bit_is_none(paper):
+    d = data(paper)
+    assert d.collision_avoidance.tolist() == [True] * 5 and d.avoidance_off_time() is None
+
+
+def test_defaults_and_names_come_from_the_scenario(paper):
+    d = data(paper)
+    assert d.informed.tolist() == [True, False, False, False, False, False]
+    assert d.body_radius.tolist() == [0.1] * 6
+    assert d.goal.tolist() == [0.0, 0.0, 0.0]
+    assert d.names == ("leader", "f1", "f2", "f3", "f4", "f5")
+    other = RunData(path=None, scenario=paper, arrays={"t": T, "pose": np.zeros((5, 3, 3))})
+    assert other.n == 3 and other.names == ("r0", "r1", "r2")
+
+
+def test_sparse_pairs_are_read_back_sample_by_sample(paper):
+    """A recorder told to store teams above 2 robots sparse: sample 0 has the pair (0, 2)
+    with 1.5 N, sample 1 none, sample 2 (1, 2) with 0.25 N and (0, 1) with 2.0 N; the
+    adjacency 0 -> 1 at sample 0 and 2 -> 0 at sample 2."""
+    rec = Recorder(n=3, samples=3, dense_max_n=2, spool=False)
+    force = [([[0, 2]], [1.5]), ([], []), ([[0, 1], [1, 2]], [2.0, 0.25])]
+    adj = [[[0, 1]], [], [[2, 0]]]
+    for k in range(3):
+        f_pairs, f_vals = force[k]
+        rec.add_sample({
+            "t": 0.5 * k, "pose": np.zeros((3, 3)),
+            "contact_force": PairValues(3, np.array(f_pairs, np.int32).reshape(-1, 2),
+                                        np.array(f_vals, float)),
+            "adjacency": PairValues(3, np.array(adj[k], np.int32).reshape(-1, 2),
+                                    symmetric=False)})
+    arrays = dict(rec.arrays())
+    assert arrays["contact_force_offsets"].tolist() == [0, 2, 2, 6]  # both directions
+    assert arrays["adjacency_offsets"].tolist() == [0, 1, 1, 2]
+    sc = load_scenario("paper", overrides=[
+        "robots=[{name='a', x_m=1.0, y_m=0.0, theta_rad=0.0, informed=true}, "
+        "{name='b', x_m=2.0, y_m=0.0, theta_rad=0.0}, {name='c', x_m=3.0, y_m=0.0, "
+        "theta_rad=0.0}]"])
+    d = RunData(path=None, scenario=sc, arrays=arrays)
+    dense = d.dense_pairs("contact_force")
+    want = np.zeros((3, 3, 3))
+    want[0, 0, 2] = want[0, 2, 0] = 1.5
+    want[2, 0, 1] = want[2, 1, 0] = 2.0
+    want[2, 1, 2] = want[2, 2, 1] = 0.25
+    np.testing.assert_array_equal(dense, want)
+    a = d.dense_pairs("adjacency")
+    assert a.dtype == bool and np.argwhere(a).tolist() == [[0, 0, 1], [2, 2, 0]]
+    pairs, values = d.pairs_at("contact_force", 2)
+    got = sorted(zip(map(tuple, pairs.tolist()), values.tolist(), strict=True))
+    assert got == [((0, 1), 2.0), ((1, 0), 2.0), ((1, 2), 0.25), ((2, 1), 0.25)]
+    pairs, values = d.pairs_at("adjacency", 1)
+    assert len(pairs) == 0 and values is None
+
+
+@pytest.mark.parametrize("steps, every, want", [(10, 3, [0, 3, 6, 9, 10]), (9, 3, [0, 3, 6, 9]),
+                                                (4, 1, [0, 1, 2, 3, 4]), (5, 7, [0, 5])])
+def test_recorded_steps_are_every_log_every_th_and_the_last(steps, every, want):
+    assert samples_of(steps, every) == len(want)
+    rec = Recorder(n=2, steps=steps, log_every=every)
+    assert [k for k in range(steps + 1) if rec.due(k)] == want
