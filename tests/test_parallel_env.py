@@ -69,14 +69,18 @@ def _true_rel(pose, i):
     return pose[:, :2] - pose[i, :2]
 
 
-@pytest.mark.parametrize("k", [5, 2])
-def test_an_agent_never_observes_a_robot_beyond_its_sensing_range(k):
+@pytest.mark.parametrize("name, k", [("paper", 5), ("paper", 2), ("paper-tree", 5)])
+def test_an_agent_never_observes_a_robot_beyond_its_sensing_range(name, k):
     """Checked against the physics' true poses: a slot holds a robot closer than R + h (the
     hysteresis band keeps one that was sensed), a robot enters only below R, every robot
-    within R is there (the K nearest of them when more), and followers never see the goal."""
-    sc = load_scenario("paper")
+    within R is there (the K nearest of them when more), and followers never see the goal.
+    A sensed robot is in N_i when the topology says so: every sensed robot (proximity), or
+    one of i's parents in the scenario's tree (``paper-tree``)."""
+    sc = load_scenario(name)
     big_r, h = sc.constants.sensing_radius_m, sc.constants.hysteresis_m
-    env = renv.parallel_env("paper", random_init=True, max_neighbours=k, time_limit=4.0)
+    parents = {(int(c), int(p)) for c, p in sc.tree_pairs()} if sc.topology == "tree" else None
+    env = renv.parallel_env(name, random_init=True, max_neighbours=k, time_limit=4.0)
+    differ = 0
     rng = np.random.default_rng(0)
     far = kept = 0
     for seed in range(3):
@@ -109,7 +113,12 @@ def test_an_agent_never_observes_a_robot_beyond_its_sensing_range(k):
                 far += int(np.sum(d >= big_r + h) - 1)
                 if agent != "leader":
                     assert np.all(o["goal_rel"] == 0.0) and o["informed"][0] == 0.0
-                    assert np.array_equal(o["neighbour_in_set"], o["neighbour_mask"])
+                    slots = [int(np.flatnonzero(np.all(rel == o["neighbour_rel"][s], axis=1))[0])
+                             if o["neighbour_mask"][s] else -1 for s in range(k)]
+                    want = [float(j >= 0 and (parents is None or (i, j) in parents))
+                            for j in slots]
+                    assert o["neighbour_in_set"].tolist() == want
+                    differ += int(want != o["neighbour_mask"].tolist())
                 else:
                     np.testing.assert_allclose(o["goal_rel"][:2], -pose[0, :2], atol=1e-12)
                 before[agent] = seen
@@ -118,6 +127,7 @@ def test_an_agent_never_observes_a_robot_beyond_its_sensing_range(k):
             if not env.agents:
                 break
     assert far > 0  # robots beyond the range existed and were left out
+    assert (differ > 0) == (name == "paper-tree")  # the tree leaves sensed robots out of N_i
 
 
 def test_rewards_team_and_individual_shares():
