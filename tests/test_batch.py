@@ -306,3 +306,26 @@ def test_cli_engine_choices_are_the_executor_engines():
     from rendezvous.lab.executor import ENGINES
 
     assert tuple(ENGINE_CHOICES) == tuple(ENGINES)
+
+
+def test_simulate_jobs_gives_every_world_its_own_single_run():
+    """Five kinematic worlds of the random policy with noisy sensing, seeds 0..4, in batches
+    of 2 (the last one short): each job comes back once, and its trajectory is the single
+    run of its own scenario and seed (its own policy and noise streams) bit for bit."""
+    from rendezvous.lab.batch import WorldJob, simulate_jobs
+
+    scs = [load_scenario("paper", overrides=["duration_s=0.4",
+                                             "perturbations.sensing.position_noise_m=0.03"],
+                         seed=s).for_backend("kinematic") for s in range(5)]
+    got = {}
+    for i, plant, traj, err in simulate_jobs([WorldJob(sc, "kinematic", "random") for sc in scs],
+                                             batch_size=2):
+        assert err is None and i not in got
+        got[i] = traj
+    assert sorted(got) == [0, 1, 2, 3, 4]
+    for i, sc in enumerate(scs):
+        rng = np.random.default_rng(sc.seed)
+        ref = simulate(sc, make_plant(sc, "kinematic", rng=rng), rng=rng, policy="random")
+        for key in ("pose", "cmd", "adjacency"):
+            np.testing.assert_array_equal(got[i].arrays[key], ref.arrays[key], err_msg=key)
+    assert not np.array_equal(got[0].arrays["cmd"], got[1].arrays["cmd"])
