@@ -318,7 +318,7 @@ def test_simulate_jobs_gives_every_world_its_own_single_run():
                                              "perturbations.sensing.position_noise_m=0.03"],
                          seed=s).for_backend("kinematic") for s in range(5)]
     got = {}
-    for i, plant, traj, err in simulate_jobs([WorldJob(sc, "kinematic", "random") for sc in scs],
+    for i, _plant, traj, err in simulate_jobs([WorldJob(sc, "kinematic", "random") for sc in scs],
                                              batch_size=2):
         assert err is None and i not in got
         got[i] = traj

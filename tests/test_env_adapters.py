@@ -121,7 +121,7 @@ def test_kinematic_vector_observation_is_the_runs_sensing(name):
     team = Team.of(sc)
     rng = np.random.default_rng(2)
     differ = 0
-    for step in range(40):
+    for _ in range(40):
         pose = venv.poses()
         for w in range(b):
             o = pipes[w].sense(pose[w], 0.0)
