@@ -15,6 +15,7 @@ per change, caught or not, the first failing test and the wall time.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -271,9 +272,10 @@ def run_change(k: int) -> tuple[bool, str, float]:
     try:
         apply(copy, edits)
         t0 = time.monotonic()
+        env = dict(os.environ, PYTHONPATH=str(copy))  # the copy, whatever is installed
         proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
                                "-m", "not slow", *tests], cwd=copy, capture_output=True,
-                              text=True)
+                              text=True, env=env)
         wall = time.monotonic() - t0
         failed = re.findall(r"^FAILED (\S+)", proc.stdout, flags=re.M)
         return proc.returncode != 0, failed[0] if failed else proc.stdout.strip()[-200:], wall
