@@ -1,4 +1,7 @@
-"""Mutation testing of the core, the sweep's bookkeeping and the env's action mapping.
+"""Mutation testing of the core, the sweep's bookkeeping, the env's action mapping and
+(issue 29) what a user's conclusion rests on beyond them: perturbations, the pipeline,
+sensing, the policies, compare, the env adapters, the recorder and the run folder, the
+MuJoCo plant's numpy path.
 
     .venv/bin/python scripts/mutation.py                  # every module of the scope
     .venv/bin/python scripts/mutation.py control motor    # some modules (names below)
@@ -59,6 +62,60 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
         "rendezvous.env.dmc.xǁRendezvousTaskǁcommand_to_action__mutmut_*")),
     "local_view": ("rendezvous/policies/base.py",
                    ("rendezvous.policies.base.x_local_view__mutmut_*",)),
+    # ---- issue 29: what a user's conclusion rests on beyond the core
+    # the plant-side perturbations (the schema's validation, parse_perturbations and the
+    # _check_* helpers, is its own module below: it decides what is refused, not what runs)
+    "perturb": ("rendezvous/scenario/perturb.py", tuple(
+        f"rendezvous.scenario.perturb.{f}__mutmut_*" for f in (
+            "x_plant_perturbation", "x__mask", "x_substream", "xǁPerturbationsǁactive",
+            "xǁPerturbationsǁplant_only", "xǁStuckWheelǁwheel_index"))),
+    "perturb_schema": ("rendezvous/scenario/perturb.py", tuple(
+        f"rendezvous.scenario.perturb.x_{f}__mutmut_*" for f in (
+            "parse_perturbations", "_parse_patches", "_check_number", "_check_int",
+            "_check_range", "_check_choice", "_check_table", "_check_keys",
+            "_check_robot_ref", "_check_robots"))),
+    "pipeline": ("rendezvous/run/pipeline.py", ("rendezvous.run.pipeline.*",)),
+    "sensing": ("rendezvous/core/sensing.py", ("rendezvous.core.sensing.*",)),
+    "policy_base": ("rendezvous/policies/base.py", (
+        "rendezvous.policies.base.x_neighbour_rows__mutmut_*",
+        "rendezvous.policies.base.xǁTeamǁ*", "rendezvous.policies.base.xǁObservationǁ*")),
+    "policy_registry": ("rendezvous/policies/__init__.py", ("rendezvous.policies.*",)),
+    "nf": ("rendezvous/policies/nf.py", ("rendezvous.policies.nf.*",)),
+    "baselines": ("rendezvous/policies/baselines.py", ("rendezvous.policies.baselines.*",)),
+    "ji_egerstedt": ("rendezvous/policies/ji_egerstedt.py",
+                     ("rendezvous.policies.ji_egerstedt.*",)),
+    "robust": ("rendezvous/policies/robust.py", ("rendezvous.policies.robust.*",)),
+    # compare's rule, counts, intervals and tables; left out: the driver (compare,
+    # _compare: the executor), the figure (compare_figure, _figure: Matplotlib)
+    "compare": ("rendezvous/lab/compare.py", tuple(
+        f"rendezvous.lab.compare.x_{f}__mutmut_*" for f in (
+            "_check_config", "episode_seeds", "run_episode", "episode_scenario", "score_run",
+            "_episode_result", "_stats", "summarize", "_pm", "format_markdown", "_csv",
+            "_episode_rows", "write_outputs"))),
+    # the env adapters; left out: render / close (the GL context)
+    "parallel": ("rendezvous/env/parallel.py", tuple(
+        f"rendezvous.env.parallel.{f}__mutmut_*" for f in (
+            "xǁRendezvousParallelEnvǁ__init__", "xǁRendezvousParallelEnvǁobservation_space",
+            "xǁRendezvousParallelEnvǁaction_space", "xǁRendezvousParallelEnvǁ_check_agent",
+            "xǁRendezvousParallelEnvǁreset", "xǁRendezvousParallelEnvǁstep",
+            "xǁRendezvousParallelEnvǁ_split", "xǁRendezvousParallelEnvǁ_infos",
+            "xǁRendezvousParallelEnvǁstate", "xǁAgentPolicyǁ*", "x_parallel_env",
+            "x_agent_policy"))),
+    "vector": ("rendezvous/env/vector.py", ("rendezvous.env.vector.*",)),
+    "vector_base": ("rendezvous/env/vector_base.py", ("rendezvous.env.vector_base.*",)),
+    "kinematic_vector": ("rendezvous/env/kinematic_vector.py",
+                         ("rendezvous.env.kinematic_vector.*",)),
+    "record": ("rendezvous/run/record.py", ("rendezvous.run.record.*",)),
+    "rundir": ("rendezvous/run/rundir.py", ("rendezvous.run.rundir.*",)),
+    # the MuJoCo plant's numpy path (the reference loop and what it applies and reports);
+    # left out: the compiled path's set-up (_init_fast_path, _fast_args, _step_fast,
+    # _after_fast, batch_args: their kernels are numba code mutmut does not mutate)
+    "mujoco_plant": ("rendezvous/sim/plants/mujoco.py", tuple(
+        f"rendezvous.sim.plants.mujoco.xǁMujocoPlantǁ{f}__mutmut_*" for f in (
+            "_step_period", "_pair_values", "_no_jam_in_period", "_apply_stuck",
+            "_apply_patches", "effort", "wheel_mu", "slip", "_add_contact_forces",
+            "contact_forces", "_contact_pairs_now", "record", "set_poses", "pose", "reset",
+            "_fail", "_check", "step"))),
 }
 
 SURVIVED = {0}
