@@ -105,8 +105,22 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
     "vector_base": ("rendezvous/env/vector_base.py", ("rendezvous.env.vector_base.*",)),
     "kinematic_vector": ("rendezvous/env/kinematic_vector.py",
                          ("rendezvous.env.kinematic_vector.*",)),
-    "record": ("rendezvous/run/record.py", ("rendezvous.run.record.*",)),
-    "rundir": ("rendezvous/run/rundir.py", ("rendezvous.run.rundir.*",)),
+    # what the recorder stores and the run folder's reader derives; left out: the
+    # recording's size checks and estimates (estimate_recording, check_recording,
+    # Recorder._start: issue 28's resource bounds), the spool's file lifecycle
+    # (RecordedArrays, flush, close), the writer's file plumbing (atomic_savez,
+    # write_run_dir, write_run_files, dumps_json) and the validation of a folder read
+    # from disk (check_arrays, read_run, _read_json, _npz_sizes: what is refused, pinned
+    # by the property tests of tests/test_fuzz.py and tests/test_hostile.py)
+    "record": ("rendezvous/run/record.py", tuple(
+        f"rendezvous.run.record.{f}__mutmut_*" for f in (
+            "x_samples_of", "xǁRecorderǁdue", "xǁRecorderǁadd", "xǁRecorderǁadd_sample",
+            "xǁRecorderǁarrays", "xǁ_Sparseǁadd", "xǁ_Fixedǁadd", "xǁ_Fixedǁarray",
+            "xǁ_Raggedǁadd", "xǁ_Raggedǁarray"))),
+    "rundir": ("rendezvous/run/rundir.py", tuple(
+        f"rendezvous.run.rundir.{f}__mutmut_*" for f in (
+            "x__status", "xǁRunDataǁ_get", "xǁRunDataǁavoidance_off_time",
+            "xǁRunDataǁpair_series", "xǁRunDataǁpairs_at", "xǁRunDataǁdense_pairs"))),
     # the MuJoCo plant's numpy path (the reference loop and what it applies and reports);
     # left out: the compiled path's set-up (_init_fast_path, _fast_args, _step_fast,
     # _after_fast, batch_args: their kernels are numba code mutmut does not mutate)

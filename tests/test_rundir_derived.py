@@ -94,3 +94,31 @@ def test_recorded_steps_are_every_log_every_th_and_the_last(steps, every, want):
     assert samples_of(steps, every) == len(want)
     rec = Recorder(n=2, steps=steps, log_every=every)
     assert [k for k in range(steps + 1) if rec.due(k)] == want
+
+
+def test_recorded_per_robot_arrays_win_over_the_scenario_and_get_their_dtype(paper):
+    """informed given as 0/1 integers reads back as bools; radii and the goal recorded
+    (another team size, another goal) are what the reader gives, not the scenario's."""
+    d = data(paper, informed=np.array([0, 1, 0, 0, 0, 1]),
+             body_radius=np.array([0.1, 0.12, 0.1, 0.1, 0.1, 0.15], dtype=np.float32),
+             goal=np.array([1, -2, 0]), edges=np.array([[2, 1], [3, 2]], dtype=np.int32))
+    assert d.informed.dtype == bool and d.informed.tolist() == [False, True, False, False,
+                                                                 False, True]
+    assert d.body_radius.dtype == np.float64
+    np.testing.assert_allclose(d.body_radius, [0.1, 0.12, 0.1, 0.1, 0.1, 0.15], rtol=1e-7)
+    assert d.goal.dtype == np.float64 and d.goal.tolist() == [1.0, -2.0, 0.0]
+    assert d.edges.dtype == np.intp and d.edges.tolist() == [[2, 1], [3, 2]]
+
+
+def test_dense_pairs_of_a_small_team(paper):
+    adj = np.zeros((5, 6, 6), dtype=bool)
+    adj[2, 1, 0] = adj[2, 3, 1] = True
+    force = np.zeros((5, 6, 6))
+    force[3, 0, 4] = force[3, 4, 0] = 0.75
+    d = data(paper, adjacency=adj, contact_force=force)
+    pairs, values = d.pairs_at("adjacency", 2)
+    assert pairs.tolist() == [[1, 0], [3, 1]] and values is None
+    pairs, values = d.pairs_at("contact_force", 3)
+    assert pairs.tolist() == [[0, 4], [4, 0]] and values.tolist() == [0.75, 0.75]
+    assert d.pairs_at("slip", 0) is None and d.pair_series("adjacency") is None
+    assert d.dense_pairs("adjacency") is adj or np.array_equal(d.dense_pairs("adjacency"), adj)
