@@ -122,3 +122,39 @@ def test_dense_pairs_of_a_small_team(paper):
     assert pairs.tolist() == [[0, 4], [4, 0]] and values.tolist() == [0.75, 0.75]
     assert d.pairs_at("slip", 0) is None and d.pair_series("adjacency") is None
     assert d.dense_pairs("adjacency") is adj or np.array_equal(d.dense_pairs("adjacency"), adj)
+
+
+def test_run_status_of_a_trajectory():
+    from rendezvous.errors import SimulationError
+    from rendezvous.run.loop import Trajectory
+    from rendezvous.run.rundir import _status
+
+    assert _status(Trajectory(arrays={}, fault=None, wall_time_s=0.0)) == "ok"
+    fault = SimulationError("boom", time_s=1.0)
+    assert _status(Trajectory(arrays={}, fault=fault, wall_time_s=0.0)) == "fault"
+    assert _status(Trajectory(arrays={}, fault=fault, wall_time_s=0.0, interrupted=2)) \
+        == "interrupted"
+
+
+def test_dense_pairs_refuse_above_max_bytes_exactly(paper):
+    """3 samples of 6 x 6: 108 entries, 108 bytes as bools, 864 as floats."""
+    from rendezvous.run.rundir import RunDirError
+
+    pairs = np.array([[0, 1], [1, 0]], dtype=np.int32)
+    offsets = np.array([0, 2, 2, 2], dtype=np.int32)  # stored int32: read as int64
+    t3 = {"t": T[:3], "pose": np.zeros((3, 6, 3))}
+    d = RunData(path=None, scenario=paper, arrays=t3 | {
+        "adjacency_pairs": pairs, "adjacency_offsets": offsets, "contact_force_pairs": pairs,
+        "contact_force_values": np.array([0.5, 0.5]), "contact_force_offsets": offsets})
+    assert d.pair_series("adjacency")[2].dtype == np.int64
+    assert d.dense_pairs("adjacency", max_bytes=108).sum() == 2
+    with pytest.raises(RunDirError):
+        d.dense_pairs("adjacency", max_bytes=107)
+    assert d.dense_pairs("contact_force", max_bytes=864).sum() == 1.0
+    with pytest.raises(RunDirError):
+        d.dense_pairs("contact_force", max_bytes=863)
+    assert d.dense_pairs("slip") is None
+    half = RunData(path=None, scenario=paper, arrays=t3 | {"adjacency_pairs": pairs})
+    assert half.pair_series("adjacency") is None  # pairs without offsets: not a series
+    half = RunData(path=None, scenario=paper, arrays=t3 | {"adjacency_offsets": offsets})
+    assert half.pair_series("adjacency") is None
