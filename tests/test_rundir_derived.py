@@ -158,3 +158,15 @@ def test_dense_pairs_refuse_above_max_bytes_exactly(paper):
     assert half.pair_series("adjacency") is None  # pairs without offsets: not a series
     half = RunData(path=None, scenario=paper, arrays=t3 | {"adjacency_offsets": offsets})
     assert half.pair_series("adjacency") is None
+
+
+def test_a_sparse_series_with_no_pair_at_all_keeps_its_dtypes_and_shapes():
+    rec = Recorder(n=3, samples=2, dense_max_n=2, spool=False)
+    for k in range(2):
+        rec.add_sample({"t": 0.5 * k, "contact_force": PairValues(
+            3, np.zeros((0, 2), np.int32), np.zeros(0, np.float32))})
+    a = rec.arrays()
+    assert a["contact_force_pairs"].shape == (0, 2) and a["contact_force_pairs"].dtype == np.int32
+    assert a["contact_force_values"].shape == (0,)
+    assert a["contact_force_values"].dtype == np.float64
+    assert a["contact_force_offsets"].tolist() == [0, 0, 0]
