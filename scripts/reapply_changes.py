@@ -1,5 +1,6 @@
 """Reapply, one at a time in a scratch copy, the wrong implementations of issue 18's
-table and run the fast tests on each: every one must be caught.
+table and of issue 29 (beyond the core) and run the fast tests on each: every one must
+be caught.
 
     .venv/bin/python scripts/reapply_changes.py            # every change
     .venv/bin/python scripts/reapply_changes.py 3 5        # some (numbers below)
@@ -14,6 +15,7 @@ per change, caught or not, the first failing test and the wall time.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -23,6 +25,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+TARGETS = "tests/test_perturb_targets.py"
 
 # (what, [(file, old, new), ...], test files)
 CHANGES = [
@@ -62,12 +66,12 @@ CHANGES = [
        "            grid[i, j] = 1.0 - rate\n")],
      ["tests/test_sweep_report.py", "tests/test_sweep.py"]),
     ("off-by-one in max_runs",
-     [("rendezvous/lab/sweep.py", "        todo = todo[:max_runs]",
-       "        todo = todo[:max_runs + 1]")],
+     [("rendezvous/lab/sweep.py", "        todo = seed_major(todo, runs)[:max_runs]",
+       "        todo = seed_major(todo, runs)[:max_runs + 1]")],
      ["tests/test_sweep_report.py", "tests/test_sweep.py"]),
     ("off-by-one in max_runs (one short)",
-     [("rendezvous/lab/sweep.py", "        todo = todo[:max_runs]",
-       "        todo = todo[:max_runs - 1]")],
+     [("rendezvous/lab/sweep.py", "        todo = seed_major(todo, runs)[:max_runs]",
+       "        todo = seed_major(todo, runs)[:max_runs - 1]")],
      ["tests/test_sweep_report.py", "tests/test_sweep.py"]),
     ("env action mapped through abs() before the motor (the command)",
      [("rendezvous/env/dmc.py", "        physics.set_command(applied)",
@@ -77,6 +81,167 @@ CHANGES = [
      [("rendezvous/env/dmc.py", "        a = np.clip(a, -1.0, 1.0)\n        if self.action_mode",
        "        a = np.abs(np.clip(a, -1.0, 1.0))\n        if self.action_mode")],
      ["tests/test_env_actions.py"]),
+    # ---- issue 29: beyond the core (perturbations, pipeline, sensing, policies, compare,
+    # env adapters, record / rundir, the MuJoCo plant's patches, engines and workers)
+    ("friction scale on every robot when the perturbation names some (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "    mu = np.where(_mask(n, fr.robots), mu * fr.wheel_mu_scale, mu)",
+       "    mu = mu * fr.wheel_mu_scale")],
+     [TARGETS]),
+    ("friction spread of half the width (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "uniform(1.0 - fr.wheel_mu_spread,\n" + " " * 54 + "1.0 + fr.wheel_mu_spread, n)",
+       "uniform(1.0 - fr.wheel_mu_spread / 2,\n" + " " * 54
+       + "1.0 + fr.wheel_mu_spread / 2, n)")],
+     [TARGETS]),
+    ("stall torque scaled on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py", "        if m_mo[i] and mo.stall_torque_scale != 1.0:",
+       "        if mo.stall_torque_scale != 1.0:")],
+     [TARGETS]),
+    ("no-load speed scaled on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py", "        if m_mo[i] and mo.no_load_speed_scale != 1.0:",
+       "        if mo.no_load_speed_scale != 1.0:")],
+     [TARGETS]),
+    ("wheel-speed limit scaled on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "        if m_mo[i] and mo.wheel_speed_limit_scale != 1.0:",
+       "        if mo.wheel_speed_limit_scale != 1.0:")],
+     [TARGETS]),
+    ("torque limit on every robot when the motor table names some (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "        scale = np.where(m_mo, mo.torque_limit_scale, 1.0)",
+       "        scale = np.full(n, mo.torque_limit_scale)")],
+     [TARGETS]),
+    ("torque limit of the believed stall torque, not the model's (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "        torque_limit = np.array([r.stall_torque_nm for r in model]) * scale",
+       "        torque_limit = np.array([r.stall_torque_nm for r in robots]) * scale")],
+     [TARGETS]),
+    ("wheel-radius mismatch seen by the driver on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "        wheel_radius_scale=np.where(m_mi, mi.wheel_radius_scale, 1.0),",
+       "        wheel_radius_scale=np.full(n, mi.wheel_radius_scale),")],
+     [TARGETS]),
+    ("track mismatch on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py", "        if m_mi[i] and mi.track_scale != 1.0:",
+       "        if mi.track_scale != 1.0:")],
+     [TARGETS]),
+    ("mass scaled on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py", "        if m_bo[i] and bo.mass_scale != 1.0:",
+       "        if bo.mass_scale != 1.0:")],
+     [TARGETS]),
+    ("inertia scaled on every robot (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "        inertia_scale=np.where(m_bo, bo.inertia_scale, 1.0),",
+       "        inertia_scale=np.full(n, bo.inertia_scale),")],
+     [TARGETS]),
+    ("stuck wheel always the left one (perturb.py)",
+     [("rendezvous/scenario/perturb.py",
+       "    stuck = ((sw.robot, sw.wheel_index, sw.time_s),) if sw.robot >= 0 else ()",
+       "    stuck = ((sw.robot, 0, sw.time_s),) if sw.robot >= 0 else ()")],
+     [TARGETS]),
+    ("heading noise drawn with the position noise's std (pipeline.py)",
+     [("rendezvous/run/pipeline.py", "                0.0, self._sp.heading_noise_rad, self.n))",
+       "                0.0, self._sp.position_noise_m, self.n))")],
+     [TARGETS]),
+    ("position noise std taken per distance, not per axis (sensing.py)",
+     [("rendezvous/core/sensing.py",
+       "            rel = rel + self._noise_rng.normal(0.0, self.noise, size=rel.shape)",
+       "            rel = rel + self._noise_rng.normal(0.0, self.noise / np.sqrt(2.0), "
+       "size=rel.shape)")],
+     [TARGETS]),
+    ("dropout keeps with the probability instead of losing (sensing.py)",
+     [("rendezvous/core/sensing.py",
+       "            lost = self._drop_rng.random(len(cand)) < self.dropout",
+       "            lost = self._drop_rng.random(len(cand)) > self.dropout")],
+     [TARGETS]),
+    ("sensing delay one period too long (pipeline.py)",
+     [("rendezvous/run/pipeline.py",
+       "        self._seen: deque = deque(maxlen=self._sp.delay_steps + 1)",
+       "        self._seen: deque = deque(maxlen=self._sp.delay_steps + 2)")],
+     [TARGETS]),
+    ("actuation delay one period short (pipeline.py)",
+     [("rendezvous/run/pipeline.py",
+       "        return self._queue.popleft() if len(self._queue) > self.actuation_delay_steps",
+       "        return self._queue.popleft() if len(self._queue) >= self.actuation_delay_steps")],
+     [TARGETS]),
+    ("floor patch: squared distance against the radius (mujoco.py, numpy path)",
+     [("rendezvous/sim/plants/mujoco.py", "        inside = d2 < pat[:, 2] ** 2",
+       "        inside = d2 < pat[:, 2]")],
+     [TARGETS, "tests/test_fast_path.py"]),
+    ("floor patch: squared distance against the radius (_fastloop.py, compiled path)",
+     [("rendezvous/sim/plants/_fastloop.py",
+       "                if dx * dx + dy * dy < patches[k, 2] ** 2 and patches[k, 3] < mu:",
+       "                if dx * dx + dy * dy < patches[k, 2] and patches[k, 3] < mu:")],
+     [TARGETS, "tests/test_fast_path.py"]),
+    ("floor patch: centre read as (y, x) (mujoco.py, numpy path)",
+     [("rendezvous/sim/plants/mujoco.py",
+       "        d2 = np.sum((xy[..., None, :] - pat[:, :2]) ** 2, axis=-1)  # (N, 2, P)",
+       "        d2 = np.sum((xy[..., None, :] - pat[:, 1::-1]) ** 2, axis=-1)  # (N, 2, P)")],
+     [TARGETS]),
+    ("consensus stops on the squared distance (baselines.py)",
+     [("rendezvous/policies/baselines.py", "    moving = dist > stop\n",
+       "    moving = dist * dist > stop\n")],
+     ["tests/test_policy_thresholds.py"]),
+    ("Ji-Egerstedt leader stops only strictly inside its stop radius (ji_egerstedt.py)",
+     [("rendezvous/policies/ji_egerstedt.py", "        lead[gd <= cfg.stop_radius_m] = 0.0",
+       "        lead[gd < cfg.stop_radius_m] = 0.0")],
+     ["tests/test_policy_thresholds.py"]),
+    ("barrier leader's stop radius about its centre, not its offset point (baselines.py)",
+     [("rendezvous/policies/baselines.py",
+       "        far = np.linalg.norm(goal, axis=1) > cfg.stop_radius_m",
+       "        far = np.linalg.norm(view.goal_rel[:, :2], axis=1) > cfg.stop_radius_m")],
+     ["tests/test_policy_thresholds.py"]),
+    ("compare counts success from converged alone (compare.py)",
+     [("rendezvous/lab/compare.py",
+       '    success = bool(metrics["first_broken_guarantee"] is None and not '
+       'metrics["nan_detected"]\n                   and fault is None)',
+       '    success = bool(metrics["converged"])')],
+     ["tests/test_compare_rule.py"]),
+    ("compare's intervals over every policy's episodes (compare.py)",
+     [("rendezvous/lab/compare.py", "            lo, hi = wilson_interval(k, n)",
+       "            lo, hi = wilson_interval(k, len(results))")],
+     ["tests/test_compare_rule.py"]),
+    ("PettingZoo neighbour_in_set taken from neighbour_mask (parallel.py)",
+     [("rendezvous/env/parallel.py",
+       '                "neighbour_in_set": np.array(obs["neighbour_in_set"][i]),',
+       '                "neighbour_in_set": np.array(obs["neighbour_mask"][i]),')],
+     ["tests/test_env_adapters.py"]),
+    ("kinematic vector env's wheel speeds with omega L, not omega L / 2 (kinematic_vector.py)",
+     [("rendezvous/env/kinematic_vector.py", "        half = 0.5 * self._track * cmd[..., 1]",
+       "        half = self._track * cmd[..., 1]")],
+     ["tests/test_env_adapters.py"]),
+    ("kinematic vector env's wheel actions: omega over 2 L (kinematic_vector.py)",
+     [("rendezvous/env/kinematic_vector.py",
+       "        return np.stack([0.5 * r * (wl + wr), r * (wr - wl) / track], axis=-1)",
+       "        return np.stack([0.5 * r * (wl + wr), 0.5 * r * (wr - wl) / track], axis=-1)")],
+     ["tests/test_env_adapters.py"]),
+    ("MuJoCo vector env re-seeds every world with the first seed (vector.py)",
+     [("rendezvous/env/vector.py", "                env.task.reseed(seeds[b])",
+       "                env.task.reseed(seeds[0])")],
+     ["tests/test_env_adapters.py"]),
+    ("run folder's avoidance-off time is the first sample (rundir.py)",
+     [("rendezvous/run/rundir.py", "        return float(self.t[int(np.argmax(~on))])",
+       "        return float(self.t[0])")],
+     ["tests/test_rundir_derived.py"]),
+    ("recorder drops the last step when log_every does not divide the steps (record.py)",
+     [("rendezvous/run/record.py", "        return k % self._log_every == 0 or k == self._steps",
+       "        return k % self._log_every == 0")],
+     ["tests/test_rundir_derived.py"]),
+    ("process pool refills with the last task instead of the next (executor.py)",
+     [("rendezvous/lab/executor.py",
+       "                            pending.add(pool.submit(fn, nxt))",
+       "                            pending.add(pool.submit(fn, task))")],
+     ["tests/test_batch.py::test_compare_engine_batch_gives_the_process_episodes"]),
+    ("batch engine seeds every world of a batch with the first world's seed (lab/batch.py)",
+     [("rendezvous/lab/batch.py",
+       "            rngs = [np.random.default_rng(sc.seed) for sc in scs]",
+       "            rngs = [np.random.default_rng(scs[0].seed) for sc in scs]")],
+     ["tests/test_batch.py::test_simulate_jobs_gives_every_world_its_own_single_run"]),
+    ("batch engine drops the last world of every batch (lab/batch.py)",
+     [("rendezvous/lab/batch.py", "            idx = members[start:start + batch_size]",
+       "            idx = members[start:start + batch_size - 1]")],
+     ["tests/test_batch.py::test_simulate_jobs_gives_every_world_its_own_single_run"]),
 ]
 
 
@@ -107,9 +272,10 @@ def run_change(k: int) -> tuple[bool, str, float]:
     try:
         apply(copy, edits)
         t0 = time.monotonic()
+        env = dict(os.environ, PYTHONPATH=str(copy))  # the copy, whatever is installed
         proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
                                "-m", "not slow", *tests], cwd=copy, capture_output=True,
-                              text=True)
+                              text=True, env=env)
         wall = time.monotonic() - t0
         failed = re.findall(r"^FAILED (\S+)", proc.stdout, flags=re.M)
         return proc.returncode != 0, failed[0] if failed else proc.stdout.strip()[-200:], wall
