@@ -1,6 +1,6 @@
 # Quick start: `make demo` and `make test`. Both create .venv on first use: `make demo`
 # installs the package (what the demo runs), `make test` adds the test extra (pytest and
-# the optional parts the suite exercises: PettingZoo, Gymnasium, Ray, MuJoCo Warp).
+# the optional parts the suite exercises: PettingZoo, Gymnasium, Ray, MuJoCo Warp, Sphinx).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
