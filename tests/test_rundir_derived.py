@@ -170,3 +170,30 @@ def test_a_sparse_series_with_no_pair_at_all_keeps_its_dtypes_and_shapes():
     assert a["contact_force_values"].shape == (0,)
     assert a["contact_force_values"].dtype == np.float64
     assert a["contact_force_offsets"].tolist() == [0, 0, 0]
+
+
+THREE = ("robots=[{name='a', x_m=1.0, y_m=0.0, theta_rad=0.0, informed=true}, "
+         "{name='b', x_m=1.5, y_m=0.0, theta_rad=0.0}, {name='c', x_m=1.5, y_m=0.6, "
+         "theta_rad=0.0}]")
+
+
+def test_recorder_add_stores_the_step_under_its_names_and_the_directed_graph():
+    """Three robots within R: followers b and c sense everyone, a senses nobody, so the
+    sensed graph is (b, a), (b, c), (c, a), (c, b) and its undirected version a triangle,
+    lambda2 = 3. Stored sparse (teams above 2): the adjacency keeps its direction."""
+    from rendezvous.run.pipeline import Pipeline
+
+    sc = load_scenario("paper", overrides=[THREE]).for_backend("kinematic")
+    pipe = Pipeline(sc, rng=np.random.default_rng(0))
+    pose = sc.poses()
+    rec = Recorder(n=3, steps=2, log_every=1, dense_max_n=2)
+    for k in range(3):
+        rec.add(k, 0.02 * k, pose, pipe.step(pose, 0.02 * k), {})
+    a = rec.arrays()
+    for key in ("t", "pose", "cmd", "cmd_limited", "cmd_applied", "phi",
+                "collision_avoidance", "lambda2"):
+        assert key in a, key
+    assert a["phi"].shape == (3, 3) and np.all(np.isfinite(a["phi"]))
+    np.testing.assert_allclose(a["lambda2"], 3.0, rtol=1e-12)
+    got = a["adjacency_pairs"][a["adjacency_offsets"][0]:a["adjacency_offsets"][1]]
+    assert sorted(map(tuple, got.tolist())) == [(1, 0), (1, 2), (2, 0), (2, 1)]
