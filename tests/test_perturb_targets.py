@@ -304,3 +304,39 @@ def test_actuation_delay_is_an_exact_shift_of_the_commands():
     assert np.all(out[0] == 0) and np.all(out[1] == 0)
     for k in range(2, 7):
         assert np.array_equal(out[k], cmds[k - 2])
+
+
+def test_plant_figures_by_hand_with_every_scale_at_2_on_one_robot():
+    """Every scale at 2 (the top of the mismatch ranges) on f1 alone: f1's model figures
+    are twice the scenario's, its driver's no-load speed and wheel limit too, its torque
+    clamp 0.3 x its doubled stall torque (0.9 N m); the others keep the scenario's figures.
+    With no perturbation, no generator is needed and the robots come back as they are."""
+    from rendezvous.scenario.perturb import (
+        Perturbations,
+        parse_perturbations,
+        plant_perturbation,
+    )
+
+    sc = load_scenario("paper")
+    robots = sc.physics()
+    doc = {"motor": {"stall_torque_scale": 2.0, "no_load_speed_scale": 2.0,
+                     "wheel_speed_limit_scale": 2.0, "torque_limit_scale": 0.3,
+                     "robots": ["f1"]},
+           "mismatch": {"wheel_radius_scale": 2.0, "track_scale": 2.0, "robots": ["f1"]},
+           "body": {"mass_scale": 2.0, "inertia_scale": 2.0, "robots": ["f1"]},
+           "friction": {"wheel_mu_scale": 2.0, "robots": ["f1"]}}
+    pert, _ = parse_perturbations(doc, names=[r.name for r in sc.robots],
+                                  workspace_radius_m=50.0)
+    pp = plant_perturbation(robots, pert)  # no spread: no generator needed
+    r0, m1, d1 = robots[0], pp.model_robots[1], pp.driver_robots[1]
+    assert (m1.stall_torque_nm, m1.wheel_radius_m, m1.track_m, m1.mass_kg,
+            m1.wheel_friction) == (3.0, 0.066, 0.32, 2.0, 2.0)
+    assert (d1.no_load_speed_radps, d1.wheel_speed_max_radps) == (2 * NO_LOAD_RADPS, 12.0)
+    assert pp.model_robots[0] == r0 and pp.driver_robots[2] == robots[2]
+    np.testing.assert_allclose(pp.torque_limit_nm, [1.5, 0.9, 1.5, 1.5, 1.5, 1.5], rtol=1e-12)
+    assert pp.inertia_scale.tolist() == [1.0, 2.0, 1.0, 1.0, 1.0, 1.0]
+    assert pp.wheel_radius_scale.tolist() == [1.0, 2.0, 1.0, 1.0, 1.0, 1.0]
+    assert pp.driver_track_m.tolist() == [0.16] * 6
+    none = plant_perturbation(robots, Perturbations())
+    assert none.model_robots == robots and none.driver_robots == robots
+    assert none.torque_limit_nm is None and none.stuck_wheels == () and none.patches.shape == (0, 4)
