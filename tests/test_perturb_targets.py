@@ -340,3 +340,18 @@ def test_plant_figures_by_hand_with_every_scale_at_2_on_one_robot():
     none = plant_perturbation(robots, Perturbations())
     assert none.model_robots == robots and none.driver_robots == robots
     assert none.torque_limit_nm is None and none.stuck_wheels == () and none.patches.shape == (0, 4)
+
+
+def test_substream_is_the_seed_sequence_with_the_names_key_appended():
+    """The derivation by hand: the child of the run's SeedSequence whose spawn key gets
+    0x5EED0000 + (crc32(name) & 0xFFFF) appended (so one seed gives one noise realization
+    across versions: changing it changes every seeded perturbed run)."""
+    import zlib
+
+    rng = np.random.default_rng(1234)
+    for name in ("friction", "sensing.position", "sensing.heading"):
+        key = 0x5EED0000 + (zlib.crc32(name.encode()) & 0xFFFF)
+        ss = np.random.SeedSequence(entropy=1234, spawn_key=(key,))
+        want = np.random.Generator(np.random.PCG64(ss)).random(4)
+        np.testing.assert_array_equal(substream(rng, name).random(4), want)
+    assert rng.random() == np.random.default_rng(1234).random()  # rng is not advanced
