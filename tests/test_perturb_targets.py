@@ -355,3 +355,16 @@ def test_substream_is_the_seed_sequence_with_the_names_key_appended():
         want = np.random.Generator(np.random.PCG64(ss)).random(4)
         np.testing.assert_array_equal(substream(rng, name).random(4), want)
     assert rng.random() == np.random.default_rng(1234).random()  # rng is not advanced
+
+
+def test_stuck_wheel_of_robot_0_is_a_stuck_wheel():
+    """Robot index 0 (the leader) is a robot, -1 is none."""
+    from rendezvous.scenario.perturb import parse_perturbations, plant_perturbation
+
+    sc = load_scenario("paper")
+    names = [r.name for r in sc.robots]
+    for ref, want in ((0, ((0, 1, 0.5),)), ("leader", ((0, 1, 0.5),)), (-1, ())):
+        pert, _ = parse_perturbations(
+            {"stuck_wheel": {"robot": ref, "wheel": "right", "time_s": 0.5}}, names=names,
+            workspace_radius_m=50.0)
+        assert plant_perturbation(sc.physics(), pert).stuck_wheels == want
