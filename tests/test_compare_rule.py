@@ -133,3 +133,73 @@ def test_counts_and_wilson_intervals_of_several_policies(two, tmp_path):
     summ = list(csv.DictReader(open(tmp_path / "summary.csv")))
     assert [int(r["success_count"]) for r in summ] == [2, 2, 0]
     assert [int(r["collision_free_count"]) for r in summ] == [2, 4, 0]
+
+
+def episode_with_dir(two, name, e, kind, run_dir):
+    sc, plant = two
+    arrays = {"t": np.arange(5) * 0.5, "pose": poses(kind), "cmd": np.zeros((5, 2, 2)),
+              "cmd_limited": np.zeros((5, 2, 2)), "cmd_applied": np.zeros((5, 2, 2)),
+              "collision_avoidance": np.array([True, True, True, False, False])}
+    traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=None, wall_time_s=0.01)
+    cfg = HarnessConfig(policies=(name,), episodes=1)
+    return _episode_result((cfg, name, e, 100 + e, str(run_dir)), sc, plant, traj)
+
+
+@pytest.mark.parametrize("kind, steps", [("good", 4), ("collided", 1), ("edge", 2)])
+def test_score_is_the_env_reward_summed_up_to_the_end(two, kind, steps):
+    """The episode ends where the env would end it (sample 1 for the collision, 2 for
+    the edge, else the last); the return is the env's team reward summed over samples
+    1 .. that one (sample 0 is the reset, never rewarded)."""
+    from rendezvous.env.reward import RewardConfig, reward_terms
+
+    sc, _ = two
+    r = episode(two, "p", 0, kind)
+    assert r.steps == steps
+    on = [True, True, True, False, False]
+    want = 0.0
+    for i in range(1, steps + 1):
+        t = reward_terms(poses(kind)[i], on[i], edges=sc.initial_edges(), scenario=sc,
+                         config=RewardConfig())
+        want += t["goal"] * t["heading"] * t["connectivity"] * t["safety"]
+    assert r.episode_return == pytest.approx(want, rel=1e-12)
+    assert (want > 0.0) is (kind != "collided")  # the collision step earns 0 (safety)
+
+
+def test_every_summary_statistic_by_hand(two):
+    """Policy beta's four episodes: means, sample stds (ddof 1), worsts, the fault count and
+    the time-to-rendezvous statistics over the episodes that reached p*; a policy with
+    no episode is left out (and does not end the table); one episode has a std of 0."""
+    eps = [episode(two, "beta", e, k) for e, k in enumerate(("far", "good", "edge", "good"))]
+    eps.append(episode(two, "solo", 0, "good"))
+    rows = summarize(eps, ["nobody", "beta", "solo"])
+    assert [r["policy"] for r in rows] == ["beta", "solo"]
+    row, solo = rows
+    sep = np.array([r.min_separation_m for r in eps[:4]])
+    edge = np.array([r.metrics["max_edge_length_m"] for r in eps[:4]])
+    fmax = np.array([r.metrics["final_max_distance_to_goal_m"] for r in eps[:4]])
+    ret = np.array([r.episode_return for r in eps[:4]])
+    ttr = np.array([r.metrics["time_to_rendezvous_s"] for r in eps[:4]
+                    if r.metrics["time_to_rendezvous_s"] is not None])
+    assert len(ttr) == 3 and row["time_to_rendezvous_n"] == 3
+    for key, v in (("min_separation_m", sep), ("max_edge_m", edge),
+                   ("final_max_distance_m", fmax), ("return", ret),
+                   ("time_to_rendezvous_s", ttr)):
+        assert row[f"{key}_mean"] == pytest.approx(v.mean(), rel=1e-12), key
+        assert row[f"{key}_std"] == pytest.approx(v.std(ddof=1), rel=1e-12), key
+    assert row["min_separation_m_worst"] == sep.min() and row["max_edge_m_worst"] == edge.max()
+    assert row["effort_torque_sq_mean"] == 0.0 and row["effort_torque_sq_std"] == 0.0
+    assert row["mean_sq_action_mean"] == 0.0 and row["fault_count"] == 0
+    assert row["wall_time_s_mean"] == pytest.approx(0.01)
+    assert solo["min_separation_m_std"] == 0.0 and solo["return_std"] == 0.0
+    assert solo["time_to_rendezvous_n"] == 1
+
+
+def test_an_episode_with_a_run_dir_writes_the_run(two, tmp_path):
+    from rendezvous.run.rundir import read_run
+
+    r = episode_with_dir(two, "consensus", 0, "good", tmp_path / "ep")
+    run = read_run(tmp_path / "ep")
+    assert run.info["backend"] == "mujoco" and run.info["policy"] == "consensus"
+    assert run.model_xml is not None and "<mujoco" in run.model_xml
+    assert run.metrics["converged"] is r.metrics["converged"] is True
+    np.testing.assert_array_equal(run.pose, poses("good"))
