@@ -203,3 +203,85 @@ def test_an_episode_with_a_run_dir_writes_the_run(two, tmp_path):
     assert run.model_xml is not None and "<mujoco" in run.model_xml
     assert run.metrics["converged"] is r.metrics["converged"] is True
     np.testing.assert_array_equal(run.pose, poses("good"))
+
+
+def driven(two, e, *, fault=None):
+    """The "good" poses with the leader turned 1.5 rad (heading term < 1), commands applied:
+    sample 0 (never scored) (5, 5) for both; then the leader (0.11, -1.42) = half its
+    limits, f1 (-0.5, 0) beyond -v_max = 0.22 m/s (clipped to -1)."""
+    sc, plant = two
+    p = poses("good")
+    p[:, 0, 2] = 1.5
+    cmd = np.zeros((5, 2, 2))
+    cmd[0] = 5.0
+    cmd[1:, 0] = [0.11, -1.42]
+    cmd[1:, 1] = [-0.5, 0.0]
+    arrays = {"t": np.arange(5) * 0.5, "pose": p, "cmd": cmd, "cmd_limited": cmd,
+              "cmd_applied": cmd, "collision_avoidance": np.array([True] * 3 + [False] * 2)}
+    traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=fault, wall_time_s=0.01)
+    cfg = HarnessConfig(policies=("d",), episodes=1)
+    return _episode_result((cfg, "d", e, 7 + e, None), sc, plant, traj), traj
+
+
+def test_action_size_separation_and_seed_of_an_episode_by_hand(two):
+    r, _ = driven(two, 0)
+    # per sample 1..4: leader 0.5^2 + 0.5^2 = 0.5, f1 1^2 + 0 = 1; the mean over robots 0.75
+    assert r.mean_sq_action == pytest.approx(0.75, rel=1e-12)
+    assert r.min_separation_m == pytest.approx(0.25, rel=1e-12)  # positions only
+    assert r.seed == 7 and isinstance(r.seed, int) and r.fault is None
+
+
+def test_a_faulted_episode_fails_and_says_so(two):
+    from rendezvous.errors import SimulationError
+
+    r, _ = driven(two, 1, fault=SimulationError("wheel went through the floor", time_s=1.0))
+    assert r.success is False and r.termination == "fault"
+    assert r.fault is not None and "through the floor" in r.fault
+
+
+def test_score_with_its_reward_config_and_the_heading_term(two):
+    from rendezvous.env.reward import RewardConfig, reward_terms
+    from rendezvous.lab.compare import score_run
+
+    sc, _ = two
+    _, traj = driven(two, 0)
+    cfg = RewardConfig(goal_margin_m=3.0, heading_weight=0.8)
+    want = 0.0
+    for i in range(1, 5):
+        t = reward_terms(traj.arrays["pose"][i], i < 3, edges=sc.initial_edges(), scenario=sc,
+                         config=cfg)
+        assert t["heading"] < 1.0  # the leader is turned away from theta*
+        want += t["goal"] * t["heading"] * t["connectivity"] * t["safety"]
+    reason, k, total = score_run(sc, traj.arrays, reward=cfg)
+    assert (reason, k) == ("", 4) and total == pytest.approx(want, rel=1e-12)
+    assert score_run(sc, traj.arrays)[2] != pytest.approx(want, rel=1e-6)
+
+
+def test_summary_means_stds_and_medians_of_distinct_values(two):
+    """Episodes given distinct efforts, action sizes and times to p* (replaced in the
+    hand-made results) so each mean, std and median differs from the others."""
+    import dataclasses
+
+    from rendezvous.core.stats import median_interval
+
+    base = [episode(two, "p", e, k) for e, k in enumerate(("good", "edge", "good", "good",
+                                                           "far"))]
+    eff, act, ttr = [1.0, 4.0, 2.0, 8.0, 5.0], [0.1, 0.3, 0.2, 0.6, 0.9], [1.0, 2.0, 1.5, 0.5]
+    eps = [dataclasses.replace(r, effort_torque_sq=eff[i], mean_sq_action=act[i],
+                               metrics=dict(r.metrics, time_to_rendezvous_s=(
+                                   ttr[i] if i < 4 else None)))
+           for i, r in enumerate(base)]
+    eps += [dataclasses.replace(episode(two, "pair", e, "good"), effort_torque_sq=x)
+            for e, x in enumerate((3.0, 6.0))]
+    row, pair = summarize(eps, ["p", "pair"])
+    assert row["effort_torque_sq_mean"] == pytest.approx(4.0)
+    assert row["effort_torque_sq_std"] == pytest.approx(np.std(eff, ddof=1))
+    assert row["mean_sq_action_mean"] == pytest.approx(0.42)
+    edges = [r.metrics["max_edge_length_m"] for r in eps[:5]]
+    assert row["max_edge_m_mean"] == pytest.approx(np.mean(edges))
+    assert row["max_edge_m_mean"] != pytest.approx(np.std(edges, ddof=1))
+    med, lo, hi = median_interval(ttr)
+    assert row["time_to_rendezvous_s_median"] == 1.25 == med  # of 0.5, 1, 1.5, 2
+    assert (row["time_to_rendezvous_s_median_ci95_lo"],
+            row["time_to_rendezvous_s_median_ci95_hi"]) == (lo, hi)
+    assert pair["effort_torque_sq_std"] == pytest.approx(3.0 / np.sqrt(2.0))
