@@ -197,3 +197,20 @@ def test_recorder_add_stores_the_step_under_its_names_and_the_directed_graph():
     np.testing.assert_allclose(a["lambda2"], 3.0, rtol=1e-12)
     got = a["adjacency_pairs"][a["adjacency_offsets"][0]:a["adjacency_offsets"][1]]
     assert sorted(map(tuple, got.tolist())) == [(1, 0), (1, 2), (2, 0), (2, 1)]
+
+
+def test_lambda2_of_a_sparse_team_is_computed_on_its_schedule():
+    """121 steps logged every step (122 records): about 50 lambda2 values a run, so every
+    3rd record (ceil(122 / 50) = 3) and the last; NaN in between."""
+    from rendezvous.run.pipeline import Pipeline
+
+    sc = load_scenario("paper", overrides=[THREE]).for_backend("kinematic")
+    pipe = Pipeline(sc, rng=np.random.default_rng(0))
+    pose = sc.poses()
+    rec = Recorder(n=3, steps=121, log_every=1, dense_max_n=2)
+    for k in range(122):
+        rec.add(k, 0.02 * k, pose, pipe.step(pose, 0.02 * k), {})
+    lam = rec.arrays()["lambda2"]
+    want = [k for k in range(122) if k % 3 == 0 or k == 121]
+    assert np.flatnonzero(np.isfinite(lam)).tolist() == want
+    np.testing.assert_allclose(lam[want], 3.0, rtol=1e-12)
