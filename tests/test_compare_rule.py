@@ -207,15 +207,17 @@ def test_an_episode_with_a_run_dir_writes_the_run(two, tmp_path):
 
 def driven(two, e, *, fault=None):
     """The "good" poses with the leader turned 1.5 rad (heading term < 1), commands applied:
-    sample 0 (never scored) (5, 5) for both; then the leader (0.11, -1.42) = half its
-    limits, f1 (-0.5, 0) beyond -v_max = 0.22 m/s (clipped to -1)."""
+    sample 0 (never scored) (5, 5) for both; then the leader at its v limit, (0.22, 0),
+    at sample 1 and (0.11, -1.42) = half its limits after; f1 (-0.5, 4) beyond both of
+    its limits (0.22 m/s, 2.84 rad/s: clipped to (-1, 1))."""
     sc, plant = two
     p = poses("good")
     p[:, 0, 2] = 1.5
     cmd = np.zeros((5, 2, 2))
     cmd[0] = 5.0
     cmd[1:, 0] = [0.11, -1.42]
-    cmd[1:, 1] = [-0.5, 0.0]
+    cmd[1, 0] = [0.22, 0.0]
+    cmd[1:, 1] = [-0.5, 4.0]
     arrays = {"t": np.arange(5) * 0.5, "pose": p, "cmd": cmd, "cmd_limited": cmd,
               "cmd_applied": cmd, "collision_avoidance": np.array([True] * 3 + [False] * 2)}
     traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=fault, wall_time_s=0.01)
@@ -225,8 +227,9 @@ def driven(two, e, *, fault=None):
 
 def test_action_size_separation_and_seed_of_an_episode_by_hand(two):
     r, _ = driven(two, 0)
-    # per sample 1..4: leader 0.5^2 + 0.5^2 = 0.5, f1 1^2 + 0 = 1; the mean over robots 0.75
-    assert r.mean_sq_action == pytest.approx(0.75, rel=1e-12)
+    # sample 1: leader 1^2 + 0 = 1; samples 2..4: 0.5^2 + 0.5^2 = 0.5; f1 always 1 + 1 = 2:
+    # the mean over 4 samples x 2 robots (1 + 2 + 3 x 2.5) / 8 = 1.3125
+    assert r.mean_sq_action == pytest.approx(1.3125, rel=1e-12)
     assert r.min_separation_m == pytest.approx(0.25, rel=1e-12)  # positions only
     assert r.seed == 7 and isinstance(r.seed, int) and r.fault is None
 
