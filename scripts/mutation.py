@@ -89,9 +89,12 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
     # _compare: the executor), the figure (compare_figure, _figure: Matplotlib)
     "compare": ("rendezvous/lab/compare.py", tuple(
         f"rendezvous.lab.compare.x_{f}__mutmut_*" for f in (
-            "_check_config", "episode_seeds", "run_episode", "episode_scenario", "score_run",
-            "_episode_result", "_stats", "summarize", "_pm", "format_markdown", "_csv",
-            "_episode_rows", "write_outputs"))),
+            "episode_seeds", "score_run", "_episode_result", "_stats", "summarize"))),
+    # compare's tables and the dm_control harness (run_episode), measured apart
+    "compare_tables": ("rendezvous/lab/compare.py", tuple(
+        f"rendezvous.lab.compare.x_{f}__mutmut_*" for f in (
+            "_check_config", "run_episode", "episode_scenario", "_pm", "format_markdown",
+            "_csv", "_episode_rows", "write_outputs"))),
     # the env adapters; left out: render / close (the GL context)
     "parallel": ("rendezvous/env/parallel.py", tuple(
         f"rendezvous.env.parallel.{f}__mutmut_*" for f in (
@@ -103,8 +106,13 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
             "x_agent_policy"))),
     "vector": ("rendezvous/env/vector.py", ("rendezvous.env.vector.*",)),
     "vector_base": ("rendezvous/env/vector_base.py", ("rendezvous.env.vector_base.*",)),
-    "kinematic_vector": ("rendezvous/env/kinematic_vector.py",
-                         ("rendezvous.env.kinematic_vector.*",)),
+    "kinematic_vector": ("rendezvous/env/kinematic_vector.py", tuple(
+        f"rendezvous.env.kinematic_vector.xǁKinematicVectorEnvǁ{f}__mutmut_*" for f in (
+            "_new_obs", "_sense", "_reset_worlds", "reset", "actions_to_commands",
+            "commands_to_actions", "step", "poses"))),
+    # the constructor's argument plumbing (the kernels' argument tuples), measured apart
+    "kinematic_vector_init": ("rendezvous/env/kinematic_vector.py", (
+        "rendezvous.env.kinematic_vector.xǁKinematicVectorEnvǁ__init____mutmut_*",)),
     # what the recorder stores and the run folder's reader derives; left out: the
     # recording's size checks and estimates (estimate_recording, check_recording,
     # Recorder._start: issue 28's resource bounds), the spool's file lifecycle
