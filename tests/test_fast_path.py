@@ -230,7 +230,7 @@ def test_plant_fast_path_is_bit_identical_with_contacts():
 
 def test_plant_fast_path_is_bit_identical_with_perturbations():
     sc = load_scenario("paper", overrides=[
-        "perturbations.friction.patches=[{x_m=-13.0, y_m=5.5, radius_m=0.55, mu=0.05}]",
+        "perturbations.friction.patches=[{x_m=-13.0, y_m=5.5, radius_m=0.5, mu=0.05}]",
         'perturbations.stuck_wheel.robot="f2"', "perturbations.stuck_wheel.time_s=0.5",
         "perturbations.motor.torque_limit_scale=0.3"]).for_backend("mujoco")
     cmds = _commands(np.random.default_rng(6), 60, sc.n)
