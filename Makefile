@@ -38,7 +38,7 @@ demo: $(BASE)
 test: $(TEST)
 	$(BIN)/python -m pytest -q
 
-# Mutation testing (README "Mutation testing"); not part of `make test`. A long run:
+# Mutation testing (the docs' Development page, "Mutation testing"); not part of `make test`. A long run:
 # `make mutation MODULES="control motor"` runs some modules (scripts/mutation.py).
 mutation: $(DEV)
 	$(BIN)/python -m pip install -q -e '.[mutation]'
