@@ -206,7 +206,8 @@ def _cmd_sweep(args) -> int:
     if media is not None:  # a file of the user's in the way is found before anything runs
         from .lab.summary import media_slots
 
-        check_path_length(media / f"{spec.name}_distributions.png", "--media")
+        check_path_length(Path(args.media) / f"{path_name(spec.name)}_distributions.png",
+                          "--media")  # the longest name media_slots gives
         media_slots(media)
     report = None
     if not args.summary_only:
