@@ -288,3 +288,50 @@ def test_summary_means_stds_and_medians_of_distinct_values(two):
     assert (row["time_to_rendezvous_s_median_ci95_lo"],
             row["time_to_rendezvous_s_median_ci95_hi"]) == (lo, hi)
     assert pair["effort_torque_sq_std"] == pytest.approx(3.0 / np.sqrt(2.0))
+
+
+THREE = ("robots=[{name='leader', x_m=1.0, y_m=0.0, theta_rad=0.0, informed=true}, "
+         "{name='f1', x_m=1.5, y_m=0.0, theta_rad=0.0}, "
+         "{name='f2', x_m=1.0, y_m=0.6, theta_rad=0.0}]")
+
+
+@pytest.fixture(scope="module")
+def three():
+    sc = load_scenario("paper", overrides=[THREE, "duration_s=1.0"]).for_backend("mujoco")
+    return sc, make_plant(sc, "mujoco", rng=np.random.default_rng(0))
+
+
+def _three_episode(three, cmd, *, fault=None):
+    sc, plant = three
+    t = len(cmd)
+    p = np.broadcast_to(np.array([[1.0, 0.0, 0.0], [1.5, 0.0, 0.0], [1.0, 0.6, 0.0]]),
+                        (t, 3, 3)).copy()
+    arrays = {"t": np.arange(t) * 0.5, "pose": p, "cmd": cmd, "cmd_limited": cmd,
+              "cmd_applied": cmd, "collision_avoidance": np.ones(t, dtype=bool)}
+    traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=fault, wall_time_s=0.01)
+    cfg = HarnessConfig(policies=("d",), episodes=1)
+    return _episode_result((cfg, "d", 0, 3, None), sc, plant, traj)
+
+
+def test_action_size_is_per_robot_and_sample_with_three_robots(three):
+    """Three robots (limits 0.22 m/s, 2.84 rad/s), samples 1 and 2 scored: the leader at
+    half its v limit (0.25), f1 at half its omega limit (0.25), f2 at both limits (2):
+    (2 x 2.5) / (2 samples x 3 robots) = 5/6. Summing over the robots instead of the two
+    action components gives 5/4; with two robots the two coincide."""
+    cmd = np.zeros((3, 3, 2))
+    cmd[0] = 9.0  # sample 0: the command before the first period, never scored
+    cmd[1:, 0] = [0.11, 0.0]
+    cmd[1:, 1] = [0.0, -1.42]
+    cmd[1:, 2] = [0.22, 2.84]
+    r = _three_episode(three, cmd)
+    assert r.mean_sq_action == pytest.approx(5.0 / 6.0, rel=1e-12)
+
+
+def test_an_episode_with_no_scored_sample_has_action_size_zero(three):
+    """A fault before the first control period leaves one sample (t = 0): no action was
+    scored, so the mean square action is 0 (not the NaN of an empty mean)."""
+    from rendezvous.errors import SimulationError
+
+    r = _three_episode(three, np.full((1, 3, 2), 9.0),
+                       fault=SimulationError("the plant diverged", time_s=0.0))
+    assert r.mean_sq_action == 0.0 and r.success is False and r.termination == "fault"
