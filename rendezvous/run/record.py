@@ -270,10 +270,9 @@ class _Fixed:
     def array(self):
         if self.file is None:
             return self.data[: self.count]
-        shape = (self.count, *self.shape)
-        if self.count == 0:
-            return np.empty(shape, dtype=self.dtype)
-        return np.memmap(self.path, dtype=self.dtype, mode="r", shape=shape)
+        # a store is made with its first sample (Recorder.add_sample): count >= 1, the
+        # file is not empty (numpy cannot map an empty file)
+        return np.memmap(self.path, dtype=self.dtype, mode="r", shape=(self.count, *self.shape))
 
 
 class _Sparse:
