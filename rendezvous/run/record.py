@@ -328,9 +328,7 @@ class _Ragged:
 
     def array(self):
         shape = (self.rows, *self.row)
-        if self.file is None:
-            if not self.pieces:
-                return np.empty(shape, dtype=self.dtype)
+        if self.file is None:  # a piece a sample, made with the first: never no piece
             return np.concatenate(self.pieces).astype(self.dtype, copy=False).reshape(shape)
         if self.rows == 0:
             return np.empty(shape, dtype=self.dtype)
