@@ -129,6 +129,22 @@ def test_a_streamed_relation_holds_at_most_a_quarter_chunk_in_memory(tmp_path, m
     a.close()
 
 
+def test_a_streamed_relation_flushes_when_it_reaches_a_quarter_chunk(tmp_path, monkeypatch):
+    """Samples of 64 symmetric pairs: 128 directed rows, 1024 bytes of int32 pairs and
+    1024 of float64 values, exactly CHUNK_BYTES / 4 = 1024: each is written at once."""
+    monkeypatch.setattr(record, "CHUNK_BYTES", 4096)
+    n = 20
+    pairs = [[i, j] for i in range(n) for j in range(i + 1, n)][:64]
+    rec = Recorder(n=n, samples=3, spool=True, spool_dir=tmp_path, dense_max_n=3)
+    for k in range(3):
+        rec.add_sample(_sample(k, pairs, np.full(64, 0.5 + k), n=n))
+        for part in rec._sparse["contact"].parts():
+            assert part.pieces == [] and part.file.tell() == 1024 * (k + 1), part.key
+    a = rec.arrays()
+    np.testing.assert_array_equal(a["contact_values"][256:], 2.5)
+    a.close()
+
+
 def test_dense_up_to_and_including_dense_max_n():
     """A team of exactly dense_max_n robots records (T, N, N); one more robot, sparse."""
     rec = Recorder(n=N, samples=1, dense_max_n=N)

@@ -289,8 +289,8 @@ class _Sparse:
     def add(self, value: PairValues) -> None:
         pairs, values = value.directed()
         self.pairs.add(pairs)
-        if self.values is not None:
-            self.values.add(np.asarray(values, dtype=np.float64).reshape(-1))
+        if self.values is not None:  # (K',) float64 (PairValues.directed)
+            self.values.add(values)
         self.offsets.append(self.offsets[-1] + len(pairs))
 
     def parts(self):
