@@ -242,6 +242,19 @@ CHANGES = [
      [("rendezvous/lab/batch.py", "            idx = members[start:start + batch_size]",
        "            idx = members[start:start + batch_size - 1]")],
      ["tests/test_batch.py::test_simulate_jobs_gives_every_world_its_own_single_run"]),
+    ("compare's action size summed over the robots, not over (v, omega) (compare.py)",
+     [("rendezvous/lab/compare.py",
+       "mean_sq_action=float(np.mean(np.sum(act ** 2, axis=-1))) if len(act) else 0.0,",
+       "mean_sq_action=float(np.mean(np.sum(act ** 2, axis=-2))) if len(act) else 0.0,")],
+     ["tests/test_compare_rule.py"]),
+    ("recorder holds a streamed relation in memory until the end (record.py)",
+     [("rendezvous/run/record.py", "        self.buffered += a.nbytes",
+       "        self.buffered = a.nbytes")],
+     ["tests/test_recorder_store.py"]),
+    ("recorder stores a team of exactly dense_max_n robots sparse (record.py)",
+     [("rendezvous/run/record.py", "                if value.n <= self.dense_max_n:",
+       "                if value.n < self.dense_max_n:")],
+     ["tests/test_recorder_store.py"]),
 ]
 
 
