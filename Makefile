@@ -9,6 +9,9 @@ TEST := $(VENV)/.installed-test
 DEV := $(VENV)/.installed-dev
 DOCS := $(VENV)/.installed-docs
 OUT ?= runs/demo
+# `make test` runs the suite on this many pytest-xdist workers, a test file per worker at a
+# time (module fixtures are built once); TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
 
 .PHONY: demo test lint media clean venv mutation docs
 
@@ -36,7 +39,7 @@ demo: $(BASE)
 	$(BIN)/python scripts/demo.py --out $(OUT)
 
 test: $(TEST)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # Mutation testing (the docs' Development page, "Mutation testing"); not part of `make test`. A long run:
 # `make mutation MODULES="control motor"` runs some modules (scripts/mutation.py).
