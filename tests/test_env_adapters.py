@@ -181,3 +181,42 @@ def test_dm_control_wheel_mapping_on_a_hand_worked_turn():
     back = dm.task.command_to_action(np.tile([0.1, 0.5], (6, 1)), dm.physics)
     np.testing.assert_allclose(back[:, 0], (0.1 - 0.04) / r_eff / WHEEL_MAX, rtol=1e-12)
     np.testing.assert_allclose(back[:, 1], (0.1 + 0.04) / r_eff / WHEEL_MAX, rtol=1e-12)
+
+
+@pytest.mark.parametrize("scope", ["sensed", "neighbours"])
+def test_the_law_on_a_local_view_takes_b_ij_over_the_scenarios_collision_scope(scope):
+    """On the tree, a follower senses robots outside N_i. With ``collision_scope =
+    "sensed"`` its barrier B_ij runs over every sensed robot, with ``"neighbours"`` over
+    N_i only. The law on each robot's local view (the env's observation, the follower at
+    its own origin) must equal the law on the global sensed graph, whose collision mask
+    the run's sensing builds for the scope; the two scopes give different commands here."""
+    from rendezvous.policies import NavigationFunction
+    from rendezvous.policies.base import Observation
+
+    sc = load_scenario("paper-tree", overrides=[f"collision_scope={scope}"])
+    team = Team.of(sc)
+    pipe = Pipeline(sc, rng=np.random.default_rng(0), policy=None, sense_informed=True,
+                    limits=False)
+    pose = sc.poses()
+    parents = {(int(c), int(p)) for c, p in sc.tree_pairs()}
+    foll = ~sc.informed()
+    # a follower 0.3 m beside a robot that is neither its parent nor its child (delta1 =
+    # 0.4 m: the barrier is strong there; on the initial poses the others are far)
+    i, j = next((i, j) for i in np.flatnonzero(foll) for j in range(sc.n)
+                if j != i and (i, j) not in parents and (j, i) not in parents)
+    pose[i, :2] = pose[j, :2] + [0.3, 0.0]
+    o = pipe.sense(pose, 0.0)
+    assert o.avoidance_on
+    view = local_view(o.pose, o.graph, o.avoidance_on, team)
+    assert np.any(view.mask[i] & ~view.in_set[i])  # j: sensed, outside N_i
+    nf = NavigationFunction(sc)
+    ref = nf(o)  # the global graph, followers in the world frame
+    local = nf(Observation(t_s=0.0, pose=np.full((sc.n, 3), np.nan), graph=None,
+                           avoidance_on=True, team=team, view=view))
+    np.testing.assert_allclose(local.cmd[foll], ref.cmd[foll], rtol=1e-9, atol=1e-12)
+    other = "neighbours" if scope == "sensed" else "sensed"  # the same view, the other rule
+    sc2 = load_scenario("paper-tree", overrides=[f"collision_scope={other}"])
+    local2 = NavigationFunction(sc2)(Observation(
+        t_s=0.0, pose=np.full((sc.n, 3), np.nan), graph=None, avoidance_on=True,
+        team=Team.of(sc2), view=view))
+    assert not np.allclose(local2.cmd[foll], ref.cmd[foll], rtol=1e-6)
