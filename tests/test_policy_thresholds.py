@@ -70,3 +70,20 @@ def test_barrier_leader_stops_within_its_stop_radius_of_the_offset_point(team, x
     cfg = BarrierConfig(offset_m=0.25, stop_radius_m=STOP, safety_distance_m=0.5)
     cmd = Barrier(team, config=cfg)(observe(team, goal_x=x, rel_x=None)).cmd
     assert bool(abs(cmd[0, 0]) > 0.0) is moving
+
+
+JI_FIELDS = ("offset_m", "k_tension", "k_goal", "leader_speed_mps", "stop_radius_m")
+
+
+@pytest.mark.parametrize("field", JI_FIELDS)
+@pytest.mark.parametrize("value", [0.0, -0.25, float("inf"), float("nan")])
+def test_ji_egerstedt_constants_must_be_finite_and_positive(field, value):
+    """Each constant is refused at 0, below 0, infinite and NaN, with its name and range."""
+    import dataclasses
+
+    from rendezvous.errors import ScenarioError
+
+    cfg = dataclasses.replace(JiEgerstedtConfig(), **{field: value})
+    with pytest.raises(ScenarioError, match=rf"config\.{field}.*finite number > 0"):
+        cfg.check()
+    dataclasses.replace(JiEgerstedtConfig(), **{field: 0.0625}).check()  # a positive value passes
