@@ -220,3 +220,24 @@ def test_the_law_on_a_local_view_takes_b_ij_over_the_scenarios_collision_scope(s
         t_s=0.0, pose=np.full((sc.n, 3), np.nan), graph=None, avoidance_on=True,
         team=Team.of(sc2), view=view))
     assert not np.allclose(local2.cmd[foll], ref.cmd[foll], rtol=1e-6)
+
+
+def test_the_dm_control_local_view_has_k_slots_and_the_switch_bit():
+    """With K = 3 of N - 1 = 5 (paper), each robot's view holds its 3 nearest sensed robots
+    and carries the broadcast avoidance bit (on at the start): the task's
+    ``local_view()`` against the run's local view of the same sensed graph, by hand."""
+    dm = renv.load("paper", time_limit=0.2, observation="local", max_neighbours=3)
+    ts = dm.reset()
+    task = dm.task
+    view = task.local_view()
+    assert view.rel.shape == (6, 3, 2) and ts.observation["neighbour_rel"].shape == (6, 3, 2)
+    assert view.avoidance.all() and np.all(ts.observation["collision_avoidance"] == 1.0)
+    st = task._state
+    full = local_view(st.obs.pose, st.obs.graph, True, Team.of(task.scenario))
+    assert full.mask.sum(axis=1).max() > 3  # some robot senses more than K: K matters
+    for i in range(6):
+        d = np.linalg.norm(full.rel[i][full.mask[i]], axis=1)
+        want = full.rel[i][full.mask[i]][np.argsort(d, kind="stable")][:3]
+        got = view.rel[i][view.mask[i]]
+        assert len(got) == len(want)
+        np.testing.assert_array_equal(got[np.lexsort(got.T)], want[np.lexsort(want.T)])
