@@ -221,8 +221,8 @@ def test_killed_driver_resumes(cluster, tmp_path):
 
 
 def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
-    spec = load_sweep(write_spec(tmp_path, "interrupted", duration="[2.0, 120.0]",
-                                 seeds="[0]"))  # 4 short runs, then 4 of 120 s
+    spec = load_sweep(write_spec(tmp_path, "interrupted", duration="[2.0, 1200.0]",
+                                 seeds="[0]"))  # 4 short runs, then 4 of 1200 s
     out = tmp_path / "out"
     when_rows(out, 4, lambda n: os.kill(os.getpid(), signal.SIGINT))
     # Python's own Ctrl-C handler: a process started as a background job has SIGINT ignored
@@ -236,8 +236,11 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
     rows = read_results(out)
     assert len(rows) >= 4 and all(r["status"] == "ok" for r in rows)
     total = ray.cluster_resources()["CPU"]
-    while ray.available_resources().get("CPU", 0) < total and time.monotonic() - t0 < 4:
-        time.sleep(0.1)  # a 120 s run takes more than 6 s here: only a cancel frees its CPU
+    # a 1200 s run takes ten times a 120 s one (4 to 8 s here), far more than the 20 s given
+    # to the cancel: only a cancel frees its CPU in time (a worker busy with another test
+    # file under pytest-xdist made the release take more than 4 s)
+    while ray.available_resources().get("CPU", 0) < total and time.monotonic() - t0 < 20:
+        time.sleep(0.1)
     assert ray.available_resources().get("CPU", 0) == total
     assert len(read_results(out)) == len(rows)
 
