@@ -71,14 +71,15 @@ def poses(kind: str) -> np.ndarray:
     return p
 
 
-def episode(two, name: str, e: int, kind: str):
+def episode(two, name: str, e: int, kind: str, run_dir=None):
     sc, plant = two
     arrays = {"t": np.arange(5) * 0.5, "pose": poses(kind), "cmd": np.zeros((5, 2, 2)),
               "cmd_limited": np.zeros((5, 2, 2)), "cmd_applied": np.zeros((5, 2, 2)),
               "collision_avoidance": np.array([True, True, True, False, False])}
     traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=None, wall_time_s=0.01)
     cfg = HarnessConfig(policies=(name,), episodes=1)
-    return _episode_result((cfg, name, e, 100 + e, None), sc, plant, traj)
+    where = None if run_dir is None else str(run_dir)
+    return _episode_result((cfg, name, e, 100 + e, where), sc, plant, traj)
 
 
 @pytest.mark.parametrize("kind, success, converged, collisions, connected", [
@@ -135,16 +136,6 @@ def test_counts_and_wilson_intervals_of_several_policies(two, tmp_path):
     assert [int(r["collision_free_count"]) for r in summ] == [2, 4, 0]
 
 
-def episode_with_dir(two, name, e, kind, run_dir):
-    sc, plant = two
-    arrays = {"t": np.arange(5) * 0.5, "pose": poses(kind), "cmd": np.zeros((5, 2, 2)),
-              "cmd_limited": np.zeros((5, 2, 2)), "cmd_applied": np.zeros((5, 2, 2)),
-              "collision_avoidance": np.array([True, True, True, False, False])}
-    traj = Trajectory(arrays=finish_arrays(sc, arrays), fault=None, wall_time_s=0.01)
-    cfg = HarnessConfig(policies=(name,), episodes=1)
-    return _episode_result((cfg, name, e, 100 + e, str(run_dir)), sc, plant, traj)
-
-
 @pytest.mark.parametrize("kind, steps", [("good", 4), ("collided", 1), ("edge", 2)])
 def test_score_is_the_env_reward_summed_up_to_the_end(two, kind, steps):
     """The episode ends where the env would end it (sample 1 for the collision, 2 for
@@ -197,7 +188,7 @@ def test_every_summary_statistic_by_hand(two):
 def test_an_episode_with_a_run_dir_writes_the_run(two, tmp_path):
     from rendezvous.run.rundir import read_run
 
-    r = episode_with_dir(two, "consensus", 0, "good", tmp_path / "ep")
+    r = episode(two, "consensus", 0, "good", tmp_path / "ep")
     run = read_run(tmp_path / "ep")
     assert run.info["backend"] == "mujoco" and run.info["policy"] == "consensus"
     assert run.model_xml is not None and "<mujoco" in run.model_xml

@@ -177,19 +177,25 @@ THREE = ("robots=[{name='a', x_m=1.0, y_m=0.0, theta_rad=0.0, informed=true}, "
          "theta_rad=0.0}]")
 
 
-def test_recorder_add_stores_the_step_under_its_names_and_the_directed_graph():
-    """Three robots within R: followers b and c sense everyone, a senses nobody, so the
-    sensed graph is (b, a), (b, c), (c, a), (c, b) and its undirected version a triangle,
-    lambda2 = 3. Stored sparse (teams above 2): the adjacency keeps its direction."""
+def _record_three(steps: int):
+    """The arrays of ``steps`` + 1 control steps of THREE's pipeline (kinematic) recorded
+    every step, stored sparse (teams above 2), the poses held at the start."""
     from rendezvous.run.pipeline import Pipeline
 
     sc = load_scenario("paper", overrides=[THREE]).for_backend("kinematic")
     pipe = Pipeline(sc, rng=np.random.default_rng(0))
     pose = sc.poses()
-    rec = Recorder(n=3, steps=2, log_every=1, dense_max_n=2)
-    for k in range(3):
+    rec = Recorder(n=3, steps=steps, log_every=1, dense_max_n=2)
+    for k in range(steps + 1):
         rec.add(k, 0.02 * k, pose, pipe.step(pose, 0.02 * k), {})
-    a = rec.arrays()
+    return rec.arrays()
+
+
+def test_recorder_add_stores_the_step_under_its_names_and_the_directed_graph():
+    """Three robots within R: followers b and c sense everyone, a senses nobody, so the
+    sensed graph is (b, a), (b, c), (c, a), (c, b) and its undirected version a triangle,
+    lambda2 = 3. Stored sparse (teams above 2): the adjacency keeps its direction."""
+    a = _record_three(2)
     for key in ("t", "pose", "cmd", "cmd_limited", "cmd_applied", "phi",
                 "collision_avoidance", "lambda2"):
         assert key in a, key
@@ -202,15 +208,7 @@ def test_recorder_add_stores_the_step_under_its_names_and_the_directed_graph():
 def test_lambda2_of_a_sparse_team_is_computed_on_its_schedule():
     """121 steps logged every step (122 records): about 50 lambda2 values a run, so every
     3rd record (ceil(122 / 50) = 3) and the last; NaN in between."""
-    from rendezvous.run.pipeline import Pipeline
-
-    sc = load_scenario("paper", overrides=[THREE]).for_backend("kinematic")
-    pipe = Pipeline(sc, rng=np.random.default_rng(0))
-    pose = sc.poses()
-    rec = Recorder(n=3, steps=121, log_every=1, dense_max_n=2)
-    for k in range(122):
-        rec.add(k, 0.02 * k, pose, pipe.step(pose, 0.02 * k), {})
-    lam = rec.arrays()["lambda2"]
+    lam = _record_three(121)["lambda2"]
     want = [k for k in range(122) if k % 3 == 0 or k == 121]
     assert np.flatnonzero(np.isfinite(lam)).tolist() == want
     np.testing.assert_allclose(lam[want], 3.0, rtol=1e-12)
