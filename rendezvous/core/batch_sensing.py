@@ -44,7 +44,7 @@ import numpy as np
 
 from .batch_kernels import wrap_kernel
 from .kernels import njit
-from .streams import next_double, normal
+from .streams import next_double_words, normal, normal_words
 
 __all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "sense_pairs",
            "sqrt_below", "STREAMS"]
@@ -163,8 +163,13 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
         if not rows[i]:
             cnt[i] = 0
             continue
-        g = streams[sb, 1] if rows_a[i] else streams[sb, 3]  # row i's position noise
-        gd = streams[sb, 2] if rows_a[i] else streams[sb, 4]  # and dropout
+        g = 1 if rows_a[i] else 3  # row i's position noise state
+        gd = g + 1  # and its dropout state
+        # the states' words in locals for the row (registers), written back after it
+        g_hi, g_lo, g_ih, g_il = streams[sb, g, 0], streams[sb, g, 1], streams[sb, g, 2], \
+            streams[sb, g, 3]
+        d_hi, d_lo, d_ih, d_il = streams[sb, gd, 0], streams[sb, gd, 1], streams[sb, gd, 2], \
+            streams[sb, gd, 3]
         for j in range(n):
             if j == i:
                 continue
@@ -177,15 +182,18 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
             rx = p[b, j, 0] - p[b, i, 0]
             ry = p[b, j, 1] - p[b, i, 1]
             if noise > 0.0:
-                rx = rx + normal(g, noise)
-                ry = ry + normal(g, noise)
+                ex, g_hi, g_lo = normal_words(g_hi, g_lo, g_ih, g_il, noise)
+                ey, g_hi, g_lo = normal_words(g_hi, g_lo, g_ih, g_il, noise)
+                rx = rx + ex
+                ry = ry + ey
             m2 = rx * rx + ry * ry  # the measured distance: sqrt(m2)
             was = active[b, i, j]
             keep = sqrt_below(m2, radius) or (hysteresis > 0.0 and was and sqrt_below(m2, big))
             seen_now = keep
             memory = keep
             if dropout > 0.0:
-                lost = next_double(gd) < dropout
+                u, d_hi, d_lo = next_double_words(d_hi, d_lo, d_ih, d_il)
+                lost = u < dropout
                 if lost:
                     memory = was
                 seen_now = keep and not lost
@@ -206,6 +214,8 @@ def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, h
                 mx[i, c] = rx
                 my[i, c] = ry
                 c += 1
+        streams[sb, g, 0], streams[sb, g, 1] = g_hi, g_lo
+        streams[sb, gd, 0], streams[sb, gd, 1] = d_hi, d_lo
         cnt[i] = c
     return exact
 

@@ -35,7 +35,7 @@ from numba.np.random._constants import (  # numpy's ziggurat tables, as numba sh
 from .kernels import njit
 
 __all__ = ["stream_key", "seed_states", "generator_state", "next_uint64", "next_double",
-           "normal"]
+           "normal", "next_double_words", "normal_words"]
 
 _STREAM_BASE = 0x5EED0000
 _M32 = np.uint64(0xFFFFFFFF)
@@ -100,65 +100,102 @@ def _step(st):
 
 
 @njit(inline=True)
-def next_uint64(st):
-    """The next 64 random bits of the PCG64 state ``st`` (4,) uint64 (XSL-RR), advancing it."""
-    _step(st)
-    x = st[0] ^ st[1]
-    rot = st[0] >> np.uint64(58)
+def _output(hi, lo):
+    """PCG64's XSL-RR output of the state words (hi, lo): 64 random bits."""
+    x = hi ^ lo
+    rot = hi >> np.uint64(58)
     return (x >> rot) | (x << ((np.uint64(64) - rot) & np.uint64(63)))
 
 
 @njit(inline=True)
-def next_double(st):
-    """``Generator.random()``: a float64 in [0, 1) from the state ``st``, advancing it."""
-    # < 2**53: exact as a signed integer, whose conversion the CPU does in one instruction
-    return np.float64(np.int64(next_uint64(st) >> np.uint64(11))) * _TO_DOUBLE
+def next_uint64(st):
+    """The next 64 random bits of the PCG64 state ``st`` (4,) uint64 (XSL-RR), advancing it."""
+    _step(st)
+    return _output(st[0], st[1])
+
+
+# The draws on a state's words held in locals: a loop that draws many numbers from a few
+# states keeps their words in registers, with no array view per state (each costs a
+# reference count) and no store and load of the state per draw. The functions on a
+# state array below are these, with the words read and written back.
 
 
 @njit(inline=True)
-def _draw(st):
-    """One try of numpy's ziggurat: (x, rabs, idx, accepted on the fast path)."""
-    r = next_uint64(st)
+def next_double_words(hi, lo, inc_hi, inc_lo):
+    """:func:`next_double` on the state words ``(hi, lo, inc_hi, inc_lo)`` held in locals:
+    ``(x, hi, lo)``, the draw and the advanced words (the increment does not change;
+    write ``hi, lo`` back to the state after)."""
+    hi, lo = _lcg128(hi, lo, inc_hi, inc_lo)
+    # < 2**53: exact as a signed integer, whose conversion the CPU does in one instruction
+    return np.float64(np.int64(_output(hi, lo) >> np.uint64(11))) * _TO_DOUBLE, hi, lo
+
+
+@njit(inline=True)
+def _sign(r):
+    """-1.0 when the low bit of ``r`` is set, else 1.0: numpy's ``if (r & 0x1) x = -x`` as a
+    product (x * -1.0 is -x exactly, -0.0 for 0.0 too) without a branch, which the
+    random bit would mispredict half of the time."""
+    return 1.0 - 2.0 * np.float64(np.int64(r & _ONE))
+
+
+@njit(inline=True)
+def _try(hi, lo, inc_hi, inc_lo):
+    """One try of numpy's ziggurat: (x, rabs, idx, accepted on the fast path, hi, lo)."""
+    hi, lo = _lcg128(hi, lo, inc_hi, inc_lo)
+    r = _output(hi, lo)
     idx = np.int64(r & np.uint64(0xFF))
     r = r >> np.uint64(8)
     rabs = (r >> _ONE) & np.uint64(0x000FFFFFFFFFFFFF)
-    x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2**52: exact
-    if (r & _ONE) == _ONE:
-        x = -x
-    return x, rabs, idx, rabs < _KI[idx]
+    x = (np.float64(np.int64(rabs)) * _WI[idx]) * _sign(r)  # rabs < 2**52: exact
+    return x, rabs, idx, rabs < _KI[idx], hi, lo
 
 
 @njit
-def _standard_normal_slow(st, x, rabs, idx):
-    """numpy's ziggurat after a try missed the fast path (about 1 % of draws)."""
+def _normal_slow(hi, lo, inc_hi, inc_lo, x, rabs, idx):
+    """numpy's ziggurat after a try missed the fast path (about 1 % of draws): (x, hi, lo).
+    A call of its own, out of the fast path's loop (inlined, it slows every draw)."""
     while True:
         if idx == 0:
             while True:
-                xx = -_NOR_INV_R * math.log1p(-next_double(st))
-                yy = -math.log1p(-next_double(st))
+                u, hi, lo = next_double_words(hi, lo, inc_hi, inc_lo)
+                xx = -_NOR_INV_R * math.log1p(-u)
+                u, hi, lo = next_double_words(hi, lo, inc_hi, inc_lo)
+                yy = -math.log1p(-u)
                 if yy + yy > xx * xx:
                     if ((rabs >> np.uint64(8)) & _ONE) == _ONE:
-                        return -(_NOR_R + xx)
-                    return _NOR_R + xx
-        elif (_FI[idx - 1] - _FI[idx]) * next_double(st) + _FI[idx] < math.exp(-0.5 * x * x):
-            return x
-        x, rabs, idx, fast = _draw(st)
+                        return -(_NOR_R + xx), hi, lo
+                    return _NOR_R + xx, hi, lo
+        else:
+            u, hi, lo = next_double_words(hi, lo, inc_hi, inc_lo)
+            if (_FI[idx - 1] - _FI[idx]) * u + _FI[idx] < math.exp(-0.5 * x * x):
+                return x, hi, lo
+        x, rabs, idx, fast, hi, lo = _try(hi, lo, inc_hi, inc_lo)
         if fast:
-            return x
+            return x, hi, lo
 
 
 @njit(inline=True)
-def _standard_normal(st):
-    x, rabs, idx, fast = _draw(st)
-    if fast:
-        return x
-    return _standard_normal_slow(st, x, rabs, idx)
+def normal_words(hi, lo, inc_hi, inc_lo, scale):
+    """:func:`normal` on the state words held in locals (as :func:`next_double_words`):
+    ``(x, hi, lo)``."""
+    x, rabs, idx, fast, hi, lo = _try(hi, lo, inc_hi, inc_lo)
+    if not fast:
+        x, hi, lo = _normal_slow(hi, lo, inc_hi, inc_lo, x, rabs, idx)
+    return 0.0 + scale * x, hi, lo
+
+
+@njit(inline=True)
+def next_double(st):
+    """``Generator.random()``: a float64 in [0, 1) from the state ``st`` (4,), advancing it."""
+    x, st[0], st[1] = next_double_words(st[0], st[1], st[2], st[3])
+    return x
 
 
 @njit(inline=True)
 def normal(st, scale):
-    """``Generator.normal(0.0, scale)`` from the state ``st``, advancing it."""
-    return 0.0 + scale * _standard_normal(st)
+    """``Generator.normal(0.0, scale)`` from the state ``st`` (4,), advancing it."""
+    x, st[0], st[1] = normal_words(st[0], st[1], st[2], st[3], scale)
+    return x
 
 
 # ----------------------------------------------------------------------------- seeding
