@@ -213,14 +213,20 @@ class VectorNF(_VectorPolicy):
     def commands(self, obs: dict) -> np.ndarray:
         """(B, N, 2) limited (v, omega) of the observation ``obs``."""
         b, n = self.env.num_envs, self.env.n_agents
-        in_set = np.ascontiguousarray(obs["neighbour_in_set"] > 0.5)
-        sensed = np.asarray(obs["neighbour_mask"] > 0.5) if self._sensed_scope else in_set
-        col = np.ascontiguousarray(sensed & (obs["collision_avoidance"] > 0.5)[:, :, None])
         heading, rel, goal_rel = (_floats(obs, k) for k in ("heading", "neighbour_rel",
                                                             "goal_rel"))
+        obs_in, obs_mask = obs["neighbour_in_set"], obs["neighbour_mask"]
+        obs_avoid = obs["collision_avoidance"]
+        in_set = np.empty(np.shape(obs_in), dtype=bool)
+        col = np.empty_like(in_set)
         phi = np.empty((b, n))
 
         def law(lo, hi, cmd):
+            # the masks of this chunk's worlds, on its thread (numpy frees the GIL)
+            np.greater(obs_in[lo:hi], 0.5, out=in_set[lo:hi])
+            sensed = np.greater(obs_mask[lo:hi], 0.5) if self._sensed_scope else in_set[lo:hi]
+            np.logical_and(sensed, np.greater(obs_avoid[lo:hi], 0.5)[:, :, None],
+                           out=col[lo:hi])
             batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, self._informed,
                                    self.k_v, self.k_w, *self._consts, cmd, phi)
 
