@@ -7,22 +7,25 @@ the numbers written out, from the law as its paper states it, not from the code.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize
 
 from rendezvous.core.tension import tension_energy, tension_weight
+from rendezvous.errors import ScenarioError
 from rendezvous.policies import POLICIES, Barrier, BarrierConfig, JiEgerstedt, JiEgerstedtConfig
 from rendezvous.policies.base import LocalView, Observation, Team
-from rendezvous.policies.baselines import offset_point_to_unicycle
+from rendezvous.policies.baselines import UniformRandom, _qp_plane, offset_point_to_unicycle
 
 
-def _team(informed, goal=(0.0, 0.0, 0.0)):
+def _team(informed, goal=(0.0, 0.0, 0.0), radius=2.0, body=0.1):
     n = len(informed)
     return Team(informed=np.array(informed, bool), goal=np.array(goal, float),
-                body_radius_m=np.full(n, 0.1), v_max_mps=np.full(n, 0.22),
-                omega_max_radps=np.full(n, 2.84), sensing_radius_m=2.0,
+                body_radius_m=np.full(n, body), v_max_mps=np.full(n, 0.22),
+                omega_max_radps=np.full(n, 2.84), sensing_radius_m=radius,
                 collision_scope="neighbours")
 
 
@@ -275,3 +278,263 @@ def test_barrier_differs_from_the_robotarium_certificate_when_one_robot_is_still
     assert cmd[0] == pytest.approx([0.019008, 0.0], abs=1e-6)
     assert cmd[1] == pytest.approx([0.0, 0.0], abs=1e-12)
     assert np.abs(cmd - robotarium).max() > 0.08
+
+
+# ------------------------------------------------------------------------ barrier: more cases
+
+
+def test_barrier_tension_weighted_mean_uncapped_by_hand():
+    """R = 4 m (so w(d) = (8 - d) / (4 - d)^2 < 1 for short edges) and k_consensus = 0.1 1/s,
+    small enough that no nominal input reaches v_max = 0.22 m/s: the weighted mean, its
+    normalisation by the sum of the weights of the SENSED robots only (an empty slot weighs
+    nothing) and the absence of any scaling below v_max are all visible in the commands."""
+    team = _team([False, False, False], radius=4.0)
+    cfg = BarrierConfig(k_consensus=0.1)
+    # robot 0 at (0, 0) facing +x: p~_0 = (0.05, 0); robot 1 at p~_0 + (0.6, 0.8) = (0.65, 0.8)
+    # facing +y, robot 2 at p~_0 + (-1.2, 0.5) = (-1.15, 0.5); 0 senses 1 and 2, 1 senses 0 (its
+    # second slot is empty), 2 senses nobody.
+    pose = [(0.0, 0.0, 0.0), (0.65, 0.8, math.pi / 2), (-1.15, 0.5, 0.0)]
+    cmd = Barrier(team, config=cfg)(_obs(team, pose, [[1, 2], [0], []])).cmd
+    # robot 0: d_1 = 1, w_1 = 7 / 9 = 0.777778; d_2 = sqrt(1.44 + 0.25) = 1.3,
+    # w_2 = 6.7 / 2.7^2 = 0.919067; sum 1.696845; mean = (0.777778 (0.6, 0.8) + 0.919067
+    # (-1.2, 0.5)) / 1.696845 = (-0.374939, 0.637510); u0 = 0.1 mean = (-0.037494, 0.063751),
+    # |u0| = 0.073959 < 0.22 (kept as is). Barriers: neighbour 1, -2 (p~ - p_1) . u = 0.057009
+    # <= 2.5 (1 - 0.1024) = 2.244; neighbour 2, 0.153736 <= 2.5 (1.69 - 0.1024) = 3.969;
+    # connectivity bounds 2.5 (3.8^2 - d^2) >= 31.8: all slack, u = u0.
+    # heading 0: v = -0.037494, omega = 0.063751 / 0.05 = 1.275020
+    assert cmd[0] == pytest.approx([-0.037494, 1.275020], abs=1e-6)
+    # robot 1: p~_1 = (0.65, 0.85), p_0 - p~_1 = (-0.65, -0.85), d = 1.070047, w = 0.807252 (< 1),
+    # one sensed robot: the weighted mean is (-0.65, -0.85) whatever w; u0 = (-0.065, -0.085),
+    # |u0| = 0.107005 < 0.22; barriers 0.229 <= 2.5 (1.145 - 0.1024) = 2.6065: slack.
+    # heading pi/2: v = u_y = -0.085, omega = (-1, 0) . u / 0.05 = 1.3
+    assert cmd[1] == pytest.approx([-0.085, 1.3], abs=1e-9)
+    # robot 2 senses nobody: no nominal input, no constraint
+    assert cmd[2] == pytest.approx([0.0, 0.0], abs=1e-12)
+
+
+def test_barrier_connectivity_certificate_binds_by_hand():
+    """Informed robot 0 heads for p* = (3, 0) at v_max while the follower it senses is
+    1.7923 m behind, close to R - l - margin = 2 - 0.05 - 0.15 = 1.8 m: the connectivity
+    constraint 2 (p~_i - p_j) . u <= (gamma / 2) ((R - l - margin)^2 - |p~_i - p_j|^2) binds."""
+    team = _team([True, False], goal=(3.0, 0.0, 0.0))
+    cmd = Barrier(team)(_obs(team, [(0.0, 0.0, 0.0), (-1.6, -0.7, 0.0)], [[1], []])).cmd
+    # robot 0: p~ = (0.05, 0), p* - p~ = (2.95, 0), k_goal |.| > 0.22: u0 = (0.22, 0).
+    # p~ - p_1 = (1.65, 0.7), d^2 = 2.7225 + 0.49 = 3.2125; h_c = 1.8^2 - 3.2125 = 0.0275,
+    # bound 2.5 * 0.0275 = 0.06875; row 2 (1.65, 0.7) = (3.3, 1.4), at u0: 0.726 > 0.06875.
+    # lambda = (0.726 - 0.06875) / (3.3^2 + 1.4^2 = 12.85) = 0.0511479,
+    # u = (0.22 - 3.3 lambda, -1.4 lambda) = (0.051212, -0.071607), |u| = 0.088 < 0.22;
+    # collision row (-3.3, -1.4) . u = -0.06875 <= 2.5 (3.2125 - 0.1024) = 7.775: slack.
+    # heading 0: v = 0.051212, omega = -0.071607 / 0.05 = -1.432140
+    assert cmd[0] == pytest.approx([0.051212, -1.432140], abs=1e-6)
+    # robot 1 senses nobody and is a follower: it stays
+    assert cmd[1] == pytest.approx([0.0, 0.0], abs=1e-12)
+
+
+def test_barrier_caps_the_certified_input_at_v_max():
+    """An informed robot at p* (nominal 0) with a neighbour inside D_s: the collision
+    certificate alone demands a retreat faster than v_max, and the certified input is then
+    scaled down to |u| = v_max (the direction kept)."""
+    team = _team([True, False], goal=(0.05, 0.0, 0.0))  # p* = p~_0
+    cmd = Barrier(team)(_obs(team, [(0.0, 0.0, 0.0), (0.17, 0.16, 0.0)], [[1], []])).cmd
+    # robot 0: p~ = (0.05, 0) = p*: u0 = 0. p~ - p_1 = (-0.12, -0.16), d^2 = 0.04,
+    # h_s = 0.04 - 0.32^2 = -0.0624, bound 2.5 h_s = -0.156; row -2 (p~ - p_1) = (0.24, 0.32),
+    # |row|^2 = 0.16: lambda = (0 + 0.156) / 0.16 = 0.975, u = -0.975 (0.24, 0.32) =
+    # (-0.234, -0.312), |u| = 0.39 > 0.22 -> u = 0.22 / 0.39 u = (-0.132, -0.176)
+    # (connectivity: (-0.24, -0.32) . (-0.234, -0.312) = 0.156 <= 2.5 (3.24 - 0.04) = 8, slack).
+    # heading 0: v = -0.132, omega = -0.176 / 0.05 = -3.52
+    assert cmd[0] == pytest.approx([-0.132, -3.52], abs=1e-9)
+
+
+# The boundaries of the configuration checks, on values exact in binary: body radius 0.125 m,
+# offset 0.25 m, so 2 r + l = 0.5 m; R = 2 m, margin 0.75 m, so R - l - margin = 1.0 m.
+_CHECK_TEAM = _team([False, False], radius=2.0, body=0.125)
+
+
+@pytest.mark.parametrize("field", ["offset_m", "k_goal", "k_consensus", "safety_distance_m",
+                                   "connectivity_margin_m", "gamma", "stop_radius_m"])
+@pytest.mark.parametrize("value", [0.0, -1e-9, math.inf, -math.inf, math.nan])
+def test_barrier_config_rejects_non_positive_or_non_finite(field, value):
+    """Every parameter must be a finite number > 0: 0, just below, +-inf and nan are refused,
+    with the field named."""
+    cfg = dataclasses.replace(BarrierConfig(), **{field: value})
+    with pytest.raises(ScenarioError, match=rf"^config\.{field}:"):
+        Barrier(_team([False, False]), config=cfg)
+
+
+@pytest.mark.parametrize("field", ["offset_m", "k_goal", "k_consensus", "gamma",
+                                   "stop_radius_m", "connectivity_margin_m"])
+def test_barrier_config_accepts_tiny_positive_values(field):
+    """The bound is > 0, not >= some margin: the smallest positive double passes."""
+    cfg = dataclasses.replace(BarrierConfig(), **{field: 5e-324})
+    assert Barrier(_team([False, False]), config=cfg).config == cfg
+
+
+def test_barrier_config_safety_distance_boundary():
+    """D_s must exceed 2 max(r) + l = 2 * 0.125 + 0.25 = 0.5 m: 0.5 is refused, the next
+    double above passes (and a D_s between 2 r - l = 0 and 2 r + l is refused too)."""
+    with pytest.raises(ScenarioError, match=r"^config\.safety_distance_m:"):
+        Barrier(_CHECK_TEAM, config=BarrierConfig(offset_m=0.25, safety_distance_m=0.5))
+    with pytest.raises(ScenarioError, match=r"^config\.safety_distance_m:"):
+        Barrier(_CHECK_TEAM, config=BarrierConfig(offset_m=0.25, safety_distance_m=0.3))
+    ok = BarrierConfig(offset_m=0.25, safety_distance_m=math.nextafter(0.5, 1.0))
+    assert Barrier(_CHECK_TEAM, config=ok).config == ok
+
+
+def test_barrier_config_connectivity_reach_boundary():
+    """R - l - margin = 2 - 0.25 - 0.75 = 1.0 m must exceed D_s: D_s = 1.0 is refused, the
+    next double below passes, and a margin one ulp larger is refused again."""
+    with pytest.raises(ScenarioError, match=r"^config\.connectivity_margin_m:"):
+        Barrier(_CHECK_TEAM, config=BarrierConfig(offset_m=0.25, connectivity_margin_m=0.75,
+                                                  safety_distance_m=1.0))
+    below = math.nextafter(1.0, 0.0)
+    ok = BarrierConfig(offset_m=0.25, connectivity_margin_m=0.75, safety_distance_m=below)
+    assert Barrier(_CHECK_TEAM, config=ok).config == ok
+    with pytest.raises(ScenarioError, match=r"^config\.connectivity_margin_m:"):
+        Barrier(_CHECK_TEAM, config=BarrierConfig(
+            offset_m=0.25, connectivity_margin_m=math.nextafter(0.75, 1.0),
+            safety_distance_m=below))
+
+
+# ------------------------------------------------------------------------------ the plane QP
+
+
+def _slsqp(u0, a, b):
+    """min |u - u0|^2 s.t. a u <= b by scipy's SLSQP (an independent solver)."""
+    keep = np.einsum("cj,cj->c", a, a) > 0.0
+    a, b = a[keep], b[keep]
+    cons = [{"type": "ineq", "fun": lambda u: b - a @ u, "jac": lambda u: -a}] if len(b) else []
+    res = minimize(lambda u: np.sum((u - u0) ** 2), u0, jac=lambda u: 2.0 * (u - u0),
+                   constraints=cons, method="SLSQP", options={"ftol": 1e-12, "maxiter": 200})
+    assert res.success, res.message
+    return res.x
+
+
+def _random_feasible_problems(rng, n=60, c=4):
+    """Feasible by construction (a point p meets every constraint), with degenerate rows:
+    a constraint repeated scaled (parallel, same line), active zero normals with b >= 0,
+    rows with nothing active; inactive slots hold garbage that would bind if it counted."""
+    p = rng.normal(size=(n, 2)) * 1.5
+    direction = rng.normal(size=(n, c, 2))
+    a = direction / np.linalg.norm(direction, axis=-1, keepdims=True) \
+        * rng.uniform(0.5, 2.0, size=(n, c, 1))
+    b = np.einsum("ncj,nj->nc", a, p) + rng.uniform(0.0, 1.0, size=(n, c))
+    active = rng.random((n, c)) < 0.75
+    u0 = p + rng.normal(size=(n, 2)) * 2.5
+    for r in range(n):
+        if r % 5 == 0:      # constraint 1 = 2.5 x constraint 0: parallel normals, one line
+            a[r, 1], b[r, 1], active[r, :2] = 2.5 * a[r, 0], 2.5 * b[r, 0], True
+        elif r % 5 == 1:    # an active zero normal, trivially met (0 <= b)
+            a[r, 2], b[r, 2], active[r, 2] = 0.0, 0.3, True
+        elif r % 5 == 2:    # nothing active
+            active[r] = False
+    garbage = ~active
+    a[garbage] = rng.normal(size=(garbage.sum(), 2)) * 3.0
+    b[garbage] = rng.uniform(-5.0, -1.0, size=garbage.sum())
+    return u0, a, b, active
+
+
+def test_qp_plane_matches_slsqp_on_random_feasible_problems():
+    """Against scipy's SLSQP, problem by problem (60 rows solved in one batch): the same
+    minimiser, feasible, and no worse; also after scaling the problem (u0, b) by 1e6 (the
+    solution scales with it; the feasibility test must be relative to the bounds) and the
+    constraint rows (a, b) by 1e-3 (the same half-planes: the solution must not change)."""
+    rng = np.random.default_rng(20240607)
+    u0, a, b, active = _random_feasible_problems(rng)
+    ref = np.array([_slsqp(u0[r], a[r][active[r]], b[r][active[r]]) for r in range(len(u0))])
+    assert np.any(np.linalg.norm(ref - u0, axis=1) > 0.5)  # many constraints bind
+    u = _qp_plane(u0, a, b, active)
+    for r in range(len(u0)):
+        assert np.all(a[r][active[r]] @ u[r] <= b[r][active[r]] + 1e-9), r
+        assert np.sum((u[r] - u0[r]) ** 2) <= np.sum((ref[r] - u0[r]) ** 2) + 1e-9, r
+    np.testing.assert_allclose(u, ref, atol=1e-6)
+    big = 1e6
+    np.testing.assert_allclose(_qp_plane(big * u0, a, big * b, active) / big, ref, atol=1e-6)
+    small = 1e-3
+    np.testing.assert_allclose(_qp_plane(u0, small * a, small * b, active), ref, atol=1e-5)
+
+
+def test_qp_plane_vertex_of_a_unit_and_a_tiny_normal():
+    """x <= 0 (normal (1, 0)) and 1e-7 y <= 0 (the half-plane y <= 0 with a tiny normal), from
+    u0 = (1, 1): the optimum is the corner (0, 0), in either order of the two constraints
+    (the parallelism test of a pair must be scale-free: |det| against |a_1| |a_2|)."""
+    u0 = np.array([[1.0, 1.0], [1.0, 1.0]])
+    a = np.array([[[1.0, 0.0], [0.0, 1e-7]], [[0.0, 1e-7], [1.0, 0.0]]])
+    b = np.zeros((2, 2))
+    u = _qp_plane(u0, a, b, np.ones((2, 2), bool))
+    # projections: onto x = 0, (0, 1), violates 1e-7 y <= 0 by 1e-7; onto y = 0, (1, 0),
+    # violates x <= 0 by 1; the corner (0, 0) meets both: it is the answer
+    np.testing.assert_allclose(u, [[0.0, 0.0], [0.0, 0.0]], atol=1e-12)
+
+
+def test_qp_plane_infeasible_rows_fall_back_to_the_least_violating_candidate():
+    """Worked by hand, five rows in one batch (3 constraint slots each), so that infeasible
+    rows sit beside feasible ones: the fallback is per row."""
+    nan = math.nan
+    u0 = np.array([[3.0, 2.0], [3.0, 4.0], [3.0, 0.5], [3.0, 0.0], [0.3, -0.4]])
+    a = np.array([
+        [[1.0, 0.0], [0.0, 1.0], [-2.0, 5.0]],    # x <= 1, y <= 1; slot 2 inactive
+        [[0.0, 0.0], [3.0, 4.0], [1.0, 1.0]],     # 0 <= 0.25 (zero normal), 3x + 4y <= 5
+        [[1.0, 0.0], [-2.0, 0.0], [0.0, 10.0]],   # x <= -1, -2x <= -4 (x >= 2), 10 y <= 0
+        [[0.0, 0.0], [1.0, 0.0], [4.0, -1.0]],    # 0 <= -0.5 (impossible), x <= 1; slot 2 off
+        [[1.0, 2.0], [-3.0, 1.0], [nan, 1.0]],    # nothing active (garbage, even nan)
+    ])
+    b = np.array([[1.0, 1.0, -7.0], [0.25, 5.0, -1.0], [-1.0, -4.0, 0.0], [-0.5, 1.0, -3.0],
+                  [-9.0, -9.0, nan]])
+    active = np.array([[True, True, False], [True, True, False], [True, True, True],
+                       [True, True, False], [False, False, False]])
+    u = _qp_plane(u0, a, b, active)
+    assert u.shape == (5, 2)
+    # row 0, feasible: the corner (1, 1) (the inactive -2x + 5y <= -7 would cut it off)
+    # row 1, feasible: projection onto 3x + 4y = 5: (3, 4) - (25 - 5) / 25 (3, 4) = (0.6, 0.8)
+    # row 2, x <= -1 and x >= 2 conflict. Candidates and worst violations (x + 1, 4 - 2x, 10 y):
+    #   u0 (3, 0.5): max(4, -2, 5) = 5;  x = -1: (-1, 0.5): 6;  x = 2: (2, 0.5): 5;
+    #   y = 0: (3, 0): 4;  corner (-1, 0): 6;  corner (2, 0): max(3, 0, 0) = 3  <- least;
+    #   the two parallel lines have no corner.
+    # row 3, no point meets 0 <= -0.5 (violated by 0.5 everywhere): u0 has worst max(0.5, 2)
+    #   = 2, the projection (1, 0) onto x = 1 has 0.5 <- least; a zero normal has no projection.
+    # row 4: nothing active, u = u0.
+    expected = [[1.0, 1.0], [0.6, 0.8], [2.0, 0.0], [1.0, 0.0], [0.3, -0.4]]
+    np.testing.assert_allclose(u, expected, atol=1e-12)
+
+
+def test_qp_plane_tolerance_is_per_row_and_ignores_inactive_bounds():
+    """The QP is solved exactly: a nominal input that violates x <= 0 by only 1.5e-9 is still
+    projected onto x = 0, even beside an inactive slot whose bound is garbage and beside
+    another row whose bounds are large (a row's feasibility test must scale with that row's
+    own active bounds only, not with garbage or with the other rows)."""
+    u0 = np.array([[1.5e-9, 0.3], [0.1, 0.2]])
+    a = np.array([[[1.0, 0.0], [3.0, -2.0]], [[0.0, 2.0], [0.0, 0.0]]])
+    b = np.array([[0.0, 5.0], [4.0e4, 0.0]])
+    active = np.array([[True, False], [True, False]])
+    u = _qp_plane(u0, a, b, active)
+    # row 0: lambda = 1.5e-9 / 1, u = (0, 0.3); row 1: 2 * 0.2 <= 4e4, u = u0
+    np.testing.assert_allclose(u, [[0.0, 0.3], [0.1, 0.2]], rtol=0.0, atol=1e-13)
+
+
+# --------------------------------------------------------------------------- uniform random
+
+
+def test_uniform_random_is_uniform_in_each_robots_box_and_seeded():
+    """(v, omega) uniform in [-v_max, v_max] x [-omega_max, omega_max] per robot (limits
+    differing robot by robot, and v_max != omega_max), drawn from the given Generator: the
+    same seed gives the same commands, the entries are independent draws that fill the box
+    (not one number scaled), and the sample mean is about 0."""
+    n = 2000
+    team = Team(informed=np.zeros(n, bool), goal=np.zeros(3),
+                body_radius_m=np.full(n, 0.1), v_max_mps=np.linspace(0.1, 0.3, n),
+                omega_max_radps=np.linspace(3.0, 1.5, n), sensing_radius_m=2.0,
+                collision_scope="neighbours")
+    obs = Observation(t_s=0.0, pose=np.zeros((n, 3)), graph=None, avoidance_on=True, team=team)
+    cmd = UniformRandom(team, rng=np.random.default_rng(7))(obs).cmd
+    assert cmd.shape == (n, 2)
+    again = UniformRandom(team, rng=np.random.default_rng(7))(obs).cmd
+    np.testing.assert_array_equal(cmd, again)
+    unit = cmd / np.stack([team.v_max_mps, team.omega_max_radps], axis=1)  # should be U(-1, 1)
+    assert np.all(np.abs(unit) <= 1.0)
+    for col in unit.T:
+        # 2000 draws of U(-1, 1): min and max within 0.01 of -1 and 1 (each fails with
+        # probability 0.995^2000 = 4e-5), mean 0 +- 0.1 (std 0.013), 1999+ distinct values
+        assert col.min() < -0.99 and col.max() > 0.99
+        assert abs(col.mean()) < 0.1
+        assert len(np.unique(col)) > n - 5
+    assert abs(np.corrcoef(unit[:, 0], unit[:, 1])[0, 1]) < 0.1  # v and omega independent

@@ -96,3 +96,106 @@ def test_sparse_lambda2_matches_dense(monkeypatch, spread):
     dense = graph.algebraic_connectivity(n, pairs)
     assert sparse == pytest.approx(dense, rel=1e-8, abs=1e-12)
     assert (dense > 0.1) == (spread < 20.0)  # one connected blob, or many pieces
+
+
+def _faulty(**kw):
+    """A two-robot Sensing on the faulty path (robot 1 the follower), R = 2.5 m."""
+    base = dict(n=2, informed=[True, False], topology="proximity", radius_m=2.5,
+                noise_rng=np.random.default_rng(11), dropout_rng=np.random.default_rng(12))
+    return Sensing(**(base | kw))
+
+
+def _at(x):
+    """Robot 0 at the origin, robot 1 at (x, 0): the offset, hence the distance, is exact."""
+    return np.array([[0.0, 0.0], [x, 0.0]])
+
+
+def test_faulty_sensing_is_strict_at_r_and_at_r_plus_h():
+    """The faulty path keeps the exact rule's strict bounds: a robot exactly at R is not
+    sensed (unless it was, within R + h), one exactly at R + h is dropped. Offsets along x
+    make the distances exact; a noise of 1e-16 m (below half an ulp of 2.5 m and 3 m)
+    leaves the measured distance exact while it makes the pair a candidate at R + h (6
+    sigma above): the draws of the noise stream, replayed here, show that it does."""
+    s = _faulty(hysteresis_m=0.5, dropout_probability=1e-12)  # never lost: exact offsets
+    assert len(s.update(_at(2.5)).pairs) == 0  # exactly R: not sensed
+    assert len(s.update(_at(2.0)).pairs) == 1  # joins below R
+    assert len(s.update(_at(2.5)).pairs) == 1  # held within R + h
+
+    def measured(zs, x):  # the measured distance of robot 0 from robot 1 at (x, 0)
+        z = next(zs)
+        return np.sqrt((-x + z[0]) ** 2 + z[1] ** 2)
+
+    sigma = 1e-16
+    zs = iter(np.random.default_rng(11).normal(0.0, sigma, (3, 2)))
+    n = _faulty(hysteresis_m=0.5, position_noise_m=sigma)
+    assert measured(zs, 2.0) < 2.5 and len(n.update(_at(2.0)).pairs) == 1
+    assert measured(zs, 3.0) == 3.0  # exactly R + h, measured
+    assert len(n.update(_at(3.0)).pairs) == 0  # dropped
+    zs = iter(np.random.default_rng(11).normal(0.0, sigma, (3, 2)))
+    h0 = _faulty(position_noise_m=sigma)  # h = 0: only d < R
+    assert measured(zs, 2.5) == 2.5 and len(h0.update(_at(2.5)).pairs) == 0
+    assert measured(zs, 2.4375) == 2.4375 and len(h0.update(_at(2.4375)).pairs) == 1
+
+
+def test_faulty_hysteresis_remembers_only_the_robots_it_kept():
+    """A robot between R and R + h that was never sensed is not sensed, update after update
+    (the memory holds the kept pairs, not every candidate)."""
+    s = _faulty(hysteresis_m=0.5, position_noise_m=1e-3)
+    for _ in range(3):
+        assert len(s.update(_at(2.8)).pairs) == 0
+
+
+def test_faulty_graph_carries_measured_offsets_only_when_inexact():
+    """``SensedGraph.rel`` is None when every measurement is exact (dropout alone), and the
+    measured offsets with noise: p_j - p_i plus the noise drawn from the run's stream."""
+    s = _faulty(dropout_probability=1e-12)
+    g = s.update(_at(2.0))
+    assert len(g.pairs) == 1 and g.rel is None
+    sigma = 0.015
+    n = _faulty(position_noise_m=sigma)
+    g = n.update(_at(2.0))
+    want = np.array([[-2.0, 0.0]]) + np.random.default_rng(11).normal(0.0, sigma, (1, 2))
+    np.testing.assert_array_equal(g.rel, want)
+
+
+def test_faulty_sensing_on_the_tree_keeps_n_i_to_the_parents():
+    """With faults on the tree, N_i is the sensed parents, as on the exact path."""
+    pos = np.array([[0.0, 0.0], [1.0, 0.0], [1.5, 0.5]])
+    s = Sensing(n=3, informed=[True, False, False], topology="tree",
+                tree_pairs=np.array([[1, 0], [2, 1]]), radius_m=2.5,
+                dropout_probability=1e-12, dropout_rng=np.random.default_rng(5))
+    g = s.update(pos)
+    assert {tuple(x) for x in g.pairs} == {(1, 0), (1, 2), (2, 0), (2, 1)}
+    assert {tuple(x) for x in g.neighbour_pairs()} == {(1, 0), (2, 1)}
+
+
+def test_avoidance_switch_measures_each_informed_robot_from_p_star():
+    """Off when every informed robot is within the switch radius (0.6 m) of p* = (1.25,
+    -0.75), each by its own distance (0.5 and 0.55 m: within, although together they are
+    0.74 m from it); a follower far away does not matter."""
+    goal = np.array([1.25, -0.75])
+    sw = AvoidanceSwitch(goal_xy=goal, switch_radius_m=0.6, informed=[True, False, True])
+    far = goal + [[0.5, 0.0], [9.0, 9.0], [0.0, 0.7]]
+    assert sw.update(far)  # the second informed robot is 0.7 m away
+    near = goal + [[0.5, 0.0], [9.0, 9.0], [0.0, -0.55]]
+    assert not sw.update(near)
+
+
+def test_a_switch_radius_of_zero_keeps_avoidance_on():
+    """Radius 0 keeps avoidance on: with an informed robot exactly at p*, and with no
+    informed robot at all (where every informed robot is trivially within any radius)."""
+    sw = AvoidanceSwitch(goal_xy=(0.5, 0.25), switch_radius_m=0.0, informed=[True, False])
+    assert sw.update(np.array([[0.5, 0.25], [3.0, 0.0]]))
+    none = AvoidanceSwitch(goal_xy=(0.5, 0.25), switch_radius_m=0.0, informed=[False, False])
+    assert none.update(np.array([[0.5, 0.25], [3.0, 0.0]]))
+    some = AvoidanceSwitch(goal_xy=(0.5, 0.25), switch_radius_m=0.3, informed=[False, False])
+    assert not some.update(np.array([[0.5, 0.25], [3.0, 0.0]]))  # vacuously within
+
+
+def test_a_measurement_is_lost_when_its_draw_is_below_p():
+    """Loss with probability p is u < p for the draw u in [0, 1): with p set to the stream's
+    first draw exactly, that measurement arrives (u = p); with p one ulp above, it is lost."""
+    u = np.random.default_rng(12).random()
+    for p, lost in ((u, False), (np.nextafter(u, 1.0), True)):
+        s = _faulty(dropout_probability=float(p))
+        assert len(s.update(_at(2.0)).pairs) == (0 if lost else 1)
