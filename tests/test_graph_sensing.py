@@ -178,7 +178,16 @@ def test_avoidance_switch_measures_each_informed_robot_from_p_star():
     far = goal + [[0.5, 0.0], [9.0, 9.0], [0.0, 0.7]]
     assert sw.update(far)  # the second informed robot is 0.7 m away
     near = goal + [[0.5, 0.0], [9.0, 9.0], [0.0, -0.55]]
-    assert not sw.update(near)
+    assert sw.update(near) is False and sw.on is False
+
+
+def test_the_switch_radius_is_strict():
+    """An informed robot exactly on the switch radius (0.75 m, an exact offset) keeps
+    avoidance on; one ulp inside turns it off."""
+    sw = AvoidanceSwitch(goal_xy=(0.5, 0.25), switch_radius_m=0.75, informed=[True, False])
+    assert sw.update(np.array([[1.25, 0.25], [3.0, 0.0]])) is True
+    inside = np.nextafter(1.25, 0.0)
+    assert sw.update(np.array([[inside, 0.25], [3.0, 0.0]])) is False
 
 
 def test_a_switch_radius_of_zero_keeps_avoidance_on():
