@@ -338,3 +338,405 @@ def test_packing_in_reverse_stops_for_a_robot_behind(sc):
     # its path (midway between 0.25 and 0.5 m): -0.025 m/s
     assert got["off"][0] == pytest.approx(-0.05)
     assert got["on"][0] == pytest.approx(-0.025)
+
+
+# ---- the constants' checks, at and just beyond each bound ----
+
+POSITIVE = ("approach_delta1_m", "yield_full_m", "yield_stop_m", "clearance_stop_m",
+            "clearance_free_m", "clearance_width_m", "k_detour", "final_turn_radius_m",
+            "align_speed_mps", "settle_s", "k_align", "k_pack", "pack_speed_mps",
+            "pack_offset_max_m")
+
+
+def test_check_wants_every_constant_finite_and_positive():
+    """0, a negative number, inf and NaN are refused for each constant (naming it); a tiny
+    positive value is taken (with its ordered partner below it where there is one)."""
+    for name in POSITIVE:
+        for bad in (0.0, -1e-9, -1.0, math.inf, math.nan):
+            with pytest.raises(ScenarioError, match=rf"config\.{name}: must be a finite number"):
+                replace(RobustConfig(), **{name: bad}).check(2.0)
+        ok = {name: 1e-6}
+        if name == "yield_stop_m":
+            ok["yield_full_m"] = 5e-7
+        if name == "clearance_free_m":
+            ok["clearance_stop_m"] = 5e-7
+        cfg = replace(RobustConfig(), **ok)
+        assert cfg.check(2.0) is cfg
+
+
+def test_check_wants_the_ramps_ordered_and_the_yield_within_r():
+    """yield_full_m < yield_stop_m and clearance_stop_m < clearance_free_m strictly (equal
+    is refused, one ulp apart is taken); yield_stop_m <= R (equal to R is taken)."""
+    up = math.nextafter
+    with pytest.raises(ScenarioError, match=r"config\.yield_stop_m: must exceed yield_full_m"):
+        RobustConfig(yield_full_m=1.7, yield_stop_m=1.7).check(2.0)
+    RobustConfig(yield_full_m=1.7, yield_stop_m=up(1.7, 2.0)).check(2.0)
+    with pytest.raises(ScenarioError,
+                       match=r"config\.clearance_free_m: must exceed clearance_stop_m"):
+        RobustConfig(clearance_stop_m=0.3, clearance_free_m=0.3).check(2.0)
+    RobustConfig(clearance_stop_m=0.3, clearance_free_m=up(0.3, 1.0)).check(2.0)
+    RobustConfig(yield_full_m=1.2, yield_stop_m=1.9).check(1.9)  # R = 1.9 m: at the bound
+    with pytest.raises(ScenarioError, match=r"config\.yield_stop_m: must be at most R = 1.9"):
+        RobustConfig(yield_full_m=1.2, yield_stop_m=up(1.9, 2.0)).check(1.9)
+
+
+# ---- the law's options: compiled, always_avoid ----
+
+def test_compiled_false_reaches_both_laws(sc):
+    """``compiled=False`` evaluates the law (and, with body_margin, the approach law, which
+    runs until the arrival bit) with the numpy reference: bit for bit the reference ``nf``
+    (whose last bits can differ from the compiled twin's: 1 ulp on this team here)."""
+    obs = _obs(sc, POSE)
+    wide = replace(sc.control_params(), nav=replace(sc.control_params().nav, delta1_m=0.5))
+    for cfg, params in ((ALL_OFF, None), (replace(ALL_OFF, body_margin=True), wide)):
+        pol = RobustNavigationFunction(sc, config=cfg, compiled=False)
+        assert not pol.law.compiled and not pol.approach_law.compiled
+        ref = NavigationFunction(sc, compiled=False, params=params)(obs).cmd
+        np.testing.assert_array_equal(pol(obs).cmd, ref)
+
+
+def test_always_avoid_keeps_the_collision_term_with_the_bit_off(sc):
+    """With always_avoid, B_ij enters whatever the broadcast bit says: with the bit off the
+    commands are the paper's law with the bit on (robots 2 and 4 0.4 m apart, where B_ij
+    matters), not the law with it off."""
+    pose = [list(p) for p in POSE]
+    pose[4][:2] = (-1.4, -0.9)
+    obs = _obs(sc, pose)
+    on, off = replace(obs, avoidance_on=True), replace(obs, avoidance_on=False)
+    want = NavigationFunction(sc)(on).cmd
+    assert np.abs(want - NavigationFunction(sc)(off).cmd).max() > 1e-3
+    got = RobustNavigationFunction(sc, config=replace(ALL_OFF, always_avoid=True))(off).cmd
+    np.testing.assert_array_equal(got, want)
+
+
+# ---- the informed robot's yield and clearance ----
+
+def _far(pose, robots):
+    """``pose`` with ``robots`` moved 9 m out, each more than R from every other robot."""
+    spots = [(-9.0, 9.0), (-9.0, -9.0), (9.0, -9.0), (9.0, 9.0), (0.0, 12.0)]
+    pose = [list(p) for p in pose]
+    for r, xy in zip(robots, spots[:len(robots)], strict=True):
+        pose[r][:2] = xy
+    return pose
+
+
+def test_leader_yield_counts_only_sensed_robots(sc):
+    """yield_full_m = 0.6, yield_stop_m = 1.2: robot 0 senses robot 1 only, 0.9 m away:
+    v x (1 - (0.9 - 0.6) / 0.6) = v / 2 (the empty slots count for nothing); sensing
+    nobody, full speed."""
+    cfg = replace(ALL_OFF, leader_yield=True, yield_full_m=0.6, yield_stop_m=1.2)
+    pose = _far(POSE, [2, 3, 4, 5])
+    pose[1][:2] = (-1.9, 0.2)
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert got[0] == pytest.approx(0.5 * ref[0], rel=1e-12) and got[1] == ref[1]
+    got, ref = _leader_cmd(sc, _far(pose, [1, 2, 3, 4, 5]), cfg)
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_leader_yield_and_clearance_multiply(sc):
+    """Robot 3 at 1.675 m (yield: 1/2) and robot 1 0.375 m ahead, 5 cm left of the line
+    (clearance: 1/2): v x 1/4; omega half the law's plus half the detour (-1.5 rad/s)."""
+    cfg = replace(ALL_OFF, leader_yield=True, leader_clearance=True)
+    pose = [list(p) for p in POSE]
+    pose[0][2] = -0.1
+    h, left = np.array([math.cos(-0.1), math.sin(-0.1)]), np.array([math.sin(0.1), math.cos(0.1)])
+    pose[1][:2] = np.array([-1.0, 0.2]) + math.sqrt(0.375**2 - 0.05**2) * h + 0.05 * left
+    pose[3][:2] = (-1.0 - 1.675, 0.2)
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert ref[0] > 0.0 and abs(ref[1]) < 1.5
+    assert got[0] == pytest.approx(0.25 * ref[0], rel=1e-12)
+    assert got[1] == pytest.approx(0.5 * ref[1] - 0.75, rel=1e-12)
+
+
+def test_leader_clearance_corridor_bounds(sc):
+    """Robot 0 at (-1, 0.25) facing theta = 0 (the law: v > 0, omega = -4.0 rad/s), k_detour
+    = 5 rad/s; robot 1 placed at exact offsets: on the corridor's edge (0.375 m ahead, 0.25 m
+    to the side) or abeam (0 ahead, 0.125 m to the side) it is not in the path; dead ahead at
+    0.375 m (on the line: the detour turns right) it halves v and omega is half the law's
+    plus half of -5 rad/s."""
+    cfg = replace(ALL_OFF, leader_clearance=True, k_detour=5.0)
+    pose = [list(p) for p in POSE]
+    pose[0] = [-1.0, 0.25, 0.0]
+    for at in ((-0.625, 0.5), (-1.0, 0.375)):
+        pose[1][:2] = at
+        got, ref = _leader_cmd(sc, pose, cfg)
+        np.testing.assert_array_equal(got, ref)
+    pose[1][:2] = (-0.625, 0.25)
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert ref[0] > 0.0 and -5.0 < ref[1] < -1.5
+    assert got[0] == pytest.approx(0.5 * ref[0], rel=1e-12)
+    assert got[1] == pytest.approx(0.5 * ref[1] - 2.5, rel=1e-12)
+
+
+def test_a_law_turning_exactly_at_k_detour_keeps_its_turn(sc):
+    """k_detour set to the law's |omega| at robot 0 (at (-1, 0.25) facing 0): |omega| >=
+    k_detour, so omega stays the law's even with robot 1 in the path on the right, where the
+    detour would turn the other way; v x the ramp at hypot(0.375, 0.125) m."""
+    pose = [list(p) for p in POSE]
+    pose[0] = [-1.0, 0.25, 0.0]
+    pose[1][:2] = (-0.625, 0.125)
+    _, ref = _leader_cmd(sc, pose, ALL_OFF)
+    assert ref[1] < 0.0
+    cfg = replace(ALL_OFF, leader_clearance=True, k_detour=abs(float(ref[1])))
+    got, ref = _leader_cmd(sc, pose, cfg)
+    ramp = (math.hypot(0.375, 0.125) - 0.25) / 0.25
+    assert got[0] == pytest.approx(ramp * ref[0], rel=1e-12)
+    assert got[1] == pytest.approx(ref[1], rel=1e-12)
+
+
+def test_leader_clearance_at_rest_looks_along_its_heading(sc):
+    """Robot 0 in the goal deadband (within 2 cm of p*: the law's v = omega = 0) facing
+    theta = 0: its path is along its heading, so a robot 0.375 m behind it changes nothing,
+    and one 0.375 m ahead, 5 cm to the left, makes it turn right by (1 - ramp) k_detour."""
+    cfg = replace(ALL_OFF, leader_clearance=True)
+    pose = [list(p) for p in POSE]
+    pose[0] = [0.01, 0.0, 0.0]
+    pose[1][:2] = (0.01 - 0.375, 0.0)
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert ref.tolist() == [0.0, 0.0]
+    np.testing.assert_array_equal(got, ref)
+    pose[1][:2] = (0.01 + math.sqrt(0.375**2 - 0.05**2), 0.05)
+    got, ref = _leader_cmd(sc, pose, cfg)
+    assert got[0] == 0.0
+    assert got[1] == pytest.approx(-(1.0 - 0.5) * 1.5, rel=1e-9)
+
+
+def _view_obs(sc, pose, k):
+    """The observation of ``pose`` as a ready local view with K = ``k`` slots."""
+    obs = _obs(sc, pose)
+    return replace(obs, view=obs.local(max_neighbours=k))
+
+
+def test_views_with_one_slot_and_with_none(sc):
+    """K = 1: the one slot holds robot 0's nearest robot, 0.375 m ahead: v halved, the
+    detour blended (as with K = 5). K = 0 (nobody sensed): yield, clearance and turn_first
+    leave the paper's law as it is."""
+    cfg = replace(ALL_OFF, leader_clearance=True)
+    pose = [list(p) for p in POSE]
+    pose[0][2] = -0.1
+    h, left = np.array([math.cos(-0.1), math.sin(-0.1)]), np.array([math.sin(0.1), math.cos(0.1)])
+    pose[1][:2] = np.array([-1.0, 0.2]) + math.sqrt(0.375**2 - 0.05**2) * h + 0.05 * left
+    obs = _view_obs(sc, pose, 1)
+    assert obs.view.mask[0].tolist() == [True] and obs.view.rel[0, 0] == pytest.approx(
+        np.array(pose[1][:2]) - [-1.0, 0.2])
+    ref = RobustNavigationFunction(sc, config=ALL_OFF)(obs).cmd[0]
+    got = RobustNavigationFunction(sc, config=cfg)(obs).cmd[0]
+    assert got[0] == pytest.approx(0.5 * ref[0], rel=1e-12)
+    assert got[1] == pytest.approx(0.5 * ref[1] - 0.75, rel=1e-12)
+    obs = _view_obs(sc, pose, 0)
+    assert obs.view.rel.shape == (6, 0, 2)
+    ref = RobustNavigationFunction(sc, config=ALL_OFF)(obs).cmd
+    assert ref[0, 0] > 0.0
+    cfg = replace(ALL_OFF, leader_yield=True, leader_clearance=True, turn_first=True)
+    np.testing.assert_array_equal(RobustNavigationFunction(sc, config=cfg)(obs).cmd, ref)
+
+
+# ---- the arrival bit ----
+
+def test_the_arrival_bit_is_the_informed_robots_alone(sc):
+    """Robot 0 1.02 m from p*, followers anywhere: no bit, the law's commands, however long;
+    exactly at final_turn_radius_m (0.375 m here) not yet; inside it, stop and turn."""
+    cfg = replace(ALL_OFF, leader_final_turn=True)
+    pol = RobustNavigationFunction(sc, config=cfg)
+    for t in (0.0, 1.0):
+        obs = _obs(sc, POSE, t_s=t)
+        np.testing.assert_array_equal(pol(obs).cmd, NavigationFunction(sc)(obs).cmd)
+    cfg = replace(cfg, final_turn_radius_m=0.375)
+    pose = [list(p) for p in POSE]
+    pose[0] = [-0.375, 0.0, 0.3]
+    pol = RobustNavigationFunction(sc, config=cfg)
+    obs = _obs(sc, pose)
+    got, ref = pol(obs).cmd[0], NavigationFunction(sc)(obs).cmd[0]
+    assert ref[0] != 0.0
+    np.testing.assert_array_equal(got, ref)
+    pose[0] = [-0.25, 0.125, 0.3]
+    assert pol(_obs(sc, pose, t_s=0.02)).cmd[0] == pytest.approx([0.0, -0.6])
+
+
+def test_the_arrival_bit_with_two_informed_robots(sc):
+    """Two informed robots: robot 0, 1 cm from p*, sets the bit (its own distance counts,
+    not the team's: robot 1 is 1.84 m from p*) and stops and turns to theta* (k_w = 2 1/s)."""
+    sc2 = load_scenario("paper", overrides=["robots[1].informed=true"]).for_backend("mujoco")
+    assert sc2.informed().tolist() == [True, True, False, False, False, False]
+    pose = [list(p) for p in POSE]
+    pose[0] = [0.01, 0.0, 0.3]
+    pol = RobustNavigationFunction(sc2, config=replace(ALL_OFF, leader_final_turn=True))
+    got = pol(_obs(sc2, pose)).cmd
+    assert got[0] == pytest.approx([0.0, -0.6])
+
+
+# ---- packing ----
+
+def _packed(sc, cfg, pose):
+    """Robot 0's command at ``pose`` (t = 1 s) after the arrival bit (set at t = 0 with
+    robot 0 1 cm from p*, its heading as in ``pose``)."""
+    pol = RobustNavigationFunction(sc, config=cfg)
+    pol(_obs(sc, [(0.01, 0.0, pose[0][2]), *pose[1:]]))
+    return pol(_obs(sc, pose, t_s=1.0)).cmd[0]
+
+
+def test_pack_off_the_heading_by_hand(sc):
+    """Robot 0 at (0.1, -0.05) facing 1.1 rad, sensing robot 1 only. Along h, a_k = p_k . h;
+    neither parabola (a_k - s)^2 + b_k^2 dominates, so the optimum is their crossing, s =
+    (|p_0|^2 - |p_1|^2) / (2 (a_0 - a_1)) (|p|^2 = a^2 + b^2: no cross-track formula
+    needed). v = k_pack (target - a_0) (k_pack = 0.7 1/s), target = a_0 - s, capped at
+    +-pack_offset_max_m:
+    robot 1 ahead at (0.5, 0.6) (target -0.392 m), or behind at (-0.5, -0.6) (+0.393 m)."""
+    th = 1.1
+    h = np.array([math.cos(th), math.sin(th)])
+    p0 = np.array([0.1, -0.05])
+    for p1 in (np.array([0.5, 0.6]), np.array([-0.5, -0.6])):
+        pose = _far([(0.1, -0.05, th), (*p1, 0.0), *POSE[2:]], [2, 3, 4, 5])
+        a0, a1 = float(p0 @ h), float(p1 @ h)
+        bb0, bb1 = p0 @ p0 - a0**2, p1 @ p1 - a1**2  # b_k^2
+        assert bb0 < (a1 - a0) ** 2 + bb1 and bb1 < (a1 - a0) ** 2 + bb0  # no one dominates
+        s = (p0 @ p0 - p1 @ p1) / (2.0 * (a0 - a1))
+        assert abs(a0 - s) > 0.39
+        cfg = replace(ALL_OFF, leader_final_turn=True, leader_pack=True, k_pack=0.7,
+                      pack_speed_mps=1.0, pack_offset_max_m=2.0)
+        assert _packed(sc, cfg, pose) == pytest.approx([0.7 * -s, -2.2], rel=1e-9)
+        cap = math.copysign(0.3, a0 - s)
+        got = _packed(sc, replace(cfg, pack_offset_max_m=0.3), pose)
+        assert got == pytest.approx([0.7 * (cap - a0), -2.2], rel=1e-9)
+
+
+def test_packing_forward_stops_for_a_robot_ahead(sc):
+    """The mirror of the reverse case: robot 0 0.3 m short of p* packs forward at +0.05 m/s;
+    with leader_clearance robot 1 0.375 m ahead halves that."""
+    pose = _far([(-0.3, 0.0, 0.0), (-0.3 + 0.375, 0.0, 0.0), *POSE[2:]], [2, 3, 4, 5])
+    on = replace(ALL_OFF, leader_final_turn=True, leader_pack=True, leader_clearance=True)
+    assert _packed(sc, replace(on, leader_clearance=False), pose)[0] == pytest.approx(0.05)
+    assert _packed(sc, on, pose)[0] == pytest.approx(0.025)
+
+
+def test_minimax_shift_computes_in_double():
+    """float32 coordinates give the double-precision optimum of the same values: here the
+    crossing of the two parabolas, s = (c_1 - c_0) / (2 (a_1 - a_0)), c = a^2 + b^2 (about
+    0.25: neither dominates, (0.1 - 0.7)^2 = 0.36 exceeds both b_k^2)."""
+    a, b = np.float32([0.1, 0.7]), np.float32([0.3, 0.0])
+    a0, a1, b0, b1 = (float(x) for x in (*a, *b))
+    want = ((a1 * a1 + b1 * b1) - (a0 * a0 + b0 * b0)) / (2.0 * (a1 - a0))
+    for aa, bb in ((a, b), (a.astype(float), b), (a, b.astype(float))):
+        assert minimax_shift(aa, bb) == pytest.approx(want, rel=1e-14, abs=0.0)
+
+
+def test_minimax_shift_warns_nothing_on_equal_coordinates():
+    """Two points at the same a (a division by zero between their parabolas, and 0/0 on the
+    diagonal) raise no warning; the answer is the crossing of (0.5, 0.4) and (1.5, 0):
+    (2.25 - 0.41) / 2 = 0.92."""
+    import warnings
+
+    with warnings.catch_warnings(), np.errstate(all="warn"):
+        warnings.simplefilter("error")
+        assert minimax_shift([0.5, 0.5, 1.5], [0.1, 0.4, 0.0]) == pytest.approx(0.92)
+
+
+# ---- follower_align ----
+
+def _ramp_by_hand(pose, i, v):
+    """The clearance ramp of robot i moving with speed v along its heading (0 at 0.25 m,
+    1 at 0.5 m) from the robots within R, ahead and within 0.25 m of the line of travel."""
+    xy = np.array(pose)[:, :2]
+    th = pose[i][2]
+    travel = (-1.0 if v < 0.0 else 1.0) * np.array([math.cos(th), math.sin(th)])
+    rel = np.delete(xy, i, axis=0) - xy[i]
+    sensed = np.linalg.norm(rel, axis=1) < 2.0
+    lateral = np.abs(rel[:, 1] * travel[0] - rel[:, 0] * travel[1])
+    ahead = np.linalg.norm(rel[sensed & (rel @ travel > 0.0) & (lateral < 0.25)], axis=1)
+    near = ahead.min() if ahead.size else math.inf
+    return min(1.0, max(0.0, (near - 0.25) / 0.25))
+
+
+def test_followers_align_to_the_robots_they_sense_slowed_in_their_path(sc):
+    """Robot 4 out of everyone's range (an empty slot in each row), robot 5 0.375 m ahead of
+    follower 1, which drives forward (v > 0) while the law turns it right (omega < 0): after
+    settle_s each follower turns toward the circular mean of the robots within R, with the
+    law's v times the ramp of the nearest robot in its direction of travel (1/2 for
+    follower 1); robot 4, with nobody to follow, keeps the law."""
+    pose = _far(_arrived(0.0), [4])
+    p1, th1 = np.array(pose[1][:2]), pose[1][2]
+    h = np.array([math.cos(th1), math.sin(th1)])
+    pose[5][:2] = list(p1 + 0.375 * h + 0.05 * np.array([-h[1], h[0]]))
+    pol = RobustNavigationFunction(sc, config=replace(ALL_OFF, follower_align=True))
+    pol(_obs(sc, pose, t_s=0.0))
+    obs = _obs(sc, pose, t_s=30.0)
+    law = NavigationFunction(sc).law_output(obs)
+    got = pol(obs).cmd
+    assert law.cmd[1, 0] > 0.0 > law.cmd[1, 1]
+    assert _ramp_by_hand(pose, 1, law.cmd[1, 0]) == pytest.approx(0.5, abs=0.02)
+    xy, heads = np.array(pose)[:, :2], np.array(pose)[:, 2]
+    for i in (1, 2, 3, 5):
+        d = np.linalg.norm(xy - xy[i], axis=1)
+        others = heads[(d > 0.0) & (d < 2.0)]
+        assert 0 < len(others) < 5
+        mean = math.atan2(np.sin(others).sum(), np.cos(others).sum())
+        err = (mean - heads[i] + math.pi) % (2 * math.pi) - math.pi
+        assert got[i, 1] == pytest.approx(2.0 * err, abs=1e-12)
+        ramp = _ramp_by_hand(pose, i, law.cmd[i, 0])
+        assert got[i, 0] == pytest.approx(law.cmd[i, 0] * ramp, rel=1e-12, abs=1e-300)
+    np.testing.assert_array_equal(got[4], law.cmd[4])
+
+
+# follower 1 midway between followers 2 and 3 (exact binary offsets), its only neighbours:
+# grad phi_1 = 0 by symmetry; robots 4 and 5 far from everyone; robot 0 1 cm from p*
+REST = [(0.01, 0.0, 0.0), (-3.0, 0.0, 1.0), (-3.75, 0.25, -0.5), (-2.25, -0.25, 0.3),
+        (3.0, 3.0, 0.0), (3.0, -3.0, 0.0)]
+
+
+def _align_err(mean_of, th):
+    mean = math.atan2(sum(math.sin(x) for x in mean_of), sum(math.cos(x) for x in mean_of))
+    return (mean - th + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_a_follower_at_rest_aligns_before_settle_s(sc):
+    """The bit is set at t = 5 s. Follower 1 (grad phi_1 = 0, its v 0) aligns at once to the
+    mean of its neighbours' headings; followers 2 and 3 (k_v |grad phi| = 0.82 m/s each)
+    keep the law until settle_s = 30 s after the bit (t = 35 s), not 30 s after t = 0."""
+    pol = RobustNavigationFunction(sc, config=replace(ALL_OFF, follower_align=True))
+    pol(_obs(sc, REST, t_s=5.0))
+    obs = _obs(sc, REST, t_s=6.0)
+    law = NavigationFunction(sc).law_output(obs)
+    assert law.grad[1].tolist() == [0.0, 0.0] and law.cmd[1].tolist() == [0.0, 0.0]
+    got = pol(obs).cmd
+    assert got[1, 0] == 0.0
+    assert got[1, 1] == pytest.approx(2.0 * _align_err([-0.5, 0.3], 1.0), abs=1e-12)
+    np.testing.assert_array_equal(got[2:], law.cmd[2:])
+    obs = _obs(sc, REST, t_s=34.5)
+    np.testing.assert_array_equal(pol(obs).cmd[2:4], NavigationFunction(sc)(obs).cmd[2:4])
+    got = pol(_obs(sc, REST, t_s=35.0)).cmd
+    assert got[2, 1] == pytest.approx(2.0 * _align_err([1.0, 0.3], -0.5), abs=1e-12)
+    assert got[3, 1] == pytest.approx(2.0 * _align_err([1.0, -0.5], 0.3), abs=1e-12)
+
+
+def test_align_speed_is_a_strict_bound(sc):
+    """align_speed_mps set to follower 2's own k_v |grad phi_2|: not below it, so it keeps
+    the law; one ulp above, it is at rest and aligns (before settle_s)."""
+    obs = _obs(sc, REST, t_s=1.0)
+    law = NavigationFunction(sc).law_output(obs)
+    speed = float((sc.k_v() * np.linalg.norm(law.grad, axis=1))[2])
+    for bound, aligns in ((speed, False), (math.nextafter(speed, math.inf), True)):
+        pol = RobustNavigationFunction(sc, config=replace(ALL_OFF, follower_align=True,
+                                                          align_speed_mps=bound))
+        pol(_obs(sc, REST, t_s=0.0))
+        got = pol(obs).cmd[2]
+        if aligns:
+            assert got[1] == pytest.approx(2.0 * _align_err([1.0, 0.3], -0.5), abs=1e-12)
+        else:
+            np.testing.assert_array_equal(got, law.cmd[2])
+
+
+def test_a_follower_whose_neighbours_headings_cancel_keeps_the_law(sc):
+    """Follower 1's two neighbours face pi and a = 1e-9 - sin(pi) (sin a = a, cos a = 1):
+    the sums of their sines and cosines are exactly 1e-9 and 0, a resultant of 1e-9, not
+    above the 1e-9 bound: no mean heading, so follower 1 keeps the law after settle_s."""
+    a = 1e-9 - math.sin(math.pi)
+    assert math.sin(a) + math.sin(math.pi) == 1e-9 and math.cos(a) + math.cos(math.pi) == 0.0
+    pose = [(0.01, 0.0, 0.0), (-3.0, 0.0, 1.0), (-3.5, 0.25, a), (-2.5, -0.5, math.pi),
+            (3.0, 3.0, 0.0), (3.0, -3.0, 0.0)]
+    pol = RobustNavigationFunction(sc, config=replace(ALL_OFF, follower_align=True))
+    pol(_obs(sc, pose, t_s=0.0))
+    obs = _obs(sc, pose, t_s=30.0)
+    got, law = pol(obs).cmd, NavigationFunction(sc)(obs).cmd
+    assert law[1, 1] != pytest.approx(2.0 * (math.pi / 2 - 1.0))
+    np.testing.assert_array_equal(got[1], law[1])
+    assert got[2, 1] == pytest.approx(2.0 * _align_err([1.0, math.pi], a), abs=1e-12)
