@@ -245,6 +245,7 @@ scenario = "paper"
 backend = "mujoco"
 set = ["duration_s=1.0"]
 seeds = [0, 1]
+flip_seeds = 1
 mode = "grid"
 
 [parameters]
@@ -257,8 +258,9 @@ mode = "grid"
 
 def test_sweep_engine_batch_writes_the_process_engine_rows(tmp_path):
     """32 MuJoCo runs (some on the compiled pipeline, some with noisy sensing, some with
-    their own models): the batch engine, stopped after 10 rows and resumed, writes the
-    rows the process engine writes (but wall time)."""
+    their own models), seed 0's flip-checked (its shifted twin in the batch, its
+    reference-loop twin on a thread beside it): the batch engine, stopped after 10 rows
+    and resumed, writes the rows the process engine writes (but wall time)."""
     from rendezvous.cli import main
     from rendezvous.lab.sweep import load_sweep, read_results, run_sweep
 
@@ -277,6 +279,8 @@ def test_sweep_engine_batch_writes_the_process_engine_rows(tmp_path):
     assert len(rows["batch"]) == 32
     assert rows["batch"] == rows["process"]
     assert {r["status"] for r in rows["batch"].values()} == {"ok"}
+    checked = [r for r in rows["batch"].values() if r["seed"] == 0]
+    assert len(checked) == 16 and all(r["success_reference"] is not None for r in checked)
 
 
 def test_compare_engine_batch_gives_the_process_episodes(tmp_path):

@@ -58,8 +58,9 @@ def _task_row(task: dict):
     return row, sc
 
 
-def _finish_row(task: dict, row: dict, sc, work) -> dict:
-    """The row of a run: ``work()`` gives its (plant, trajectory) (or raises)."""
+def _finish_row(task: dict, row: dict, sc, work, *, flip=None) -> dict:
+    """The row of a run: ``work()`` gives its (plant, trajectory) (or raises); ``flip()``,
+    when given, the flip check's (shifted, reference) outcomes (else they are run here)."""
     from ..errors import SimulationError
     from ..run.interrupt import interrupt_in
     from ..run.loop import metrics_of
@@ -93,7 +94,7 @@ def _finish_row(task: dict, row: dict, sc, work) -> dict:
     row["effort_torque_sq"] = float(np.mean(effort())) if callable(effort) else None
     row["success"] = bool(row["status"] == "ok" and metrics["first_broken_guarantee"] is None)
     if task.get("flip_shift_m"):
-        row.update(_flip_check(task, sc, row["success"]))
+        row.update(_flip_check(task, sc, row["success"], flip=flip))
     return row
 
 
@@ -128,49 +129,171 @@ def _given(plant, traj, err):
     return work
 
 
+class _ReferenceRuns:
+    """The flip check's reference-loop runs (numpy path, one world at a time) on a thread of
+    their own, beside the batch: the batch's compiled loops free the GIL, which this
+    Python-bound loop takes, so the two keep both cores busy. A daemon thread, so that
+    Ctrl-C or a closed generator does not wait for its run to end."""
+
+    def __init__(self):
+        import queue
+        import threading
+
+        self._todo: queue.SimpleQueue = queue.SimpleQueue()
+        self._done: dict = {}
+        self._cond = threading.Condition()
+        self._stop = False
+        self._thread = threading.Thread(target=self._loop, name="flip-reference", daemon=True)
+        self._thread.start()
+
+    def submit(self, key, task: dict, sc) -> None:
+        self._todo.put((key, task, sc))
+
+    def _loop(self) -> None:
+        while True:
+            item = self._todo.get()
+            if item is None or self._stop:
+                return
+            key, task, sc = item
+            try:
+                out = (True, _outcome(task, sc, fast_path=False))
+            except BaseException as e:  # noqa: BLE001 - raised where the row is made
+                out = (False, e)
+            with self._cond:
+                self._done[key] = out
+                self._cond.notify_all()
+
+    def ready(self, key) -> bool:
+        """Whether run ``key`` is done."""
+        with self._cond:
+            return key in self._done
+
+    def result(self, key) -> bool:
+        """The outcome of run ``key`` (waits for it; raises what the run raised)."""
+        with self._cond:
+            self._cond.wait_for(lambda: key in self._done)
+            ok, value = self._done.pop(key)
+        if not ok:
+            raise value
+        return value
+
+    def close(self) -> None:
+        self._stop = True
+        self._todo.put(None)
+
+
 def run_batched(tasks: list[dict], *, threads: int | None = None):
     """:func:`run_one` of every task, as batches of worlds (rendezvous.lab.batch); yields
-    the rows, a batch at a time (``run_one.batched``: the ``batch`` engine's form)."""
+    the rows, a batch at a time (``run_one.batched``: the ``batch`` engine's form).
+
+    A flip-checked run's shifted twin joins the batch, next to its run (each world is its
+    single run, bit for bit); its reference-loop twin runs on a thread beside the batch
+    (:class:`_ReferenceRuns`). The rows are those of :func:`run_one`."""
     from .batch import WorldJob, simulate_jobs
 
-    heads, jobs, job_task, done = [], [], [], set()
+    heads, jobs, job_task, head_of, twin_of, done = [], [], [], {}, {}, set()
+    refs = None
     for task in tasks:
         row, sc = _task_row(task)
         if sc is None:
             yield row
             continue
+        h = len(heads)
         heads.append(row)
         job_task.append(task)
+        head_of[len(jobs)] = h
         jobs.append(WorldJob(sc, task["backend"], task.get("policy", "nf")))
+        if task.get("flip_shift_m"):
+            try:
+                shifted = _shifted(task, sc)
+            except RendezvousError:  # as run_one: the check raises where the row is made
+                continue
+            twin_of[h] = len(jobs)
+            jobs.append(WorldJob(shifted, task["backend"], task.get("policy", "nf")))
+            if refs is None:
+                refs = _ReferenceRuns()
+            refs.submit(h, task, sc)
+    job_of = {h: j for j, h in head_of.items()}
+    head_of_twin = {j: h for h, j in twin_of.items()}
+    runs: dict = {}  # head -> (plant, traj, err) of the run and, flip-checked, of its twin
+
+    def row_of(h):
+        (plant, traj, err), *twin = runs.pop(h)
+        flip = None
+        if twin:
+            t_plant, t_traj, t_err = twin[0]
+
+            def flip():
+                if t_err is not None:
+                    raise t_err
+                return _succeeds(jobs[twin_of[h]].scenario, t_traj), refs.result(h)
+
+        return _finish_row(job_task[h], heads[h], jobs[job_of[h]].scenario,
+                           _given(plant, traj, err), flip=flip)
+
+    def ready(h):
+        got = runs.get(h, ())
+        return len(got) == (2 if h in twin_of else 1) and (h not in twin_of or refs.ready(h))
+
     try:
-        for i, plant, traj, err in simulate_jobs(jobs, threads=threads):
-            done.add(i)
-            yield _finish_row(job_task[i], heads[i], jobs[i].scenario, _given(plant, traj, err))
+        for j, plant, traj, err in simulate_jobs(jobs, threads=threads):
+            h = head_of[j] if j in head_of else head_of_twin[j]
+            got = (plant, traj, err)
+            runs[h] = (got, *runs.get(h, ())) if j in head_of else (*runs.get(h, ()), got)
+            # the rows whose runs are all done; a reference run still going does not hold
+            # the next batch back (its row comes later)
+            for k in [k for k in runs if ready(k)]:
+                row = row_of(k)
+                done.add(k)
+                yield row
+        for k in sorted(runs):  # the last reference runs
+            row = row_of(k)
+            done.add(k)
+            yield row
     except Exception as e:  # noqa: BLE001 - rows, not a crashed sweep
-        for i, job in enumerate(jobs):
-            if i not in done:
-                yield _finish_row(job_task[i], heads[i], job.scenario, _given(None, None, e))
+        for h in range(len(heads)):
+            if h not in done:
+                yield _finish_row(job_task[h], heads[h], jobs[job_of[h]].scenario,
+                                  _given(None, None, e))
+    finally:
+        if refs is not None:
+            refs.close()
 
 
 run_one.batched = run_batched
 
 
+def _succeeds(sc, traj) -> bool:
+    """The rule of ``success``: the run breaks no guarantee (and did not fault)."""
+    from ..run.loop import metrics_of
+
+    return bool(traj.fault is None and metrics_of(sc, traj)["first_broken_guarantee"] is None)
+
+
 def _outcome(task: dict, sc, *, fast_path: bool) -> bool:
-    """Whether a run of ``sc`` breaks no guarantee (the rule of ``success``)."""
-    from ..run.loop import make_plant, metrics_of, simulate
+    """Whether a run of ``sc`` breaks no guarantee (:func:`_succeeds`)."""
+    from ..run.loop import make_plant, simulate
 
     rng = np.random.default_rng(sc.seed)
     plant = make_plant(sc, task["backend"], rng=rng, fast_path=fast_path)
     traj = simulate(sc, plant, rng=rng, policy=task.get("policy", "nf"), fast_path=fast_path)
-    return bool(traj.fault is None and metrics_of(sc, traj)["first_broken_guarantee"] is None)
+    return _succeeds(sc, traj)
 
 
-def _flip_check(task: dict, sc, success: bool) -> dict:
-    """The outcome with every initial x moved by ``flip_shift_m`` and on the reference loop."""
+def _shifted(task: dict, sc):
+    """The flip check's twin of ``sc``: every initial x moved by ``flip_shift_m``."""
     shift = float(task["flip_shift_m"])
     moved = [f"robots[{i}].x_m={float(x) + shift!r}" for i, x in enumerate(sc.poses()[:, 0])]
-    shifted = _load(task, list(task["overrides"]) + moved).for_backend(task["backend"])
-    a = _outcome(task, shifted, fast_path=True)
-    b = _outcome(task, sc, fast_path=False)
+    return _load(task, list(task["overrides"]) + moved).for_backend(task["backend"])
+
+
+def _flip_check(task: dict, sc, success: bool, *, flip=None) -> dict:
+    """The outcome with every initial x moved by ``flip_shift_m`` and on the reference loop
+    (``flip()``: both, computed elsewhere; else run here, one after the other)."""
+    if flip is not None:
+        a, b = flip()
+    else:
+        a = _outcome(task, _shifted(task, sc), fast_path=True)
+        b = _outcome(task, sc, fast_path=False)
     return {"success_shifted": a, "success_reference": b,
             "outcome_flipped": bool(a != success or b != success)}
