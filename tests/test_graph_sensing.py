@@ -208,3 +208,33 @@ def test_a_measurement_is_lost_when_its_draw_is_below_p():
     for p, lost in ((u, False), (np.nextafter(u, 1.0), True)):
         s = _faulty(dropout_probability=float(p))
         assert len(s.update(_at(2.0)).pairs) == (0 if lost else 1)
+
+
+def test_exact_sensing_is_strict_at_r_and_has_no_hysteresis_by_default():
+    """On the exact path a robot exactly at R (an exact offset) is not sensed, one ulp
+    inside is; without ``hysteresis_m`` a sensed robot that moves past R is dropped."""
+    s = Sensing(n=2, informed=[True, False], topology="proximity", radius_m=2.5)
+    assert len(s.update(_at(2.5)).pairs) == 0
+    assert len(s.update(_at(np.nextafter(2.5, 0.0))).pairs) == 1
+    assert len(s.update(_at(2.5)).pairs) == 0  # no hysteresis unless asked
+    h = Sensing(n=2, informed=[True, False], topology="proximity", radius_m=2.5,
+                hysteresis_m=0.5)  # a candidate at R now (within R + h): still not sensed
+    assert len(h.update(_at(2.5)).pairs) == 0
+
+
+def test_float32_positions_are_measured_in_double():
+    """float32 positions 1e-8 m and 2.5 m apart along x: in double the distance is below R =
+    2.5 m, so the follower senses the other robot (in float32 it would round to R)."""
+    p = np.array([[1e-8, 0.0], [2.5, 0.0]], dtype=np.float32)
+    assert np.float32(p[1, 0]) - np.float32(p[0, 0]) == np.float32(2.5)  # float32 rounds
+    for faults in ({}, {"dropout_probability": 1e-12,
+                        "dropout_rng": np.random.default_rng(2)}):
+        s = Sensing(n=2, informed=[False, True], topology="proximity", radius_m=2.5, **faults)
+        assert [tuple(x) for x in s.update(p).pairs] == [(0, 1)]
+
+
+def test_the_switch_takes_informed_flags_given_as_numbers():
+    """``informed`` given as 0/1 numbers marks robots, it does not index them: with
+    [0, 0, 1] the informed robot is robot 2 (near p*), not robots 0 and 1."""
+    sw = AvoidanceSwitch(goal_xy=(0.5, 0.25), switch_radius_m=0.3, informed=[0, 0, 1])
+    assert sw.update(np.array([[4.0, 0.0], [5.0, 0.0], [0.5, 0.375]])) is False
