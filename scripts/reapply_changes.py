@@ -255,6 +255,31 @@ CHANGES = [
      [("rendezvous/run/record.py", "                if value.n <= self.dense_max_n:",
        "                if value.n < self.dense_max_n:")],
      ["tests/test_recorder_store.py"]),
+    ("batch engine's flip check steps the run itself as its shifted twin (sweep_run.py)",
+     [("rendezvous/lab/sweep_run.py",
+       '            jobs.append(WorldJob(shifted, task["backend"], task.get("policy", "nf")))',
+       '            jobs.append(WorldJob(sc, task["backend"], task.get("policy", "nf")))')],
+     ["tests/test_batch.py::test_batch_engine_flip_check_steps_the_shifted_twin_and_the_"
+      "reference_loop"]),
+    ("batch engine's flip check runs its reference twin on the fast path (sweep_run.py)",
+     [("rendezvous/lab/sweep_run.py",
+       "                out = (True, _outcome(task, sc, fast_path=False))",
+       "                out = (True, _outcome(task, sc, fast_path=True))")],
+     ["tests/test_batch.py::test_batch_engine_flip_check_steps_the_shifted_twin_and_the_"
+      "reference_loop"]),
+    ("sensing's avoidance switch measures the informed robots together (sensing.py)",
+     [("rendezvous/core/sensing.py",
+       "            d = np.linalg.norm(np.asarray(positions)[self.informed] - self.goal, axis=1)",
+       "            d = np.linalg.norm(np.asarray(positions)[self.informed] - self.goal)")],
+     ["tests/test_graph_sensing.py"]),
+    ("faulty sensing remembers every candidate, not the kept (sensing.py)",
+     [("rendezvous/core/sensing.py", "            memory = keep\n            in_graph = keep",
+       "            memory = np.ones_like(keep)\n            in_graph = keep")],
+     ["tests/test_graph_sensing.py"]),
+    ("the ziggurat's sign taken from the wrong bit (streams.py)",
+     [("rendezvous/core/streams.py", "    return 1.0 - 2.0 * np.float64(np.int64(r & _ONE))",
+       "    return 1.0 - 2.0 * np.float64(np.int64((r >> _ONE) & _ONE))")],
+     ["tests/test_streams.py"]),
 ]
 
 

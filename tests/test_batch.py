@@ -283,6 +283,59 @@ def test_sweep_engine_batch_writes_the_process_engine_rows(tmp_path):
     assert len(checked) == 16 and all(r["success_reference"] is not None for r in checked)
 
 
+FLIP = """
+name = "flip"
+description = "one flip-checked run"
+scenario = "paper"
+backend = "kinematic"
+set = ["duration_s=0.5"]
+seeds = [3]
+flip_seeds = 1
+flip_shift_m = 0.0078125
+mode = "grid"
+
+[parameters]
+"perturbations.sensing.position_noise_m" = [0.01]
+"""
+
+
+def test_batch_engine_flip_check_steps_the_shifted_twin_and_the_reference_loop(
+        tmp_path, monkeypatch):
+    """A flip-checked run on the batch engine: the batch steps the run and its twin with
+    every initial x moved by flip_shift_m (2**-7 m: exact in binary), and the reference run is the
+    run's own scenario on the numpy reference loop (fast_path False), whose outcome the
+    row reports."""
+    import rendezvous.lab.batch as lab_batch
+    import rendezvous.lab.sweep_run as sweep_run
+    from rendezvous.lab.sweep import load_sweep, read_results, run_sweep
+
+    stepped, reference = [], []
+    real_jobs, real_outcome = lab_batch.simulate_jobs, sweep_run._outcome
+
+    def jobs(js, **kw):
+        stepped.extend(js)
+        yield from real_jobs(js, **kw)
+
+    def outcome(task, sc, *, fast_path):
+        reference.append((sc.poses().copy(), fast_path))
+        return real_outcome(task, sc, fast_path=fast_path)
+
+    monkeypatch.setattr(lab_batch, "simulate_jobs", jobs)
+    monkeypatch.setattr(sweep_run, "_outcome", outcome)
+    spec = tmp_path / "flip.toml"
+    spec.write_text(FLIP)
+    run_sweep(load_sweep(spec), out=tmp_path / "out", engine="batch", workers=2,
+              progress=False)
+    assert len(stepped) == 2
+    run, twin = (j.scenario.poses() for j in stepped)
+    np.testing.assert_array_equal(twin[:, 0], run[:, 0] + 0.0078125)
+    np.testing.assert_array_equal(twin[:, 1:], run[:, 1:])
+    assert len(reference) == 1 and reference[0][1] is False
+    np.testing.assert_array_equal(reference[0][0], run)
+    (row,) = read_results(tmp_path / "out")
+    assert row["success_shifted"] is not None and row["success_reference"] is not None
+
+
 def test_compare_engine_batch_gives_the_process_episodes(tmp_path):
     from rendezvous.lab.compare import HarnessConfig, compare
 
