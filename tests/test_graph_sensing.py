@@ -238,3 +238,34 @@ def test_the_switch_takes_informed_flags_given_as_numbers():
     [0, 0, 1] the informed robot is robot 2 (near p*), not robots 0 and 1."""
     sw = AvoidanceSwitch(goal_xy=(0.5, 0.25), switch_radius_m=0.3, informed=[0, 0, 1])
     assert sw.update(np.array([[4.0, 0.0], [5.0, 0.0], [0.5, 0.375]])) is False
+
+
+@pytest.mark.parametrize("kw, field", [
+    ({"position_noise_m": -0.01}, "position_noise_m"),
+    ({"position_noise_m": np.inf}, "position_noise_m"),
+    ({"position_noise_m": np.nan}, "position_noise_m"),
+    ({"dropout_probability": -0.01}, "dropout_probability"),
+    ({"dropout_probability": 1.0}, "dropout_probability"),
+    ({"dropout_probability": 1.5}, "dropout_probability"),
+    ({"position_noise_m": 0.02}, "noise_rng"),  # a noise needs its stream
+    ({"dropout_probability": 0.25}, "dropout_rng"),
+])
+def test_sensing_refuses_faults_out_of_range_or_without_their_stream(kw, field):
+    """Noise finite and >= 0, dropout in [0, 1), and each fault with its generator."""
+    rngs = {} if field.endswith("_rng") else {"noise_rng": np.random.default_rng(0),
+                                              "dropout_rng": np.random.default_rng(1)}
+    with pytest.raises(ValueError, match=field if rngs == {} else f"^{field}"):
+        Sensing(n=2, informed=[True, False], topology="proximity", radius_m=2.5, **kw, **rngs)
+    ok = {"position_noise_m": 0.0, "dropout_probability": np.nextafter(1.0, 0.0),
+          "noise_rng": np.random.default_rng(0), "dropout_rng": np.random.default_rng(1)}
+    Sensing(n=2, informed=[True, False], topology="proximity", radius_m=2.5, **ok)
+
+
+@pytest.mark.parametrize("faults", [{}, {"dropout_probability": 1e-12,
+                                         "dropout_rng": np.random.default_rng(4)}])
+def test_sensing_takes_informed_flags_given_as_numbers(faults):
+    """``informed`` as 0/1 numbers marks robots (only followers sense), on both paths: with
+    [0, 1, 0] robot 1 senses nobody, robots 0 and 2 sense each other and robot 1."""
+    p = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    s = Sensing(n=3, informed=[0, 1, 0], topology="proximity", radius_m=2.5, **faults)
+    assert {tuple(x) for x in s.update(p).pairs} == {(0, 1), (0, 2), (2, 0), (2, 1)}
