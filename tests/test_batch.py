@@ -1,8 +1,7 @@
 """Many worlds at once (rendezvous.run.batch): each world of a batch is its single run.
 
-- The pipeline's compiled twin for one world (core/pipeline_kernel.py) is the
-  pipeline's fast path to the last bit and its numpy reference to 1e-12, over
-  pose sequences that switch avoidance off, sense through hysteresis and delays.
+- (The pipeline's compiled twin for one world, core/pipeline_kernel.py, against the
+  pipeline: tests/test_fast_path.py.)
 - A MuJoCo batch of worlds with their own seeds, perturbations (random friction
   spread, patch and a jamming wheel, mismatch and torque limit, delays) and one
   world whose wheel pumps energy in (it faults at t = 0.512 s) gives, world by
@@ -18,85 +17,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rendezvous.core.pipeline_kernel import pipeline_step
 from rendezvous.errors import ScenarioError
 from rendezvous.policies import make
 from rendezvous.policies.base import PolicyOutput
 from rendezvous.run.backends import make_plant, make_plants
 from rendezvous.run.batch import simulate_batch
 from rendezvous.run.loop import metrics_of, simulate
-from rendezvous.run.pipeline import Pipeline
 from rendezvous.scenario import load_scenario
-
-# ----------------------------------------------------------------------------- pipeline twin
-
-
-def _poses(n: int, steps: int, seed: int) -> np.ndarray:
-    """A team walking from about 14 m out onto p* = 0, jittering (sensed pairs come and
-    go through R and R + h; the informed robot 0 ends inside the switch radius)."""
-    rng = np.random.default_rng(seed)
-    start = np.column_stack([rng.uniform(-15.0, -12.0, n), rng.uniform(4.0, 7.0, n),
-                             rng.uniform(-np.pi, np.pi, n)])
-    end = np.column_stack([rng.uniform(-1.0, 1.0, n), rng.uniform(-1.0, 1.0, n),
-                           rng.uniform(-np.pi, np.pi, n)])
-    end[0] = (0.3, -0.2, 0.1)
-    s = np.linspace(0.0, 1.0, steps)[:, None, None]
-    out = (1.0 - s) * start + s * end + rng.normal(0.0, 0.05, (steps, n, 3))
-    out[..., 2] = np.angle(np.exp(1j * out[..., 2]))
-    return out
-
-
-@pytest.mark.parametrize("name, sets", [
-    ("paper", []),
-    ("paper", ["perturbations.sensing.delay_steps=3", "perturbations.actuation.delay_steps=4"]),
-    ("paper-tree", ['collision_scope="sensed"', "perturbations.actuation.delay_steps=1"]),
-    ("paper", ["controller.limit_commands=false", "constants.hysteresis_m=0.0"]),
-    ("paper", ["perturbations.sensing.position_noise_m=0.05",
-               "perturbations.sensing.dropout_probability=0.3",
-               'perturbations.sensing.dropout_mode="hold"',
-               "perturbations.sensing.heading_noise_rad=0.03",
-               "perturbations.sensing.delay_steps=2", "perturbations.actuation.delay_steps=1"]),
-    ("paper", ["perturbations.sensing.dropout_probability=0.3"]),  # exact offsets, losses
-    ("paper", ["perturbations.sensing.dropout_probability=0.3",  # held values only
-               'perturbations.sensing.dropout_mode="hold"', "constants.hysteresis_m=0.0"]),
-    ("paper-tree", ['collision_scope="sensed"', "perturbations.sensing.position_noise_m=0.03",
-                    "perturbations.sensing.heading_noise_rad=0.01"]),
-])
-def test_pipeline_twin_is_the_pipeline(name, sets):
-    sc = load_scenario(name, overrides=sets).for_backend("kinematic")
-    poses = _poses(sc.n, 400, seed=len(sets))
-    fast = Pipeline(sc, rng=np.random.default_rng(0))
-    ref = Pipeline(sc, rng=np.random.default_rng(0), fast_path=False)
-    cfg, state, out = fast.kernel_args()
-    switched = False
-    for k, pose in enumerate(poses):
-        a = fast.step(pose, 0.02 * k)
-        r = ref.step(pose, 0.02 * k)
-        on = pipeline_step(np.ascontiguousarray(pose), cfg, state, out)
-        assert on == a.avoidance_on == r.avoidance_on
-        switched |= not on
-        adj = np.zeros((sc.n, sc.n), bool)
-        nb = a.graph.neighbour_pairs()
-        adj[nb[:, 0], nb[:, 1]] = True
-        np.testing.assert_array_equal(out[4], adj)
-        for got, want, alt in ((out[0], a.cmd, r.cmd), (out[1], a.phi, r.phi),
-                               (out[2], a.cmd_limited, r.cmd_limited),
-                               (out[3], a.cmd_applied, r.cmd_applied)):
-            np.testing.assert_array_equal(got, want)
-            np.testing.assert_allclose(got, alt, rtol=1e-12, atol=1e-12)
-    assert switched  # the switch radius of the paper (1.5 m) was reached
-
-
-def test_pipeline_twin_only_where_it_exists():
-    sc = load_scenario("paper", overrides=["perturbations.sensing.position_noise_m=0.01"])
-    assert Pipeline(sc, rng=np.random.default_rng(0)).has_compiled_twin  # faults too
-    pipe = Pipeline(sc, rng=np.random.default_rng(0), fast_path=False)
-    assert not pipe.has_compiled_twin
-    with pytest.raises(ValueError, match="no compiled twin"):
-        pipe.kernel_args()
-    assert not Pipeline(load_scenario("paper"), rng=np.random.default_rng(0),
-                        policy="consensus").has_compiled_twin
-
 
 # ----------------------------------------------------------------------------- worlds
 
