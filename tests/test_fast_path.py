@@ -371,3 +371,14 @@ def test_pipeline_twin_only_where_it_exists():
         pipe.kernel_args()
     assert not Pipeline(load_scenario("paper"), rng=np.random.default_rng(0),
                         policy="consensus").has_compiled_twin
+
+
+def test_a_pipeline_step_gives_the_policy_its_time_and_nan_phi_without_one():
+    """Pipeline.step observes at the time of the step (the observation the policy gets:
+    its t_s, which nf_robust's timers read) and, for a policy without a navigation
+    function (consensus), records phi as N NaNs."""
+    sc = load_scenario("paper").for_backend("kinematic")
+    pipe = Pipeline(sc, rng=np.random.default_rng(0), policy="consensus")
+    step = pipe.step(sc.poses(), 2.375)
+    assert step.obs.t_s == 2.375
+    assert step.phi.shape == (sc.n,) and np.isnan(step.phi).all()
