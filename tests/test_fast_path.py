@@ -382,3 +382,33 @@ def test_a_pipeline_step_gives_the_policy_its_time_and_nan_phi_without_one():
     step = pipe.step(sc.poses(), 2.375)
     assert step.obs.t_s == 2.375
     assert step.phi.shape == (sc.n,) and np.isnan(step.phi).all()
+
+
+def test_the_pipeline_senses_from_the_informed_rows_only_for_policies_that_ask():
+    """barrier (senses_informed) gets graph rows for the informed robot 0; nf does not:
+    at the paper's start, robot 0 has sensed pairs only with barrier."""
+    sc = load_scenario("paper").for_backend("kinematic")
+    rows = {}
+    for name in ("nf", "barrier"):
+        obs = Pipeline(sc, rng=np.random.default_rng(0), policy=name).sense(sc.poses(), 0.0)
+        rows[name] = set(obs.graph.pairs[:, 0].tolist())
+    informed = set(np.flatnonzero(sc.informed()).tolist())
+    assert informed and not rows["nf"] & informed and informed <= rows["barrier"]
+
+
+def test_the_random_policy_draws_from_its_named_sub_stream():
+    """The random policy of a run seeded s draws from substream(default_rng(s),
+    "policy.random") (the name is part of a run's reproducibility): its first command is
+    that stream's uniform draw scaled to each robot's limits."""
+    from rendezvous.policies import make
+    from rendezvous.scenario.perturb import substream
+
+    sc = load_scenario("paper").for_backend("kinematic")
+    pipe = Pipeline(sc, rng=np.random.default_rng(7), policy="random")
+    got = pipe.step(sc.poses(), 0.0).cmd
+    want = make("random", sc, rng=substream(np.random.default_rng(7), "policy.random"))(
+        pipe.sense(sc.poses(), 0.0)).cmd
+    np.testing.assert_array_equal(got, want)
+    other = make("random", sc, rng=substream(np.random.default_rng(7), "policy.other"))(
+        pipe.sense(sc.poses(), 0.0)).cmd
+    assert not np.array_equal(got, other)
