@@ -412,3 +412,11 @@ def test_the_random_policy_draws_from_its_named_sub_stream():
     other = make("random", sc, rng=substream(np.random.default_rng(7), "policy.other"))(
         pipe.sense(sc.poses(), 0.0)).cmd
     assert not np.array_equal(got, other)
+
+
+def test_the_reference_pipeline_evaluates_the_numpy_law():
+    """fast_path=False is the plain reference all the way: the nf policy it builds runs the
+    numpy law (compiled False); the fast path's runs the compiled twin."""
+    sc = load_scenario("paper").for_backend("kinematic")
+    assert Pipeline(sc, rng=np.random.default_rng(0)).policy.compiled is True
+    assert Pipeline(sc, rng=np.random.default_rng(0), fast_path=False).policy.compiled is False
