@@ -420,3 +420,34 @@ def test_the_reference_pipeline_evaluates_the_numpy_law():
     sc = load_scenario("paper").for_backend("kinematic")
     assert Pipeline(sc, rng=np.random.default_rng(0)).policy.compiled is True
     assert Pipeline(sc, rng=np.random.default_rng(0), fast_path=False).policy.compiled is False
+
+
+def test_pipeline_reset_resets_the_policy_and_limits_false_passes_commands_through():
+    """Pipeline.reset() resets its policy (a stateful policy starts again), and with
+    limits=False the command applied is the policy's own, beyond the robots' limits."""
+    from rendezvous.policies.base import PolicyOutput
+
+    sc = load_scenario("paper").for_backend("kinematic")
+
+    class Fast:
+        """Drives every robot at 3.5 m/s (far beyond the TurtleBot3's 0.22), counts resets."""
+        name = "fast"
+        resets = 0
+
+        def reset(self):
+            self.resets += 1
+
+        def __call__(self, obs):
+            return PolicyOutput(cmd=np.tile([3.5, 0.25], (sc.n, 1)))
+
+    pol = Fast()
+    for limits in (True, False):
+        pipe = Pipeline(sc, rng=np.random.default_rng(0), policy=pol, limits=limits)
+        before = pol.resets
+        pipe.reset()
+        assert pol.resets == before + 1
+        step = pipe.step(sc.poses(), 0.0)
+        if limits:
+            assert np.all(step.cmd_limited[:, 0] < 3.5)
+        else:
+            np.testing.assert_array_equal(step.cmd_limited, np.tile([3.5, 0.25], (sc.n, 1)))
