@@ -336,6 +336,7 @@ def _poses(n: int, steps: int, seed: int) -> np.ndarray:
                'perturbations.sensing.dropout_mode="hold"', "constants.hysteresis_m=0.0"]),
     ("paper-tree", ['collision_scope="sensed"', "perturbations.sensing.position_noise_m=0.03",
                     "perturbations.sensing.heading_noise_rad=0.01"]),
+    ("paper", ["goal.x_m=0.75", "goal.y_m=-0.5"]),  # p* off the origin, x != y
 ])
 def test_pipeline_twin_is_the_pipeline(name, sets):
     sc = load_scenario(name, overrides=sets).for_backend("kinematic")
