@@ -80,7 +80,7 @@ SCOPE: dict[str, tuple[str, tuple[str, ...]]] = {
     "policy_base": ("rendezvous/policies/base.py", (
         "rendezvous.policies.base.x_neighbour_rows__mutmut_*",
         "rendezvous.policies.base.xǁTeamǁ*", "rendezvous.policies.base.xǁObservationǁ*")),
-    "policy_registry": ("rendezvous/policies/__init__.py", ("rendezvous.policies.*",)),
+    "policy_registry": ("rendezvous/policies/__init__.py", ("rendezvous.policies.x*",)),
     "nf": ("rendezvous/policies/nf.py", ("rendezvous.policies.nf.*",)),
     "baselines": ("rendezvous/policies/baselines.py", ("rendezvous.policies.baselines.*",)),
     "ji_egerstedt": ("rendezvous/policies/ji_egerstedt.py",

@@ -363,6 +363,28 @@ def test_pipeline_twin_is_the_pipeline(name, sets):
     assert switched  # the switch radius of the paper (1.5 m) was reached
 
 
+def test_pipeline_twin_without_limits_leaves_the_commands_alone():
+    """Pipeline(limits=False) (the env's: the action box and the motor driver limit) on a
+    scenario whose limit_commands is on: the twin does not limit either, and the walk
+    gives commands beyond the robots' limits, so a twin that limited would differ."""
+    sc = load_scenario("paper").for_backend("kinematic")
+    assert sc.command_limits() is not None
+    poses = _poses(sc.n, 200, seed=5)
+    fast = Pipeline(sc, rng=np.random.default_rng(0), limits=False)
+    cfg, state, out = fast.kernel_args()
+    lim = sc.command_limits()
+    beyond = False
+    for k, pose in enumerate(poses):
+        a = fast.step(pose, 0.02 * k)
+        pipeline_step(np.ascontiguousarray(pose), cfg, state, out)
+        np.testing.assert_array_equal(a.cmd_limited, a.cmd)
+        for got, want in ((out[0], a.cmd), (out[2], a.cmd_limited), (out[3], a.cmd_applied)):
+            np.testing.assert_array_equal(got, want)
+        beyond |= bool((np.abs(a.cmd[:, 0]) > lim.v_max_mps).any()
+                       or (np.abs(a.cmd[:, 1]) > lim.omega_max_radps).any())
+    assert beyond
+
+
 def test_pipeline_twin_only_where_it_exists():
     sc = load_scenario("paper", overrides=["perturbations.sensing.position_noise_m=0.01"])
     assert Pipeline(sc, rng=np.random.default_rng(0)).has_compiled_twin  # faults too
