@@ -297,6 +297,9 @@ def test_local_view_rows_slots_and_goal():
     np.testing.assert_array_equal(v.rel[1], [[-1.0, 0.0], [-1.0, 1.5], [0.5, 1.0]])
     np.testing.assert_array_equal(v.rel[0], [[1.0, 0.0], [0.0, 1.5], [0.0, 0.0]])
     np.testing.assert_array_equal(v.rel[3], [[-0.5, -1.0], [0.0, 0.0], [0.0, 0.0]])
+    # the sensed robots' headings in the same slots (theta_j of POSE), 0 in the padding
+    np.testing.assert_array_equal(v.nbr_heading, [[0.5, 1.0, 0.0], [-3.0, 1.0, -1.0],
+                                                  [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]])
     # N_i: the informed robot has none; row 1 keeps 0 and 3, not 2
     np.testing.assert_array_equal(v.in_set, [[0, 0, 0], [1, 0, 1], [1, 0, 0], [1, 0, 0]])
     # goal: p* - p_i and wrap(theta* - theta_i) for the informed robot only
@@ -323,6 +326,8 @@ def test_local_view_uses_measured_positions_and_keeps_the_k_nearest():
     np.testing.assert_array_equal(v2.in_set[1], [1, 1])
     np.testing.assert_array_equal(v2.rel[0], [[1.1, 0.0], [0.0, 1.4]])
     np.testing.assert_array_equal(v2.mask, [[1, 1], [1, 1], [1, 0], [1, 0]])
+    np.testing.assert_array_equal(v2.nbr_heading, [[0.5, 1.0], [-3.0, -1.0], [0.5, 0.0],
+                                                   [0.5, 0.0]])
     v1 = local_view(POSE, g, True, _team([True, False, False, False]), max_neighbours=1)
     np.testing.assert_array_equal(v1.rel[:, 0], [[1.1, 0.0], [0.2, 0.9], [0.0, -1.5],
                                                  [-0.6, -1.1]])
@@ -332,6 +337,7 @@ def test_local_view_uses_measured_positions_and_keeps_the_k_nearest():
 def test_local_view_of_a_team_that_senses_nobody():
     v = local_view(POSE[:2], _graph([], []), True, _team([True, False]))
     assert v.rel.shape == (2, 1, 2) and not v.mask.any() and not v.rel.any()
+    np.testing.assert_array_equal(v.nbr_heading, [[0.0], [0.0]])  # padding, not a heading
     assert not v.in_set.any()
 
 

@@ -280,6 +280,29 @@ def test_followers_align_to_the_circular_mean_after_the_arrival_bit(sc):
                                   ref(_obs(sc, POSE, t_s=20.0)).cmd[1:])
 
 
+def test_every_policy_name_is_checked_and_the_bad_one_named(sc):
+    """check_policy_names checks every name, not up to the first good one; it names the
+    unknown ingredient, and a name that is not a string is an unknown policy (not a
+    crash). make() passes compiled= on to nf_robust and its ablations (both of their
+    laws)."""
+    from rendezvous.policies import check_policy_names, is_policy_name
+
+    assert check_policy_names(("nf", "nf_robust-turn_first")) == ["nf", "nf_robust-turn_first"]
+    with pytest.raises(UnknownNameError, match="ingredient of policy 'nf_robust-magic' 'magic'"):
+        check_policy_names(["nf", "consensus", "nf_robust-magic"])
+    with pytest.raises(UnknownNameError, match="unknown policy 'bogus'"):
+        check_policy_names(["nf_robust", "bogus"])
+    with pytest.raises(UnknownNameError, match="unknown policy 3;"):
+        check_policy_names(["nf", 3])
+    assert not is_policy_name(3) and not is_policy_name(None) and not is_policy_name(b"nf")
+    assert is_policy_name("nf_robust-leader_pack") and not is_policy_name("nf_robust-magic")
+    for name in ("nf_robust", "nf_robust-turn_first"):
+        for compiled in (True, False):
+            pol = make(name, sc, compiled=compiled)
+            assert pol.law.compiled is compiled and pol.approach_law.compiled is compiled
+        assert make(name, sc).law.compiled is True
+
+
 def test_ablation_names_everywhere_a_policy_is_named(sc, tmp_path):
     from rendezvous.cli import build_parser
     from rendezvous.lab.sweep import expand_runs, load_sweep
