@@ -326,3 +326,167 @@ def test_an_episode_with_no_scored_sample_has_action_size_zero(three):
     r = _three_episode(three, np.full((1, 3, 2), 9.0),
                        fault=SimulationError("the plant diverged", time_s=0.0))
     assert r.mean_sq_action == 0.0 and r.success is False and r.termination == "fault"
+
+
+# ----------------------------------------------------------------------------- the outputs
+
+
+MD_HEAD = ("| policy | episodes | success | rendezvous | connectivity kept | collision-free "
+           "| upright | time to rendezvous (s), median | final max distance to p* (m) "
+           "| min separation (m), worst | longest edge (m), worst "
+           "| effort ∫\\|τ\\|² dt (N² m² s) | return |")
+
+
+def _row(policy, n, counts, **values):
+    keys = ("success", "rendezvous", "connectivity_kept", "collision_free", "upright")
+    return {"policy": policy, "episodes": n} | {
+        f"{k}_count": c for k, c in zip(keys, counts, strict=True)} | values
+
+
+def test_the_markdown_table_by_hand():
+    """Two summary rows typed here: alpha with every statistic (rounded half away from the
+    ties), beta whose two episodes diverged (no finite distance or separation: "–", the
+    worsts as they are, nan and inf; no rendezvous time)."""
+    alpha = _row("alpha", 4, (3, 4, 2, 3, 4), time_to_rendezvous_n=3,
+                 time_to_rendezvous_s_median=41.26, time_to_rendezvous_s_median_ci95_lo=38.04,
+                 time_to_rendezvous_s_median_ci95_hi=57.96,
+                 final_max_distance_m_mean=0.4567, final_max_distance_m_std=0.0123,
+                 min_separation_m_mean=0.31234, min_separation_m_std=0.02156,
+                 min_separation_m_worst=0.25049, max_edge_m_mean=1.6789, max_edge_m_std=0.1234,
+                 max_edge_m_worst=1.9876, effort_torque_sq_mean=12.346,
+                 effort_torque_sq_std=1.234, return_mean=1234.6, return_std=56.4)
+    beta = _row("beta", 2, (0, 0, 0, 2, 1), time_to_rendezvous_n=0,
+                time_to_rendezvous_s_median=None, time_to_rendezvous_s_median_ci95_lo=None,
+                time_to_rendezvous_s_median_ci95_hi=None,
+                final_max_distance_m_mean=None, final_max_distance_m_std=None,
+                min_separation_m_mean=None, min_separation_m_std=None,
+                min_separation_m_worst=math.nan, max_edge_m_mean=None, max_edge_m_std=None,
+                max_edge_m_worst=math.inf, effort_torque_sq_mean=3.5,
+                effort_torque_sq_std=0.25, return_mean=12.0, return_std=0.0)
+    want = "\n".join([
+        MD_HEAD, "|" + "---|" * 13,
+        "| alpha | 4 | 3/4 = 75 % [30, 95] | 4/4 = 100 % [51, 100] | 2/4 = 50 % [15, 85] "
+        "| 3/4 = 75 % [30, 95] | 4/4 = 100 % [51, 100] | 41.3 [38.0, 58.0] (n=3) "
+        "| 0.46 ± 0.01 | 0.312 ± 0.022, 0.250 | 1.68 ± 0.12, 1.99 | 12.35 ± 1.23 "
+        "| 1235 ± 56 |",
+        "| beta | 2 | 0/2 = 0 % [0, 66] | 0/2 = 0 % [0, 66] | 0/2 = 0 % [0, 66] "
+        "| 2/2 = 100 % [34, 100] | 1/2 = 50 % [9, 91] | – | – | –, nan | –, inf "
+        "| 3.50 ± 0.25 | 12 ± 0 |"]) + "\n"
+    assert format_markdown([alpha, beta]) == want
+    assert format_markdown([]) == MD_HEAD + "\n|" + "---|" * 13 + "\n"
+
+
+def test_episodes_csv_and_config_json_hold_every_field(two, tmp_path):
+    """episodes.csv: one row per episode, the columns in their documented order, None as an
+    empty cell, the start rounded to 6 decimals, the fault's message (empty without
+    one), "\\n" line ends; summary.csv with one policy (one row); config.json with the
+    episode seeds and the versions of what ran."""
+    import dataclasses
+    import json
+
+    import mujoco
+
+    from rendezvous import __version__
+    from rendezvous.errors import SimulationError
+    from rendezvous.lab.compare import episode_seeds
+
+    start = np.array([[1.23456789, -4e-7, 3.1415926535], [1.5000004, 0.0000016, -0.7]])
+    good = dataclasses.replace(episode(two, "alpha", 0, "far"), initial_poses=start)
+    bad, _ = driven(two, 1, fault=SimulationError("wheel went through the floor", time_s=1.0))
+    eps = (good, bad)
+    cfg = HarnessConfig(policies=("alpha", "d"), episodes=1, seed=3)
+    res = CompareResult(cfg, eps, tuple(summarize(eps, ["alpha", "d"])), 0.25, 0.2, 2.0)
+    write_outputs(res, tmp_path)
+    text = (tmp_path / "episodes.csv").read_bytes().decode()
+    assert "\r" not in text
+    head = ["policy", "episode", "seed", "success", "steps", "termination",
+            "min_separation_m", "effort_torque_sq", "mean_sq_action", "return",
+            *good.metrics, "initial_poses", "fault"]
+    assert text.splitlines()[0] == ",".join(head)
+    rows = list(csv.DictReader(text.splitlines()))
+    assert len(rows) == 2
+    for row, r in zip(rows, eps, strict=True):
+        assert (row["policy"], row["episode"], row["seed"]) == (r.policy, str(r.episode),
+                                                                str(r.seed))
+        assert (row["success"], row["steps"], row["termination"]) == (
+            str(r.success), str(r.steps), r.termination)
+        for key, v in (("min_separation_m", r.min_separation_m),
+                       ("effort_torque_sq", r.effort_torque_sq),
+                       ("mean_sq_action", r.mean_sq_action), ("return", r.episode_return),
+                       *r.metrics.items()):
+            assert row[key] == ("" if v is None else str(v)), key
+    assert good.metrics["time_to_rendezvous_s"] is None  # "far": an empty cell
+    assert json.loads(rows[0]["initial_poses"]) == [[1.234568, 0.0, 3.141593],
+                                                    [1.5, 0.000002, -0.7]]
+    assert rows[0]["fault"] == "" and rows[1]["fault"] == bad.fault
+    assert "through the floor" in bad.fault
+    info = json.loads((tmp_path / "config.json").read_text())
+    assert info["policies"] == ["alpha", "d"] and info["seed"] == 3
+    assert info["episode_seeds"] == episode_seeds(3, 1) and info["wall_time_s"] == 0.25
+    assert (info["rendezvous_version"], info["mujoco"], info["numpy"]) == (
+        __version__, mujoco.__version__, np.__version__)
+    one = CompareResult(HarnessConfig(policies=("alpha",), episodes=1), (good,),
+                        tuple(summarize([good], ["alpha"])), 0.5, 0.2, 2.0)
+    write_outputs(one, tmp_path / "one")
+    summ = list(csv.DictReader(open(tmp_path / "one" / "summary.csv")))
+    assert [r["policy"] for r in summ] == ["alpha"] and summ[0]["success_count"] == "0"
+    assert len(list(csv.DictReader(open(tmp_path / "one" / "episodes.csv")))) == 1
+
+
+def test_a_compare_config_is_refused_field_by_field(monkeypatch):
+    """Each field's bound, at its edge: the error names the field as written."""
+    from rendezvous.errors import ScenarioError
+    from rendezvous.lab import compare as cmp
+
+    ok = HarnessConfig(policies=("nf", "consensus"), episodes=2)
+    assert cmp._check_config(ok) is ok  # time_limit_s None: the scenario's duration
+    assert cmp._check_config(dataclasses_replace(ok, time_limit_s=0.02, seed=0, jobs=1))
+    for field, values in (("episodes", (True, 2.5, "3", 0)), ("seed", (True, 1.5, "2", -1)),
+                          ("time_limit_s", (-1.0, 0.0, math.inf, math.nan)),
+                          ("jobs", (0, True))):
+        for v in values:
+            with pytest.raises(ScenarioError) as err:
+                cmp._check_config(dataclasses_replace(ok, **{field: v}))
+            assert err.value.field == field, (field, v)
+    monkeypatch.setattr(cmp, "MAX_JOBS", 12)
+    three = ("nf", "consensus", "random")
+    assert cmp._check_config(HarnessConfig(policies=three, episodes=4))  # 12: at the bound
+    with pytest.raises(ScenarioError, match="5 episodes x 3 policies = 15 episodes"):
+        cmp._check_config(HarnessConfig(policies=three, episodes=5))
+
+
+def dataclasses_replace(obj, **kw):
+    import dataclasses
+
+    return dataclasses.replace(obj, **kw)
+
+
+def test_an_episode_scenario_starts_where_the_env_starts(tmp_path):
+    """With random starts, episode_scenario writes in the poses the env draws after
+    task.reseed(seed): here on a scenario whose MuJoCo adaptation changes what the draw
+    depends on (R = 1.9 m), with overrides that do too (p*, a start), followers behind, and
+    the seed kept."""
+    from rendezvous import env as renv
+    from rendezvous.env import InitConfig
+    from rendezvous.lab.compare import episode_scenario
+    from rendezvous.scenario.files import shipped_scenarios
+
+    text = shipped_scenarios()["paper"].read_text().replace(
+        'set = ["constants.switch_radius_m=0.0",',
+        'set = ["constants.sensing_radius_m=1.9", "constants.switch_radius_m=0.0",')
+    assert "sensing_radius_m=1.9" in text
+    path = tmp_path / "adapted.toml"
+    path.write_text(text)
+    over = ("goal.x_m=0.75", "robots[0].x_m=-11.5")
+    cfg = HarnessConfig(policies=("nf",), episodes=1, scenario=str(path), overrides=over,
+                        time_limit_s=3.0, followers_behind=True)
+    for seed in (5, 8):
+        sc = episode_scenario(cfg, seed)
+        assert sc.seed == seed and sc.duration_s == 3.0
+        env = renv.load(str(path), overrides=list(over), random_init=True, time_limit=3.0,
+                        init=InitConfig(followers_behind=True))
+        env.task.reseed(seed)
+        env.reset()
+        np.testing.assert_allclose(sc.poses(), env.physics.poses(), rtol=0, atol=1e-12)
+        plain = episode_scenario(dataclasses_replace(cfg, random_init=False), seed)
+        assert plain.seed == seed and not np.allclose(plain.poses(), sc.poses())

@@ -109,6 +109,116 @@ def test_run_episode_uses_the_metrics_vocabulary():
     assert not res.success  # 1 s is far too short to gather
 
 
+HEAD_ON = ("robots=[{name='leader', x_m=1.0, y_m=0.0, theta_rad=0.3, informed=true}, "
+           "{name='f1', x_m=1.4, y_m=0.0, theta_rad=0.0}]")
+# the leader ahead beyond its v limit, f1 backing into it beyond its own, both turning a
+# little: clipped to the box [-1, 1], each step's sum of squares is 1 + 0.04 + 1 + 0.01
+HEAD_ON_ACTION = np.array([[1.7, -0.2], [-2.5, 0.1]])
+
+
+def _stepped(env, seed, policy):
+    """The env driven step by step here, as the harness is documented to record it."""
+    env.task.reseed(seed)
+    ts = env.reset()
+    pose, cmd, on, rew = [env.physics.poses()], [], [env.task.avoidance_on], []
+    while not ts.last():
+        ts = env.step(np.asarray(policy(ts), float))
+        cmd.append(env.task.last_command.copy())
+        pose.append(env.physics.poses())
+        on.append(env.task.avoidance_on)
+        rew.append(float(ts.reward))
+    return np.asarray(pose), np.asarray(cmd), np.asarray(on, bool), np.asarray(rew)
+
+
+def test_run_episode_records_the_episode_the_env_steps():
+    """run_episode on a head-on pair (f1 backs into the leader: a collision ends the
+    episode), against the same env stepped by hand: every array, the labels, the
+    action size with the box clipped, the separation, the return, the effort, and the
+    metrics of the recorded arrays."""
+    import time
+
+    from rendezvous.core.metrics import compute_metrics
+
+    over = [HEAD_ON, "rendezvous_tolerance_m=20.0"]
+    env = renv.load("paper", time_limit=1.0, overrides=over)
+    t0 = time.perf_counter()
+    res, arr = run_episode(env, lambda ts: HEAD_ON_ACTION, seed=11, policy_name="head-on",
+                           episode=3, record=True)
+    elapsed = time.perf_counter() - t0
+    ref = renv.load("paper", time_limit=1.0, overrides=over)
+    pose, cmd, on, rew = _stepped(ref, 11, lambda ts: HEAD_ON_ACTION)
+    steps = len(cmd)
+    assert 0 < steps < 50 and res.steps == steps and res.termination == "collision"
+    assert set(arr) == {"t", "pose", "cmd", "collision_avoidance", "reward"}
+    np.testing.assert_array_equal(arr["t"], np.arange(steps + 1) * 0.02)
+    np.testing.assert_array_equal(arr["pose"], pose)
+    np.testing.assert_array_equal(arr["cmd"][:-1], cmd)
+    np.testing.assert_array_equal(arr["cmd"][-1], cmd[-1])  # the last command, held
+    assert arr["collision_avoidance"].dtype == bool and on.all()
+    np.testing.assert_array_equal(arr["collision_avoidance"], on)
+    np.testing.assert_array_equal(arr["reward"], rew)
+    assert (res.policy, res.episode, res.seed) == ("head-on", 3, 11)
+    assert res.fault is None and not res.success
+    np.testing.assert_array_equal(res.initial_poses, pose[0])
+    assert res.mean_sq_action == pytest.approx(2.05 / 2, rel=1e-12)
+    d = np.hypot(*(pose[:, 0, :2] - pose[:, 1, :2]).T)
+    assert res.min_separation_m == pytest.approx(d.min(), rel=1e-12)  # positions only
+    assert d.min() < 0.2  # the overlap of the collision
+    assert res.episode_return == pytest.approx(rew.sum(), rel=1e-12)
+    assert res.effort_torque_sq == float(np.mean(ref.physics.effort())) > 0.0
+    assert 0.0 < res.metrics["wall_time_s"] <= elapsed
+    want = compute_metrics(
+        t=np.arange(steps + 1) * 0.02, pose=pose, cmd=np.concatenate([cmd, cmd[-1:]]),
+        collision_avoidance=on, informed=np.array([True, False]),
+        edges=np.array([[0, 1], [1, 0]]), body_radii=np.array([0.1, 0.1]),
+        goal_xy=np.zeros(2), goal_theta_rad=0.0, sensing_radius_m=2.0,
+        rendezvous_tolerance_m=20.0, wall_time_s=res.metrics["wall_time_s"])
+    assert res.metrics == want
+    first = np.flatnonzero(d < 0.2)[0]  # 2 x the 0.1 m body radius
+    assert want["collisions"] == 1 and want["first_collision_time_s"] == first * 0.02
+    assert want["collision_avoidance_off_time_s"] is None and want["converged"]
+    # the mean is over steps x robots: one robot, one step, 1 + 0.04
+    one = renv.load("paper", time_limit=0.02, overrides=[
+        "robots=[{name='leader', x_m=1.0, y_m=0.0, theta_rad=0.3, informed=true}]"])
+    solo = run_episode(one, lambda ts: HEAD_ON_ACTION[:1], seed=0)
+    assert solo.steps == 1 and solo.mean_sq_action == pytest.approx(1.04, rel=1e-12)
+
+
+def test_run_episode_success_and_a_fault_mid_episode():
+    """nf within a 20 m tolerance for 0.5 s: converged, connected, no collision: a
+    success. A fault mid-episode (the policy corrupts a velocity at step 5, MuJoCo's
+    check raises) ends it there: termination "fault", the message kept, not a success,
+    the 5 steps before it recorded; at the first step, nothing but the start."""
+    env = renv.load("paper", time_limit=0.5, overrides=["rendezvous_tolerance_m=20.0"])
+    ok, arr = run_episode(env, pol.nf_policy(env), seed=0, record=True)
+    assert ok.success and ok.steps == 25 and ok.termination == "" and ok.fault is None
+    assert ok.metrics["converged"] and ok.metrics["collisions"] == 0
+    assert (ok.policy, ok.episode) == ("", 0)  # the default labels
+    ref = renv.load("paper", time_limit=0.5, overrides=["rendezvous_tolerance_m=20.0"])
+    _, cmd, _, _ = _stepped(ref, 0, pol.nf_policy(ref))
+    assert not np.array_equal(cmd[-1], cmd[-2]) and not np.array_equal(cmd[-1], cmd[1])
+    np.testing.assert_array_equal(arr["cmd"], np.concatenate([cmd, cmd[-1:]]))
+    nf = pol.nf_policy(env)
+    k = [0]
+
+    def corrupting(ts):
+        k[0] += 1
+        if k[0] == 6:
+            env.physics.data.qvel[0] = np.nan
+        return nf(ts)
+
+    bad, arr = run_episode(env, corrupting, seed=0, record=True)
+    assert bad.termination == "fault" and not bad.success and bad.steps == 5
+    assert bad.fault and ("MuJoCo warning" in bad.fault or "non-finite" in bad.fault)
+    assert arr["pose"].shape == (6, 6, 3) and arr["cmd"].shape == (6, 6, 2)
+    np.testing.assert_array_equal(arr["pose"][0], ok.initial_poses)
+    k[0] = 5  # a fault at the first step: no step recorded, the command row is zeros
+    first, arr = run_episode(env, corrupting, seed=0, record=True)
+    assert first.termination == "fault" and first.steps == 0 and first.mean_sq_action == 0.0
+    assert arr["pose"].shape == (1, 6, 3) and arr["reward"].shape == (0,)
+    np.testing.assert_array_equal(arr["cmd"], np.zeros((1, 6, 2)))
+
+
 def test_compare_same_starts_tables_and_figure(tmp_path):
     """Three 1 s episodes of two policies with a rendezvous tolerance of 13 m, between
     the episodes' final distances to p* (measured: nf 12.58, 12.96, 15.09 m; random
