@@ -151,6 +151,12 @@ def test_auto_reset_seeds_and_episode_book_keeping():
     np.testing.assert_array_equal(obs["heading"], second[:, :, 2])
     np.testing.assert_array_equal(info["final_observation"]["heading"], np.stack(first)[:, :, 2])
     np.testing.assert_allclose(info["episode_return"], 5 * reward, rtol=1e-12)  # at rest
+    for _ in range(4):  # the next episode's counters start again from 0
+        venv.step(zero)
+    _, reward2, _, trunc, info = venv.step(zero)
+    assert trunc.all() and not np.allclose(reward2, reward)
+    np.testing.assert_array_equal(info["episode_length"], [5, 5, 5])
+    np.testing.assert_allclose(info["episode_return"], 5 * reward2, rtol=1e-12)
     # the same seeds again: the same worlds; another seed list: others
     again = renv.vector_env("paper", num_envs=3, random_init=True, time_limit=0.1)
     np.testing.assert_array_equal(again.reset(seed=10)[0]["neighbour_rel"],
@@ -347,3 +353,90 @@ def test_parallel_env_without_pettingzoo_names_the_extra(monkeypatch):
     with pytest.raises(renv.MissingExtraError,
                        match=r"the 'rl' extra of rendezvous-lab: pip install -e '\.\[rl\]'"):
         renv.parallel_env("paper")
+
+
+def test_num_envs_bounds_at_their_edges():
+    """B x N x (N + K) entries at most 50,000,000 on the kinematic backend (K defaults to
+    N - 1, at least 1), B x N robots at most 2,000 on MuJoCo: each at the bound and one
+    world beyond; B itself an integer >= 1 (numpy integers too)."""
+    from rendezvous.env.vector_base import VECTOR_LIMITS, check_num_envs
+
+    assert VECTOR_LIMITS == {"kinematic_entries": 50_000_000, "mujoco_robots": 2_000}
+    # N = 6, K = 5: 66 entries a world; 757,575 x 66 = 49,999,950
+    assert check_num_envs(757_575, n=6) == 757_575
+    with pytest.raises(ScenarioError, match="757,576 worlds x 6 robots x .N . K. = "
+                                            "50,000,016 entries"):
+        check_num_envs(757_576, n=6)
+    # N = 6, K = 3: 54 a world; 925,925 x 54 = 49,999,950
+    assert check_num_envs(925_925, n=6, k=3) == 925_925
+    with pytest.raises(ScenarioError, match="50,000,004 entries"):
+        check_num_envs(925_926, n=6, k=3)
+    # N = 5, K = 5: 50 a world; 1,000,000 x 50 = 50,000,000: at the bound
+    assert check_num_envs(1_000_000, n=5, k=5) == 1_000_000
+    with pytest.raises(ScenarioError, match="50,000,050 entries"):
+        check_num_envs(1_000_001, n=5, k=5)
+    # N = 2: K = 1, 6 a world; 8,333,333 x 6 = 49,999,998
+    assert check_num_envs(8_333_333, n=2) == 8_333_333
+    with pytest.raises(ScenarioError, match="50,000,004 entries"):
+        check_num_envs(8_333_334, n=2)
+    # MuJoCo: 333 x 6 = 1,998 robots; 334 x 6 = 2,004
+    assert check_num_envs(333, n=6, backend="mujoco") == 333
+    with pytest.raises(ScenarioError, match="334 worlds x 6 robots = 2,004 MuJoCo robots; "
+                                            "at most 2,000 .* at most 333 worlds"):
+        check_num_envs(334, n=6, backend="mujoco")
+    assert check_num_envs(400, n=5, backend="mujoco") == 400  # 2,000: at the bound
+    with pytest.raises(ScenarioError, match="at most 1 worlds of this scenario"):
+        check_num_envs(1, n=2_500, backend="mujoco")
+    assert check_num_envs(334, n=6) == 334  # the default backend is the kinematic one
+    got = check_num_envs(np.int64(7))
+    assert got == 7 and type(got) is int
+    for bad in (0, -3, True, 2.0, "4", None):
+        with pytest.raises(ScenarioError) as err:
+            check_num_envs(bad, n=6)
+        assert err.value.field == "num_envs" and "integer >= 1" in err.value.message
+
+
+def test_observation_shapes_and_action_samples_of_the_vector_envs():
+    """Each key's per-world shape is the dm_control env's (the reference), on both
+    backends; sampled actions fill the box, here the command box of the robots' limits
+    (v in [-0.22, 0.22] m/s, omega in [-2.84, 2.84] rad/s), not [-1, 1]."""
+    ref = renv.load("paper", max_neighbours=3).observation_spec()
+    for backend in ("kinematic", "mujoco"):
+        venv = renv.vector_env("paper", num_envs=2, backend=backend, max_neighbours=3,
+                               action="command", time_limit=0.1)
+        assert venv.observation_shapes == {k: ref[k].shape for k in venv.observation_shapes}
+        obs, _ = venv.reset()
+        assert {k: v.shape[1:] for k, v in obs.items()} == venv.observation_shapes
+        a = venv.sample_actions(np.random.default_rng(4))
+        assert a.shape == (2, 6, 2)
+        np.testing.assert_array_equal(venv.action_high, np.tile([0.22, 2.84], (6, 1)))
+        assert (a >= venv.action_low).all() and (a <= venv.action_high).all()
+        assert np.abs(a[..., 1]).max() > 1.0 and np.abs(a[..., 0]).max() < 0.22
+        venv.close()
+
+
+def test_vector_env_agents_sharing_lengths_and_the_action_box():
+    """Both backends: the agents are the scenario's robot names, the reward sharing is the
+    one asked for, episode lengths are integers; actions beyond the box on either side are
+    clipped to it (unicycle: full ahead and full right turn are (0.22 m/s, -2.84 rad/s)
+    for every TurtleBot3), and a wrong shape is refused naming ``actions``."""
+    for backend in ("kinematic", "mujoco"):
+        venv = renv.vector_env("paper", num_envs=2, backend=backend, time_limit=0.1,
+                               reward_sharing="individual")
+        assert venv.agents == ["leader", "f1", "f2", "f3", "f4", "f5"]
+        assert venv.reward_sharing == "individual"
+        venv.reset()
+        a = np.zeros((2, 6, 2))
+        a[..., 0], a[..., 1] = 3.5, -4.0
+        venv.step(a)
+        np.testing.assert_array_equal(venv._check_actions(a), np.tile([1.0, -1.0], (2, 6, 1)))
+        np.testing.assert_array_equal(venv._check_actions(-a), np.tile([-1.0, 1.0], (2, 6, 1)))
+        if backend == "kinematic":
+            np.testing.assert_allclose(venv.actions_to_commands(a),
+                                       np.tile([0.22, -2.84], (2, 6, 1)), rtol=1e-12)
+        _, _, _, _, info = venv.step(np.zeros((2, 6, 2)))
+        assert info["episode_length"].dtype == np.int64
+        with pytest.raises(ScenarioError) as err:
+            venv.step(np.zeros((3, 6, 2)))
+        assert err.value.field == "actions"
+        venv.close()
