@@ -440,3 +440,29 @@ def test_vector_env_agents_sharing_lengths_and_the_action_box():
             venv.step(np.zeros((3, 6, 2)))
         assert err.value.field == "actions"
         venv.close()
+
+
+def test_the_kinematic_vector_env_of_a_scenario_as_adapted_and_sized(monkeypatch, tmp_path):
+    """KinematicVectorEnv takes the scenario's kinematic adaptation (here a 3 s episode:
+    150 steps of 20 ms, not the 120 s of paper), starts every world at the scenario's poses
+    unless asked for random starts, and sizes its check with its own K (the limit lowered
+    here to 96 entries: 2 worlds x 6 robots x (6 + 2) fit, 3 do not, nor 2 with K = 5)."""
+    from rendezvous.env import vector_base
+    from rendezvous.scenario.files import shipped_scenarios
+
+    path = tmp_path / "adapted.toml"
+    path.write_text(shipped_scenarios()["paper"].read_text()
+                    + '\n[backends.kinematic]\nset = ["duration_s=3.0"]\n')
+    sc = load_scenario(path)
+    assert sc.duration_s == 120.0
+    venv = KinematicVectorEnv(sc, num_envs=2)
+    assert venv.max_episode_steps == 150 and venv.scenario.duration_s == 3.0
+    venv.reset()
+    np.testing.assert_array_equal(venv.poses(), np.stack([sc.poses()] * 2))
+    monkeypatch.setitem(vector_base.VECTOR_LIMITS, "kinematic_entries", 96)
+    small = KinematicVectorEnv(sc, num_envs=2, max_neighbours=2)
+    assert small.observation_shapes["neighbour_rel"] == (6, 2, 2)
+    with pytest.raises(ScenarioError, match=r"3 worlds x 6 robots x \(N \+ K\) = 144 entries"):
+        KinematicVectorEnv(sc, num_envs=3, max_neighbours=2)
+    with pytest.raises(ScenarioError, match=r"2 worlds x 6 robots x \(N \+ K\) = 132 entries"):
+        KinematicVectorEnv(sc, num_envs=2)
