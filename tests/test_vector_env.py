@@ -466,3 +466,18 @@ def test_the_kinematic_vector_env_of_a_scenario_as_adapted_and_sized(monkeypatch
         KinematicVectorEnv(sc, num_envs=3, max_neighbours=2)
     with pytest.raises(ScenarioError, match=r"2 worlds x 6 robots x \(N \+ K\) = 132 entries"):
         KinematicVectorEnv(sc, num_envs=2)
+
+
+def test_the_kinematic_vector_envs_time_limit_at_its_edges():
+    """time_limit: a real number (named as written), finite and > 0, and at least one
+    control period of 20 ms once rounded to steps (0.011 s is 1 step, 0.009 s none)."""
+    sc = load_scenario("paper")
+    for bad, msg in (("3", "time_limit"), (True, "time_limit"),
+                     (-1.0, "finite number > 0"), (0.0, "finite number > 0"),
+                     (float("inf"), "finite number > 0"), (float("nan"), "finite number > 0"),
+                     (0.009, "shorter than one control period")):
+        with pytest.raises(ScenarioError, match=msg) as err:
+            KinematicVectorEnv(sc, num_envs=1, time_limit=bad)
+        assert err.value.field == "time_limit", bad
+    assert KinematicVectorEnv(sc, num_envs=1, time_limit=0.011).max_episode_steps == 1
+    assert KinematicVectorEnv(sc, num_envs=1, time_limit=0.05).max_episode_steps == 2
