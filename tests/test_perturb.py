@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 
 import mujoco
 import numpy as np
@@ -385,3 +387,206 @@ def test_degradation_is_graceful_and_reported(tmp_path):
         assert ignored == ({"friction", "motor", "mismatch", "body", "stuck_wheel"}
                            if backend == "kinematic" else set())
     assert mujoco.__version__.startswith("4.")
+
+
+# ----------------------------------------------------------------------------- schema: edges
+# The paper scenario: 6 robots (leader, f1 .. f5, indices 0 .. 5), R_w = 50 m. Each bound is
+# tried at its edge (accepted when closed), just inside and just outside (math.nextafter).
+
+_UP, _DOWN = math.inf, -math.inf
+_PATCH = "perturbations.friction.patches"
+
+
+def _patch(x_m=-8.25, y_m=4.75, radius_m=1.5, mu=0.35, **extra) -> str:
+    """A patch as an inline TOML table (repr writes floats exactly; TOML's bools are lower case)."""
+    fields = {"x_m": x_m, "y_m": y_m, "radius_m": radius_m, "mu": mu, **extra}
+    toml = {True: "true", False: "false"}
+    return "{" + ", ".join(f"{k}={toml[v] if isinstance(v, bool) else repr(v)}"
+                           for k, v in fields.items()) + "}"
+
+
+def _perturbations(*overrides) -> Perturbations:
+    return load_scenario("paper", overrides=list(overrides)).perturbations
+
+
+@pytest.mark.parametrize("override, table, name, want", [
+    # delay_steps: [0, 100000], an integer
+    ("perturbations.sensing.delay_steps=100000", "sensing", "delay_steps", 100_000),
+    ("perturbations.sensing.delay_steps=99999", "sensing", "delay_steps", 99_999),
+    ("perturbations.actuation.delay_steps=100000", "actuation", "delay_steps", 100_000),
+    # position_noise_m [0, 10], heading_noise_rad [0, pi], dropout_probability [0, 1)
+    ("perturbations.sensing.position_noise_m=10.0", "sensing", "position_noise_m", 10.0),
+    (f"perturbations.sensing.position_noise_m={math.nextafter(10.0, _DOWN)!r}", "sensing",
+     "position_noise_m", math.nextafter(10.0, _DOWN)),
+    (f"perturbations.sensing.heading_noise_rad={math.pi!r}", "sensing", "heading_noise_rad",
+     math.pi),
+    (f"perturbations.sensing.dropout_probability={math.nextafter(1.0, _DOWN)!r}", "sensing",
+     "dropout_probability", math.nextafter(1.0, _DOWN)),
+    ("perturbations.sensing.dropout_probability=0.0", "sensing", "dropout_probability", 0.0),
+    # wheel_mu_spread [0, 1)
+    (f"perturbations.friction.wheel_mu_spread={math.nextafter(1.0, _DOWN)!r}", "friction",
+     "wheel_mu_spread", math.nextafter(1.0, _DOWN)),
+    # time_s [0, inf)
+    ("perturbations.stuck_wheel.time_s=0.0", "stuck_wheel", "time_s", 0.0),
+    ("perturbations.stuck_wheel.time_s=5e-324", "stuck_wheel", "time_s", 5e-324),
+    # robot indices: [0, 5] in a list, [-1, 5] for the stuck wheel (-1 = none)
+    ("perturbations.friction.robots=[0]", "friction", "robots", (0,)),
+    ("perturbations.motor.robots=[5, 0]", "motor", "robots", (0, 5)),
+    ("perturbations.body.robots=['f4', 1]", "body", "robots", (1, 4)),
+    ("perturbations.stuck_wheel.robot=0", "stuck_wheel", "robot", 0),
+    ("perturbations.stuck_wheel.robot=1", "stuck_wheel", "robot", 1),
+    ("perturbations.stuck_wheel.robot=5", "stuck_wheel", "robot", 5),
+    ("perturbations.stuck_wheel.robot='f3'", "stuck_wheel", "robot", 3),
+    ("perturbations.stuck_wheel.robot=-1", "stuck_wheel", "robot", -1),
+])
+def test_perturbation_values_at_the_edge_of_their_range_are_accepted(override, table, name,
+                                                                     want):
+    """The closed end of each range (and the last value inside an open one) is valid and
+    is kept exactly as written; robot names become indices, listed robots are sorted."""
+    got = getattr(getattr(_perturbations(override), table), name)
+    assert got == want and type(got) is type(want)
+
+
+@pytest.mark.parametrize("patch, want", [
+    (_patch(radius_m=0.001), (-8.25, 4.75, 0.001, 0.35)),  # the smallest patch, 1 mm
+    (_patch(radius_m=50.0, x_m=0.3, y_m=-0.2), (0.3, -0.2, 50.0, 0.35)),  # radius R_w
+    (_patch(mu=10.0), (-8.25, 4.75, 1.5, 10.0)),  # mu in (0, 10]
+    (_patch(mu=5e-324), (-8.25, 4.75, 1.5, 5e-324)),  # the smallest positive mu
+    (_patch(x_m=29.9, y_m=-40.0), (29.9, -40.0, 1.5, 0.35)),  # |c| = 49.92 m < R_w
+    (_patch(x_m=-49, y_m=7), (-49.0, 7.0, 1.5, 0.35)),  # integers are numbers too
+])
+def test_floor_patch_edges_are_accepted(patch, want):
+    """A patch's radius is in [1 mm, R_w], its mu in (0, 10], its centre strictly inside
+    the workspace; the values come back as floats, in a second patch (index 1) as well."""
+    got = _perturbations(f"{_PATCH}=[{_patch()}, {patch}]").friction.patches
+    assert len(got) == 2
+    assert (got[1].x_m, got[1].y_m, got[1].radius_m, got[1].mu) == want
+    assert all(type(v) is float for v in (got[1].x_m, got[1].y_m, got[1].radius_m, got[1].mu))
+
+
+@pytest.mark.parametrize("override, field, message", [
+    # integers: [0, 100000]; no bool, float or string
+    ("perturbations.sensing.delay_steps=100001", "perturbations.sensing.delay_steps",
+     r"^must be in \[0, 100000\], got 100001$"),
+    ("perturbations.actuation.delay_steps=100001", "perturbations.actuation.delay_steps",
+     r"^must be in \[0, 100000\], got 100001$"),
+    ("perturbations.actuation.delay_steps=true", "perturbations.actuation.delay_steps",
+     r"^must be an integer, got True$"),
+    ("perturbations.sensing.delay_steps=3.0", "perturbations.sensing.delay_steps",
+     r"^must be an integer, got 3\.0$"),
+    ("perturbations.sensing.delay_steps='3'", "perturbations.sensing.delay_steps",
+     r"^must be an integer, got '3'$"),
+    # numbers: no bool, no string
+    ("perturbations.motor.torque_limit_scale=true", "perturbations.motor.torque_limit_scale",
+     r"^must be a number, got True$"),
+    ("perturbations.motor.torque_limit_scale='0.5'", "perturbations.motor.torque_limit_scale",
+     r"^must be a number, got '0\.5'$"),
+    ("perturbations.body.inertia_scale=[2.5]", "perturbations.body.inertia_scale",
+     r"^must be a number"),
+    # the open upper end of a scale
+    ("perturbations.friction.wheel_mu_spread=1.0", "perturbations.friction.wheel_mu_spread",
+     r"^must be in \[0, 1\), got 1$"),
+    # time_s: [0, inf)
+    ("perturbations.stuck_wheel.time_s=-0.5", "perturbations.stuck_wheel.time_s",
+     r"^must be in \[0, inf\), got -0\.5$"),
+    ("perturbations.stuck_wheel.time_s=-5e-324", "perturbations.stuck_wheel.time_s",
+     r"^must be in \[0, inf\), got "),
+    ("perturbations.stuck_wheel.time_s='1.5'", "perturbations.stuck_wheel.time_s",
+     r"^must be a number, got '1\.5'$"),
+    # sensing
+    (f"perturbations.sensing.position_noise_m={math.nextafter(10.0, _UP)!r}",
+     "perturbations.sensing.position_noise_m", r"^must be in \[0, 10\], got "),
+    ("perturbations.sensing.position_noise_m=-0.25", "perturbations.sensing.position_noise_m",
+     r"^must be in \[0, 10\], got -0\.25$"),
+    (f"perturbations.sensing.heading_noise_rad={math.nextafter(math.pi, _UP)!r}",
+     "perturbations.sensing.heading_noise_rad", r"^must be in \[0, 3\.14159\], got "),
+    ("perturbations.sensing.heading_noise_rad=-0.02", "perturbations.sensing.heading_noise_rad",
+     r"^must be in \[0, 3\.14159\], got -0\.02$"),
+    ("perturbations.sensing.dropout_probability=-0.1",
+     "perturbations.sensing.dropout_probability", r"^must be in \[0, 1\), got -0\.1$"),
+    # robot lists: names or indices in [0, 5], no -1, no bool or float, each once
+    ("perturbations.friction.robots=[-1]", "perturbations.friction.robots",
+     r"^must be a robot index in \[0, 5\], got -1$"),
+    ("perturbations.motor.robots=[2, 6]", "perturbations.motor.robots",
+     r"^must be a robot index in \[0, 5\], got 6$"),
+    ("perturbations.mismatch.robots=[true]", "perturbations.mismatch.robots",
+     r"^must be a robot name or index, got True$"),
+    ("perturbations.body.robots=[1.0]", "perturbations.body.robots",
+     r"^must be a robot name or index, got 1\.0$"),
+    ("perturbations.friction.robots=['f2', 2]", "perturbations.friction.robots",
+     r"^robot 'f2' listed twice$"),
+    ("perturbations.friction.robots=['f6']", "perturbations.friction.robots",
+     r"^unknown robot 'f6'; robots: leader, f1, f2, f3, f4, f5$"),
+    ("perturbations.friction.robots='f2'", "perturbations.friction.robots",
+     r"^must be a list of robot names or indices"),
+    # the stuck wheel's robot: [-1, 5], -1 = none
+    ("perturbations.stuck_wheel.robot=-2", "perturbations.stuck_wheel.robot",
+     r"^must be a robot index in \[-1, 5\] \(-1 = none\), got -2$"),
+    ("perturbations.stuck_wheel.robot=6", "perturbations.stuck_wheel.robot",
+     r"^must be a robot index in \[-1, 5\] \(-1 = none\), got 6$"),
+    ("perturbations.stuck_wheel.robot=true", "perturbations.stuck_wheel.robot",
+     r"^must be a robot name or index, got True$"),
+    ("perturbations.stuck_wheel.robot=1.0", "perturbations.stuck_wheel.robot",
+     r"^must be a robot name or index, got 1\.0$"),
+    # tables
+    ("perturbations=5", "perturbations", r"^must be a table, got int$"),
+    ("perturbations.motor=5", "perturbations.motor", r"^must be a table, got int$"),
+    ("perturbations.sensing='noisy'", "perturbations.sensing", r"^must be a table, got str$"),
+    # floor patches (the second one, index 1, is the bad one)
+    (f"{_PATCH}=[{_patch()}, {_patch(radius_m=math.nextafter(0.001, _DOWN))}]",
+     f"{_PATCH}[1].radius_m", r"^must be in \[0\.001, 50\], got "),
+    (f"{_PATCH}=[{_patch()}, {_patch(radius_m=math.nextafter(50.0, _UP), x_m=0.3)}]",
+     f"{_PATCH}[1].radius_m", r"^must be in \[0\.001, 50\], got "),
+    (f"{_PATCH}=[{_patch()}, {_patch(mu=0.0)}]", f"{_PATCH}[1].mu",
+     r"^must be in \(0, 10\], got 0$"),
+    (f"{_PATCH}=[{_patch()}, {_patch(mu=-0.05)}]", f"{_PATCH}[1].mu",
+     r"^must be in \(0, 10\], got -0\.05$"),
+    (f"{_PATCH}=[{_patch()}, {_patch(mu=math.nextafter(10.0, _UP))}]", f"{_PATCH}[1].mu",
+     r"^must be in \(0, 10\], got "),
+    (f"{_PATCH}=[{_patch()}, {_patch(x_m='west')}]", f"{_PATCH}[1].x_m",
+     r"^must be a number, got 'west'$"),
+    (f"{_PATCH}=[{_patch()}, {_patch(mu=True)}]", f"{_PATCH}[1].mu",
+     r"^must be a number, got True$"),
+    (f"{_PATCH}=[{_patch()}, 5]", f"{_PATCH}[1]", r"^must be a table, got int$"),
+    (f"{_PATCH}=[{_patch()}, {_patch(z_m=0.5)}]", f"{_PATCH}[1].z_m",
+     r"^unknown field; valid fields: mu, radius_m, x_m, y_m$"),
+    (f"{_PATCH}={_patch()}", _PATCH, r"^must be a list of \{x_m, y_m, radius_m, mu\} tables$"),
+    # the centre strictly inside R_w = 50 m: |(30, -40)| = 50 exactly (3-4-5) is out, and
+    # (40, -35) is out (53.15 m) though each coordinate alone is inside
+    (f"{_PATCH}=[{_patch()}, {_patch(x_m=30.0, y_m=-40.0)}]", f"{_PATCH}[1]",
+     r"^centre \(30, -40\) must lie inside the workspace \(radius 50 m\)$"),
+    (f"{_PATCH}=[{_patch()}, {_patch(x_m=40.0, y_m=-35.0)}]", f"{_PATCH}[1]",
+     r"^centre \(40, -35\) must lie inside the workspace \(radius 50 m\)$"),
+    (f"{_PATCH}=[{_patch()}, {_patch(x_m=-35.0, y_m=40.0)}]", f"{_PATCH}[1]",
+     r"^centre \(-35, 40\) must lie inside the workspace \(radius 50 m\)$"),
+])
+def test_perturbation_values_just_outside_their_range_name_the_field_and_range(
+        override, field, message):
+    """Each value just past a bound, or of the wrong type, is a ScenarioError whose field is
+    the path as the user wrote it (list items by index) and whose message gives the range."""
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper", overrides=[override])
+    assert err.value.field == field
+    assert re.search(message, err.value.message), err.value.message
+
+
+def test_resolved_perturbations_write_robots_by_name_and_none_as_minus_one():
+    """The resolved document (what to_toml writes) names robots: the sorted list of the
+    robots given by index or name, the stuck wheel's robot by name, and -1 (none) stays -1
+    whether written or left out (a name there would jam a wheel of the last robot)."""
+    sc = load_scenario("paper", overrides=["perturbations.friction.robots=[3, 'f1']",
+                                           "perturbations.motor.robots=['leader']",
+                                           "perturbations.stuck_wheel.robot=0"])
+    raw = sc.raw["perturbations"]
+    assert raw["friction"]["robots"] == ["f1", "f3"]
+    assert raw["motor"]["robots"] == ["leader"]
+    assert raw["body"]["robots"] == []
+    assert raw["stuck_wheel"]["robot"] == "leader"
+    assert load_scenario("paper", overrides=["perturbations.stuck_wheel.robot=4"]).raw[
+        "perturbations"]["stuck_wheel"]["robot"] == "f4"
+    for over in ("perturbations.stuck_wheel.wheel='right'", "perturbations.stuck_wheel.robot=-1"):
+        sc = load_scenario("paper", overrides=[over])
+        assert sc.raw["perturbations"]["stuck_wheel"]["robot"] == -1
+        assert sc.perturbations.stuck_wheel.robot == -1
+    assert sc.perturbations == Perturbations() and sc.perturbations.active() == ()
+

@@ -481,3 +481,73 @@ def test_the_kinematic_vector_envs_time_limit_at_its_edges():
         assert err.value.field == "time_limit", bad
     assert KinematicVectorEnv(sc, num_envs=1, time_limit=0.011).max_episode_steps == 1
     assert KinematicVectorEnv(sc, num_envs=1, time_limit=0.05).max_episode_steps == 2
+
+
+def test_kinematic_worlds_limit_their_commands_and_score_with_the_reward_config():
+    """Command actions at the box's corners ask more of a wheel than it turns (0.22 m/s
+    with 2.84 rad/s): each world scales (v, omega) by one factor (limit_commands) before
+    its unicycle step, as a single kinematic run does. The reward is the plain
+    agent_rewards of the poses reached with the config given (every field off its
+    default) and the sharing asked for."""
+    from rendezvous.core.kinematics import limit_commands
+    from rendezvous.env.reward import RewardConfig, agent_rewards
+
+    sc = load_scenario("paper").for_backend("kinematic")
+    cfg = RewardConfig(goal_margin_m=7.5, value_at_margin=0.3, heading_weight=0.8,
+                       connectivity_margin_m=0.35, collision_margin_m=0.07)
+    a = np.tile([0.22, 2.84], (2, 6, 1))
+    a[1, :, 1] = -1.3
+    a[1, 2] = (-0.1, 0.4)  # within every limit: as asked
+    lim = sc.command_limits()
+    for sharing in ("team", "individual"):
+        venv = KinematicVectorEnv(load_scenario("paper"), num_envs=2, action="command",
+                                  reward=cfg, reward_sharing=sharing)
+        assert venv.reward_config == cfg
+        venv.reset()
+        obs, reward, _, _, _ = venv.step(a)
+        for b in range(2):
+            cmd = limit_commands(a[b], lim)
+            assert not np.allclose(cmd, a[b]) and np.array_equal(cmd[2], a[b, 2]) is (b == 1)
+            plant = make_plant(sc, "kinematic", rng=np.random.default_rng(0))
+            plant.step(cmd)
+            np.testing.assert_allclose(venv.poses()[b], plant.pose(), rtol=0, atol=1e-15)
+            want = agent_rewards(venv.poses()[b], bool(obs["collision_avoidance"][b, 0]),
+                                 edges=sc.initial_edges(), scenario=sc, config=cfg,
+                                 sharing=sharing)
+            np.testing.assert_allclose(reward[b], want, rtol=1e-12)
+            default = agent_rewards(venv.poses()[b], True, edges=sc.initial_edges(),
+                                    scenario=sc, config=RewardConfig(), sharing=sharing)
+            assert not np.allclose(reward[b], default, rtol=1e-6)
+        if sharing == "individual":
+            assert len(set(reward[0].tolist())) > 1
+        np.testing.assert_array_equal(venv.actions_to_commands(a), a)  # command actions
+        venv.close()
+    # a scenario that leaves the commands unlimited: the corner commands as they are
+    free = load_scenario("paper", overrides=["controller.limit_commands=false"])
+    venv = KinematicVectorEnv(free, num_envs=2, action="command")
+    venv.reset()
+    venv.step(a)
+    for b in range(2):
+        plant = make_plant(sc, "kinematic", rng=np.random.default_rng(0))
+        plant.step(a[b])
+        np.testing.assert_allclose(venv.poses()[b], plant.pose(), rtol=0, atol=1e-15)
+
+
+def test_random_starts_follow_the_init_config_given():
+    """random_init with followers behind: each world's start is sample_initial_poses of its
+    seed's RandomState with that config (not the default one)."""
+    from rendezvous.env import InitConfig
+
+    sc = load_scenario("paper").for_backend("kinematic")
+    cfg = InitConfig(followers_behind=True)
+    venv = KinematicVectorEnv(load_scenario("paper"), num_envs=2, random_init=True, init=cfg,
+                              seed=21)
+    assert venv.init_config == cfg
+    venv.reset()
+    differ = []
+    for b in range(2):
+        want = sample_initial_poses(sc, rng=np.random.RandomState(21 + b), config=cfg)
+        np.testing.assert_array_equal(venv.poses()[b], want)
+        other = sample_initial_poses(sc, rng=np.random.RandomState(21 + b))
+        differ.append(not np.array_equal(want, other))
+    assert any(differ)  # a draw the default config accepts may have them behind already
