@@ -145,3 +145,36 @@ class Interrupted(KeyboardInterrupt):
 
     def __str__(self) -> str:
         return self.message
+
+
+def number_text(x) -> str:
+    """``x`` as an error message shows it: ``f"{x:g}"`` where that reads back as the same
+    number, else the shortest text that does (``repr``), so that "got 10" never stands for
+    10.000000000000002 beside a bound of 10; an integer too large for a float is shown by
+    its length."""
+    if isinstance(x, int) and not isinstance(x, bool) and abs(x) > 2 ** 1023:
+        return f"an integer of {_digits(x)} digits"
+    s = f"{x:g}"
+    return s if float(s) == x else repr(float(x))
+
+
+def _digits(x: int) -> int:
+    """The decimal digits of ``x`` without printing it (Python refuses to print integers
+    of more than 4,300 digits): bit_length() log10(2), corrected by one comparison."""
+    n = abs(x)
+    d = max(1, int(n.bit_length() * 0.30102999566398120))
+    return d + 1 if n >= 10 ** d else d
+
+
+def finite_float(field: str, value) -> float:
+    """``value`` (an int or a float, already type-checked) as a float, refusing an integer
+    too large for one (which ``float()`` would raise OverflowError on) by its field.
+
+    Raises:
+      ScenarioError: naming ``field``: "must be finite (at most about 1.8e308)".
+    """
+    try:
+        return float(value)
+    except OverflowError:
+        raise ScenarioError(field, f"must be finite (at most about 1.8e308), got "
+                                   f"{number_text(value)}") from None

@@ -43,6 +43,7 @@ def _files(tmp: Path) -> dict[str, Path]:
                             '"gains.k_v" = {range = [1.0, 2.0], num = 1000}\n'
                             '"gains.k_w" = {range = [1.0, 2.0], num = 1000}\n',
         "int_range.toml": SPEC + '"seed" = {int_range = [0, 1000000000000]}\n',
+        "huge_int.toml": PAPER.replace("duration_s = 120.0", "duration_s = 1" + "0" * 5000),
         "list_key.toml": SPEC + '"robots.foo.x" = [1.0, 2.0]\n',
         "deep_spec.toml": SPEC + '"duration_s" = [1.0]\n' + f"x = {DEEP}\n",
     }
@@ -86,6 +87,27 @@ CASES = [
      True),
     ("compare --jobs 1000 [1000 processes]", ["compare", "--jobs", "1000", "--quiet", "--out",
                                               "{T}/cmp"], "--jobs", True),
+    # integers too large for a float [OverflowError], or for Python's int() [ValueError]
+    ("run --set R of 401 digits [OverflowError]", ["run", "paper", *KIN, *_set(
+        "constants.sensing_radius_m=1" + "0" * 400)],
+     "constants.sensing_radius_m: must be finite (at most about 1.8e308), got an integer of "
+     "401 digits", False),
+    ("run --set a perturbation of 401 digits [OverflowError]", ["run", "paper", *KIN, *_set(
+        "perturbations.motor.torque_limit_scale=1" + "0" * 400)],
+     "perturbations.motor.torque_limit_scale: must be finite", False),
+    ("swarm --set a body radius of 401 digits [OverflowError]", ["run", "swarm", *KIN, *_set(
+        "robot.body_radius_m=1" + "0" * 400)], "robot.body_radius_m: must be finite", False),
+    ("run --set 5001 digits [ValueError]", ["run", "paper", *KIN, *_set(
+        "duration_s=1" + "0" * 5000)], "duration_s: must be finite", False),
+    ("a scenario file with 5001 digits [ValueError]", ["run", "{F}/huge_int.toml", *KIN],
+     "huge_int.toml: holds an integer of more than 4,300 digits", False),
+    # a value just past a bound is shown as it is, not rounded onto the bound
+    ("run --set position noise 10 + 1 ulp", ["run", "paper", *KIN, *_set(
+        "perturbations.sensing.position_noise_m=10.000000000000002")],
+     "must be in [0, 10], got 10.000000000000002", False),
+    ("run --set heading noise pi + 4e-8", ["run", "paper", *KIN, *_set(
+        "perturbations.sensing.heading_noise_rad=3.1415927")],
+     "must be in [0, 3.141592653589793], got 3.1415927", False),
     # --set key paths through an array or a scalar [TypeError]
     ("run --set robots.foo.x", ["run", "paper", *KIN, *_set("robots.foo.x=1")],
      "robots.foo.x: robots is an array", False),
@@ -368,3 +390,18 @@ def test_the_gymnasium_env_refuses_a_float_seed_and_a_complex_action_with_its_ow
     with pytest.raises(ScenarioError, match="^action: .*complex128"):
         env.step(np.full((6, 2), 0.5 + 1j))
     env.close()
+
+
+def test_number_text_reads_back_and_counts_digits_without_printing():
+    """number_text: the short form where it is exact, repr where it is not; an integer too
+    large for a float by its digit count, computed without str() (which Python refuses
+    beyond 4,300 digits), right at every power of ten and one below it."""
+    from rendezvous.errors import _digits, number_text
+
+    assert [number_text(x) for x in (12, 0.1, 1e-07, 2.5, 10.000000000000002, 0.1 + 0.2)] == [
+        "12", "0.1", "1e-07", "2.5", "10.000000000000002", "0.30000000000000004"]
+    for k in range(1, 600, 7):
+        assert _digits(10 ** k) == k + 1 and _digits(10 ** k - 1) == k
+        assert _digits(-(10 ** k)) == k + 1
+    assert _digits(10 ** 9000) == 9001
+    assert number_text(10 ** 400) == "an integer of 401 digits"

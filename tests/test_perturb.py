@@ -499,9 +499,10 @@ def test_floor_patch_edges_are_accepted(patch, want):
     ("perturbations.sensing.position_noise_m=-0.25", "perturbations.sensing.position_noise_m",
      r"^must be in \[0, 10\], got -0\.25$"),
     (f"perturbations.sensing.heading_noise_rad={math.nextafter(math.pi, _UP)!r}",
-     "perturbations.sensing.heading_noise_rad", r"^must be in \[0, 3\.14159\], got "),
+     "perturbations.sensing.heading_noise_rad",
+     r"^must be in \[0, 3\.141592653589793\], got 3\.1415926535897936$"),
     ("perturbations.sensing.heading_noise_rad=-0.02", "perturbations.sensing.heading_noise_rad",
-     r"^must be in \[0, 3\.14159\], got -0\.02$"),
+     r"^must be in \[0, 3\.141592653589793\], got -0\.02$"),
     ("perturbations.sensing.dropout_probability=-0.1",
      "perturbations.sensing.dropout_probability", r"^must be in \[0, 1\), got -0\.1$"),
     # robot lists: names or indices in [0, 5], no -1, no bool or float, each once
@@ -590,3 +591,18 @@ def test_resolved_perturbations_write_robots_by_name_and_none_as_minus_one():
         assert sc.perturbations.stuck_wheel.robot == -1
     assert sc.perturbations == Perturbations() and sc.perturbations.active() == ()
 
+
+
+def test_a_perturbation_too_large_for_a_float_or_just_past_a_bound_is_named_exactly():
+    """An integer of 401 digits is refused by its field (float() would overflow), and a
+    value one ulp past a bound is shown as written, not rounded onto the bound."""
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper", overrides=["perturbations.motor.torque_limit_scale=1"
+                                          + "0" * 400])
+    assert err.value.field == "perturbations.motor.torque_limit_scale"
+    assert err.value.message == ("must be finite (at most about 1.8e308), got an integer of "
+                                 "401 digits")
+    with pytest.raises(ScenarioError) as err:
+        load_scenario("paper", overrides=["perturbations.sensing.position_noise_m="
+                                          "10.000000000000002"])
+    assert err.value.message == "must be in [0, 10], got 10.000000000000002"

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, finite_float
 
 __all__ = ["MAX_SEED", "check_action_array", "check_seed", "check_seeds", "check_max_neighbours",
            "check_real"]
@@ -108,4 +108,4 @@ def check_real(value, field: str) -> float:
     """
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         raise ScenarioError(field, f"must be a number, got {value!r}")
-    return float(value)
+    return finite_float(field, value)

@@ -62,6 +62,9 @@ def _value(key: str, text: str):
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         value = text
+    except ValueError:  # an integer of more digits than Python converts (4,300)
+        raise ScenarioError(key, "must be finite (at most about 1.8e308), got an integer "
+                                 "of more than 4,300 digits") from None
     except RecursionError:  # tomllib recurses once per nested array or inline table
         raise ScenarioError(key, f"the value is nested more than {MAX_DEPTH} levels deep "
                                  "(rendezvous.limits.MAX_DEPTH)") from None

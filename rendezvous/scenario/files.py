@@ -110,6 +110,9 @@ def parse_toml(text: str, source: str) -> dict:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(source, f"not valid TOML: {e}") from None
+    except ValueError:  # an integer of more digits than Python converts (4,300)
+        raise ScenarioError(source, "holds an integer of more than 4,300 digits (no field "
+                                    "takes one: a float holds at most about 1.8e308)") from None
     except RecursionError:  # tomllib recurses once per nested array or inline table
         raise ScenarioError(source, f"nested more than {MAX_DEPTH} levels deep (tables and "
                                     "arrays; rendezvous.limits.MAX_DEPTH)") from None

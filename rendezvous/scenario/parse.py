@@ -41,7 +41,7 @@ from ..core.control import HEADING_MODES
 from ..core.graph import disk_pairs, find_cycle, unreachable_from
 from ..core.rates import whole_multiple
 from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
-from ..errors import AssumptionError, ScenarioError
+from ..errors import AssumptionError, ScenarioError, number_text
 from ..limits import check_depth, check_name
 from .perturb import parse_perturbations
 from .robot import PRESETS, RobotPhysics
@@ -150,8 +150,8 @@ def parse_scenario(doc: dict, *, source: str = "<scenario>") -> Scenario:
     if c["rendezvous_radius_m"] <= spread:
         raise ScenarioError(
             "constants.rendezvous_radius_m",
-            f"must be > R (N - 1) = {R:g} x {n - 1} = {spread:g} (paper: R_r > R(N-1)), "
-            f"got {c['rendezvous_radius_m']:g}",
+            f"must be > R (N - 1) = {number_text(R)} x {n - 1} = {number_text(spread)} "
+            f"(paper: R_r > R(N-1)), got {number_text(c['rendezvous_radius_m'])}",
         )
     _check_range(
         "constants.rendezvous_radius_m", c["rendezvous_radius_m"], lo=0.0,
@@ -398,7 +398,8 @@ def _backends(value) -> dict:
 def _check_multiple(field: str, big: float, small_field: str, small: float):
     if whole_multiple(big, small) is None:
         raise ScenarioError(
-            field, f"must be a whole multiple (>= 1) of {small_field} = {small:g}, got {big:g}"
+            field, f"must be a whole multiple (>= 1) of {small_field} = {number_text(small)}, "
+                   f"got {number_text(big)}"
         )
 
 

@@ -78,7 +78,7 @@ from dataclasses import MISSING, dataclass, fields
 import numpy as np
 
 from ..core.sensing import DROPOUT_MODES
-from ..errors import ScenarioError
+from ..errors import ScenarioError, finite_float, number_text
 from .schema import described
 
 __all__ = [
@@ -265,7 +265,7 @@ class Perturbations:
 def _check_number(field: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ScenarioError(field, f"must be a number, got {value!r}")
-    value = float(value)
+    value = finite_float(field, value)
     if not math.isfinite(value):
         raise ScenarioError(field, f"must be finite, got {value!r}")
     return value
@@ -284,7 +284,8 @@ def _check_range(field: str, value: float, *, lo: float, hi: float, lo_open: boo
     bad = (value <= lo if lo_open else value < lo) or (value >= hi if hi_open else value > hi)
     if bad:
         left, right = ("(" if lo_open else "["), (")" if hi_open else "]")
-        raise ScenarioError(field, f"must be in {left}{lo:g}, {hi:g}{right}, got {value:g}")
+        raise ScenarioError(field, f"must be in {left}{number_text(lo)}, {number_text(hi)}"
+                                   f"{right}, got {number_text(value)}")
     return value
 
 

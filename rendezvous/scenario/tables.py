@@ -14,7 +14,7 @@ from dataclasses import fields
 from typing import Any
 
 from ..core.sensing import COLLISION_SCOPES, TOPOLOGIES
-from ..errors import ScenarioError
+from ..errors import ScenarioError, finite_float, number_text
 from ..limits import MAX_NAME_CHARS
 from .robot import RobotPhysics
 from .schema import Field
@@ -97,7 +97,7 @@ def _typed(field: str, value, kind: str):
     if kind == _FLOAT:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ScenarioError(field, f"must be {kind}, got {value!r}")
-        value = float(value)
+        value = finite_float(field, value)
         if not math.isfinite(value) and not field.endswith("wheel_accel_max_radps2"):
             raise ScenarioError(field, f"must be finite, got {value!r}")
         if math.isnan(value):
@@ -153,9 +153,10 @@ def _check_range(field: str, value: float, *, lo=None, hi=None, lo_open=True, hi
     if bad:
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ScenarioError(field, f"must be in {left}{lo_s}, {hi_s}{right}, got {value:g}")
+        lo_s = "-inf" if lo is None else number_text(lo)
+        hi_s = "inf" if hi is None else number_text(hi)
+        raise ScenarioError(field, f"must be in {left}{lo_s}, {hi_s}{right}, "
+                                   f"got {number_text(value)}")
 
 
 def _check_choice(field: str, value: str, valid):
