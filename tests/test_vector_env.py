@@ -457,8 +457,14 @@ def test_the_kinematic_vector_env_of_a_scenario_as_adapted_and_sized(monkeypatch
     assert sc.duration_s == 120.0
     venv = KinematicVectorEnv(sc, num_envs=2)
     assert venv.max_episode_steps == 150 and venv.scenario.duration_s == 3.0
+    with pytest.raises(ScenarioError, match=r"call reset\(\) first"):
+        venv.step(np.zeros((2, 6, 2)))
     venv.reset()
     np.testing.assert_array_equal(venv.poses(), np.stack([sc.poses()] * 2))
+    e0 = np.zeros((6, 6), bool)  # the scenario's initial edges (child, parent), as documented
+    e0[tuple(sc.for_backend("kinematic").initial_edges().T)] = True
+    assert venv.edges.dtype == bool and e0.any()
+    np.testing.assert_array_equal(venv.edges, np.stack([e0] * 2))
     monkeypatch.setitem(vector_base.VECTOR_LIMITS, "kinematic_entries", 96)
     small = KinematicVectorEnv(sc, num_envs=2, max_neighbours=2)
     assert small.observation_shapes["neighbour_rel"] == (6, 2, 2)
