@@ -557,3 +557,67 @@ def test_random_starts_follow_the_init_config_given():
         other = sample_initial_poses(sc, rng=np.random.RandomState(21 + b))
         differ.append(not np.array_equal(want, other))
     assert any(differ)  # a draw the default config accepts may have them behind already
+
+
+TREE_CLOSE = ['collision_scope="sensed"', "robots[3].x_m=-13.1", "robots[3].y_m=5.3"]
+
+
+@pytest.mark.parametrize("name, over", [
+    ("paper", []),
+    ("paper", ["controller.limit_commands=false"]),
+    ("paper-tree", TREE_CLOSE),  # f3 0.32 m from f2, sensed but not in its N_i
+    ("paper-tree", TREE_CLOSE[1:]),  # the same, B_ij over N_i: f2 does not push f3
+])
+def test_vector_nf_with_gains_per_world_is_each_worlds_own_law(name, over):
+    """VectorNF with (B, N) gains: world b's first command is the single-run pipeline's
+    (its NavigationFunction, then the robots' limits if the scenario has them) on a
+    scenario whose gains are world b's, bit for bit. On the tree with collision_scope
+    "sensed", f3 beside f2 (sensed, not in its N_i) is pushed away, which a law with B_ij
+    over N_i alone does not do."""
+    from rendezvous.env.vector import VectorNF
+    from rendezvous.run.pipeline import Pipeline
+
+    gains = [["gains.k_v=1.5", "robots[0].k_v=30.0", "gains.k_w=2.6"],
+             ["gains.k_v=4.5", "robots[0].k_v=90.0", "gains.k_w=1.4"]]
+    scs = [load_scenario(name, overrides=over + g).for_backend("kinematic") for g in gains]
+    venv = renv.vector_env(name, num_envs=2, overrides=over, action="command")
+    obs, _ = venv.reset()
+    pol = VectorNF(venv, k_v=[s.k_v().tolist() for s in scs],
+                   k_w=[s.k_w().tolist() for s in scs])
+    cmd = pol.commands(obs)
+    for b, sc in enumerate(scs):
+        step = Pipeline(sc, rng=np.random.default_rng(sc.seed)).step(sc.poses(), 0.0)
+        np.testing.assert_array_equal(cmd[b], step.cmd_limited)
+        assert np.array_equal(step.cmd_limited, step.cmd) is ("limit_commands=false" in
+                                                             " ".join(over))
+    assert not np.array_equal(cmd[0], cmd[1])
+    if name == "paper-tree":  # the other scope gives f3 another command
+        other = [o for o in TREE_CLOSE if o not in over] + [o for o in over
+                                                           if o not in TREE_CLOSE[:1]]
+        alt = load_scenario(name, overrides=other + gains[0]).for_backend("kinematic")
+        assert alt.collision_scope != scs[0].collision_scope
+        apart = Pipeline(alt, rng=np.random.default_rng(0)).step(alt.poses(), 0.0)
+        assert not np.array_equal(cmd[0, 3], apart.cmd_limited[3])  # f3's own command
+    venv.close()
+
+
+def test_vector_consensus_takes_its_config():
+    """VectorConsensus with every gain off its default gives the single-run Consensus with
+    that config (world by world, the first command, limited), not the default's."""
+    from rendezvous.policies.base import Team
+    from rendezvous.policies.baselines import Consensus, ConsensusConfig
+    from rendezvous.run.pipeline import Pipeline
+
+    cfg = ConsensusConfig(k_v=0.7, k_w=1.3, stop_radius_m=0.05)
+    sc = load_scenario("paper").for_backend("kinematic")
+    venv = renv.vector_env("paper", num_envs=2, action="command")
+    obs, _ = venv.reset()
+    cmd = vector_policy(venv, "consensus", config=cfg).commands(obs)
+    want = Pipeline(sc, rng=np.random.default_rng(0),
+                    policy=Consensus(Team.of(sc), config=cfg)).step(sc.poses(), 0.0)
+    default = Pipeline(sc, rng=np.random.default_rng(0),
+                       policy=Consensus(Team.of(sc))).step(sc.poses(), 0.0)
+    for b in range(2):
+        np.testing.assert_allclose(cmd[b], want.cmd_limited, rtol=1e-12, atol=1e-15)
+    assert not np.allclose(want.cmd_limited, default.cmd_limited)
+    venv.close()
