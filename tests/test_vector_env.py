@@ -621,3 +621,33 @@ def test_vector_consensus_takes_its_config():
         np.testing.assert_allclose(cmd[b], want.cmd_limited, rtol=1e-12, atol=1e-15)
     assert not np.allclose(want.cmd_limited, default.cmd_limited)
     venv.close()
+
+
+def test_vector_env_passes_every_argument_to_its_backend():
+    """vector_env's defaults (paper, 64 worlds, the compiled MuJoCo period) and each
+    argument reaching the env of either backend; a batched policy on an env without a
+    thread pool steps every world on the calling thread, to the same bits."""
+    from rendezvous.env import InitConfig
+    from rendezvous.env.reward import RewardConfig
+
+    init, rew = InitConfig(followers_behind=True), RewardConfig(heading_weight=0.8)
+    venv = renv.vector_env()
+    assert venv.scenario.name == "paper" and venv.num_envs == 64 and venv.backend == "kinematic"
+    kin = renv.vector_env("paper", num_envs=2, init=init, reward=rew, max_neighbours=3,
+                          reward_sharing="individual")
+    assert (kin.init_config, kin.reward_config, kin.max_neighbours) == (init, rew, 3)
+    assert kin.reward_sharing == "individual"
+    mj = renv.vector_env("paper", num_envs=2, backend="mujoco", init=init, reward=rew,
+                         max_neighbours=3, fast_path=False, time_limit=0.1)
+    task = mj.envs[0].task
+    assert (task.init_config, task.reward_config, mj.max_neighbours) == (init, rew, 3)
+    assert not any(p.fast_path for p in mj.plants)
+    fast = renv.vector_env("paper", num_envs=1, backend="mujoco", time_limit=0.1)
+    assert all(p.fast_path for p in fast.plants)
+    obs, _ = venv.reset()
+    pooled = vector_policy(venv).commands(obs)
+    venv._pool.close()
+    venv._pool = None
+    np.testing.assert_array_equal(vector_policy(venv).commands(obs), pooled)
+    for env in (kin, mj, fast):
+        env.close()

@@ -100,7 +100,7 @@ def vector_env(
     Args:
       scenario: a shipped scenario name, a .toml path, or a :class:`Scenario`; its
         ``backend`` adaptations are applied (``Scenario.for_backend``).
-      num_envs: B >= 1.
+      num_envs: B >= 1 (default 64).
       backend: ``"kinematic"`` (default) or ``"mujoco"``.
       seed: None (the scenario's seed + b), an int s (s + b) or B seeds.
       action: ``"unicycle"``, ``"wheels"`` or ``"command"``.
