@@ -651,3 +651,64 @@ def test_vector_env_passes_every_argument_to_its_backend():
     np.testing.assert_array_equal(vector_policy(venv).commands(obs), pooled)
     for env in (kin, mj, fast):
         env.close()
+
+
+def test_a_world_observes_the_same_whatever_its_neighbours_worlds_do():
+    """World 0 at rest beside world 1 driving full ahead (its edges break, it resets, again
+    and again): world 0's observations, rewards and codes are those of world 0 alone in an
+    env of one world, bit for bit, and the path of a step that follows a reset gives the
+    same bits as the plain one; the codes are integers, wheel actions beyond the box are
+    clipped, and a wheels action is the unicycle command worked by hand."""
+    sc = load_scenario("paper")
+    pair = KinematicVectorEnv(sc, num_envs=2, random_init=True, seed=[5, 6], time_limit=60.0,
+                              action="wheels")
+    solo = KinematicVectorEnv(sc, num_envs=1, random_init=True, seed=[5], time_limit=60.0,
+                              action="wheels")
+    # the same pair, made to take the path of a step right after a reset every time (the
+    # kernel writes the auto-reset's copy as it goes): the same bits as the plain path
+    forced = KinematicVectorEnv(sc, num_envs=2, random_init=True, seed=[5, 6],
+                                time_limit=60.0, action="wheels")
+    obs2, _ = pair.reset()
+    obs1, _ = solo.reset()
+    forced.reset()
+    a = np.zeros((2, 6, 2))
+    a[1] = 1.7  # both wheels beyond full ahead: clipped to 1
+    ends = 0
+    for _ in range(3000):
+        if ends >= 3:
+            break
+        forced._resets = True
+        obs2, r2, term2, trunc2, info2 = pair.step(a)
+        obs1, r1, term1, trunc1, info1 = solo.step(a[:1])
+        got = forced.step(a)
+        ends += bool(term2[1])
+        assert info2["termination_code"].dtype == np.int64
+        for key in obs1:
+            np.testing.assert_array_equal(obs2[key][0], obs1[key][0], err_msg=key)
+            np.testing.assert_array_equal(got[0][key], obs2[key], err_msg=key)
+            np.testing.assert_array_equal(got[4]["final_observation"][key],
+                                          info2["final_observation"][key], err_msg=key)
+        np.testing.assert_array_equal(r2[0], r1[0])
+        np.testing.assert_array_equal(got[1], r2)
+        assert info2["termination_code"][0] == info1["termination_code"][0]
+        np.testing.assert_array_equal(got[4]["termination_code"], info2["termination_code"])
+    assert ends >= 3
+    # a wheels action of (0.5, 0.8) of the top wheel speed is, by hand, v = r (wl + wr) / 2
+    # and omega = r (wr - wl) / track, within every limit: one unicycle step of it
+    one = KinematicVectorEnv(sc, num_envs=1, action="wheels")
+    one.reset()
+    one.step(np.tile([[[0.5, 0.8]]], (1, 6, 1)))
+    ref = load_scenario("paper").for_backend("kinematic")
+    wl, wr = 0.5 * one.wheel_max, 0.8 * one.wheel_max
+    cmd = np.stack([one._r * (wl + wr) / 2, one._r * (wr - wl) / one._track], axis=1)
+    assert np.all(cmd[:, 0] < one.v_max) and np.all(cmd[:, 1] < one.omega_max)
+    plant = make_plant(ref, "kinematic", rng=np.random.default_rng(0))
+    plant.step(cmd)
+    np.testing.assert_allclose(one.poses()[0], plant.pose(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(pair.actions_to_commands(a)[1, :, 0],
+                               pair._r * pair.wheel_max, rtol=1e-12)
+    # 0.5 m/s straight ahead (or back) asks 15 rad/s of both wheels: clipped to +-1
+    np.testing.assert_array_equal(pair.commands_to_actions(np.tile([[0.5, 0.0]], (2, 6, 1))),
+                                  np.ones((2, 6, 2)))
+    np.testing.assert_array_equal(pair.commands_to_actions(np.tile([[-0.5, 0.0]], (2, 6, 1))),
+                                  -np.ones((2, 6, 2)))
