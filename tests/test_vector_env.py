@@ -543,6 +543,7 @@ def test_random_starts_follow_the_init_config_given():
     """random_init with followers behind: each world's start is sample_initial_poses of its
     seed's RandomState with that config (not the default one)."""
     from rendezvous.env import InitConfig
+    from rendezvous.env.init import initial_edges
 
     sc = load_scenario("paper").for_backend("kinematic")
     cfg = InitConfig(followers_behind=True)
@@ -557,6 +558,11 @@ def test_random_starts_follow_the_init_config_given():
         other = sample_initial_poses(sc, rng=np.random.RandomState(21 + b))
         differ.append(not np.array_equal(want, other))
     assert any(differ)  # a draw the default config accepts may have them behind already
+    for b in range(2):  # each world's initial edges are those of its own start
+        e = initial_edges(sc, venv.poses()[b])
+        want = np.zeros((6, 6), bool)
+        want[e[:, 0], e[:, 1]] = True
+        np.testing.assert_array_equal(venv.edges[b], want)
 
 
 TREE_CLOSE = ['collision_scope="sensed"', "robots[3].x_m=-13.1", "robots[3].y_m=5.3"]
@@ -653,25 +659,26 @@ def test_vector_env_passes_every_argument_to_its_backend():
         env.close()
 
 
-def test_a_world_observes_the_same_whatever_its_neighbours_worlds_do():
+@pytest.mark.parametrize("random_init", [True, False])
+def test_a_world_observes_the_same_whatever_its_neighbours_worlds_do(random_init):
     """World 0 at rest beside world 1 driving full ahead (its edges break, it resets, again
     and again): world 0's observations, rewards and codes are those of world 0 alone in an
     env of one world, bit for bit, and the path of a step that follows a reset gives the
     same bits as the plain one; the codes are integers, wheel actions beyond the box are
     clipped, and a wheels action is the unicycle command worked by hand."""
-    sc = load_scenario("paper")
-    pair = KinematicVectorEnv(sc, num_envs=2, random_init=True, seed=[5, 6], time_limit=60.0,
-                              action="wheels")
-    solo = KinematicVectorEnv(sc, num_envs=1, random_init=True, seed=[5], time_limit=60.0,
-                              action="wheels")
+    sc = load_scenario("paper", overrides=FAULTS["noise, hold, heading, delays"])
+    pair = KinematicVectorEnv(sc, num_envs=2, random_init=random_init, seed=[5, 6],
+                              time_limit=60.0, action="wheels")
+    solo = KinematicVectorEnv(sc, num_envs=1, random_init=random_init, seed=[5],
+                              time_limit=60.0, action="wheels")
     # the same pair, made to take the path of a step right after a reset every time (the
     # kernel writes the auto-reset's copy as it goes): the same bits as the plain path
-    forced = KinematicVectorEnv(sc, num_envs=2, random_init=True, seed=[5, 6],
+    forced = KinematicVectorEnv(sc, num_envs=2, random_init=random_init, seed=[5, 6],
                                 time_limit=60.0, action="wheels")
     obs2, _ = pair.reset()
     obs1, _ = solo.reset()
     forced.reset()
-    a = np.zeros((2, 6, 2))
+    a = np.full((2, 6, 2), 0.15)  # world 0 creeps (its rings, memory and poses move)
     a[1] = 1.7  # both wheels beyond full ahead: clipped to 1
     ends = 0
     for _ in range(3000):
@@ -695,7 +702,7 @@ def test_a_world_observes_the_same_whatever_its_neighbours_worlds_do():
     assert ends >= 3
     # a wheels action of (0.5, 0.8) of the top wheel speed is, by hand, v = r (wl + wr) / 2
     # and omega = r (wr - wl) / track, within every limit: one unicycle step of it
-    one = KinematicVectorEnv(sc, num_envs=1, action="wheels")
+    one = KinematicVectorEnv(load_scenario("paper"), num_envs=1, action="wheels")
     one.reset()
     one.step(np.tile([[[0.5, 0.8]]], (1, 6, 1)))
     ref = load_scenario("paper").for_backend("kinematic")
