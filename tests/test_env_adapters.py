@@ -507,3 +507,52 @@ def test_a_sensing_perturbation_applies():
     errs = np.asarray(errs)
     assert len(errs) > 30
     assert 0.6 * sigma < errs.std() < 1.4 * sigma and np.all(np.abs(errs) < 6 * sigma)
+
+
+def test_parallel_env_passes_every_argument_to_its_dm_control_env():
+    """parallel_env's defaults (paper, (v, omega) actions in the unit box, the compiled
+    MuJoCo period, nf for agent_policy) and each of its arguments reaching the dm_control
+    env it wraps: the seed's random starts are load()'s with that seed."""
+    from rendezvous.env import InitConfig
+    from rendezvous.env.reward import RewardConfig
+
+    pz = renv.parallel_env(time_limit=0.1)
+    assert pz.scenario.name == "paper" and pz.task.action_mode == "unicycle"
+    assert pz.dm_env.physics.plant.fast_path and pz.render_mode is None
+    assert type(renv.agent_policy(pz).core).__name__ == "NavigationFunction"
+    init, rew = InitConfig(followers_behind=True), RewardConfig(heading_weight=0.8)
+    pz = renv.parallel_env("paper", seed=7, action="command", time_limit=0.1,
+                           random_init=True, overrides=["constants.hysteresis_m=0.05"],
+                           init=init, reward=rew, reward_sharing="individual",
+                           max_neighbours=3, fast_path=False, render_mode="rgb_array",
+                           render_size=(48, 64))
+    task = pz.task
+    assert (task.action_mode, task.n_steps, task.random_init) == ("command", 5, True)
+    assert (task.init_config, task.reward_config) == (init, rew)
+    assert pz.scenario.constants.hysteresis_m == 0.05 and pz.max_neighbours == 3
+    assert pz.reward_sharing == "individual" and not pz.dm_env.physics.plant.fast_path
+    assert (pz.render_mode, pz.render_size) == ("rgb_array", (48, 64))
+    pz.reset()
+    ref = renv.load("paper", seed=7, random_init=True, init=init, time_limit=0.1,
+                    overrides=["constants.hysteresis_m=0.05"])
+    ref.reset()
+    np.testing.assert_array_equal(pz.dm_env.physics.poses(), ref.physics.poses())
+
+
+@pytest.mark.parametrize("name", ["nf", "consensus", "barrier"])
+def test_an_agent_policy_acts_as_its_policy_on_the_whole_team(name):
+    """AgentPolicy from one agent's observation only: the same command as the single-run
+    policy on the whole team's sensed graph (Pipeline, limited), mapped to that agent's
+    action; on the tree with f3 0.32 m from f2 (sensed, not in its N_i) and
+    collision_scope "sensed", where the neighbour rows, N_i and the avoidance bit matter."""
+    over = ['collision_scope="sensed"', "robots[3].x_m=-13.1", "robots[3].y_m=5.3"]
+    pz = renv.parallel_env("paper-tree", overrides=over, time_limit=0.2)
+    obs, _ = pz.reset()
+    pol = renv.agent_policy(pz, name)
+    sc = pz.scenario
+    step = Pipeline(sc, rng=np.random.default_rng(0), policy=name).step(
+        pz.dm_env.physics.poses(), 0.0)
+    want = pz.task.command_to_action(step.cmd_limited, pz.dm_env.physics)
+    for i, agent in enumerate(pz.possible_agents):
+        np.testing.assert_allclose(pol.act(agent, obs[agent]), want[i], rtol=1e-12,
+                                   atol=1e-12, err_msg=agent)
