@@ -152,10 +152,12 @@ def number_text(x) -> str:
     number, else the shortest text that does (``repr``), so that "got 10" never stands for
     10.000000000000002 beside a bound of 10; an integer too large for a float is shown by
     its length."""
-    if isinstance(x, int) and not isinstance(x, bool) and abs(x) > 2 ** 1023:
+    try:
+        f = float(x)
+    except OverflowError:  # an int beyond the largest float
         return f"an integer of {_digits(x)} digits"
     s = f"{x:g}"
-    return s if float(s) == x else repr(float(x))
+    return s if float(s) == x else repr(f)
 
 
 def _digits(x: int) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -381,7 +382,6 @@ def test_episodes_csv_and_config_json_hold_every_field(two, tmp_path):
     empty cell, the start rounded to 6 decimals, the fault's message (empty without
     one), "\\n" line ends; summary.csv with one policy (one row); config.json with the
     episode seeds and the versions of what ran."""
-    import dataclasses
     import json
 
     import mujoco
@@ -391,7 +391,7 @@ def test_episodes_csv_and_config_json_hold_every_field(two, tmp_path):
     from rendezvous.lab.compare import episode_seeds
 
     start = np.array([[1.23456789, -4e-7, 3.1415926535], [1.5000004, 0.0000016, -0.7]])
-    good = dataclasses.replace(episode(two, "alpha", 0, "far"), initial_poses=start)
+    good = replace(episode(two, "alpha", 0, "far"), initial_poses=start)
     bad, _ = driven(two, 1, fault=SimulationError("wheel went through the floor", time_s=1.0))
     eps = (good, bad)
     cfg = HarnessConfig(policies=("alpha", "d"), episodes=1, seed=3)
@@ -440,25 +440,19 @@ def test_a_compare_config_is_refused_field_by_field(monkeypatch):
 
     ok = HarnessConfig(policies=("nf", "consensus"), episodes=2)
     assert cmp._check_config(ok) is ok  # time_limit_s None: the scenario's duration
-    assert cmp._check_config(dataclasses_replace(ok, time_limit_s=0.02, seed=0, jobs=1))
+    assert cmp._check_config(replace(ok, time_limit_s=0.02, seed=0, jobs=1))
     for field, values in (("episodes", (True, 2.5, "3", 0)), ("seed", (True, 1.5, "2", -1)),
                           ("time_limit_s", (-1.0, 0.0, math.inf, math.nan)),
                           ("jobs", (0, True))):
         for v in values:
             with pytest.raises(ScenarioError) as err:
-                cmp._check_config(dataclasses_replace(ok, **{field: v}))
+                cmp._check_config(replace(ok, **{field: v}))
             assert err.value.field == field, (field, v)
     monkeypatch.setattr(cmp, "MAX_JOBS", 12)
     three = ("nf", "consensus", "random")
     assert cmp._check_config(HarnessConfig(policies=three, episodes=4))  # 12: at the bound
     with pytest.raises(ScenarioError, match="5 episodes x 3 policies = 15 episodes"):
         cmp._check_config(HarnessConfig(policies=three, episodes=5))
-
-
-def dataclasses_replace(obj, **kw):
-    import dataclasses
-
-    return dataclasses.replace(obj, **kw)
 
 
 def test_an_episode_scenario_starts_where_the_env_starts(tmp_path):
@@ -488,5 +482,5 @@ def test_an_episode_scenario_starts_where_the_env_starts(tmp_path):
         env.task.reseed(seed)
         env.reset()
         np.testing.assert_allclose(sc.poses(), env.physics.poses(), rtol=0, atol=1e-12)
-        plain = episode_scenario(dataclasses_replace(cfg, random_init=False), seed)
+        plain = episode_scenario(replace(cfg, random_init=False), seed)
         assert plain.seed == seed and not np.allclose(plain.poses(), sc.poses())
