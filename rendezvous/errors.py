@@ -7,6 +7,7 @@ the valid range or the valid names.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Iterable
 
 DISTRIBUTION = "rendezvous-lab"
@@ -180,3 +181,19 @@ def finite_float(field: str, value) -> float:
     except OverflowError:
         raise ScenarioError(field, f"must be finite (at most about 1.8e308), got "
                                    f"{number_text(value)}") from None
+
+
+def real_number(field: str, value) -> float:
+    """``value``, a real number (a Python or numpy integer or float; not a bool, a string,
+    None or a complex), as a float: what a configuration given in Python is checked with
+    before its range, so that a wrong type or an integer too large for a float is refused
+    by its field instead of raising TypeError or OverflowError from ``math.isfinite``.
+    Infinity and NaN pass (the caller's range decides).
+
+    Raises:
+      ScenarioError: naming ``field``: "must be a number, got 'a'", or
+        :func:`finite_float`'s.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ScenarioError(field, f"must be a number, got {value!r}")
+    return finite_float(field, value)

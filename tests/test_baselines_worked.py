@@ -361,6 +361,19 @@ def test_barrier_config_rejects_non_positive_or_non_finite(field, value):
         Barrier(_team([False, False]), config=cfg)
 
 
+@pytest.mark.parametrize("field", ["offset_m", "k_goal", "k_consensus", "safety_distance_m",
+                                   "connectivity_margin_m", "gamma", "stop_radius_m"])
+@pytest.mark.parametrize(("value", "what"), [(10**400, "must be finite"),
+                                             ("1", "must be a number"),
+                                             (None, "must be a number")])
+def test_barrier_config_refuses_a_huge_int_or_a_non_number_by_its_field(field, value, what):
+    """An integer too large for a float, a string or None: a ScenarioError naming the
+    field, not OverflowError or TypeError from math.isfinite."""
+    cfg = dataclasses.replace(BarrierConfig(), **{field: value})
+    with pytest.raises(ScenarioError, match=rf"^config\.{field}: {what}"):
+        Barrier(_team([False, False]), config=cfg)
+
+
 @pytest.mark.parametrize("field", ["offset_m", "k_goal", "k_consensus", "gamma",
                                    "stop_radius_m", "connectivity_margin_m"])
 def test_barrier_config_accepts_tiny_positive_values(field):

@@ -442,7 +442,7 @@ def test_a_compare_config_is_refused_field_by_field(monkeypatch):
     assert cmp._check_config(ok) is ok  # time_limit_s None: the scenario's duration
     assert cmp._check_config(replace(ok, time_limit_s=0.02, seed=0, jobs=1))
     for field, values in (("episodes", (True, 2.5, "3", 0)), ("seed", (True, 1.5, "2", -1)),
-                          ("time_limit_s", (-1.0, 0.0, math.inf, math.nan)),
+                          ("time_limit_s", (-1.0, 0.0, math.inf, math.nan, 10**400, "1")),
                           ("jobs", (0, True))):
         for v in values:
             with pytest.raises(ScenarioError) as err:

@@ -9,6 +9,7 @@ Ray cases (a cluster lost mid-sweep) are in tests/test_ray.py.
 
 from __future__ import annotations
 
+import math
 import time
 import tracemalloc
 from pathlib import Path
@@ -46,6 +47,11 @@ def _files(tmp: Path) -> dict[str, Path]:
         "huge_int.toml": PAPER.replace("duration_s = 120.0", "duration_s = 1" + "0" * 5000),
         "list_key.toml": SPEC + '"robots.foo.x" = [1.0, 2.0]\n',
         "deep_spec.toml": SPEC + '"duration_s" = [1.0]\n' + f"x = {DEEP}\n",
+        "huge_range.toml": SPEC + '"duration_s" = {range = [1.0, 1' + "0" * 400 + '], num = 2}\n',
+        "huge_ci.toml": SPEC.replace("[parameters]", "target_ci = 1" + "0" * 400
+                                     + "\n[parameters]") + '"duration_s" = [1.0]\n',
+        "huge_shift.toml": SPEC.replace("[parameters]", "flip_shift_m = 1" + "0" * 400
+                                        + "\n[parameters]") + '"duration_s" = [1.0]\n',
     }
     for name, text in files.items():
         (tmp / name).write_text(text)
@@ -101,6 +107,16 @@ CASES = [
         "duration_s=1" + "0" * 5000)], "duration_s: must be finite", False),
     ("a scenario file with 5001 digits [ValueError]", ["run", "{F}/huge_int.toml", *KIN],
      "huge_int.toml: holds an integer of more than 4,300 digits", False),
+    ("a sweep range bound of 401 digits [OverflowError]", [
+        "sweep", "{F}/huge_range.toml", "--quiet", "--no-summary", "--out", "{T}/sweep"],
+     "sweep.parameters.duration_s.range: must be finite (at most about 1.8e308), got an "
+     "integer of 401 digits", False),
+    ("a sweep target_ci of 401 digits [OverflowError]", [
+        "sweep", "{F}/huge_ci.toml", "--quiet", "--no-summary", "--out", "{T}/sweep"],
+     "sweep.target_ci: must be a number in (0, 1]", False),
+    ("a sweep flip_shift_m of 401 digits [OverflowError]", [
+        "sweep", "{F}/huge_shift.toml", "--quiet", "--no-summary", "--out", "{T}/sweep"],
+     "sweep.flip_shift_m: must be a number in (0, 0.01] (m)", False),
     # a value just past a bound is shown as it is, not rounded onto the bound
     ("run --set position noise 10 + 1 ulp", ["run", "paper", *KIN, *_set(
         "perturbations.sensing.position_noise_m=10.000000000000002")],
@@ -405,3 +421,56 @@ def test_number_text_reads_back_and_counts_digits_without_printing():
         assert _digits(-(10 ** k)) == k + 1
     assert _digits(10 ** 9000) == 9001
     assert number_text(10 ** 400) == "an integer of 401 digits"
+
+
+def test_the_python_api_refuses_a_huge_int_or_a_non_number_by_its_field():
+    """The configurations a user builds in Python, given an integer too large for a float
+    (10**400), a string or None: a ScenarioError (or the video's RenderError) naming the
+    field [before: OverflowError or TypeError from math.isfinite or float()]. The policies',
+    the motor driver's, the MuJoCo plant's and compare's own checks are tested beside them
+    (tests/test_robust.py, test_baselines_worked.py, test_policy_thresholds.py,
+    test_motor.py, test_mujoco_plant.py, test_compare_rule.py)."""
+    from rendezvous.env.dmc import InitConfig, load
+    from rendezvous.errors import RenderError, ScenarioError, real_number
+    from rendezvous.lab.ray_engine import ray_timeout_s
+    from rendezvous.lab.sweep import check_adaptive
+    from rendezvous.scenario.robot import RobotPhysics
+    from rendezvous.scenario.swarm import generate_swarm
+    from rendezvous.sim.model import build_model
+    from rendezvous.viz.plan import check_frames
+
+    big = 10**400
+    assert real_number("f", 3) == 3.0 and type(real_number("f", np.int64(3))) is float
+    assert real_number("f", np.float32(0.5)) == 0.5 and real_number("f", math.inf) == math.inf
+    for bad in ("1", None, True, np.True_, 1 + 0j, [1.0]):
+        with pytest.raises(ScenarioError, match=r"^f: must be a number, got "):
+            real_number("f", bad)
+    with pytest.raises(ScenarioError, match=r"^f: must be finite \(at most about 1.8e308\), "
+                                            r"got an integer of 401 digits$"):
+        real_number("f", big)
+    cases = [
+        ("init.leader_jitter_m", lambda v: load("paper", init=InitConfig(leader_jitter_m=v),
+                                                random_init=True)),
+        ("init.min_separation_m", lambda v: load("paper", init=InitConfig(min_separation_m=v),
+                                                 random_init=True)),
+        ("robot.body_radius_m", lambda v: generate_swarm(
+            n=3, rng=np.random.default_rng(0), sensing_radius_m=1.5, body_radius_m=v,
+            spacing_min_m=0.3, spacing_max_m=0.9)),
+        ("workspace_radius_m", lambda v: build_model(
+            poses=np.zeros((1, 3)), informed=[True], robots=[RobotPhysics()],
+            workspace_radius_m=v)),
+        ("robots[0].mass_kg", lambda v: build_model(
+            poses=np.zeros((1, 3)), informed=[True],
+            robots=[RobotPhysics().with_overrides(mass_kg=v)], workspace_radius_m=20.0)),
+        ("--ray-timeout", lambda v: ray_timeout_s(v, environ={})),
+        ("sweep.target_ci", lambda v: check_adaptive(v, None)),
+    ]
+    for field, make in cases:
+        for bad in (big, "1"):
+            with pytest.raises(ScenarioError) as err:
+                make(bad)
+            assert err.value.field == field, (field, bad, err.value)
+    for field, kwargs in (("fps", {"speed": 1.0}), ("speed", {"fps": 30.0})):
+        for bad, what in ((big, "an integer of 401 digits"), ("x", "'x'")):
+            with pytest.raises(RenderError, match=rf"^{field}: must be a .*number > 0, got {what}"):
+                check_frames(10.0, **{field: bad}, **kwargs)

@@ -316,6 +316,9 @@ def test_positive_figures_are_checked(name):
     for bad in (0.0, -1.0, math.nan):
         with pytest.raises(ScenarioError, match=rf"robots\[1\]\.{name}: must be > 0"):
             MotorDriver([TB3, TB3.with_overrides(**{name: bad})], dt_s=DT)
+    for bad, what in ((10**400, "must be finite"), ("1", "must be a number")):
+        with pytest.raises(ScenarioError, match=rf"^robots\[1\]\.{name}: {what}"):
+            MotorDriver([TB3, TB3.with_overrides(**{name: bad})], dt_s=DT)
     MotorDriver([TB3.with_overrides(**{name: 1e-3 if name != "stall_torque_nm" else 0.5})],
                 dt_s=DT)
 
@@ -324,6 +327,9 @@ def test_positive_figures_are_checked(name):
 def test_gains_and_window_may_be_zero_but_not_negative(name):
     for bad in (-1e-3, math.nan, math.inf):
         with pytest.raises(ScenarioError, match=rf"robots\[0\]\.{name}: must be finite and >= 0"):
+            MotorDriver([TB3.with_overrides(**{name: bad})], dt_s=DT)
+    for bad, what in ((10**400, "must be finite"), ("1", "must be a number")):
+        with pytest.raises(ScenarioError, match=rf"^robots\[0\]\.{name}: {what}"):
             MotorDriver([TB3.with_overrides(**{name: bad})], dt_s=DT)
     MotorDriver([TB3.with_overrides(**{name: 0.0})], dt_s=DT)
 
@@ -335,6 +341,9 @@ def test_encoder_counts_dt_radii_and_torque_limits_are_checked():
     MotorDriver([TB3.with_overrides(encoder_counts=0)], dt_s=DT)
     for bad in (0.0, -0.002, math.nan, math.inf):
         with pytest.raises(ScenarioError, match=r"dt_s: must be a finite number > 0"):
+            MotorDriver([TB3], dt_s=bad)
+    for bad, what in ((10**400, "must be finite"), ("0.01", "must be a number")):
+        with pytest.raises(ScenarioError, match=rf"^dt_s: {what}"):
             MotorDriver([TB3], dt_s=bad)
     for bad in ([0.03, 0.0], [0.03, math.nan], [0.03], [[0.03, 0.03]], -0.03):
         with pytest.raises(ScenarioError, match=r"wheel_radius_m: must be 2 finite numbers > 0"):

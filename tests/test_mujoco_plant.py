@@ -75,6 +75,11 @@ def test_rates_must_be_whole_multiples():
         MujocoPlant(built=built, control_dt_s=0.001)
     with pytest.raises(ScenarioError, match="control_dt_s: must be a finite number > 0"):
         MujocoPlant(built=built, control_dt_s=-1.0)
+    for bad, what in ((10**400, "must be finite"), ("0.05", "must be a number")):
+        with pytest.raises(ScenarioError, match=f"^control_dt_s: {what}"):
+            MujocoPlant(built=built, control_dt_s=bad)
+        with pytest.raises(ScenarioError, match=f"^motor_dt_s: {what}"):
+            MujocoPlant(built=built, control_dt_s=0.05, motor_dt_s=bad)
     with pytest.raises(ScenarioError, match="rolling_radius_m"):
         MujocoPlant(built=built, control_dt_s=0.05, rolling_radius_m=[0.03, 0.03])
     # the optional physics_dt_s and robots must agree with the model
@@ -89,6 +94,31 @@ def test_rates_must_be_whole_multiples():
     soft = TB3.with_overrides(kp_nm_per_radps=0.5, ki_nm_per_rad=2.0)
     plant = MujocoPlant(built=built, control_dt_s=0.05, robots=[soft])
     assert plant.robots == (soft,)
+
+
+def test_stuck_wheels_are_checked_item_by_item_and_sorted_by_time():
+    """Each (robot, wheel, time_s) is refused naming its index and what is wrong; the good
+    ones are kept as (int, int, float), in the order of their times."""
+    built = build_model(poses=np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.5, 0.0]]),
+                        informed=[True, False, False], robots=[TB3] * 3,
+                        workspace_radius_m=20.0)
+    plant = MujocoPlant(built=built, control_dt_s=0.05,
+                        stuck_wheels=[(2, 1, 0.75), (np.int64(0), 0, 0), (1, 1, 0.25)])
+    assert plant._stuck == ((0, 0, 0.0), (1, 1, 0.25), (2, 1, 0.75))
+    assert all(type(x) is t for s in plant._stuck for x, t in zip(s, (int, int, float)))
+    for item, what in (((0, 0), r"must be \(robot, wheel, time_s\), got \(0, 0\)"),
+                       (5, "must be \\(robot, wheel, time_s\\), got 5"),
+                       ((3, 0, 1.0), r"robot must be in \[0, 2\], got 3"),
+                       ((-1, 0, 1.0), r"robot must be in \[0, 2\], got -1"),
+                       ((1.0, 0, 1.0), r"robot must be in \[0, 2\], got 1.0"),
+                       ((0, 2, 1.0), r"wheel must be 0 \(left\) or 1 \(right\), got 2"),
+                       ((0, 0, -0.5), "time_s must be finite and >= 0, got -0.5"),
+                       ((0, 0, math.inf), "time_s must be finite and >= 0, got inf"),
+                       ((0, 0, math.nan), "time_s must be finite and >= 0, got nan"),
+                       ((0, 0, 10**400), "must be finite .*an integer of 401 digits"),
+                       ((0, 0, "1"), "must be a number, got '1'")):
+        with pytest.raises(ScenarioError, match=rf"^stuck_wheels\[1\]: {what}"):
+            MujocoPlant(built=built, control_dt_s=0.05, stuck_wheels=[(0, 0, 0.0), item])
 
 
 # ----------------------------------------------------------------------------- wheel loop

@@ -87,3 +87,7 @@ def test_ji_egerstedt_constants_must_be_finite_and_positive(field, value):
     with pytest.raises(ScenarioError, match=rf"config\.{field}.*finite number > 0"):
         cfg.check()
     dataclasses.replace(JiEgerstedtConfig(), **{field: 0.0625}).check()  # a positive value passes
+    for bad, what in ((10**400, "must be finite"), ("1", "must be a number"),
+                      (None, "must be a number")):  # not OverflowError or TypeError
+        with pytest.raises(ScenarioError, match=rf"^config\.{field}: {what}"):
+            dataclasses.replace(JiEgerstedtConfig(), **{field: bad}).check()

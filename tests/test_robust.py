@@ -378,6 +378,10 @@ def test_check_wants_every_constant_finite_and_positive():
         for bad in (0.0, -1e-9, -1.0, math.inf, math.nan):
             with pytest.raises(ScenarioError, match=rf"config\.{name}: must be a finite number"):
                 replace(RobustConfig(), **{name: bad}).check(2.0)
+        for bad, what in ((10**400, "must be finite"), ("1", "must be a number"),
+                          (None, "must be a number")):  # not OverflowError or TypeError
+            with pytest.raises(ScenarioError, match=rf"^config\.{name}: {what}"):
+                replace(RobustConfig(), **{name: bad}).check(2.0)
         ok = {name: 1e-6}
         if name == "yield_stop_m":
             ok["yield_full_m"] = 5e-7

@@ -19,7 +19,10 @@ def whole_multiple(value: float, base: float) -> int | None:
     """k if ``value`` = k ``base`` for a whole k >= 1 (relative tolerance
     :data:`RATE_TOLERANCE` of ``value``), else None (also for non-finite or
     non-positive input)."""
-    value, base = float(value), float(base)
+    try:
+        value, base = float(value), float(base)
+    except OverflowError:  # an int beyond the largest float: not finite
+        return None
     if not (math.isfinite(value) and math.isfinite(base) and value > 0.0 and base > 0.0):
         return None
     k = round(value / base)

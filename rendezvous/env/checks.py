@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import ScenarioError, finite_float
+from ..errors import ScenarioError, real_number
 
 __all__ = ["MAX_SEED", "check_action_array", "check_seed", "check_seeds", "check_max_neighbours",
            "check_real"]
@@ -106,6 +106,4 @@ def check_real(value, field: str) -> float:
     Raises:
       ScenarioError: naming ``field``.
     """
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise ScenarioError(field, f"must be a number, got {value!r}")
-    return finite_float(field, value)
+    return real_number(field, value)

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..core.graph import disk_pairs, unreachable_from
 from ..core.kinematics import wrap_angle
-from ..errors import AssumptionError, ScenarioError
+from ..errors import AssumptionError, ScenarioError, real_number
 from ..scenario import Scenario
 
 __all__ = ["InitConfig", "sample_initial_poses", "initial_edges"]
@@ -65,12 +65,14 @@ class InitConfig:
 def _check_init_config(cfg: InitConfig, scenario: Scenario) -> InitConfig:
     if not isinstance(cfg, InitConfig):
         raise ScenarioError("init", f"must be an InitConfig, got {type(cfg).__name__}")
-    if not (math.isfinite(cfg.leader_jitter_m) and cfg.leader_jitter_m >= 0.0):
+    if not (math.isfinite(real_number("init.leader_jitter_m", cfg.leader_jitter_m))
+            and cfg.leader_jitter_m >= 0.0):
         raise ScenarioError("init.leader_jitter_m",
                             f"must be a finite number >= 0 (m), got {cfg.leader_jitter_m!r}")
     radii = scenario.body_radii()
     contact = 2.0 * float(radii.max())
-    if not (math.isfinite(cfg.min_separation_m) and cfg.min_separation_m > contact):
+    if not (math.isfinite(real_number("init.min_separation_m", cfg.min_separation_m))
+            and cfg.min_separation_m > contact):
         raise ScenarioError("init.min_separation_m",
                             f"must exceed the largest sum of two body radii {contact:g} m, "
                             f"got {cfg.min_separation_m!r}")

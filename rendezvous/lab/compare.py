@@ -54,7 +54,7 @@ import numpy as np
 from ..core.metrics import compute_metrics, pair_distances_min
 from ..core.stats import format_rate, median_interval, wilson_interval
 from ..env.reward import RewardConfig
-from ..errors import ScenarioError, SimulationError
+from ..errors import ScenarioError, SimulationError, real_number
 from ..limits import MAX_JOBS, check_workers
 from ..policies import check_policy_names
 from ..run.loop import atomic_write_text
@@ -157,8 +157,9 @@ def _check_config(cfg: HarnessConfig) -> HarnessConfig:
                                         f"policies = {total:,} episodes; at most {MAX_JOBS:,} "
                                         "(rendezvous.limits.MAX_JOBS)")
     check_workers(cfg.jobs, "jobs")
-    if cfg.time_limit_s is not None and not (math.isfinite(cfg.time_limit_s)
-                                             and cfg.time_limit_s > 0):
+    if cfg.time_limit_s is not None and not (
+            math.isfinite(real_number("time_limit_s", cfg.time_limit_s))
+            and cfg.time_limit_s > 0):
         raise ScenarioError("time_limit_s", f"must be a finite number > 0 (s), "
                                             f"got {cfg.time_limit_s!r}")
     return cfg

@@ -70,7 +70,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-from ..errors import ClusterLost, RendezvousError, ScenarioError, install_hint
+from ..errors import ClusterLost, RendezvousError, ScenarioError, install_hint, real_number
 from ..limits import warn_above_cpus
 
 __all__ = ["RayExecutor", "connect", "resolve_address", "probe_dir", "ray_timeout_s", "abandoned",
@@ -167,7 +167,7 @@ def ray_timeout_s(value=None, *, environ=None) -> float:
             raise ScenarioError(field, f"must be a number of seconds, got {env[TIMEOUT_ENV]!r}"
                                 ) from None
     if isinstance(value, bool) or not isinstance(value, int | float) or not (
-            math.isfinite(value) and 1.0 <= value <= MAX_TIMEOUT_S):
+            math.isfinite(real_number(field, value)) and 1.0 <= value <= MAX_TIMEOUT_S):
         raise ScenarioError(field, f"must be a number of seconds in [1, {MAX_TIMEOUT_S:g}], "
                                    f"got {value!r}")
     return float(value)

@@ -95,7 +95,7 @@ import numpy as np
 
 from ..core.diagnostics import DIAGNOSTIC_KEYS
 from ..core.metrics import METRIC_KEYS
-from ..errors import ScenarioError, UnknownNameError
+from ..errors import ScenarioError, UnknownNameError, finite_float
 from ..limits import MAX_JOBS, check_name
 from ..run.interrupt import check_raised_signal
 from ..run.manifest import check_owned
@@ -254,7 +254,7 @@ def _check_bounds(field: str, value, *, positive: bool) -> tuple[float, float]:
     if (not isinstance(value, list) or len(value) != 2
             or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
         raise ScenarioError(field, f"must be [lo, hi] (two numbers), got {value!r}")
-    lo, hi = float(value[0]), float(value[1])
+    lo, hi = finite_float(field, value[0]), finite_float(field, value[1])
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ScenarioError(field, f"must be finite with lo < hi, got {value!r}")
     if positive and lo <= 0.0:
@@ -422,7 +422,7 @@ def load_sweep(name_or_path: str | Path) -> SweepSpec:
     flip_seeds = _check_int(_where("flip_seeds"), doc.get("flip_seeds", 0), 0, _MAX_RUNS)
     flip_shift = doc.get("flip_shift_m", 1e-9)
     if isinstance(flip_shift, bool) or not isinstance(flip_shift, int | float) or not (
-            0.0 < float(flip_shift) <= 0.01):
+            0.0 < flip_shift <= 0.01):  # (no float(): an int of 400 digits overflows it)
         raise ScenarioError(_where("flip_shift_m"), f"must be a number in (0, 0.01] (m), "
                                                     f"got {flip_shift!r}")
     spec = SweepSpec(
@@ -463,7 +463,7 @@ def check_adaptive(target_ci, max_seeds) -> tuple[float | None, int | None]:
                                                      "that stops adding seeds)")
         return None, None
     if isinstance(target_ci, bool) or not isinstance(target_ci, int | float) or not (
-            0.0 < float(target_ci) <= 1.0):
+            0.0 < target_ci <= 1.0):
         raise ScenarioError(_where("target_ci"), f"must be a number in (0, 1] (the width of a "
                                                  f"cell's 95 % interval), got {target_ci!r}")
     if max_seeds is None:

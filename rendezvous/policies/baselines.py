@@ -16,7 +16,7 @@ import numpy as np
 from ..core import portable as pm
 from ..core.kinematics import wrap_angle
 from ..core.tension import tension_weight
-from ..errors import ScenarioError
+from ..errors import ScenarioError, real_number
 from .base import Observation, PolicyOutput, Team
 
 __all__ = ["ConsensusConfig", "Consensus", "BarrierConfig", "Barrier", "UniformRandom",
@@ -111,7 +111,7 @@ class BarrierConfig:
 def _check_barrier_config(cfg: BarrierConfig, team: Team) -> BarrierConfig:
     for name in ("offset_m", "k_goal", "k_consensus", "safety_distance_m",
                  "connectivity_margin_m", "gamma", "stop_radius_m"):
-        value = getattr(cfg, name)
+        value = real_number(f"config.{name}", getattr(cfg, name))
         if not (math.isfinite(value) and value > 0.0):
             raise ScenarioError(f"config.{name}", f"must be a finite number > 0, got {value!r}")
     contact = 2.0 * float(team.body_radius_m.max()) + cfg.offset_m

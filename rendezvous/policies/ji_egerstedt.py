@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import portable as pm
-from ..errors import ScenarioError
+from ..errors import ScenarioError, real_number
 from .base import Observation, PolicyOutput, Team
 from .baselines import _tension, offset_point_to_unicycle
 
@@ -66,7 +66,7 @@ class JiEgerstedtConfig:
 
     def check(self) -> JiEgerstedtConfig:
         for name in ("offset_m", "k_tension", "k_goal", "leader_speed_mps", "stop_radius_m"):
-            value = getattr(self, name)
+            value = real_number(f"config.{name}", getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
                 raise ScenarioError(f"config.{name}", f"must be a finite number > 0, got {value!r}")
         return self

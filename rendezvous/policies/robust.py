@@ -97,7 +97,7 @@ import numpy as np
 
 from ..core import portable as pm
 from ..core.kinematics import wrap_angle
-from ..errors import ScenarioError
+from ..errors import ScenarioError, real_number
 from .base import Observation, PolicyOutput
 from .nf import NavigationFunction
 
@@ -172,7 +172,7 @@ class RobustConfig:
                      "clearance_free_m", "clearance_width_m", "k_detour",
                      "final_turn_radius_m", "align_speed_mps", "settle_s", "k_align", "k_pack",
                      "pack_speed_mps", "pack_offset_max_m"):
-            value = getattr(self, name)
+            value = real_number(f"config.{name}", getattr(self, name))
             if not (math.isfinite(value) and value > 0.0):
                 raise ScenarioError(f"config.{name}", f"must be a finite number > 0, got {value!r}")
         if not self.yield_full_m < self.yield_stop_m:

@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, real_number
 
 __all__ = ["generate_swarm"]
 
@@ -55,7 +55,8 @@ def generate_swarm(
     """
     if n < 1:
         raise ScenarioError("swarm.n", f"must be >= 1, got {n}")
-    if not (math.isfinite(body_radius_m) and body_radius_m > 0.0):
+    if not (math.isfinite(real_number("robot.body_radius_m", body_radius_m))
+            and body_radius_m > 0.0):
         raise ScenarioError("robot.body_radius_m", f"must be a finite number > 0, got "
                                                    f"{body_radius_m!r}")
     clear = 2.0 * body_radius_m + 0.01

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from ..core import portable as pm
-from ..errors import ScenarioError, SimulationError
+from ..errors import ScenarioError, SimulationError, real_number
 from ..scenario.robot import RobotPhysics
 from .compose import (
     ARENA_XML,
@@ -182,14 +182,14 @@ class BuiltModel:
 
 
 def _check_positive(field: str, value: float) -> float:
-    value = float(value)
+    value = real_number(field, value)
     if not (math.isfinite(value) and value > 0.0):
         raise ScenarioError(field, f"must be a finite number > 0, got {value!r}")
     return value
 
 
 def _check_nonnegative(field: str, value: float) -> float:
-    value = float(value)
+    value = real_number(field, value)
     if not (math.isfinite(value) and value >= 0.0):
         raise ScenarioError(field, f"must be a finite number >= 0, got {value!r}")
     return value

@@ -42,7 +42,7 @@ import numpy as np
 
 from ..core import kernels
 from ..core.kinematics import unicycle_to_wheels, wheels_to_unicycle
-from ..errors import ScenarioError
+from ..errors import ScenarioError, real_number
 from ..scenario.robot import RobotPhysics
 
 __all__ = ["MotorDriver", "torque_limits", "STEP_RESPONSE_NOTE"]
@@ -108,7 +108,7 @@ def _per_robot(robots: Sequence[RobotPhysics], name: str) -> np.ndarray:
 
 
 def _check_dt(dt_s: float) -> float:
-    dt = float(dt_s)
+    dt = real_number("dt_s", dt_s)
     if not (math.isfinite(dt) and dt > 0.0):
         raise ScenarioError("dt_s", f"must be a finite number > 0 (s), got {dt_s!r}")
     return dt
@@ -140,11 +140,11 @@ def _check_driver_robots(robots) -> tuple[RobotPhysics, ...]:
     for i, rob in enumerate(robots):
         for name in ("wheel_radius_m", "track_m", "stall_torque_nm", "no_load_speed_radps",
                      "wheel_speed_max_radps", "wheel_accel_max_radps2"):
-            value = getattr(rob, name)
+            value = real_number(f"robots[{i}].{name}", getattr(rob, name))
             if not (value > 0.0) or math.isnan(value):
                 raise ScenarioError(f"robots[{i}].{name}", f"must be > 0, got {value!r}")
         for name in ("kp_nm_per_radps", "ki_nm_per_rad", "encoder_window_s"):
-            value = getattr(rob, name)
+            value = real_number(f"robots[{i}].{name}", getattr(rob, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ScenarioError(f"robots[{i}].{name}",
                                     f"must be finite and >= 0, got {value!r}")

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import RenderError
+from ..errors import RenderError, number_text
 
 __all__ = ["FramePlan", "plan_frames", "video_end_time", "check_frames", "AFTER_RENDEZVOUS_S",
            "MAX_VIDEO_FRAMES"]
@@ -56,6 +56,9 @@ def _check_positive(field: str, value) -> float:
         v = float(value)
     except (TypeError, ValueError):
         raise RenderError(f"{field}: must be a number > 0, got {value!r}") from None
+    except OverflowError:  # an int beyond the largest float
+        raise RenderError(f"{field}: must be a finite number > 0, got "
+                          f"{number_text(value)}") from None
     if not (math.isfinite(v) and v > 0):
         raise RenderError(f"{field}: must be a finite number > 0, got {value!r}")
     return v

@@ -89,7 +89,7 @@ import numpy as np
 from ...core import portable as pm
 from ...core.kernels import all_finite, chassis_poses
 from ...core.rates import RATE_TOLERANCE, whole_multiple
-from ...errors import ScenarioError, SimulationError
+from ...errors import ScenarioError, SimulationError, real_number
 from ...scenario.robot import RobotPhysics
 from ..model import BuiltModel, calibrate_rolling_radius
 from ..motor import MotorDriver
@@ -165,7 +165,7 @@ def _check_stuck(stuck, n: int) -> tuple[tuple[int, int, float], ...]:
         if w not in (0, 1):
             raise ScenarioError(f"stuck_wheels[{k}]", f"wheel must be 0 (left) or 1 (right), "
                                                       f"got {w!r}")
-        t = float(t)
+        t = real_number(f"stuck_wheels[{k}]", t)
         if not (math.isfinite(t) and t >= 0.0):
             raise ScenarioError(f"stuck_wheels[{k}]", f"time_s must be finite and >= 0, got {t!r}")
         out.append((int(i), int(w), t))
@@ -173,7 +173,7 @@ def _check_stuck(stuck, n: int) -> tuple[tuple[int, int, float], ...]:
 
 
 def _check_multiple(field: str, value: float, base_field: str, base: float) -> int:
-    value = float(value)
+    value = real_number(field, value)
     if not (math.isfinite(value) and value > 0.0):
         raise ScenarioError(field, f"must be a finite number > 0 (s), got {value!r}")
     ratio = value / base
