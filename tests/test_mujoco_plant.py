@@ -105,9 +105,10 @@ def test_stuck_wheels_are_checked_item_by_item_and_sorted_by_time():
     plant = MujocoPlant(built=built, control_dt_s=0.05,
                         stuck_wheels=[(2, 1, 0.75), (np.int64(0), 0, 0), (1, 1, 0.25)])
     assert plant._stuck == ((0, 0, 0.0), (1, 1, 0.25), (2, 1, 0.75))
-    assert all(type(x) is t for s in plant._stuck for x, t in zip(s, (int, int, float)))
+    assert all(type(x) is t for s in plant._stuck
+               for x, t in zip(s, (int, int, float), strict=True))
     for item, what in (((0, 0), r"must be \(robot, wheel, time_s\), got \(0, 0\)"),
-                       (5, "must be \\(robot, wheel, time_s\\), got 5"),
+                       (5, r"must be \(robot, wheel, time_s\), got 5"),
                        ((3, 0, 1.0), r"robot must be in \[0, 2\], got 3"),
                        ((-1, 0, 1.0), r"robot must be in \[0, 2\], got -1"),
                        ((1.0, 0, 1.0), r"robot must be in \[0, 2\], got 1.0"),
