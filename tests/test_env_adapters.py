@@ -10,6 +10,8 @@ kinematic vector env, the run's own sensing stage (``Pipeline.sense`` and
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -421,15 +423,23 @@ def test_collision_terminates_every_agent_time_limit_truncates():
     assert info["f3"]["termination_reason"] == "time_limit"
 
 
-def test_render_spaces_state_and_bad_arguments():
+def test_render_makes_an_rgb_array_and_a_new_context_after_close():
+    if "MUTANT_UNDER_TEST" in os.environ:  # mutmut forks its runs from a process that
+        pytest.skip("an EGL context does not survive mutmut's fork (the run hangs)")
     env = renv.parallel_env("paper", render_mode="rgb_array", render_size=(48, 64),
                             action="command", time_limit=0.2)
-    obs, _ = env.reset()
+    env.reset()
     img = env.render()
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8 and img.std() > 0.0
     env.close()  # frees the context; a later render makes a new one
     assert np.array_equal(env.render(), img)
     env.close()
+
+
+def test_spaces_state_and_bad_arguments():
+    env = renv.parallel_env("paper", render_mode="rgb_array", render_size=(48, 64),
+                            action="command", time_limit=0.2)
+    obs, _ = env.reset()
     assert env.observation_space("f1").contains(obs["f1"])
     hi = env.action_space("f1").high
     np.testing.assert_allclose(hi, [0.22, 2.84])  # the TurtleBot3 limits, m/s and rad/s
