@@ -566,3 +566,73 @@ def test_an_agent_policy_acts_as_its_policy_on_the_whole_team(name):
     for i, agent in enumerate(pz.possible_agents):
         np.testing.assert_allclose(pol.act(agent, obs[agent]), want[i], rtol=1e-12,
                                    atol=1e-12, err_msg=agent)
+
+
+def test_the_parallel_modules_own_defaults_metadata_and_state():
+    """rendezvous.env.parallel's own functions and classes called bare (rendezvous.env's
+    lazy wrappers always pass their arguments): paper, (v, omega) actions, the scenario's
+    starts, team rewards, the compiled period, nf; no agent before reset(); the render
+    rate 1 / control_dt_s beside the class's metadata; the state worked out by hand,
+    with the avoidance bit on and off."""
+    from rendezvous.env import parallel as par
+
+    for pz in (par.parallel_env(time_limit=0.1), par.RendezvousParallelEnv(time_limit=0.1)):
+        assert pz.scenario.name == "paper" and pz.task.action_mode == "unicycle"
+        assert not pz.task.random_init and pz.reward_sharing == "team"
+        assert pz.dm_env.physics.plant.fast_path and pz.agents == []
+        for pol in (par.agent_policy(pz), par.AgentPolicy(pz)):
+            assert type(pol.core).__name__ == "NavigationFunction"
+        assert pz.metadata == {"name": "rendezvous_parallel_v0", "render_modes": ["rgb_array"],
+                               "is_parallelizable": True, "render_fps": 50}  # dt 0.02 s
+        assert pz.state_space.dtype == np.float64 and np.all(pz.state_space.low == -np.inf)
+        pz.reset()
+        assert pz.task.avoidance_on  # the MuJoCo adaptation keeps avoidance on
+        want = np.concatenate([pz.dm_env.physics.poses().ravel(), [0.0, 0.0, 0.0], [1.0]])
+        np.testing.assert_array_equal(pz.state(), want)
+    # the leader 0.71 m from p*, inside a switch radius of 1.5 m: avoidance off
+    pz = par.parallel_env(overrides=["goal.x_m=-11.5", "goal.y_m=5.5", "goal.theta_rad=0.25",
+                                     "constants.switch_radius_m=1.5", "timing.control_dt_s=0.04"],
+                          time_limit=0.2)
+    assert pz.metadata["render_fps"] == 25
+    pz.reset()
+    assert not pz.task.avoidance_on
+    want = np.concatenate([pz.dm_env.physics.poses().ravel(), [-11.5, 5.5, 0.25], [0.0]])
+    np.testing.assert_array_equal(pz.state(), want)
+
+
+def test_step_names_unknown_agents_and_a_bad_action_and_no_reason_mid_episode():
+    """The exact messages: one unknown agent, two and three (the first and a count), an
+    action of the wrong shape by its agent; an ongoing step's infos hold no
+    termination_reason."""
+    pz = renv.parallel_env("paper", time_limit=0.2)
+    obs, _ = pz.reset()
+    zero = {a: np.zeros(2) for a in pz.agents}
+    agents = ", ".join(pz.agents)
+    with pytest.raises(ScenarioError) as err:
+        pz.step({**zero, "ghost": np.zeros(2)})
+    assert str(err.value) == f"actions: unknown agent 'ghost'; the agents: {agents}"
+    with pytest.raises(ScenarioError) as err:
+        pz.step({"g1": np.zeros(2), **zero, "g2": np.zeros(2), "g3": np.zeros(2)})
+    assert str(err.value) == f"actions: unknown agent 'g1' (and 2 more); the agents: {agents}"
+    with pytest.raises(ScenarioError) as err:
+        pz.step({"g1": np.zeros(2), **zero, "g2": np.zeros(2)})
+    assert str(err.value) == f"actions: unknown agent 'g1' (and 1 more); the agents: {agents}"
+    with pytest.raises(ScenarioError, match=r"^actions\['f2'\]: must have shape \(2,\)"):
+        pz.step({**zero, "f2": np.zeros(3)})
+    *_, infos = pz.step(zero)
+    assert all(set(info) == {"reward_terms"} for info in infos.values())
+
+
+def test_an_agent_policy_acts_as_its_policy_on_the_whole_team_with_wheel_actions():
+    """As above, in the "wheels" action mode, where the command's action depends on the
+    physics (the wheels' effective radius)."""
+    pz = renv.parallel_env("paper", action="wheels", time_limit=0.2)
+    obs, _ = pz.reset()
+    pol = renv.agent_policy(pz, "nf")
+    step = Pipeline(pz.scenario, rng=np.random.default_rng(0), policy="nf").step(
+        pz.dm_env.physics.poses(), 0.0)
+    want = pz.task.command_to_action(step.cmd_limited, pz.dm_env.physics)
+    assert np.abs(want).max() > 0.1  # the wheels turn
+    for i, agent in enumerate(pz.possible_agents):
+        np.testing.assert_allclose(pol.act(agent, obs[agent]), want[i], rtol=1e-12,
+                                   atol=1e-12, err_msg=agent)
