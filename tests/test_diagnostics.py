@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -31,6 +32,10 @@ def test_lambda2_series_matches_the_graph_module():
         pairs = np.argwhere(adj[k])
         assert lam[k] == pytest.approx(algebraic_connectivity(7, pairs), abs=1e-12)
     assert lambda2_series(np.zeros((3, 1, 1), bool)).tolist() == [0.0, 0.0, 0.0]
+    for shape in ((3, 2, 4), (3, 4, 2), (4, 4), (2, 3, 3, 3)):  # not (T, N, N)
+        with pytest.raises(ValueError, match=rf"must have shape \(T, N, N\), got "
+                                             rf"{re.escape(str(shape))}"):
+            lambda2_series(np.zeros(shape, bool))
     path = np.zeros((1, 3, 3), bool)
     path[0, 0, 1] = path[0, 2, 1] = True  # directed edges, symmetrized: a path of 3
     assert lambda2_series(path)[0] == pytest.approx(1.0)

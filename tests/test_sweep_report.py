@@ -689,6 +689,11 @@ def test_run_ids_hash_every_input():
     doc = json.dumps({"scenario": "paper", "backend": "mujoco", "overrides": ["a=1", "b=2"],
                       "seed": 0, "inputs": "d0"}, sort_keys=True)
     assert run_id(**base) == hashlib.sha256(doc.encode()).hexdigest()[:16]
+    doc = json.dumps({"scenario": "paper", "backend": "mujoco", "overrides": ["a=1", "b=2"],
+                      "seed": 0, "inputs": "d0", "policy": "barrier", "init": "behind"},
+                     sort_keys=True)  # a sweep over policies and layouts names both
+    assert run_id(**base, policy="barrier", init="behind") == \
+        hashlib.sha256(doc.encode()).hexdigest()[:16]
 
 
 def test_override_literals():
@@ -1012,6 +1017,19 @@ def test_expand_runs_ids_seeds_and_a_scenario_file(tmp_path):
         ("duration_s=2.0", "gains.k_v=4.0")] * 2
     assert [(r.seed, dict(r.values)["gains.k_v"]) for r in expand_runs(spec, seeds=[5, 5, 6])
             ] == [(5, 3.0), (6, 3.0), (5, 4.0), (6, 4.0)]
+    assert {(r.policy, r.init) for r in runs} == {("nf", "scenario")}  # neither is a parameter
+    mj = _spec(tmp_path, 'name = "m"\nscenario = "paper"\nbackend = "mujoco"\nseeds = [0]\n'
+                         '[parameters]\n"gains.k_v" = [3.0]\n', name="m.toml")
+    assert [r.run_id for r in expand_runs(mj)] == [  # the MuJoCo models are inputs too
+        run_id(scenario="paper", backend="mujoco", overrides=["gains.k_v=3.0"], seed=0,
+               inputs=sweep_inputs("paper", "mujoco").digest)]
+    assert sweep_inputs("paper", "mujoco").digest != paper
+    layouts = _spec(tmp_path, 'name = "g"\nscenario = "paper"\nbackend = "kinematic"\n'
+                              'seeds = [0]\n[parameters]\ninit = ["behind", "anywhere"]\n',
+                    name="g.toml")
+    assert [(r.init, r.run_id) for r in expand_runs(layouts)] == [
+        (lay, run_id(scenario="paper", backend="kinematic", overrides=[], seed=0,
+                     inputs=paper, init=lay)) for lay in ("behind", "anywhere")]
     shutil.copy(shipped_scenarios()["paper"], tmp_path / "mine.toml")
     own = _spec(tmp_path, 'name = "f"\nscenario = "mine.toml"\nbackend = "kinematic"\n'
                           'seeds = [0]\n[parameters]\n"gains.k_v" = [3.0]\n', name="f.toml")
@@ -1029,7 +1047,33 @@ def test_rewrite_table_writes_both_files_by_default_and_the_csv_alone_on_request
     rewrite_table(tmp_path, rows, ["run_id", "seed", "x"])
     assert (tmp_path / RESULTS_CSV).read_text() == "run_id,seed,x\na,0,\nb,1,2.5\n"
     assert read_table(tmp_path)[0] == rows
+    rewrite_table(tmp_path, rows[::-1], ["run_id", "seed", "x"])  # the record exists now
+    assert read_table(tmp_path)[0] == rows[::-1]  # and is rewritten too by default
     rewrite_table(tmp_path, rows[:1], ["run_id", "x"], jsonl=False)
     assert (tmp_path / RESULTS_CSV).read_text() == "run_id,x\na,\n"
-    assert read_table(tmp_path)[0] == rows  # the record is left alone
+    assert read_table(tmp_path)[0] == rows[::-1]  # the record is left alone
+    # both are listed as tables that grow: lines appended later keep the folder ours
+    from rendezvous.run.manifest import check_owned
+
+    for name, line in ((RESULTS_JSONL, '{"run_id": "c", "seed": 2, "x": 1.0}\n'),
+                       (RESULTS_CSV, "c,1.0\n")):
+        with open(tmp_path / name, "a") as f:
+            f.write(line)
+    assert check_owned(tmp_path, ("sweep",)) is not None
+
+
+def test_read_table_checks_each_row_against_the_columns_of_sweep_json(tmp_path):
+    """Where sweep.json gives the table's columns, a complete row that does not fit them is
+    refused naming its line and what is wrong; without sweep.json any row is taken."""
+    from rendezvous.lab.table import TableError, read_table
+
+    good = {"run_id": "0123456789abcdef", "seed": 3, "status": "error", "message": "m",
+            "success": False, "x": 1.5}
+    bad = dict(good, run_id="fedcba9876543210", seed="3")
+    (tmp_path / RESULTS_JSONL).write_text(json.dumps(good) + "\n" + json.dumps(bad) + "\n")
+    assert [r["seed"] for r in read_table(tmp_path)[0]] == [3, "3"]  # no sweep.json
+    (tmp_path / "sweep.json").write_text(json.dumps({"columns": list(good)}))
+    with pytest.raises(TableError, match=r"line 2 is not a valid row of this table \(seed "
+                                         r"must be an integer, got '3'\)"):
+        read_table(tmp_path)
 
