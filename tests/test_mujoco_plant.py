@@ -697,3 +697,25 @@ def test_wall_force_counts_the_wall_ring_only():
     rec = plant.record()
     np.testing.assert_allclose(rec["wall_force"], want_wall, rtol=1e-12, atol=0)
     assert not rec["contact_force"].any()
+
+
+@pytest.mark.parametrize("fast_path", [False, True])
+def test_effort_integrates_each_wheels_squared_torque_over_the_motor_ticks(fast_path):
+    """One motor tick per control step (2 ms): each step adds (tau_L^2 + tau_R^2) dt per
+    robot, with the torques the tick applied (MuJoCo's ctrl), turning robots so that the
+    two wheels' torques differ; reset() starts the integral again."""
+    built = build_model(poses=_SPREAD3, informed=[True, False, False], robots=[TB3] * 3,
+                        workspace_radius_m=2.0)
+    plant = MujocoPlant(built=built, control_dt_s=0.002, fast_path=fast_path)
+    cmd = np.array([[0.05, 0.4], [-0.03, -0.3], [0.02, 0.8]])
+    act = plant.built.actuator_ids  # (N, 2): left, right
+    want, differ = np.zeros(3), np.zeros(3, bool)
+    for _ in range(40):
+        plant.step(cmd)
+        tau = plant.data.ctrl[act]
+        differ |= np.abs(np.abs(tau[:, 0]) - np.abs(tau[:, 1])) > 1e-3
+        want = want + (tau[:, 0] ** 2 + tau[:, 1] ** 2) * 0.002
+        np.testing.assert_allclose(plant.effort(), want, rtol=1e-12, atol=0)
+    assert differ.all() and np.all(want > 0.0)
+    plant.reset()
+    assert not plant.effort().any()
