@@ -719,3 +719,33 @@ def test_effort_integrates_each_wheels_squared_torque_over_the_motor_ticks(fast_
     assert differ.all() and np.all(want > 0.0)
     plant.reset()
     assert not plant.effort().any()
+
+
+def test_a_periods_contact_forces_are_the_mean_over_its_physics_steps_with_two_per_tick():
+    """Motor tick 4 ms = 2 physics steps (m = 2), control 8 ms (k = 2): the numpy loop's
+    record is the mean over the period's k m = 4 physics steps, as the compiled period
+    (written separately, in numba) computes it, and the mean of a twin's two 4 ms periods."""
+    def plant(control_dt_s, fast_path=False):
+        built = build_model(poses=_SPREAD3, informed=[True, False, False], robots=[TB3] * 3,
+                            workspace_radius_m=_WALL)
+        p = MujocoPlant(built=built, control_dt_s=control_dt_s, motor_dt_s=0.004,
+                        fast_path=fast_path)
+        p.set_poses(_TOUCH3)
+        return p
+
+    cmd = np.array([[0.1, 0.3], [0.2, -0.5], [0.05, 1.0]])
+    whole, fast, twin = plant(0.008), plant(0.008, fast_path=True), plant(0.004)
+    whole.step(cmd)
+    fast.step(cmd)
+    halves = []
+    for _ in range(2):
+        twin.step(cmd)
+        halves.append(twin.record())
+    np.testing.assert_array_equal(whole.data.qpos, twin.data.qpos)  # the same 4 steps
+    np.testing.assert_array_equal(whole.data.qpos, fast.data.qpos)
+    rec, ref = whole.record(), fast.record()
+    for key in ("contact_force", "wall_force"):
+        np.testing.assert_allclose(rec[key], ref[key], rtol=1e-12, atol=0)
+        np.testing.assert_allclose(rec[key], 0.5 * (halves[0][key] + halves[1][key]),
+                                   rtol=1e-12, atol=0)
+    assert rec["wall_force"][0] > 1.0 and rec["contact_force"][0, 1] > 1.0
