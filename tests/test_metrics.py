@@ -185,6 +185,42 @@ def test_pair_distances_min_small_and_large_teams():
     assert pair_distances_min(np.zeros((1, 2))) == math.inf
 
 
+def test_the_collision_phase_in_blocks_of_samples_with_lost_robots(monkeypatch):
+    """Four robots of radii 0.1, 0.15, 0.2, 0.12 m on the x axis, 3 m apart, avoidance on
+    from sample 3 to 35, the samples taken 5 at a time (a block of 30 sample-pairs).
+    Worked out by hand, sample by sample:
+
+    * 1 and 38 (avoidance off): overlaps that do not count;
+    * 12: robot 2 at 0.3 m from robot 1 (< 0.15 + 0.2): pair (1, 2), the first collision;
+    * 20: robot 0 lost (NaN: its distances are inf), robot 3 at 0.2 m from robot 2
+      (< 0.2 + 0.12): pair (2, 3), and the smallest distance;
+    * 25: robots 0 and 1 lost (their distance is NaN), robot 3 at 0.1 m from robot 2:
+      a hit of pair (2, 3) again, but the sample adds no distance (module docstring);
+    * 27: robot 0 at 0.26 m from robot 1: no collision (0.26 > 0.1 + 0.15).
+    """
+    import rendezvous.core.metrics as metrics
+
+    monkeypatch.setattr(metrics, "_PAIR_BLOCK", 30)
+    t = np.arange(40) * DT
+    x = np.tile([0.0, 3.0, 6.0, 9.0], (40, 1))
+    x[1, 1] = 0.01
+    x[38, 3] = 0.05
+    x[12, 2] = 3.3
+    x[20, 0], x[20, 3] = np.nan, 6.2
+    x[25, :2], x[25, 3] = np.nan, 6.1
+    x[27, 0] = 3.0 - 0.26
+    on = (np.arange(40) >= 3) & (np.arange(40) <= 35)
+    m = _metrics(t, _line(x), body_radii=[0.1, 0.15, 0.2, 0.12], collision_avoidance=on,
+                 informed=[True, False, False, False])
+    assert m["collisions"] == 2 and m["first_collision_time_s"] == 12 * DT
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.2, abs=1e-12)
+    # one sample a block, or every sample in one block: the same answer
+    for block in (6, 6 * 40):
+        monkeypatch.setattr(metrics, "_PAIR_BLOCK", block)
+        assert _metrics(t, _line(x), body_radii=[0.1, 0.15, 0.2, 0.12],
+                        collision_avoidance=on, informed=[True, False, False, False]) == m
+
+
 def test_collisions_in_a_large_team_are_found_by_the_grid():
     """More than 64 robots: colliding pairs among 80 robots on a line, spaced 1 m except
     two pairs at 0.15 m (radii 0.1)."""

@@ -80,6 +80,54 @@ def _colliding_pairs(p, radii) -> set[tuple[int, int]]:
     return {(int(a), int(b)) for a, b in cand[hit]}
 
 
+_PAIR_BLOCK = 1 << 18
+"""Sample-pairs (samples x robot pairs) :func:`_collision_phase` takes at once (2 MB a
+float array)."""
+
+
+def _collision_phase(t, p, radii) -> tuple[float, int, float | None]:
+    """(smallest pair distance, pairs that collided, first collision time) over samples.
+
+    Args:
+      t: (S,) times, s. p: (S, N, 2) positions, m (non-finite: inf). radii: (N,) m.
+
+    A sample whose smallest distance is NaN (two robots at inf) adds no distance, as
+    Python's ``min`` folds them. Teams of up to 64 robots: every pair of a block of
+    samples at once (the distances :func:`pair_distances_min` computes, bit for bit);
+    larger ones sample by sample through the KD-tree.
+    """
+    n = p.shape[1]
+    min_pair, first_col = float("inf"), None
+    if n > 64:
+        collided: set[tuple[int, int]] = set()
+        for k in range(len(t)):
+            min_pair = min(min_pair, pair_distances_min(p[k]))
+            hits = _colliding_pairs(p[k], radii)
+            if hits and first_col is None:
+                first_col = float(t[k])
+            collided |= hits
+        return min_pair, len(collided), first_col
+    a, b = np.triu_indices(n, 1)
+    reach = radii[a] + radii[b]
+    ever = np.zeros(len(a), dtype=bool)
+    step = max(1, _PAIR_BLOCK // len(a))
+    for k0 in range(0, len(t), step):
+        q = p[k0:k0 + step]
+        with np.errstate(invalid="ignore"):  # inf - inf: NaN, no distance and no hit
+            d = np.sqrt((q[:, a, 0] - q[:, b, 0]) ** 2 + (q[:, a, 1] - q[:, b, 1]) ** 2)
+        low = d.min(axis=1)
+        low = low[~np.isnan(low)]
+        if low.size:
+            min_pair = min(min_pair, float(low.min()))
+        hit = d < reach
+        if first_col is None:
+            rows = np.flatnonzero(hit.any(axis=1))
+            if rows.size:
+                first_col = float(t[k0 + rows[0]])
+        ever |= hit.any(axis=0)
+    return min_pair, int(ever.sum()), first_col
+
+
 def _first_time(t, flags):
     idx = np.flatnonzero(flags)
     return float(t[idx[0]]) if idx.size else None
@@ -141,17 +189,9 @@ def compute_metrics(
         max_edge, lost = 0.0, None
 
     on = np.flatnonzero(ca)
-    min_pair = None
-    collided: set[tuple[int, int]] = set()
-    first_col = None
+    min_pair, collided, first_col = None, 0, None
     if on.size and pose.shape[1] > 1:
-        min_pair = float("inf")
-        for k in on:
-            min_pair = min(min_pair, pair_distances_min(p[k]))
-            hits = _colliding_pairs(p[k], radii)
-            if hits and first_col is None:
-                first_col = float(t[k])
-            collided |= hits
+        min_pair, collided, first_col = _collision_phase(t[on], p[on], radii)
     off = _first_time(t, ~ca)
 
     return {
@@ -165,7 +205,7 @@ def compute_metrics(
         "max_edge_length_m": max_edge,
         "connectivity_preserved": bool(lost is None),
         "connectivity_lost_time_s": lost,
-        "collisions": len(collided),
+        "collisions": collided,
         "first_collision_time_s": first_col,
         "collision_avoidance_off_time_s": off,
         "nan_detected": nan,
