@@ -57,6 +57,10 @@ from .rundir import write_run_dir
 
 __all__ = ["simulate_batch", "run_batch", "LOOP_KEYS"]
 
+PIECES_PER_THREAD = 4
+"""Pieces of worlds a batch step is cut into, per thread: a thread that ends its piece takes
+the next, so worlds of unequal cost (faults, contacts) keep every thread busy."""
+
 LOOP_KEYS = ("pose", "cmd", "cmd_limited", "cmd_applied", "phi", "collision_avoidance",
              "adjacency")
 """The loop's recorded arrays that the compiled pipeline writes, in its order."""
@@ -124,10 +128,11 @@ def simulate_batch(scenarios, plants, rngs, *, policy=DEFAULT_POLICY, log_every:
                  and all(p.has_compiled_twin for p in pipes))
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(nthread - 1) if nthread > 1 else None
-    bounds = np.linspace(0, nw, nthread + 1).round().astype(int)
+    # pieces of worlds, a few per thread (:meth:`_Loop.step`)
+    bounds = np.linspace(0, nw, min(nw, PIECES_PER_THREAD * nthread) + 1).round().astype(int)
     try:
         for k in range(steps + 1):
-            loop.step(k, k * dt, pool, bounds)
+            loop.step(k, k * dt, pool, nthread - 1, bounds)
     finally:
         if pool is not None:
             pool.shutdown()
@@ -199,7 +204,7 @@ class _Loop:
 
     # -- one control step
 
-    def step(self, k: int, t: float, pool, bounds) -> None:
+    def step(self, k: int, t: float, pool, helpers: int, bounds) -> None:
         row = self.row_of.get(k, -1)
         last = k == self.steps
         if self.compiled_pipeline and row >= 0:  # plants whose signals are not the kernel's
@@ -207,13 +212,21 @@ class _Loop:
                 self._record_plant(b, row, self.plants[b].record())
         if not self.compiled_pipeline:
             self._python_pipelines(k, t, row)
-        chunks = list(zip(bounds[:-1], bounds[1:], strict=True))
         if self.compiled_pipeline or (self.compiled_plant and not last):
-            futs = [pool.submit(self._chunk, lo, hi, row, last) for lo, hi in chunks[1:]] \
-                if pool is not None else []
-            self._chunk(*chunks[0], row, last)
-            for f in futs:
-                f.result()
+            # the threads take the pieces in turn as each ends one (worlds differ in cost:
+            # faults, contacts); ``next`` on one shared iterator hands each piece out once
+            pieces = iter(list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True)))
+
+            def work():
+                for lo, hi in pieces:
+                    self._chunk(lo, hi, row, last)
+
+            futs = [pool.submit(work) for _ in range(helpers)] if pool is not None else []
+            try:
+                work()
+            finally:
+                for f in futs:
+                    f.result()
         if row >= 0:
             self.n_rec[self.active] += 1
         if not last:
