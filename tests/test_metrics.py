@@ -155,6 +155,11 @@ def test_nan_samples():
     assert m["connectivity_lost_time_s"] == 1.0 and m["max_edge_length_m"] == math.inf
     assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.1)
     assert m["collisions"] == 1 and m["first_collision_time_s"] == 1.5
+    both = pose.copy()
+    both[3, :, 0] = np.inf  # both robots of the edge lost at +inf: infinitely far apart
+    m = _metrics(t, both, edges=[[1, 0]])  # (as numbers they would be 0 m apart and collide)
+    assert m["connectivity_lost_time_s"] == 1.5 and m["max_edge_length_m"] == math.inf
+    assert m["collisions"] == 0 and m["min_pair_distance_collision_phase_m"] == 1.0
     cmd = np.zeros((4, 2, 2))
     cmd[1, 0, 1] = np.inf
     m = _metrics(t, pose, cmd=cmd)
@@ -193,9 +198,10 @@ def test_the_collision_phase_in_blocks_of_samples_with_lost_robots(monkeypatch):
     * 1 and 38 (avoidance off): overlaps that do not count;
     * 12: robot 2 at 0.3 m from robot 1 (< 0.15 + 0.2): pair (1, 2), the first collision;
     * 20: robot 0 lost (NaN: its distances are inf), robot 3 at 0.2 m from robot 2
-      (< 0.2 + 0.12): pair (2, 3), and the smallest distance;
-    * 25: robots 0 and 1 lost (their distance is NaN), robot 3 at 0.1 m from robot 2:
-      a hit of pair (2, 3) again, but the sample adds no distance (module docstring);
+      (< 0.2 + 0.12): pair (2, 3);
+    * 25: robots 0 and 1 lost (NaN: inf - inf would be NaN between them; they are
+      infinitely far from everyone), robot 3 at 0.1 m from robot 2: pair (2, 3) again,
+      and the smallest distance;
     * 27: robot 0 at 0.26 m from robot 1: no collision (0.26 > 0.1 + 0.15).
     """
     import rendezvous.core.metrics as metrics
@@ -213,12 +219,90 @@ def test_the_collision_phase_in_blocks_of_samples_with_lost_robots(monkeypatch):
     m = _metrics(t, _line(x), body_radii=[0.1, 0.15, 0.2, 0.12], collision_avoidance=on,
                  informed=[True, False, False, False])
     assert m["collisions"] == 2 and m["first_collision_time_s"] == 12 * DT
-    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.2, abs=1e-12)
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.1, abs=1e-12)
     # one sample a block, or every sample in one block: the same answer
     for block in (6, 6 * 40):
         monkeypatch.setattr(metrics, "_PAIR_BLOCK", block)
         assert _metrics(t, _line(x), body_radii=[0.1, 0.15, 0.2, 0.12],
                         collision_avoidance=on, informed=[True, False, False, False]) == m
+
+
+def _brute_min(p):
+    """The smallest pair distance by a double loop in Python floats: NaN if any is NaN."""
+    out = math.inf
+    for i in range(len(p)):
+        for j in range(i + 1, len(p)):
+            d = math.sqrt((p[i][0] - p[j][0]) ** 2 + (p[i][1] - p[j][1]) ** 2)
+            if math.isnan(d):
+                return math.nan
+            out = min(out, d)
+    return out
+
+
+@pytest.mark.parametrize("n", [5, 80])
+def test_lost_robots_in_small_and_large_teams(n):
+    """Robots lost at infinity or at NaN: no crash above 64 robots (the k-d tree took every
+    point and raised on them), and the answers of the all-pairs rule at every size
+    (checked against a double loop): one robot at inf is infinitely far; two at the same
+    infinity of one axis, or a NaN coordinate, make a NaN distance; close pairs of the
+    others are found."""
+    from rendezvous.core.graph import disk_pairs
+
+    base = np.stack([np.arange(n) * 3.0, np.zeros(n)], axis=1)
+    base[2] = [6.0 - 0.18, 0.24]  # 0.3 m from robot 3 (the others are 3 m apart)
+    base[3] = [6.0, 0.0]
+    cases = {"none lost": [], "one at inf": [(0, 0, np.inf)],
+             "two at +inf and -inf of x": [(0, 0, np.inf), (1, 0, -np.inf)],
+             "two at +inf of y": [(0, 1, np.inf), (4, 1, np.inf)],
+             "a NaN": [(1, 1, np.nan)]}
+    want = {"none lost": 0.3, "one at inf": 0.3, "two at +inf and -inf of x": 0.3,
+            "two at +inf of y": math.nan, "a NaN": math.nan}
+    for name, lost in cases.items():
+        p = base.copy()
+        for i, c, v in lost:
+            p[i, c] = v
+        brute = _brute_min(p.tolist())
+        got = pair_distances_min(p)
+        assert (math.isnan(got) and math.isnan(brute)) or got == pytest.approx(brute,
+                                                                                rel=1e-12), name
+        assert math.isnan(got) if math.isnan(want[name]) else got == pytest.approx(0.3), name
+        pairs = {tuple(e) for e in disk_pairs(p, 0.5).tolist()}
+        assert pairs == {(2, 3), (3, 2)}, name
+
+
+@pytest.mark.parametrize("n", [4, 80])
+def test_collisions_worked_out_by_hand_in_small_and_large_teams(n):
+    """Robots of radii 0.1, 0.15, 0.25 and 1.5 m (and, for 80, robots of 0.125 m 10 m
+    apart beyond x = 100), 3 m apart but for, sample by sample:
+
+    * 0: robot 1 at (5.82, 0.34), robot 2 at (6, 0.1): 0.3 m (< 0.15 + 0.25), a collision;
+    * 1: robot 3 at 1.75 m from robot 2, exactly r_2 + r_3: no collision;
+    * 2: robot 3 at 1.6 m from robot 2: a collision of the large body;
+    * 3: robots 0 and 1 lost at +inf of x (inf - inf between them; as numbers, both
+      at the largest float would be 0 m apart): no collision, no distance, no
+      RuntimeWarning;
+    * 4 (avoidance off): robots 0 and 1 overlap, which does not count.
+    """
+    import warnings
+
+    radii = np.r_[0.1, 0.15, 0.25, 1.5, np.full(n - 4, 0.125)]
+    base = np.stack([np.r_[0.0, 3.0, 6.0, 9.0, 100.0 + 10.0 * np.arange(n - 4)],
+                     np.zeros(n)], axis=1)
+    pose = np.zeros((5, n, 3))
+    pose[:, :, :2] = base
+    pose[0, 1, :2], pose[0, 2, :2] = (5.82, 0.34), (6.0, 0.1)
+    pose[1, 3, 0] = 7.75
+    pose[2, 3, 0] = 7.6
+    pose[3, :2, 0] = np.inf
+    pose[4, 1, 0] = 0.05
+    t = np.arange(5) * DT
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = _metrics(t, pose, body_radii=radii, collision_avoidance=np.arange(5) < 4,
+                     informed=[True] + [False] * (n - 1), rendezvous_tolerance_m=1e3)
+    assert m["collisions"] == 2 and m["first_collision_time_s"] == 0.0
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.3, abs=1e-12)
+    assert m["nan_detected"] is True and m["max_edge_length_m"] == 0.0  # no edges
 
 
 def test_collisions_in_a_large_team_are_found_by_the_grid():
@@ -245,6 +329,28 @@ def _diag(t, pose, **kw):
                 converged=True)
     args.update(kw)
     return compute_diagnostics(**args)
+
+
+@pytest.mark.parametrize("n", [4, 80])
+@pytest.mark.parametrize("value", [np.inf, np.nan])
+def test_the_margins_with_two_robots_lost(n, value):
+    """Robots of radius 0.2 m, 3 m apart on the x axis but robot 3, 0.9 m from robot 2 at
+    sample 0 (a gap of 0.5 m) and 0.7 m at sample 1 (0.3 m), where robots 0 and 1 are
+    lost at +inf or NaN of x. Lost robots are infinitely far from everyone: the gap is
+    0.3 m and the edge (1, 0) breaks (before, two robots at +inf were read as the largest
+    float, 0 m apart: a gap of -0.4 m; two NaN robots hid the sample; above 64 robots the
+    k-d tree raised)."""
+    x = np.tile(np.arange(n) * 3.0, (2, 1))
+    x[0, 3], x[1, 3] = 6.9, 6.7
+    x[1, :2] = value
+    pose = _line(x)
+    kw = dict(body_radii=np.full(n, 0.2), edges=[[1, 0]], sensing_radius_m=3.5)
+    g = _diag(np.arange(2) * DT, pose, **kw)
+    assert g["collision_margin_m"] == pytest.approx(0.3, abs=1e-12)
+    assert g["connectivity_margin_m"] is None  # 3.5 - inf is not finite
+    m = _metrics(np.arange(2) * DT, pose, informed=[True] + [False] * (n - 1), **kw)
+    assert m["connectivity_lost_time_s"] == DT and m["max_edge_length_m"] == math.inf
+    assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.7, abs=1e-12)
 
 
 def test_margins_at_known_times():

@@ -57,6 +57,7 @@ import numpy as np
 from . import portable as pm
 from .kernels import tilt_kernel
 from .kinematics import wrap_angle
+from .metrics import edge_lengths, lost_positions
 from .spectral import lambda2_stack
 
 __all__ = ["DIAGNOSTIC_KEYS", "TIP_KEYS", "TIP_OVER_RAD", "GUARANTEES", "ENDS",
@@ -197,7 +198,9 @@ def _tracking(t, pose, cmd, control_dt_s):
     return float(np.sqrt(np.mean(ev[ok] ** 2))), float(np.sqrt(np.mean(ew[ok] ** 2)))
 
 
-def _collision_margin(p, radii, on):
+def _collision_margin(p, lost, radii, on):
+    """Smallest gap between two bodies over the samples ``on``; a lost robot (``lost``,
+    :func:`rendezvous.core.metrics.lost_positions`) is infinitely far from the others."""
     idx = np.flatnonzero(on)
     n = p.shape[1]
     if not idx.size or n < 2:
@@ -208,15 +211,21 @@ def _collision_margin(p, radii, on):
         iu = np.triu_indices(n, 1)
         for s in range(0, idx.size, _CHUNK):
             q = p[idx[s:s + _CHUNK]]
-            with np.errstate(invalid="ignore"):  # a lost robot (inf): NaN distances
+            gone = lost[idx[s:s + _CHUNK]]
+            with np.errstate(invalid="ignore", over="ignore"):  # the lost robots' rows
                 d = np.sqrt(np.sum((q[:, :, None] - q[:, None]) ** 2, axis=-1))
+            d[gone[:, :, None] | gone[:, None]] = np.inf
             best = min(best, float(np.min((d - rsum)[:, iu[0], iu[1]])))
         return best
     from scipy.spatial import cKDTree  # exact for equal radii: nearest centre = nearest body
 
     for k in idx:
-        dist, j = cKDTree(p[k]).query(p[k], k=2)
-        best = min(best, float(np.min(dist[:, 1] - radii - radii[j[:, 1]])))
+        keep = np.flatnonzero(~lost[k])
+        if keep.size < 2:
+            continue
+        q, r = p[k][keep], radii[keep]
+        dist, j = cKDTree(q).query(q, k=2)
+        best = min(best, float(np.min(dist[:, 1] - r - r[j[:, 1]])))
     return best
 
 
@@ -268,7 +277,7 @@ def compute_diagnostics(
     pose = np.asarray(pose, dtype=float)
     radii = np.asarray(body_radii, dtype=float)
     edges = np.asarray(edges, dtype=np.intp).reshape(-1, 2)
-    p = np.nan_to_num(pose[..., :2], nan=np.inf)
+    p, lost = lost_positions(pose)
     out: dict = {k: None for k in DIAGNOSTIC_KEYS + TIP_KEYS}
 
     if slip is not None:
@@ -291,10 +300,10 @@ def compute_diagnostics(
     out["tracking_v_rms_mps"], out["tracking_omega_rms_radps"] = _tracking(
         t, pose, cmd, control_dt_s)
     if len(edges):
-        el = np.linalg.norm(p[:, edges[:, 0]] - p[:, edges[:, 1]], axis=-1)
+        el = edge_lengths(p, lost, edges)
         out["connectivity_margin_m"] = _finite(sensing_radius_m - el.max())
     out["collision_margin_m"] = _finite(_collision_margin(
-        p, radii, np.asarray(collision_avoidance, dtype=bool)))
+        p, lost, radii, np.asarray(collision_avoidance, dtype=bool)))
     if lambda2 is not None:
         lam = np.asarray(lambda2, dtype=float)
         fin = lam[np.isfinite(lam)]

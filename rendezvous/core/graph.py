@@ -50,9 +50,15 @@ def disk_pairs(points, radius: float):
         return np.stack([i, j], axis=1).astype(np.intp)
     from scipy.spatial import cKDTree
 
-    half = cKDTree(pts).query_pairs(np.nextafter(radius, 0.0), output_type="ndarray")
+    # a point with a non-finite coordinate is close to none (its differences are inf or
+    # NaN, as in the brute force); the tree takes the finite ones only
+    finite = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    if len(finite) < 2:
+        return np.zeros((0, 2), dtype=np.intp)
+    half = cKDTree(pts[finite]).query_pairs(np.nextafter(radius, 0.0), output_type="ndarray")
     if len(half) == 0:
         return np.zeros((0, 2), dtype=np.intp)
+    half = finite[half]
     pairs = np.concatenate([half, half[:, ::-1]]).astype(np.intp)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return pairs[order]

@@ -26,11 +26,13 @@ Keys of :func:`compute_metrics` (``metrics.json``):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .kinematics import wrap_angle
 
-__all__ = ["compute_metrics", "pair_distances_min", "METRIC_KEYS"]
+__all__ = ["compute_metrics", "pair_distances_min", "lost_positions", "edge_lengths", "METRIC_KEYS"]
 
 METRIC_KEYS = (
     "converged",
@@ -53,7 +55,11 @@ METRIC_KEYS = (
 
 
 def pair_distances_min(p) -> float:
-    """Smallest distance between two of the points ``p`` (N, 2); inf for N < 2."""
+    """Smallest distance between two of the points ``p`` (N, 2); inf for N < 2.
+
+    NaN when a distance is NaN: a NaN coordinate, or two points at the same infinity
+    (inf - inf); a point at infinity is otherwise infinitely far from the others. Every
+    pair's distance up to 64 points, a k-d tree over the finite ones above."""
     p = np.asarray(p, dtype=float)
     if len(p) < 2:
         return float("inf")
@@ -64,8 +70,37 @@ def pair_distances_min(p) -> float:
         return float(d.min())
     from scipy.spatial import cKDTree
 
+    finite = np.isfinite(p).all(axis=1)
+    if not finite.all():
+        lost = p[~finite]
+        # two points at one infinity of one axis
+        same = any(np.count_nonzero(lost[:, c] == inf) > 1
+                   for c in (0, 1) for inf in (np.inf, -np.inf))
+        if same or np.isnan(lost).any():
+            return math.nan
+        p = p[finite]
+        if len(p) < 2:
+            return float("inf")
     dist, _ = cKDTree(p).query(p, k=2)
     return float(dist[:, 1].min())
+
+
+def lost_positions(pose) -> tuple[np.ndarray, np.ndarray]:
+    """(positions, lost) of (T, N, >= 2) poses: lost (T, N) bool marks a robot whose
+    position is not finite, and its position is set to inf: infinitely far from the goal
+    and from every other robot (the metrics and diagnostics read them so)."""
+    pos = np.asarray(pose, dtype=float)[..., :2]
+    lost = ~np.all(np.isfinite(pos), axis=-1)
+    return np.where(lost[..., None], np.inf, pos), lost
+
+
+def edge_lengths(p, lost, edges) -> np.ndarray:
+    """(T, E) lengths of the (E, 2) edges over :func:`lost_positions`' positions and
+    flags, m: inf where a robot of the edge is lost."""
+    with np.errstate(invalid="ignore"):  # two lost robots: inf - inf
+        el = np.linalg.norm(p[:, edges[:, 0]] - p[:, edges[:, 1]], axis=-1)
+    el[lost[:, edges[:, 0]] | lost[:, edges[:, 1]]] = np.inf
+    return el
 
 
 def _colliding_pairs(p, radii) -> set[tuple[int, int]]:
@@ -85,23 +120,22 @@ _PAIR_BLOCK = 1 << 18
 float array)."""
 
 
-def _collision_phase(t, p, radii) -> tuple[float, int, float | None]:
+def _collision_phase(t, p, lost, radii) -> tuple[float, int, float | None]:
     """(smallest pair distance, pairs that collided, first collision time) over samples.
 
     Args:
-      t: (S,) times, s. p: (S, N, 2) positions, m (non-finite: inf). radii: (N,) m.
+      t: (S,) times, s. p: (S, N, 2) positions, m. lost: (S, N) bool, the robots whose
+        position is not finite: infinitely far from every other. radii: (N,) m.
 
-    A sample whose smallest distance is NaN (two robots at inf) adds no distance, as
-    Python's ``min`` folds them. Teams of up to 64 robots: every pair of a block of
-    samples at once (the distances :func:`pair_distances_min` computes, bit for bit);
-    larger ones sample by sample through the KD-tree.
+    Teams of up to 64 robots: every pair of a block of samples at once; larger ones
+    sample by sample through the k-d tree.
     """
     n = p.shape[1]
     min_pair, first_col = float("inf"), None
     if n > 64:
         collided: set[tuple[int, int]] = set()
         for k in range(len(t)):
-            min_pair = min(min_pair, pair_distances_min(p[k]))
+            min_pair = min(min_pair, pair_distances_min(p[k][~lost[k]]))
             hits = _colliding_pairs(p[k], radii)
             if hits and first_col is None:
                 first_col = float(t[k])
@@ -113,12 +147,11 @@ def _collision_phase(t, p, radii) -> tuple[float, int, float | None]:
     step = max(1, _PAIR_BLOCK // len(a))
     for k0 in range(0, len(t), step):
         q = p[k0:k0 + step]
-        with np.errstate(invalid="ignore"):  # inf - inf: NaN, no distance and no hit
+        gone = lost[k0:k0 + step]
+        with np.errstate(invalid="ignore", over="ignore"):  # the lost robots' rows
             d = np.sqrt((q[:, a, 0] - q[:, b, 0]) ** 2 + (q[:, a, 1] - q[:, b, 1]) ** 2)
-        low = d.min(axis=1)
-        low = low[~np.isnan(low)]
-        if low.size:
-            min_pair = min(min_pair, float(low.min()))
+        d[gone[:, a] | gone[:, b]] = np.inf
+        min_pair = min(min_pair, float(d.min()))
         hit = d < reach
         if first_col is None:
             rows = np.flatnonzero(hit.any(axis=1))
@@ -152,7 +185,8 @@ def compute_metrics(
 
     Args:
       t: (T,) times, s.
-      pose: (T, N, 3) poses.
+      pose: (T, N, 3) poses (a robot whose position is not finite is lost: infinitely
+        far from the goal and from every other robot, so its edges count as broken).
       cmd: (T, N, 2) commands (checked for NaN).
       collision_avoidance: (T,) bool.
       informed: (N,) bool.
@@ -170,7 +204,7 @@ def compute_metrics(
     ca = np.asarray(collision_avoidance, dtype=bool)
     nan = bool(not np.all(np.isfinite(pose)) or not np.all(np.isfinite(cmd)))
 
-    p = np.nan_to_num(pose[..., :2], nan=np.inf)
+    p, gone = lost_positions(pose)
     dgoal = np.linalg.norm(p - np.asarray(goal_xy, dtype=float), axis=-1)  # (T, N)
     inside = np.all(dgoal <= rendezvous_tolerance_m, axis=1)
     ttr = _first_time(t, inside)
@@ -182,7 +216,7 @@ def compute_metrics(
     foll = float(herr[~informed].max()) if np.any(~informed) else None
 
     if len(edges):
-        el = np.linalg.norm(p[:, edges[:, 0]] - p[:, edges[:, 1]], axis=-1)  # (T, E)
+        el = edge_lengths(p, gone, edges)  # (T, E)
         max_edge = float(el.max())
         lost = _first_time(t, np.any(el >= sensing_radius_m, axis=1))
     else:
@@ -191,7 +225,7 @@ def compute_metrics(
     on = np.flatnonzero(ca)
     min_pair, collided, first_col = None, 0, None
     if on.size and pose.shape[1] > 1:
-        min_pair, collided, first_col = _collision_phase(t[on], p[on], radii)
+        min_pair, collided, first_col = _collision_phase(t[on], p[on], gone[on], radii)
     off = _first_time(t, ~ca)
 
     return {
