@@ -11,7 +11,12 @@ import pytest
 
 from rendezvous.core.diagnostics import compute_diagnostics
 from rendezvous.core.kinematics import unicycle_step
-from rendezvous.core.metrics import METRIC_KEYS, compute_metrics, pair_distances_min
+from rendezvous.core.metrics import (
+    METRIC_KEYS,
+    compute_metrics,
+    lost_positions,
+    pair_distances_min,
+)
 
 DT = 0.5  # s between samples: the times below are exact in binary
 
@@ -253,10 +258,14 @@ def test_lost_robots_in_small_and_large_teams(n):
     base[3] = [6.0, 0.0]
     cases = {"none lost": [], "one at inf": [(0, 0, np.inf)],
              "two at +inf and -inf of x": [(0, 0, np.inf), (1, 0, -np.inf)],
+             "four at the four infinities": [(0, 0, np.inf), (1, 0, -np.inf),
+                                             (4, 1, np.inf), (n - 1, 1, -np.inf)],
              "two at +inf of y": [(0, 1, np.inf), (4, 1, np.inf)],
+             "two at -inf of x": [(0, 0, -np.inf), (4, 0, -np.inf)],
              "a NaN": [(1, 1, np.nan)]}
     want = {"none lost": 0.3, "one at inf": 0.3, "two at +inf and -inf of x": 0.3,
-            "two at +inf of y": math.nan, "a NaN": math.nan}
+            "four at the four infinities": 0.3, "two at +inf of y": math.nan,
+            "two at -inf of x": math.nan, "a NaN": math.nan}
     for name, lost in cases.items():
         p = base.copy()
         for i, c, v in lost:
@@ -268,15 +277,18 @@ def test_lost_robots_in_small_and_large_teams(n):
         assert math.isnan(got) if math.isnan(want[name]) else got == pytest.approx(0.3), name
         pairs = {tuple(e) for e in disk_pairs(p, 0.5).tolist()}
         assert pairs == {(2, 3), (3, 2)}, name
+    q, lost = lost_positions(np.array([[[1.5, np.nan, 0.0], [2.25, -0.5, 1.0]]], np.float32))
+    assert q.dtype == np.float64 and lost.tolist() == [[True, False]]
+    assert q.tolist() == [[[np.inf, np.inf], [2.25, -0.5]]]
 
 
 @pytest.mark.parametrize("n", [4, 80])
 def test_collisions_worked_out_by_hand_in_small_and_large_teams(n):
-    """Robots of radii 0.1, 0.15, 0.25 and 1.5 m (and, for 80, robots of 0.125 m 10 m
+    """Robots of radii 0.125, 0.15, 0.25 and 1.5 m (and, for 80, robots of 0.125 m 10 m
     apart beyond x = 100), 3 m apart but for, sample by sample:
 
     * 0: robot 1 at (5.82, 0.34), robot 2 at (6, 0.1): 0.3 m (< 0.15 + 0.25), a collision;
-    * 1: robot 3 at 1.75 m from robot 2, exactly r_2 + r_3: no collision;
+    * 1: robot 0 at 1.625 m from robot 3, exactly r_0 + r_3: no collision;
     * 2: robot 3 at 1.6 m from robot 2: a collision of the large body;
     * 3: robots 0 and 1 lost at +inf of x (inf - inf between them; as numbers, both
       at the largest float would be 0 m apart): no collision, no distance, no
@@ -285,13 +297,13 @@ def test_collisions_worked_out_by_hand_in_small_and_large_teams(n):
     """
     import warnings
 
-    radii = np.r_[0.1, 0.15, 0.25, 1.5, np.full(n - 4, 0.125)]
+    radii = np.r_[0.125, 0.15, 0.25, 1.5, np.full(n - 4, 0.125)]
     base = np.stack([np.r_[0.0, 3.0, 6.0, 9.0, 100.0 + 10.0 * np.arange(n - 4)],
                      np.zeros(n)], axis=1)
     pose = np.zeros((5, n, 3))
     pose[:, :, :2] = base
     pose[0, 1, :2], pose[0, 2, :2] = (5.82, 0.34), (6.0, 0.1)
-    pose[1, 3, 0] = 7.75
+    pose[1, 0, 0] = 9.0 - 1.625
     pose[2, 3, 0] = 7.6
     pose[3, :2, 0] = np.inf
     pose[4, 1, 0] = 0.05
@@ -609,9 +621,10 @@ def test_metrics_and_diagnostics_compute_in_double_precision_whatever_the_input(
     cmd = rng.normal(0.0, 0.2, (30, 4, 2)).astype(np.float32)
     radii = np.array([0.1, 0.15, 0.1, 0.2], np.float32)
     kw = dict(collision_avoidance=np.arange(30) < 20, edges=[[1, 0], [2, 1], [3, 0]])
-    m32 = _metrics(t, pose, cmd=cmd, body_radii=radii, **kw)
+    kw_m = dict(kw, goal_theta_rad=0.3)  # (float32 headings - 0.3 would round in float32)
+    m32 = _metrics(t, pose, cmd=cmd, body_radii=radii, **kw_m)
     m64 = _metrics(t.astype(float), pose.astype(float), cmd=cmd.astype(float),
-                   body_radii=radii.astype(float), **kw)
+                   body_radii=radii.astype(float), **kw_m)
     assert m32 == m64
     extra = dict(slip=rng.normal(0.0, 0.1, (30, 4, 2)).astype(np.float32),
                  torque_saturated=rng.uniform(0, 1, (30, 4, 2)).astype(np.float32),

@@ -212,7 +212,7 @@ def _collision_margin(p, lost, radii, on):
         for s in range(0, idx.size, _CHUNK):
             q = p[idx[s:s + _CHUNK]]
             gone = lost[idx[s:s + _CHUNK]]
-            with np.errstate(invalid="ignore", over="ignore"):  # the lost robots' rows
+            with np.errstate(invalid="ignore"):  # the lost robots' rows (inf - inf)
                 d = np.sqrt(np.sum((q[:, :, None] - q[:, None]) ** 2, axis=-1))
             d[gone[:, :, None] | gone[:, None]] = np.inf
             best = min(best, float(np.min((d - rsum)[:, iu[0], iu[1]])))

@@ -78,17 +78,16 @@ def pair_distances_min(p) -> float:
                    for c in (0, 1) for inf in (np.inf, -np.inf))
         if same or np.isnan(lost).any():
             return math.nan
-        p = p[finite]
-        if len(p) < 2:
-            return float("inf")
+        p = p[finite]  # at most 4 points lost without a NaN: more than 2 remain
     dist, _ = cKDTree(p).query(p, k=2)
     return float(dist[:, 1].min())
 
 
 def lost_positions(pose) -> tuple[np.ndarray, np.ndarray]:
-    """(positions, lost) of (T, N, >= 2) poses: lost (T, N) bool marks a robot whose
-    position is not finite, and its position is set to inf: infinitely far from the goal
-    and from every other robot (the metrics and diagnostics read them so)."""
+    """(positions (T, N, 2) float64, lost (T, N) bool) of (T, N, >= 2) poses: ``lost``
+    marks a robot whose position is not finite, and its position is set to inf in both
+    coordinates: infinitely far from the goal and from every other robot (the metrics
+    and diagnostics read them so)."""
     pos = np.asarray(pose, dtype=float)[..., :2]
     lost = ~np.all(np.isfinite(pos), axis=-1)
     return np.where(lost[..., None], np.inf, pos), lost
@@ -148,7 +147,7 @@ def _collision_phase(t, p, lost, radii) -> tuple[float, int, float | None]:
     for k0 in range(0, len(t), step):
         q = p[k0:k0 + step]
         gone = lost[k0:k0 + step]
-        with np.errstate(invalid="ignore", over="ignore"):  # the lost robots' rows
+        with np.errstate(invalid="ignore"):  # the lost robots' rows (inf - inf)
             d = np.sqrt((q[:, a, 0] - q[:, b, 0]) ** 2 + (q[:, a, 1] - q[:, b, 1]) ** 2)
         d[gone[:, a] | gone[:, b]] = np.inf
         min_pair = min(min_pair, float(d.min()))
