@@ -355,12 +355,16 @@ def test_the_margins_with_two_robots_lost(n, value):
     x = np.tile(np.arange(n) * 3.0, (2, 1))
     x[0, 3], x[1, 3] = 6.9, 6.7
     x[1, :2] = value
+    import warnings
+
     pose = _line(x)
     kw = dict(body_radii=np.full(n, 0.2), edges=[[1, 0]], sensing_radius_m=3.5)
-    g = _diag(np.arange(2) * DT, pose, **kw)
+    with warnings.catch_warnings():  # inf - inf between the lost robots is not a warning
+        warnings.simplefilter("error")
+        g = _diag(np.arange(2) * DT, pose, **kw)
+        m = _metrics(np.arange(2) * DT, pose, informed=[True] + [False] * (n - 1), **kw)
     assert g["collision_margin_m"] == pytest.approx(0.3, abs=1e-12)
     assert g["connectivity_margin_m"] is None  # 3.5 - inf is not finite
-    m = _metrics(np.arange(2) * DT, pose, informed=[True] + [False] * (n - 1), **kw)
     assert m["connectivity_lost_time_s"] == DT and m["max_edge_length_m"] == math.inf
     assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.7, abs=1e-12)
 
