@@ -369,6 +369,18 @@ def test_the_margins_with_two_robots_lost(n, value):
     assert m["min_pair_distance_collision_phase_m"] == pytest.approx(0.7, abs=1e-12)
 
 
+def test_the_collision_margin_of_a_large_team_with_few_robots_left():
+    """80 robots of radius 0.2 m, 3 m apart: at sample 0 all but one are lost (no pair, no
+    margin), at sample 1 all but robots 5 and 6, 0.9 m apart (a gap of 0.5 m), at
+    sample 2 none (2.6 m): the margin is 0.5 m, from the sample with two robots left."""
+    x = np.tile(np.arange(80) * 3.0, (3, 1))
+    x[0, 1:] = np.nan
+    x[1, :] = np.nan
+    x[1, 5], x[1, 6] = 15.0, 15.9
+    g = _diag(np.arange(3) * DT, _line(x), body_radii=np.full(80, 0.2))
+    assert g["collision_margin_m"] == pytest.approx(0.5, abs=1e-12)
+
+
 def test_margins_at_known_times():
     t = np.arange(8) * DT
     d = 1.0 + 0.25 * np.arange(8)
