@@ -128,11 +128,12 @@ def simulate_batch(scenarios, plants, rngs, *, policy=DEFAULT_POLICY, log_every:
                  and all(p.has_compiled_twin for p in pipes))
     t0 = time.perf_counter()
     pool = ThreadPoolExecutor(nthread - 1) if nthread > 1 else None
-    # pieces of worlds, a few per thread (:meth:`_Loop.step`)
+    # pieces of worlds [lo, hi), a few per thread (:meth:`_Loop.step`)
     bounds = np.linspace(0, nw, min(nw, PIECES_PER_THREAD * nthread) + 1).round().astype(int)
+    pieces = list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True))
     try:
         for k in range(steps + 1):
-            loop.step(k, k * dt, pool, nthread - 1, bounds)
+            loop.step(k, k * dt, pool, nthread - 1, pieces)
     finally:
         if pool is not None:
             pool.shutdown()
@@ -204,7 +205,7 @@ class _Loop:
 
     # -- one control step
 
-    def step(self, k: int, t: float, pool, helpers: int, bounds) -> None:
+    def step(self, k: int, t: float, pool, helpers: int, pieces) -> None:
         row = self.row_of.get(k, -1)
         last = k == self.steps
         if self.compiled_pipeline and row >= 0:  # plants whose signals are not the kernel's
@@ -215,10 +216,10 @@ class _Loop:
         if self.compiled_pipeline or (self.compiled_plant and not last):
             # the threads take the pieces in turn as each ends one (worlds differ in cost:
             # faults, contacts); ``next`` on one shared iterator hands each piece out once
-            pieces = iter(list(zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True)))
+            todo = iter(pieces)
 
             def work():
-                for lo, hi in pieces:
+                for lo, hi in todo:
                     self._chunk(lo, hi, row, last)
 
             futs = [pool.submit(work) for _ in range(helpers)] if pool is not None else []
