@@ -130,6 +130,48 @@ def add_warm_node(cluster):
     return node
 
 
+def running_on(node) -> list[tuple[int, float]]:
+    """(pid, CPU s) of each worker of ``node`` executing a map's task now.
+
+    The workers are the children of the node's raylet; one that executes a task has
+    the process name ``ray::<function>`` (``ray::_call``: :class:`RayExecutor`'s),
+    an idle one ``ray::IDLE``. Read from ``/proc`` (this machine's nodes only).
+    """
+    raylet = node.all_processes[ray_constants.PROCESS_TYPE_RAYLET][0].process.pid
+    tick = os.sysconf("SC_CLK_TCK")
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+        except OSError:  # it ended meanwhile
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2:].split()
+        if int(fields[1]) == raylet and name == "ray::_call":
+            out.append((int(d), (int(fields[11]) + int(fields[12])) / tick))
+    return out
+
+
+def when_running(node, cpu_s: float, action, timeout_s: float = 120.0) -> threading.Thread:
+    """Run ``action()`` in a thread once a worker of ``node`` has computed ``cpu_s`` CPU
+    seconds of a task (its CPU time counted from when it was first seen executing one)."""
+    def watch():
+        first: dict[int, float] = {}
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for pid, cpu in running_on(node):
+                first.setdefault(pid, cpu)
+                if cpu - first[pid] >= cpu_s:
+                    action()
+                    return
+            time.sleep(0.02)
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t
+
+
 def test_same_rows_on_process_and_ray_and_run_dirs_on_every_node(cluster, tmp_path,
                                                                   monkeypatch):
     spec_path = write_spec(tmp_path, "eight")
@@ -169,16 +211,21 @@ def test_node_removed_mid_sweep_every_run_exactly_once(cluster, tmp_path):
 
 def test_a_run_lost_past_the_retries_is_a_retryable_error_row(cluster, tmp_path):
     """Without retries, the runs on a removed node come back as status-error rows (which
-    the next run of the sweep runs again); every other run is ok; none twice."""
-    spec = load_sweep(write_spec(tmp_path, "lost", duration="[12.0]", seeds="[0, 1]"))
+    the next run of the sweep runs again); every other run is ok; none twice.
+
+    The node goes while it executes a run: once its worker has computed 0.3 CPU s of one,
+    of the 2 to 4 CPU s a 60 s run takes here (CPU time, so a loaded machine moves
+    neither side: removing it after a number of rows came back lost no run under load).
+    """
+    spec = load_sweep(write_spec(tmp_path, "lost", duration="[60.0]", seeds="[0, 1]"))
     tasks = sweep_tasks(spec)
     node = add_warm_node(cluster)  # the last test removed one
-    ex = RayExecutor(max_retries=0)
-    rows = []
-    for row in ex.map_unordered(run_one, tasks, on_lost=lost_row):
-        rows.append(row)
-        if len(rows) == 2:  # the new node is still busy with its first run
-            cluster.remove_node(node)
+    removed = []
+    watcher = when_running(node, 0.3, lambda: (cluster.remove_node(node),
+                                                removed.append(True)))
+    rows = list(RayExecutor(max_retries=0).map_unordered(run_one, tasks, on_lost=lost_row))
+    watcher.join(5)
+    assert removed, "no run executed on the new node"
     assert sorted(r["run_id"] for r in rows) == sorted(t["run_id"] for t in tasks)
     lost = [r for r in rows if r["status"] == "error"]
     assert lost and all("lost on the Ray cluster after 0 retries" in r["message"] for r in lost)
@@ -220,11 +267,32 @@ def test_killed_driver_resumes(cluster, tmp_path):
     assert all(r["status"] == "ok" for r in rows)
 
 
+def gone(pid: int) -> bool:
+    """Whether process ``pid`` has ended (a zombie not yet reaped counts as ended)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat[stat.rindex(")") + 2] in "ZX"
+
+
 def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
+    """Ctrl-C once the 4 short runs are back and the long ones execute: the workers
+    executing them are killed (``ray.cancel(force=True)``; a run that ended would leave its
+    worker idle, alive), the cluster's CPUs come back, the rows stay."""
     spec = load_sweep(write_spec(tmp_path, "interrupted", duration="[2.0, 1200.0]",
                                  seeds="[0]"))  # 4 short runs, then 4 of 1200 s
     out = tmp_path / "out"
-    when_rows(out, 4, lambda n: os.kill(os.getpid(), signal.SIGINT))
+    busy: list[int] = []
+
+    def interrupt(_rows):
+        deadline = time.monotonic() + 60
+        while not busy and time.monotonic() < deadline:
+            busy.extend(pid for node in cluster.list_all_nodes() for pid, _ in running_on(node))
+            time.sleep(0.02)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    when_rows(out, 4, interrupt)
     # Python's own Ctrl-C handler: a process started as a background job has SIGINT ignored
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
@@ -235,11 +303,14 @@ def test_ctrl_c_cancels_the_tasks_and_keeps_the_rows(cluster, tmp_path):
     t0 = time.monotonic()
     rows = read_results(out)
     assert len(rows) >= 4 and all(r["status"] == "ok" for r in rows)
+    assert busy, "no long run executed at the Ctrl-C"
+    # bounds for a loaded machine (the release took more than 20 s beside a wheel build);
+    # what tells a cancel from a run that ends is its worker's death, not the time
+    while not all(gone(pid) for pid in busy) and time.monotonic() - t0 < 60:
+        time.sleep(0.1)
+    assert all(gone(pid) for pid in busy), busy
     total = ray.cluster_resources()["CPU"]
-    # a 1200 s run takes ten times a 120 s one (4 to 8 s here), far more than the 20 s given
-    # to the cancel: only a cancel frees its CPU in time (a worker busy with another test
-    # file under pytest-xdist made the release take more than 4 s)
-    while ray.available_resources().get("CPU", 0) < total and time.monotonic() - t0 < 20:
+    while ray.available_resources().get("CPU", 0) < total and time.monotonic() - t0 < 60:
         time.sleep(0.1)
     assert ray.available_resources().get("CPU", 0) == total
     assert len(read_results(out)) == len(rows)
