@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from .kernels import control_kernel, limit_kernel, njit
+from .kernels import control_rows, control_scratch, limit_kernel, njit
 
 __all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
            "batch_local_law_kernel", "batch_consensus_kernel", "batch_reward_kernel",
@@ -173,7 +173,8 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
 
     A follower's law runs in its own frame, at the origin, with its sensed robots at
     ``rel`` (virtual rows that sense nobody); an informed robot's at p* - ``goal_rel``.
-    One :func:`rendezvous.core.kernels.control_kernel` call per world.
+    One :func:`rendezvous.core.kernels.control_rows` call per world (``control_kernel``'s
+    law, its work arrays made once per call).
 
     Args:
       lo, hi: the worlds of this call.
@@ -191,6 +192,7 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
     td = np.empty(n)
     te = np.empty(n)
     tdd = np.empty(n)
+    gg, hg, gc, hc, g, hs = control_scratch()  # once, not once a world (control_rows)
     for b in range(lo, hi):
         for i in range(n):
             if informed[i]:
@@ -210,9 +212,9 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
                 pose[v, 1] = oy + rel[b, i, s, 1]
                 nm[i, s] = in_set[b, i, s]
                 cm[i, s] = col[b, i, s]
-        control_kernel(pose, inf_v, idx, nm, cm, kv, kw, goal_x, goal_y, goal_theta, r_sense,
-                       delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
-                       deadband, out_cmd, out_phi, grad, td, te, tdd)
+        control_rows(pose, inf_v, idx, nm, cm, kv, kw, goal_x, goal_y, goal_theta, r_sense,
+                     delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
+                     deadband, out_cmd, out_phi, grad, td, te, tdd, gg, hg, gc, hc, g, hs)
         for i in range(n):
             cmd[b, i, 0] = out_cmd[i, 0]
             cmd[b, i, 1] = out_cmd[i, 1]

@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = ["njit", "typed_list", "typed_list_set", "all_finite", "chassis_poses", "tilt_kernel",
            "driver_tick", "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
+           "control_rows", "control_scratch",
            "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
@@ -296,16 +297,33 @@ def control_kernel(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x
     The law runs for the rows of ``cmd``: with fewer rows than ``pose`` (the first ones),
     the other rows of ``pose`` are only neighbours (virtual rows of measured offsets).
     """
+    gg, hg, gc, hc, g, hs = control_scratch()
+    control_rows(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x, goal_y,
+                 goal_theta, r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side,
+                 step_dt, deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot, gg, hg, gc,
+                 hc, g, hs)
+
+
+@njit
+def control_scratch():
+    """The work arrays of :func:`control_rows`: (2,), (2, 2), (2,), (2, 2), (2,), (2, 2)."""
+    return (np.empty(2), np.empty((2, 2)), np.empty(2), np.empty((2, 2)), np.empty(2),
+            np.empty((2, 2)))
+
+
+@njit
+def control_rows(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x, goal_y,
+                 goal_theta, r_sense, delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side,
+                 step_dt, deadband, cmd, phi, grad, theta_d, theta_err, theta_d_dot, gg, hg, gc,
+                 hc, g, hs):
+    """:func:`control_kernel` with its work arrays given (:func:`control_scratch`; their
+    contents on entry do not matter): a loop over many worlds makes them once, not once
+    a world (numba's allocations do not scale over threads: two threads that allocate
+    take turns)."""
     n = cmd.shape[0]
     m = nbr_idx.shape[1]
     cth = math.cos(goal_theta)
     sth = math.sin(goal_theta)
-    gg = np.empty(2)
-    hg = np.empty((2, 2))
-    gc = np.empty(2)
-    hc = np.empty((2, 2))
-    g = np.empty(2)
-    hs = np.empty((2, 2))
     for i in range(n):
         px = pose[i, 0]
         py = pose[i, 1]
