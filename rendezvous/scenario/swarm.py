@@ -164,6 +164,22 @@ def _last_in(head, cell):
     return head[cell] if cell in head else -1
 
 
+@njit(inline=True)
+def _free(pos, head, below, cx, cy, kx, ky, clear2):
+    """Whether no placed robot of the 3 x 3 cells around cell (kx, ky) is closer to
+    (cx, cy) than the clearance (its square ``clear2``)."""
+    for ix in range(kx - 1, kx + 2):
+        for iy in range(ky - 1, ky + 2):
+            k = _last_in(head, ix * _CELL_SHIFT + iy)
+            while k >= 0:
+                dx = pos[k, 0] - cx
+                dy = pos[k, 1] - cy
+                if dx * dx + dy * dy < clear2:
+                    return False
+                k = below[k]
+    return True
+
+
 @njit
 def grow_compiled(n, rng, clear, spacing_min_m, spacing_max_m):
     """:func:`grow_python` in compiled code: the same arguments, draws and results.
@@ -196,22 +212,7 @@ def grow_compiled(n, rng, clear, spacing_min_m, spacing_max_m):
         cy = pos[par, 1] + dist * math.sin(ang)
         kx = math.floor(cx / clear)
         ky = math.floor(cy / clear)
-        free = True
-        for ix in range(kx - 1, kx + 2):
-            for iy in range(ky - 1, ky + 2):
-                k = _last_in(head, ix * _CELL_SHIFT + iy)
-                while k >= 0:
-                    dx = pos[k, 0] - cx
-                    dy = pos[k, 1] - cy
-                    if dx * dx + dy * dy < clear2:
-                        free = False
-                        break
-                    k = below[k]
-                if not free:
-                    break
-            if not free:
-                break
-        if free:
+        if _free(pos, head, below, cx, cy, kx, ky, clear2):
             pos[placed, 0] = cx
             pos[placed, 1] = cy
             parents[placed] = par
