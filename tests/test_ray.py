@@ -85,19 +85,31 @@ def cluster():
     c.shutdown()
 
 
-def when_rows(out: Path, n: int, action, timeout_s: float = 120.0) -> threading.Thread:
-    """Run ``action(rows_seen)`` in a thread once ``out``'s table has ``n`` lines."""
+def when(poll, action, timeout_s: float = 120.0, every_s: float = 0.05) -> threading.Thread:
+    """Run ``action(value)`` in a thread once ``poll()`` returns a value other than None
+    (asked every ``every_s``, for ``timeout_s`` at most)."""
     def watch():
-        path = out / RESULTS_JSONL
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if path.exists() and len(path.read_bytes().splitlines()) >= n:
-                action(len(path.read_bytes().splitlines()))
+            value = poll()
+            if value is not None:
+                action(value)
                 return
-            time.sleep(0.05)
+            time.sleep(every_s)
     t = threading.Thread(target=watch, daemon=True)
     t.start()
     return t
+
+
+def when_rows(out: Path, n: int, action, timeout_s: float = 120.0) -> threading.Thread:
+    """Run ``action(rows_seen)`` in a thread once ``out``'s table has ``n`` lines."""
+    path = out / RESULTS_JSONL
+
+    def rows():
+        seen = len(path.read_bytes().splitlines()) if path.exists() else 0
+        return seen if seen >= n else None
+
+    return when(rows, action, timeout_s)
 
 
 def sweep_tasks(spec):
@@ -157,19 +169,15 @@ def running_on(node) -> list[tuple[int, float]]:
 def when_running(node, cpu_s: float, action, timeout_s: float = 120.0) -> threading.Thread:
     """Run ``action()`` in a thread once a worker of ``node`` has computed ``cpu_s`` CPU
     seconds of a task (its CPU time counted from when it was first seen executing one)."""
-    def watch():
-        first: dict[int, float] = {}
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for pid, cpu in running_on(node):
-                first.setdefault(pid, cpu)
-                if cpu - first[pid] >= cpu_s:
-                    action()
-                    return
-            time.sleep(0.02)
-    t = threading.Thread(target=watch, daemon=True)
-    t.start()
-    return t
+    first: dict[int, float] = {}
+
+    def busy():
+        for pid, cpu in running_on(node):
+            if cpu - first.setdefault(pid, cpu) >= cpu_s:
+                return pid
+        return None
+
+    return when(busy, lambda _pid: action(), timeout_s, every_s=0.02)
 
 
 def test_same_rows_on_process_and_ray_and_run_dirs_on_every_node(cluster, tmp_path,
