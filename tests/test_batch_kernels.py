@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rendezvous.core.batch_kernels import (
+    LAW_BLOCK,
     batch_consensus_kernel,
     batch_limit_kernel,
     batch_local_law_kernel,
@@ -17,6 +18,7 @@ from rendezvous.core.batch_kernels import (
     wrap_kernel,
 )
 from rendezvous.core.batch_sensing import (
+    SENSE_BLOCK,
     STREAMS,
     batch_delay_kernel,
     batch_measure_kernel,
@@ -129,7 +131,7 @@ def test_sense_kernel_matches_sensing_switch_and_local_view(topology, scope, k):
     name = "paper-tree" if topology == "tree" else "paper"
     sc = load_scenario(name, overrides=[f"collision_scope={scope}"])
     n = sc.n
-    b, steps = 6, 120
+    b, steps = SENSE_BLOCK + 2, 120  # two blocks of worlds, the second partial
     rng = np.random.default_rng(1)
     traj = _random_walk(rng, b, n, steps, spread=2.0)
     traj[:, 0, 0, :2] = np.linspace([4.0, 0.0], [0.5, 0.0], steps)  # world 0: switch goes off
@@ -140,11 +142,12 @@ def test_sense_kernel_matches_sensing_switch_and_local_view(topology, scope, k):
     tp = sc.tree_pairs()
     if len(tp):
         tree[tp[:, 0], tp[:, 1]] = True
-    refs = [(Sensing(n=n, informed=np.zeros(n, bool), topology=sc.topology, tree_pairs=tp,
-                     collision_scope=scope, radius_m=c.sensing_radius_m,
-                     hysteresis_m=c.hysteresis_m),
-             AvoidanceSwitch(goal_xy=(g.x_m, g.y_m), switch_radius_m=c.switch_radius_m,
-                             informed=informed)) for _ in range(b)]
+    refs = {w: (Sensing(n=n, informed=np.zeros(n, bool), topology=sc.topology, tree_pairs=tp,
+                        collision_scope=scope, radius_m=c.sensing_radius_m,
+                        hysteresis_m=c.hysteresis_m),
+                AvoidanceSwitch(goal_xy=(g.x_m, g.y_m), switch_radius_m=c.switch_radius_m,
+                                informed=informed))
+            for w in (0, 1, 2, 3, 4, 5, b - 2, b - 1)}  # the worlds compared
     state = _sense_state(b, n)
     rel, mask, in_set = np.empty((b, n, k, 2)), np.empty((b, n, k)), np.empty((b, n, k))
     goal_rel, heading, inf_out, avoid_out = (np.empty((b, n, 3)), np.empty((b, n)),
@@ -153,13 +156,14 @@ def test_sense_kernel_matches_sensing_switch_and_local_view(topology, scope, k):
     hyst_kept = switched = truncated = 0
     for t in range(steps):
         pose = np.ascontiguousarray(traj[t])
-        batch_sense_kernel(0, b, pose, pose, np.ones(b, bool), *_sense_args(sc),
-                           np.zeros((1, 5, 4), np.uint64), *state, heading, rel, mask, in_set,
-                           goal_rel, inf_out, avoid_out)
+        for lo, hi in ((0, 5), (5, b)):  # two chunks, as two threads take them
+            batch_sense_kernel(lo, hi, pose, pose, np.ones(b, bool), *_sense_args(sc),
+                               np.zeros((1, 5, 4), np.uint64), *state, heading, rel, mask,
+                               in_set, goal_rel, inf_out, avoid_out)
         np.testing.assert_array_equal(heading, pose[:, :, 2])
         np.testing.assert_array_equal(inf_out, np.broadcast_to(informed, (b, n)))
         np.testing.assert_array_equal(avoid_out, np.broadcast_to(avoid[:, None], (b, n)))
-        for w, (sensing, switch) in enumerate(refs):
+        for w, (sensing, switch) in refs.items():
             on = switch.update(pose[w, :, :2])
             graph = sensing.update(pose[w, :, :2])
             view = local_view(pose[w], graph, on, team, max_neighbours=k)
@@ -215,21 +219,25 @@ FAULTS = {
 }
 
 
-def _sense_step(sc, b, k, state, streams, ring, count, pose, *, rows_a=None, round_trip=False):
-    """One measured + sensed step of the kernels; the observation arrays."""
+def _sense_step(sc, b, k, state, streams, ring, count, pose, *, rows_a=None, round_trip=False,
+                worlds=None, chunks=None):
+    """One measured + sensed step of the kernels (the ``worlds`` that sense, default all, in
+    ``chunks`` [(lo, hi), ...], default one); the observation arrays."""
     sp = sc.perturbations.sensing
     n = sc.n
+    worlds = np.ones(b, bool) if worlds is None else worlds
     seen = np.empty_like(pose)
-    batch_measure_kernel(0, b, pose, np.ones(b, bool), ring, count, sp.heading_noise_rad,
-                         streams, seen)
     out = {"heading": np.empty((b, n)), "rel": np.empty((b, n, k, 2)),
            "mask": np.empty((b, n, k)), "in_set": np.empty((b, n, k)),
            "goal_rel": np.empty((b, n, 3)), "informed": np.empty((b, n)),
            "avoid": np.empty((b, n))}
-    batch_sense_kernel(0, b, pose, seen, np.ones(b, bool),
-                       *_sense_args(sc, rows_a=rows_a, round_trip=round_trip), streams, *state,
-                       out["heading"], out["rel"], out["mask"], out["in_set"], out["goal_rel"],
-                       out["informed"], out["avoid"])
+    for lo, hi in chunks or [(0, b)]:
+        batch_measure_kernel(lo, hi, pose, worlds, ring, count, sp.heading_noise_rad, streams,
+                             seen)
+        batch_sense_kernel(lo, hi, pose, seen, worlds,
+                           *_sense_args(sc, rows_a=rows_a, round_trip=round_trip), streams,
+                           *state, out["heading"], out["rel"], out["mask"], out["in_set"],
+                           out["goal_rel"], out["informed"], out["avoid"])
     return out, seen
 
 
@@ -237,15 +245,18 @@ def _sense_step(sc, b, k, state, streams, ring, count, pose, *, rows_a=None, rou
 def test_faulty_sensing_and_delays_match_the_pipeline(faults):
     """Every robot sensing (the environments' pipeline: ``sense_informed=True``), every row on
     the run's streams: the kernels give Pipeline.sense + local_view and Pipeline.act, world
-    by world, bit for bit, through noise, loss, held values, delays and the switch."""
+    by world, bit for bit, through noise, loss, held values, delays and the switch. Two
+    blocks of worlds (the second partial) in two chunks; each world skips one step in 9
+    (it senses only at the others); the first 5 and the last 3 are compared."""
     name = "paper-tree" if "tree" in faults else "paper"
     sc = load_scenario(name, overrides=FAULTS[faults])
     sp = sc.perturbations.sensing
-    n, b, steps = sc.n, 5, 150
+    n, b, steps = sc.n, SENSE_BLOCK + 5, 150
     k = 3 if "tree" in faults else n - 1  # the K-nearest rule on measured distances
     seeds = [40 + w for w in range(b)]
-    pipes = [Pipeline(sc, rng=np.random.default_rng(s), policy=None, sense_informed=True,
-                      limits=False) for s in seeds]
+    checked = [0, 1, 2, 3, 4, b - 3, b - 2, b - 1]
+    pipes = {w: Pipeline(sc, rng=np.random.default_rng(seeds[w]), policy=None,
+                         sense_informed=True, limits=False) for w in checked}
     team = Team.of(sc)
     rng = np.random.default_rng(5)
     traj = _random_walk(rng, b, n, steps, spread=2.0)
@@ -259,13 +270,20 @@ def test_faulty_sensing_and_delays_match_the_pipeline(faults):
     held_used = lost = 0
     prev = [{} for _ in range(b)]
     c = sc.constants
+    skipped = 0
     for t in range(steps):
         pose = np.ascontiguousarray(traj[t])
-        out, seen = _sense_step(sc, b, k, state, streams, ring, count, pose)
+        worlds = (np.arange(b) + t) % 9 != 4
+        out, seen = _sense_step(sc, b, k, state, streams, ring, count, pose, worlds=worlds,
+                                chunks=[(0, 3), (3, b)])
         cmd = rng.normal(size=(b, n, 2))
         applied = np.empty_like(cmd)
         batch_delay_kernel(0, b, cmd, queue, qcount, applied)
-        for w, pipe in enumerate(pipes):
+        for w, pipe in pipes.items():
+            if not worlds[w]:
+                np.testing.assert_array_equal(applied[w], pipe.act(cmd[w]))
+                skipped += 1
+                continue
             obs = pipe.sense(pose[w].copy(), 0.02 * t)
             view = obs.local(k)
             np.testing.assert_array_equal(seen[w], obs.pose)
@@ -288,6 +306,7 @@ def test_faulty_sensing_and_delays_match_the_pipeline(faults):
             sensed[g.pairs[:, 0], g.pairs[:, 1]] = True
             lost += int(np.sum(near & ~sensed))
     assert not state[3][0]  # the switch went off in world 0
+    assert skipped > 0
     assert (held_used > 0) == (sp.dropout_mode == "hold" and sp.position_noise_m > 0)
     if sp.position_noise_m == 0:  # exact distances: a robot within R missing was lost
         assert (lost > 0) == (sp.dropout_probability > 0)
@@ -368,7 +387,8 @@ def _views(sc, rng, b, k):
 ])
 def test_local_law_kernel_matches_navigation_function(name, overrides):
     sc = load_scenario(name, overrides=overrides)
-    n, k, b = sc.n, sc.n - 1, 8
+    # two blocks of worlds, the second partial, in two chunks (as two threads call it)
+    n, k, b = sc.n, sc.n - 1, LAW_BLOCK + 7
     rng = np.random.default_rng(2)
     pose, rel, mask, in_set, goal_rel, avoid = _views(sc, rng, b, k)
     heading = np.ascontiguousarray(pose[:, :, 2])
@@ -376,13 +396,15 @@ def test_local_law_kernel_matches_navigation_function(name, overrides):
     col = np.ascontiguousarray(sensed & avoid[:, None, None])
     k_v = np.broadcast_to(sc.k_v(), (b, n)) * rng.uniform(0.5, 2.0, (b, n))
     k_w = np.broadcast_to(sc.k_w(), (b, n)) * rng.uniform(0.5, 2.0, (b, n))
-    cmd, phi = np.empty((b, n, 2)), np.empty((b, n))
-    batch_local_law_kernel(0, b, heading, rel, np.ascontiguousarray(in_set), col, goal_rel,
-                           sc.informed(), np.ascontiguousarray(k_v), np.ascontiguousarray(k_w),
-                           *_kernel_constants(sc.control_params()), cmd, phi)
+    cmd, phi = np.full((b, n, 2), np.nan), np.full((b, n), np.nan)
+    for lo, hi in ((0, 30), (30, b)):
+        batch_local_law_kernel(lo, hi, heading, rel, np.ascontiguousarray(in_set), col,
+                               goal_rel, sc.informed(), np.ascontiguousarray(k_v),
+                               np.ascontiguousarray(k_w), *_kernel_constants(sc.control_params()),
+                               cmd, phi)
     team = Team.of(sc)
     for w in range(b):
-        for compiled in (True, False):
+        for compiled in (True, False) if w % 8 == 0 else (True,):
             nf = NavigationFunction(sc, compiled=compiled)
             nf.k_v, nf.k_w = k_v[w].copy(), k_w[w].copy()
             view = LocalView(heading=heading[w], rel=rel[w], mask=mask[w], in_set=in_set[w],

@@ -25,6 +25,9 @@ FAULTS = {
         "perturbations.sensing.delay_steps=3", "perturbations.actuation.delay_steps=2"],
     "dropout absent, delay": ["perturbations.sensing.dropout_probability=0.01",
                               "perturbations.sensing.delay_steps=1"],
+    # exact offsets, some held: a world measures inexactly at the steps it holds a value
+    "hold, no noise": ["perturbations.sensing.dropout_probability=0.2",
+                       'perturbations.sensing.dropout_mode="hold"'],
 }
 
 

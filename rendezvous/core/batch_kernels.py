@@ -40,7 +40,7 @@ from .kernels import control_rows, control_scratch, limit_kernel, njit
 
 __all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
            "batch_local_law_kernel", "batch_consensus_kernel", "batch_reward_kernel",
-           "TERMINATION_CODES", "wrap_kernel", "neighbour_row_buffers"]
+           "TERMINATION_CODES", "wrap_kernel", "neighbour_row_buffers", "LAW_BLOCK"]
 
 TERMINATION_CODES = ("", "edge", "collision", "time_limit")
 """Termination reason by code (0: none, 1: an initial edge reached R, 2: two bodies overlap
@@ -139,30 +139,39 @@ def batch_unicycle_kernel(lo, hi, pose, cmd, dt, out, finite):
 
 
 @njit
-def neighbour_row_buffers(n, k, informed):
-    """The law's inputs in :func:`rendezvous.policies.base.neighbour_rows`' layout: N
-    robots' rows, then K virtual rows per robot (row N + i K + s: robot i's slot s) that
-    only robot i's neighbour list points at and that sense nobody.
+def neighbour_row_buffers(n, k, informed, worlds=1):
+    """The law's inputs in :func:`rendezvous.policies.base.neighbour_rows`' layout, for
+    ``worlds`` W worlds side by side: the W N robots' rows (row w N + i: world w's robot
+    i), then K virtual rows per robot (row W N + (w N + i) K + s: its slot s) that only
+    that robot's neighbour list points at and that sense nobody. With W = 1 this is one
+    world's layout: N rows, then row N + i K + s.
 
     Returns:
-      pose (N + N K, 3) zeros; informed (N + N K,) bool (the robots' flags, then False);
-      nbr_idx (N + N K, K) (robot i: its virtual rows; virtual rows: themselves);
-      nbr_mask, col_mask (N + N K, K) False; k_v, k_w (N + N K,) zeros: the caller fills
-      the robots' rows, the virtual rows' positions and the masks.
+      pose (W (N + N K), 3) zeros; informed (W (N + N K),) bool (the robots' flags, then
+      False); nbr_idx (W (N + N K), K) (a robot: its virtual rows; virtual rows:
+      themselves); nbr_mask, col_mask (W (N + N K), K) False; k_v, k_w (W (N + N K),)
+      zeros: the caller fills the robots' rows, the virtual rows' positions and the masks.
     """
-    rows = n + n * k
+    robots = worlds * n
+    rows = robots + robots * k
     pose = np.zeros((rows, 3))
     inf = np.zeros(rows, dtype=np.bool_)
     idx = np.empty((rows, k), dtype=np.intp)
     for r in range(rows):
         for s in range(k):
             idx[r, s] = r
-    for i in range(n):
-        inf[i] = informed[i]
+    for r in range(robots):
+        inf[r] = informed[r % n]
         for s in range(k):
-            idx[i, s] = n + i * k + s
+            idx[r, s] = robots + r * k + s
     return (pose, inf, idx, np.zeros((rows, k), dtype=np.bool_),
             np.zeros((rows, k), dtype=np.bool_), np.zeros(rows), np.zeros(rows))
+
+
+LAW_BLOCK = 64
+"""Worlds of one :func:`rendezvous.core.kernels.control_rows` call in
+:func:`batch_local_law_kernel` (a call's fixed cost, its arrays' reference counts, is
+paid once for them)."""
 
 
 @njit(nogil=True)
@@ -173,8 +182,10 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
 
     A follower's law runs in its own frame, at the origin, with its sensed robots at
     ``rel`` (virtual rows that sense nobody); an informed robot's at p* - ``goal_rel``.
-    One :func:`rendezvous.core.kernels.control_rows` call per world (``control_kernel``'s
-    law, its work arrays made once per call).
+    One :func:`rendezvous.core.kernels.control_rows` call per :data:`LAW_BLOCK` worlds,
+    side by side in :func:`neighbour_row_buffers`' layout (``control_kernel``'s law:
+    each row's result depends on its own row and its neighbours' only, so on its world
+    only).
 
     Args:
       lo, hi: the worlds of this call.
@@ -185,40 +196,49 @@ def batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, informed
       cmd: (B, N, 2) (v, omega) before any limit, written. phi: (B, N), written.
     """
     n, k = rel.shape[1], rel.shape[2]
-    pose, inf_v, idx, nm, cm, kv, kw = neighbour_row_buffers(n, k, informed)
-    out_cmd = np.empty((n, 2))  # the law of the N robots' rows (the others are neighbours)
-    out_phi = np.empty(n)
-    grad = np.empty((n, 2))
-    td = np.empty(n)
-    te = np.empty(n)
-    tdd = np.empty(n)
-    gg, hg, gc, hc, g, hs = control_scratch()  # once, not once a world (control_rows)
-    for b in range(lo, hi):
-        for i in range(n):
-            if informed[i]:
-                ox = goal_x - goal_rel[b, i, 0]
-                oy = goal_y - goal_rel[b, i, 1]
-            else:
-                ox = 0.0
-                oy = 0.0
-            pose[i, 0] = ox
-            pose[i, 1] = oy
-            pose[i, 2] = heading[b, i]
-            kv[i] = k_v[b, i]
-            kw[i] = k_w[b, i]
-            for s in range(k):
-                v = n + i * k + s
-                pose[v, 0] = ox + rel[b, i, s, 0]
-                pose[v, 1] = oy + rel[b, i, s, 1]
-                nm[i, s] = in_set[b, i, s]
-                cm[i, s] = col[b, i, s]
+    w_max = max(1, min(LAW_BLOCK, hi - lo))
+    robots = w_max * n
+    pose, inf_v, idx, nm, cm, kv, kw = neighbour_row_buffers(n, k, informed, w_max)
+    out_cmd = np.empty((robots, 2))  # the law of the robots' rows (the others are neighbours)
+    out_phi = np.empty(robots)
+    grad = np.empty((robots, 2))
+    td = np.empty(robots)
+    te = np.empty(robots)
+    tdd = np.empty(robots)
+    gg, hg, gc, hc, g, hs = control_scratch()  # once, not once a call (control_rows)
+    for b0 in range(lo, hi, w_max):
+        b1 = min(b0 + w_max, hi)
+        for b in range(b0, b1):
+            for i in range(n):
+                r = (b - b0) * n + i
+                if informed[i]:
+                    ox = goal_x - goal_rel[b, i, 0]
+                    oy = goal_y - goal_rel[b, i, 1]
+                else:
+                    ox = 0.0
+                    oy = 0.0
+                pose[r, 0] = ox
+                pose[r, 1] = oy
+                pose[r, 2] = heading[b, i]
+                kv[r] = k_v[b, i]
+                kw[r] = k_w[b, i]
+                for s in range(k):
+                    v = robots + r * k + s
+                    pose[v, 0] = ox + rel[b, i, s, 0]
+                    pose[v, 1] = oy + rel[b, i, s, 1]
+                    nm[r, s] = in_set[b, i, s]
+                    cm[r, s] = col[b, i, s]
+        m = (b1 - b0) * n  # the rows of the block's robots (the first ones)
         control_rows(pose, inf_v, idx, nm, cm, kv, kw, goal_x, goal_y, goal_theta, r_sense,
                      delta1, delta2, alpha, eps_nh, r_work, k1, k2, dipole_side, step_dt,
-                     deadband, out_cmd, out_phi, grad, td, te, tdd, gg, hg, gc, hc, g, hs)
-        for i in range(n):
-            cmd[b, i, 0] = out_cmd[i, 0]
-            cmd[b, i, 1] = out_cmd[i, 1]
-            phi[b, i] = out_phi[i]
+                     deadband, out_cmd[:m], out_phi[:m], grad[:m], td[:m], te[:m], tdd[:m],
+                     gg, hg, gc, hc, g, hs)
+        for b in range(b0, b1):
+            for i in range(n):
+                r = (b - b0) * n + i
+                cmd[b, i, 0] = out_cmd[r, 0]
+                cmd[b, i, 1] = out_cmd[r, 1]
+                phi[b, i] = out_phi[r]
 
 
 @njit(nogil=True)

@@ -49,6 +49,9 @@ from .streams import next_double_words, normal, normal_words
 __all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "sense_pairs",
            "sqrt_below", "STREAMS"]
 
+SENSE_BLOCK = 64
+"""Worlds of one :func:`sense_pairs` call in :func:`batch_sense_kernel`."""
+
 STREAMS = ("sensing.heading", "sensing.position", "sensing.dropout",
            "sensing.position.informed", "sensing.dropout.informed")
 """The sub-streams of a world's ``streams`` rows (:mod:`rendezvous.core.streams` states):
@@ -105,119 +108,129 @@ def sqrt_below(d2, r):
     return math.sqrt(d2) < r
 
 
-@njit(inline=True)
-def sense_pairs(b, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, hold, streams,
-                sb, active, held, held_rel, hb, d2m, cnt, js, mx, my):
-    """Who each sensing row of one world senses now, and where it measures them.
+@njit
+def sense_pairs(b0, b1, worlds, p, rows, rows_a, radius, hysteresis, reach, noise, dropout, hold,
+                streams, active, held, held_rel, d2m, cnt, js, mx, my, exact):
+    """Who each sensing row of the worlds ``[b0, b1)`` senses now, and where it measures them.
 
     Row i (``rows[i]``) senses j (increasing j) as :class:`~rendezvous.core.sensing.Sensing`
     decides: exact, d_ij < R or d_ij < R + h with j sensed at the last update; with faults
     (``noise`` or ``dropout`` > 0), as the module docstring says, row i drawing from the
-    ``*_a`` states (``rows_a[i]``) or the ``*_b`` ones.
+    ``*_a`` states (``rows_a[i]``) or the ``*_b`` ones. One call takes a block of worlds,
+    not one (a call's fixed cost, its arrays' reference counts, is paid once for them).
 
     Args:
-      b: the world. p: (B, N, >= 2) measured positions, m. rows, rows_a: (N,) bool.
+      b0, b1: the worlds; worlds: (B,) bool, those of them that sense now (the others are
+        not touched). p: (B, N, >= 2) measured positions, m. rows, rows_a: (N,) bool.
       radius, hysteresis, reach, noise, dropout, hold: as :func:`batch_sense_kernel`.
-      streams: (B', S, 4) uint64 stream states (:data:`STREAMS`), row ``sb`` the world's,
-        advanced when drawn.
-      active: (B, N, N) bool memory; held (B', N, N) bool, held_rel (B', N, N, 2), row
-        ``hb`` the world's (``hold``): updated.
-      d2m: (N, N) scratch. cnt: (N,) int, js: (N, N) int, mx, my: (N, N): written, row i's
-        ``cnt[i]`` sensed robots ``js[i, :cnt[i]]`` at measured offsets (mx, my), m.
-
-    Returns:
-      Whether every ``rows_a`` row measured exactly (no noise, no held value).
+      streams: (B', S, 4) uint64 stream states (:data:`STREAMS`): world b's row b, or row 0
+        when B' = 1; advanced when drawn.
+      active: (B, N, N) bool memory; held (B', N, N) bool, held_rel (B', N, N, 2), world
+        b's row b (``hold``; else not read): updated.
+      d2m: (N, N) scratch. cnt: (W, N) int, js: (W, N, N) int, mx, my: (W, N, N), W >=
+        b1 - b0: written, world b's row b - b0: its row i's ``cnt[b - b0, i]`` sensed
+        robots ``js[b - b0, i, :cnt[b - b0, i]]`` at measured offsets (mx, my), m.
+      exact: (W,) bool, written: whether every ``rows_a`` row of world b measured
+        exactly (no noise, no held value).
     """
     n = p.shape[1]
     faulty = noise > 0.0 or dropout > 0.0
     big = radius + hysteresis
-    for i in range(n):  # squared distances, each pair once (they are symmetric)
-        for j in range(i + 1, n):
-            dx = p[b, i, 0] - p[b, j, 0]
-            dy = p[b, i, 1] - p[b, j, 1]
-            d2 = dx * dx + dy * dy
-            d2m[i, j] = d2
-            d2m[j, i] = d2
     reach2 = reach * reach
-    if not faulty:  # the exact rule: the common case, kept tight
+    for b in range(b0, b1):
+        if not worlds[b]:
+            continue
+        w = b - b0
+        sb = b if streams.shape[0] > 1 else 0
+        hb = b if hold else 0
+        for i in range(n):  # squared distances, each pair once (they are symmetric)
+            for j in range(i + 1, n):
+                dx = p[b, i, 0] - p[b, j, 0]
+                dy = p[b, i, 1] - p[b, j, 1]
+                d2 = dx * dx + dy * dy
+                d2m[i, j] = d2
+                d2m[j, i] = d2
+        if not faulty:  # the exact rule: the common case, kept tight
+            for i in range(n):
+                c = 0
+                if rows[i]:
+                    for j in range(n):
+                        if j == i:
+                            continue
+                        d2 = d2m[i, j]
+                        keep = d2 < reach2 and ((hysteresis > 0.0 and active[b, i, j])
+                                                or sqrt_below(d2, radius))
+                        active[b, i, j] = keep
+                        if keep:
+                            js[w, i, c] = j
+                            mx[w, i, c] = p[b, j, 0] - p[b, i, 0]
+                            my[w, i, c] = p[b, j, 1] - p[b, i, 1]
+                            c += 1
+                cnt[w, i] = c
+            exact[w] = True
+            continue
+        exact_w = noise == 0.0
         for i in range(n):
             c = 0
-            if rows[i]:
-                for j in range(n):
-                    if j == i:
-                        continue
-                    d2 = d2m[i, j]
-                    keep = d2 < reach2 and ((hysteresis > 0.0 and active[b, i, j])
-                                            or sqrt_below(d2, radius))
-                    active[b, i, j] = keep
-                    if keep:
-                        js[i, c] = j
-                        mx[i, c] = p[b, j, 0] - p[b, i, 0]
-                        my[i, c] = p[b, j, 1] - p[b, i, 1]
-                        c += 1
-            cnt[i] = c
-        return True
-    exact = noise == 0.0
-    for i in range(n):
-        c = 0
-        if not rows[i]:
-            cnt[i] = 0
-            continue
-        g = 1 if rows_a[i] else 3  # row i's position noise state
-        gd = g + 1  # and its dropout state
-        # the states' words in locals for the row (registers), written back after it
-        g_hi, g_lo, g_ih, g_il = streams[sb, g, 0], streams[sb, g, 1], streams[sb, g, 2], \
-            streams[sb, g, 3]
-        d_hi, d_lo, d_ih, d_il = streams[sb, gd, 0], streams[sb, gd, 1], streams[sb, gd, 2], \
-            streams[sb, gd, 3]
-        for j in range(n):
-            if j == i:
+            if not rows[i]:
+                cnt[w, i] = 0
                 continue
-            d2 = d2m[i, j]
-            if not d2 < reach2:
-                active[b, i, j] = False
+            g = 1 if rows_a[i] else 3  # row i's position noise state
+            gd = g + 1  # and its dropout state
+            # the states' words in locals for the row (registers), written back after it
+            g_hi, g_lo, g_ih, g_il = streams[sb, g, 0], streams[sb, g, 1], streams[sb, g, 2], \
+                streams[sb, g, 3]
+            d_hi, d_lo, d_ih, d_il = streams[sb, gd, 0], streams[sb, gd, 1], streams[sb, gd, 2], \
+                streams[sb, gd, 3]
+            for j in range(n):
+                if j == i:
+                    continue
+                d2 = d2m[i, j]
+                if not d2 < reach2:
+                    active[b, i, j] = False
+                    if hold:
+                        held[hb, i, j] = False
+                    continue
+                rx = p[b, j, 0] - p[b, i, 0]
+                ry = p[b, j, 1] - p[b, i, 1]
+                if noise > 0.0:
+                    ex, g_hi, g_lo = normal_words(g_hi, g_lo, g_ih, g_il, noise)
+                    ey, g_hi, g_lo = normal_words(g_hi, g_lo, g_ih, g_il, noise)
+                    rx = rx + ex
+                    ry = ry + ey
+                m2 = rx * rx + ry * ry  # the measured distance: sqrt(m2)
+                was = active[b, i, j]
+                keep = sqrt_below(m2, radius) or (hysteresis > 0.0 and was
+                                                  and sqrt_below(m2, big))
+                seen_now = keep
+                memory = keep
+                if dropout > 0.0:
+                    u, d_hi, d_lo = next_double_words(d_hi, d_lo, d_ih, d_il)
+                    lost = u < dropout
+                    if lost:
+                        memory = was
+                    seen_now = keep and not lost
+                    if hold and lost and was and held[hb, i, j]:
+                        rx = held_rel[hb, i, j, 0]
+                        ry = held_rel[hb, i, j, 1]
+                        seen_now = True
+                        if rows_a[i]:
+                            exact_w = False
+                active[b, i, j] = memory
                 if hold:
-                    held[hb, i, j] = False
-                continue
-            rx = p[b, j, 0] - p[b, i, 0]
-            ry = p[b, j, 1] - p[b, i, 1]
-            if noise > 0.0:
-                ex, g_hi, g_lo = normal_words(g_hi, g_lo, g_ih, g_il, noise)
-                ey, g_hi, g_lo = normal_words(g_hi, g_lo, g_ih, g_il, noise)
-                rx = rx + ex
-                ry = ry + ey
-            m2 = rx * rx + ry * ry  # the measured distance: sqrt(m2)
-            was = active[b, i, j]
-            keep = sqrt_below(m2, radius) or (hysteresis > 0.0 and was and sqrt_below(m2, big))
-            seen_now = keep
-            memory = keep
-            if dropout > 0.0:
-                u, d_hi, d_lo = next_double_words(d_hi, d_lo, d_ih, d_il)
-                lost = u < dropout
-                if lost:
-                    memory = was
-                seen_now = keep and not lost
-                if hold and lost and was and held[hb, i, j]:
-                    rx = held_rel[hb, i, j, 0]
-                    ry = held_rel[hb, i, j, 1]
-                    seen_now = True
-                    if rows_a[i]:
-                        exact = False
-            active[b, i, j] = memory
-            if hold:
-                held[hb, i, j] = seen_now
+                    held[hb, i, j] = seen_now
+                    if seen_now:
+                        held_rel[hb, i, j, 0] = rx
+                        held_rel[hb, i, j, 1] = ry
                 if seen_now:
-                    held_rel[hb, i, j, 0] = rx
-                    held_rel[hb, i, j, 1] = ry
-            if seen_now:
-                js[i, c] = j
-                mx[i, c] = rx
-                my[i, c] = ry
-                c += 1
-        streams[sb, g, 0], streams[sb, g, 1] = g_hi, g_lo
-        streams[sb, gd, 0], streams[sb, gd, 1] = d_hi, d_lo
-        cnt[i] = c
-    return exact
+                    js[w, i, c] = j
+                    mx[w, i, c] = rx
+                    my[w, i, c] = ry
+                    c += 1
+            streams[sb, g, 0], streams[sb, g, 1] = g_hi, g_lo
+            streams[sb, gd, 0], streams[sb, gd, 1] = d_hi, d_lo
+            cnt[w, i] = c
+        exact[w] = exact_w
 
 
 @njit(nogil=True)
@@ -264,73 +277,79 @@ def batch_sense_kernel(lo, hi, pose, seen, worlds, radius, hysteresis, reach, no
     n = pose.shape[1]
     every = np.ones(n, dtype=np.bool_)
     d2m = np.empty((n, n))
-    cnt = np.zeros(n, dtype=np.int64)
-    js = np.empty((n, max(n, 1)), dtype=np.int64)
-    mx = np.empty((n, max(n, 1)))
-    my = np.empty((n, max(n, 1)))
+    w_max = max(1, min(SENSE_BLOCK, hi - lo))
+    cnt = np.zeros((w_max, n), dtype=np.int64)
+    js = np.empty((w_max, n, max(n, 1)), dtype=np.int64)
+    mx = np.empty((w_max, n, max(n, 1)))
+    my = np.empty((w_max, n, max(n, 1)))
+    exact = np.empty(w_max, dtype=np.bool_)
     k = rel.shape[2]
-    for b in range(lo, hi):
-        if not worlds[b]:
-            continue
-        # the switch reads the true positions of the informed robots
-        if avoidance[b] and switch_radius > 0.0:
-            inside = True
+    for b0 in range(lo, hi, w_max):
+        b1 = min(b0 + w_max, hi)
+        for b in range(b0, b1):
+            # the switch reads the true positions of the informed robots
+            if worlds[b] and avoidance[b] and switch_radius > 0.0:
+                inside = True
+                for i in range(n):
+                    if informed[i]:
+                        ex = pose[b, i, 0] - goal_x
+                        ey = pose[b, i, 1] - goal_y
+                        if not math.sqrt(ex * ex + ey * ey) < switch_radius:
+                            inside = False
+                if inside:
+                    avoidance[b] = False
+        sense_pairs(b0, b1, worlds, seen, every, rows_a, radius, hysteresis, reach, noise,
+                    dropout, hold, streams, active, held, held_rel, d2m, cnt, js, mx, my,
+                    exact)
+        for b in range(b0, b1):
+            if not worlds[b]:
+                continue
+            w = b - b0
+            on = avoidance[b]
+            trip = round_trip and not exact[w]
+            # the local view: the K nearest, in increasing j
             for i in range(n):
+                c = cnt[w, i]
+                slot = 0
+                for q in range(c):
+                    if c > k:
+                        dq = math.sqrt(mx[w, i, q] * mx[w, i, q] + my[w, i, q] * my[w, i, q])
+                        rank = 0
+                        for p in range(c):
+                            dp = math.sqrt(mx[w, i, p] * mx[w, i, p] + my[w, i, p] * my[w, i, p])
+                            if dp < dq or (dp == dq and p < q):
+                                rank += 1
+                        if rank >= k:
+                            continue
+                    j = js[w, i, q]
+                    if trip:
+                        px = seen[b, i, 0]
+                        py = seen[b, i, 1]
+                        rel[b, i, slot, 0] = (px + mx[w, i, q]) - px
+                        rel[b, i, slot, 1] = (py + my[w, i, q]) - py
+                    else:
+                        rel[b, i, slot, 0] = mx[w, i, q]
+                        rel[b, i, slot, 1] = my[w, i, q]
+                    mask[b, i, slot] = 1.0
+                    nb = (not informed[i]) and ((not use_tree) or tree[i, j])
+                    in_set[b, i, slot] = 1.0 if nb else 0.0
+                    slot += 1
+                for s in range(slot, k):  # zero padding
+                    rel[b, i, s, 0] = 0.0
+                    rel[b, i, s, 1] = 0.0
+                    mask[b, i, s] = 0.0
+                    in_set[b, i, s] = 0.0
                 if informed[i]:
-                    ex = pose[b, i, 0] - goal_x
-                    ey = pose[b, i, 1] - goal_y
-                    if not math.sqrt(ex * ex + ey * ey) < switch_radius:
-                        inside = False
-            if inside:
-                avoidance[b] = False
-        on = avoidance[b]
-        exact = sense_pairs(b, seen, every, rows_a, radius, hysteresis, reach, noise, dropout,
-                            hold, streams, b if streams.shape[0] > 1 else 0, active, held,
-                            held_rel, b if hold else 0, d2m, cnt, js, mx, my)
-        trip = round_trip and not exact
-        # the local view: the K nearest, in increasing j
-        for i in range(n):
-            c = cnt[i]
-            slot = 0
-            for q in range(c):
-                if c > k:
-                    dq = math.sqrt(mx[i, q] * mx[i, q] + my[i, q] * my[i, q])
-                    rank = 0
-                    for p in range(c):
-                        dp = math.sqrt(mx[i, p] * mx[i, p] + my[i, p] * my[i, p])
-                        if dp < dq or (dp == dq and p < q):
-                            rank += 1
-                    if rank >= k:
-                        continue
-                j = js[i, q]
-                if trip:
-                    px = seen[b, i, 0]
-                    py = seen[b, i, 1]
-                    rel[b, i, slot, 0] = (px + mx[i, q]) - px
-                    rel[b, i, slot, 1] = (py + my[i, q]) - py
+                    goal_rel[b, i, 0] = goal_x - seen[b, i, 0]
+                    goal_rel[b, i, 1] = goal_y - seen[b, i, 1]
+                    goal_rel[b, i, 2] = wrap_kernel(goal_theta - seen[b, i, 2])
                 else:
-                    rel[b, i, slot, 0] = mx[i, q]
-                    rel[b, i, slot, 1] = my[i, q]
-                mask[b, i, slot] = 1.0
-                nb = (not informed[i]) and ((not use_tree) or tree[i, j])
-                in_set[b, i, slot] = 1.0 if nb else 0.0
-                slot += 1
-            for s in range(slot, k):  # zero padding
-                rel[b, i, s, 0] = 0.0
-                rel[b, i, s, 1] = 0.0
-                mask[b, i, s] = 0.0
-                in_set[b, i, s] = 0.0
-            if informed[i]:
-                goal_rel[b, i, 0] = goal_x - seen[b, i, 0]
-                goal_rel[b, i, 1] = goal_y - seen[b, i, 1]
-                goal_rel[b, i, 2] = wrap_kernel(goal_theta - seen[b, i, 2])
-            else:
-                goal_rel[b, i, 0] = 0.0
-                goal_rel[b, i, 1] = 0.0
-                goal_rel[b, i, 2] = 0.0
-            heading[b, i] = seen[b, i, 2]
-            informed_out[b, i] = 1.0 if informed[i] else 0.0
-            avoid_out[b, i] = 1.0 if on else 0.0
+                    goal_rel[b, i, 0] = 0.0
+                    goal_rel[b, i, 1] = 0.0
+                    goal_rel[b, i, 2] = 0.0
+                heading[b, i] = seen[b, i, 2]
+                informed_out[b, i] = 1.0 if informed[i] else 0.0
+                avoid_out[b, i] = 1.0 if on else 0.0
 
 
 @njit(nogil=True)

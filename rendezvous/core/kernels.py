@@ -247,7 +247,7 @@ def _wrap(a):
     return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
 
 
-@njit
+@njit(inline=True)
 def _ratio(gamma, gg, hg, c, gc, hc, alpha, out_grad, out_hess):
     """phi = gamma / (gamma^alpha + c)^(1/alpha); gradient and Hessian (2,), (2, 2)."""
     if gamma > 0.0:

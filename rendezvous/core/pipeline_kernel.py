@@ -62,13 +62,15 @@ def _faulty_law(seen_pose, on, informed, sense_informed, radius, hysteresis, rea
     for i in range(n):
         rows[i] = not sense_informed[i]
     d2m = np.empty((n, n))
-    cnt = np.zeros(n, dtype=np.int64)
-    js = np.empty((n, max(n, 1)), dtype=np.int64)
-    mx = np.empty((n, max(n, 1)))
-    my = np.empty((n, max(n, 1)))
-    exact = sense_pairs(0, seen_pose.reshape(1, n, 3), rows, every, radius, hysteresis, reach,
-                        noise, dropout, hold, streams, 0, dense, held, held_rel, 0, d2m, cnt,
-                        js, mx, my)
+    cnt1 = np.zeros((1, n), dtype=np.int64)
+    js1 = np.empty((1, n, max(n, 1)), dtype=np.int64)
+    mx1 = np.empty((1, n, max(n, 1)))
+    my1 = np.empty((1, n, max(n, 1)))
+    exact1 = np.empty(1, dtype=np.bool_)
+    sense_pairs(0, 1, np.ones(1, dtype=np.bool_), seen_pose.reshape(1, n, 3), rows, every,
+                radius, hysteresis, reach, noise, dropout, hold, streams, dense, held, held_rel,
+                d2m, cnt1, js1, mx1, my1, exact1)  # one world: the run's
+    cnt, js, mx, my, exact = cnt1[0], js1[0], mx1[0], my1[0], exact1[0]
     width = 1
     for i in range(n):
         width = max(width, cnt[i])
