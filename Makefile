@@ -13,7 +13,7 @@ OUT ?= runs/demo
 # time (module fixtures are built once); TEST_WORKERS=0 runs it in one process.
 TEST_WORKERS ?= 2
 
-.PHONY: demo test lint media clean venv mutation docs
+.PHONY: demo test lint media clean clean-kernels venv mutation docs
 
 venv: $(BASE)
 
@@ -58,5 +58,10 @@ docs: $(DOCS)
 media: $(BASE)
 	$(BIN)/python scripts/make_media.py
 
-clean:
+clean: clean-kernels
 	rm -rf $(VENV) runs build *.egg-info mutants docs/_build docs/jupyter_execute
+
+# numba's kernel caches (docs' Development page): a kernel's cache is checked against its own
+# file only, so after editing a kernel another file calls, remove them all
+clean-kernels:
+	find rendezvous -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) -delete

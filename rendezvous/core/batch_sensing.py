@@ -47,7 +47,7 @@ from .kernels import njit
 from .streams import next_double_words, normal, normal_words
 
 __all__ = ["batch_measure_kernel", "batch_sense_kernel", "batch_delay_kernel", "sense_pairs",
-           "sqrt_below", "STREAMS"]
+           "sqrt_below", "STREAMS", "SENSE_BLOCK"]
 
 SENSE_BLOCK = 64
 """Worlds of one :func:`sense_pairs` call in :func:`batch_sense_kernel`."""
