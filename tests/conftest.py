@@ -1,10 +1,33 @@
+import hashlib
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 # Rendering tests use EGL (Mesa on the CPU here); must be set before mujoco is imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _kernel_cache_dir() -> Path:
+    """numba's cache for this suite: a folder named by a hash of every source file of the
+    package that holds compiled kernels. numba checks a kernel's cache against its own
+    file only, so a kernel calling one of another file (``batch_env_step`` calls the
+    sensing kernels) would keep its old machine code after an edit of the callee's file
+    alone, and the suite would test the old code (docs: Development). Any edit of such a
+    file gives a new folder: everything compiles anew, once."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted((root / "rendezvous").rglob("*.py")):
+        text = f.read_bytes()
+        if b"njit" in text:
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + text + b"\0")
+    return root / ".pytest_cache" / "numba" / h.hexdigest()[:16]
+
+
+# before numba is imported (it reads the variable then); subprocesses inherit it
+if "NUMBA_CACHE_DIR" not in os.environ:
+    os.environ["NUMBA_CACHE_DIR"] = str(_kernel_cache_dir())
 
 # Hypothesis (tests/test_fuzz.py): `make test` runs the "rendezvous" profile, a few hundred
 # examples per target from a fixed seed and no example database (the same examples every
