@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rendezvous.core.batch_env import clip_value
 from rendezvous.core.batch_kernels import (
     LAW_BLOCK,
     batch_consensus_kernel,
@@ -90,6 +91,22 @@ def test_wrap_kernel_is_wrap_angle():
         want = wrap_angle(a)
     np.testing.assert_array_equal(got, want)
     assert np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_clip_value_is_numpys_clip():
+    """The step kernel's clip against ``np.clip`` on arrays: NaN, signed zeros and
+    infinities as values and as bounds, a box with lo > hi, values at the bounds."""
+    import itertools
+
+    special = [np.nan, -np.inf, np.inf, -0.0, 0.0, -2.84, 2.84, -0.22, 0.22, 5e-324]
+    x, lo, hi = (np.array(v) for v in zip(*itertools.product(special, repeat=3), strict=True))
+    rng = np.random.default_rng(4)
+    x = np.concatenate([x, rng.uniform(-5.0, 5.0, 3000)])
+    lo = np.concatenate([lo, np.full(3000, -2.84)])
+    hi = np.concatenate([hi, np.full(3000, 0.22)])
+    want = np.clip(x, lo, hi)
+    got = np.array([clip_value(a, b, c) for a, b, c in zip(x, lo, hi, strict=True)])
+    assert got.tobytes() == want.tobytes()
 
 
 def test_sqrt_below_is_the_root_compared():

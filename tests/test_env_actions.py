@@ -361,3 +361,14 @@ def test_bad_actions_are_refused_naming_the_robot():
     low = task.action_to_command(np.full((6, 2), -7.0), ph)
     np.testing.assert_array_equal(low, task.action_to_command(np.full((6, 2), -1.0), ph))
     np.testing.assert_array_equal(low[0], [-0.22, -2.84])
+    # finite actions whose sum overflows to inf pass (the fast check falls back to the
+    # full one); one NaN or inf among them is still found and named
+    huge = np.full((6, 2), 1.5e308)
+    np.testing.assert_array_equal(task.action_to_command(huge, ph),
+                                  task.action_to_command(np.ones((6, 2)), ph))
+    huge[5, 0] = -np.inf
+    with pytest.raises(ScenarioError, match=r"robot 5 has \[-inf, 1.5e\+308\]"):
+        task.action_to_command(huge, ph)
+    huge[5, 0], huge[2, 1] = 1.5e308, np.nan
+    with pytest.raises(ScenarioError, match=r"robot 2 has \[1.5e\+308, nan\]"):
+        task.action_to_command(huge, ph)

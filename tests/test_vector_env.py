@@ -445,6 +445,32 @@ def test_vector_env_agents_sharing_lengths_and_the_action_box():
         venv.close()
 
 
+@pytest.mark.parametrize("action", ["unicycle", "command", "wheels"])
+def test_kinematic_actions_beyond_the_box_step_as_the_actions_clipped(action):
+    """The step kernel clips the actions on its threads: actions beyond the box on either
+    side (and at its bounds, and -0.0) give the same bits as the same actions clipped
+    by numpy first, with the sensing faults on, on two threads."""
+    over = FAULTS["noise, hold, heading, delays"]
+    envs = [renv.vector_env("paper", num_envs=260, action=action, num_threads=2,
+                            overrides=over) for _ in range(2)]
+    low, high = envs[0].action_low, envs[0].action_high
+    rng = np.random.default_rng(12)
+    for env in envs:
+        env.reset(seed=5)
+    beyond = 0
+    for _ in range(25):
+        a = envs[0].sample_actions(rng) * 1.7
+        a[0, :, 0], a[1, :, 1], a[2, 0, 0] = low[:, 0], high[:, 1], -0.0
+        beyond += int(((a < low) | (a > high)).sum())
+        steps = [env.step(x) for env, x in zip(envs, (a, np.clip(a, low, high)), strict=True)]
+        for key in steps[0][0]:
+            assert steps[0][0][key].tobytes() == steps[1][0][key].tobytes(), key
+        assert steps[0][1].tobytes() == steps[1][1].tobytes()
+    assert beyond > 10_000  # the clip was exercised
+    for env in envs:
+        env.close()
+
+
 def test_the_kinematic_vector_env_of_a_scenario_as_adapted_and_sized(monkeypatch, tmp_path):
     """KinematicVectorEnv takes the scenario's kinematic adaptation (here a 3 s episode:
     150 steps of 20 ms, not the 120 s of paper), starts every world at the scenario's poses

@@ -1,20 +1,23 @@
 """One step of the kinematic vector environment, world by world, in one compiled call.
 
-:func:`batch_env_step` runs, for each world of ``[lo, hi)`` in turn, the per-world
-functions of the batched kernels in the order of a step
-(:mod:`rendezvous.env.kinematic_vector`): actions to commands, the robots' limits
-(:func:`~rendezvous.core.batch_kernels.limit_world`), the actuation delay
-(:func:`~rendezvous.core.batch_sensing.delay_world`), the unicycle
-(:func:`~rendezvous.core.batch_kernels.unicycle_world`), the ideal wheel speeds, the
-sensors (:func:`~rendezvous.core.batch_sensing.measure_world`), sensing and the local
-view (:func:`~rendezvous.core.batch_sensing.sense_world`), the reward and termination
-(:func:`~rendezvous.core.batch_kernels.reward_world`). Each world's data stay in
-the cache from one stage to the next, and one call (releasing the GIL) does a
-chunk's whole step; the stages are the functions the separate kernels call, so
-the result is theirs bit for bit.
+:func:`batch_env_step` runs, for each block of :data:`BLOCK` worlds of ``[lo, hi)`` in
+turn, the batched kernels in the order of a step (:mod:`rendezvous.env.kinematic_vector`):
+actions clipped to the box and scaled to commands, the robots' limits
+(:func:`~rendezvous.core.batch_kernels.batch_limit_kernel`), the actuation delay
+(:func:`~rendezvous.core.batch_sensing.batch_delay_kernel`), the unicycle
+(:func:`~rendezvous.core.batch_kernels.batch_unicycle_kernel`), the ideal wheel speeds
+(:func:`~rendezvous.core.batch_kernels.batch_wheel_kernel`), the sensors
+(:func:`~rendezvous.core.batch_sensing.batch_measure_kernel`), sensing and the local view
+(:func:`~rendezvous.core.batch_sensing.batch_sense_kernel`), the reward and termination
+(:func:`~rendezvous.core.batch_kernels.batch_reward_kernel`). Each block's data stay in
+the cache from one stage to the next, and one call (releasing the GIL) does a chunk's
+whole step; the stages are the kernels the env used to call one by one, so the result is
+theirs bit for bit.
 """
 
 from __future__ import annotations
+
+import math
 
 from .batch_kernels import (
     batch_limit_kernel,
@@ -25,26 +28,37 @@ from .batch_kernels import (
 from .batch_sensing import batch_delay_kernel, batch_measure_kernel, batch_sense_kernel
 from .kernels import njit
 
-__all__ = ["batch_env_step", "BLOCK"]
+__all__ = ["batch_env_step", "clip_value", "BLOCK"]
 
 BLOCK = 256
 """Worlds a block of :func:`batch_env_step` takes through every stage (about 400 KB of
 state: the caches keep it from one stage to the next)."""
 
 
+@njit(inline=True)
+def clip_value(x, lo, hi):
+    """``np.clip`` of one float64 as numpy clips arrays, bit for bit (its ``_NPY_CLIP``):
+    ``max(x, lo)`` is x when x is NaN or x > lo, else lo; then ``min(., hi)`` keeps it when
+    NaN or < hi, else hi. NaN stays NaN; a value equal to a bound becomes the bound
+    (-0.0 against a bound of 0.0 gives 0.0)."""
+    x = x if (math.isnan(x) or x > lo) else lo
+    return x if (math.isnan(x) or x < hi) else hi
+
+
 @njit(nogil=True)
-def batch_env_step(lo, hi, actions, scale, has_limits, v_max, omega_max, wheel_max, lim_r,
-                   lim_track, tol, cmd, lim, queue, qcount, applied, pose, dt, new, finite, r,
-                   track, wheels, every, measured, ring, rcount, heading_noise, seen, sense_args,
+def batch_env_step(lo, hi, actions, low, high, scale, has_limits, v_max, omega_max, wheel_max,
+                   lim_r, lim_track, tol, cmd, lim, queue, qcount, applied, pose, dt, new, finite,
+                   r, track, wheels, every, measured, ring, rcount, heading_noise, seen, sense_args,
                    streams, active, held, held_rel, avoidance, heading, rel, mask, in_set,
                    goal_rel, informed_out, avoid_out, reward_args, edges, reward, code, dual,
                    twin):
     """One control step of worlds [lo, hi).
 
     Args:
-      actions: (B, N, 2) actions; scale: (N, 2): the commands are ``actions * scale``
-        (the ``"unicycle"`` mode's (v_max, omega_max); ones when ``actions`` are
-        commands already), into ``cmd`` (B, N, 2).
+      actions: (B, N, 2) actions; low, high: (N, 2) the action box (+-inf: none), as
+        ``np.clip(actions, low, high)`` clips; scale: (N, 2): the commands are the clipped
+        actions times ``scale`` (the ``"unicycle"`` mode's (v_max, omega_max); ones when
+        ``actions`` are commands already), into ``cmd`` (B, N, 2).
       has_limits, v_max .. lim_track, tol: :func:`~.batch_kernels.batch_limit_kernel`
         into ``lim``. queue, qcount: the actuation delay (A >= 1, else ``queue.shape[1]``
         is 0: none) into ``applied``.
@@ -72,7 +86,8 @@ def batch_env_step(lo, hi, actions, scale, has_limits, v_max, omega_max, wheel_m
         for b in range(b0, b1):
             for i in range(n):
                 for k in range(2):
-                    cmd[b, i, k] = actions[b, i, k] * scale[i, k]
+                    cmd[b, i, k] = clip_value(actions[b, i, k], low[i, k], high[i, k]) \
+                        * scale[i, k]
         src = cmd
         if has_limits:
             batch_limit_kernel(b0, b1, cmd, v_max, omega_max, wheel_max, lim_r, lim_track, tol,

@@ -9,6 +9,7 @@ own ``ValueError``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,7 +25,8 @@ MAX_SEED = 2**32 - 1
 
 def check_action_array(value, shape: tuple[int, ...], field: str = "action") -> np.ndarray:
     """``value`` as a float64 array of ``shape``: real numbers (integers, floats or booleans;
-    never complex, strings or objects), finite.
+    never complex, strings or objects), finite. A float64 array is returned as it is (not
+    copied): the callers only read it.
 
     Raises:
       ScenarioError: naming ``field``, the shape or dtype wanted and what was given.
@@ -39,8 +41,12 @@ def check_action_array(value, shape: tuple[int, ...], field: str = "action") -> 
         raise ScenarioError(field, f"must hold real numbers (float64), got dtype {a.dtype}")
     if a.shape != tuple(shape):
         raise ScenarioError(field, f"must have shape {tuple(shape)}, got {a.shape}")
-    a = a.astype(np.float64)
-    if not np.all(np.isfinite(a)):
+    a = a.astype(np.float64, copy=False)
+    # one pass without a temporary for the common case: a sum is finite only when every
+    # term is (NaN and +-inf propagate); a finite sum that overflowed is checked in full
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(np.add.reduce(a, axis=None))
+    if not math.isfinite(total) and not np.isfinite(a).all():
         where = [int(i) for i in np.argwhere(~np.isfinite(a))[0]]
         if a.ndim == 1:
             what = f"got {a.tolist()}"

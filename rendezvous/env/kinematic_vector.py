@@ -46,7 +46,7 @@ from ..core.parallel import MIN_CHUNK, WorldPool
 from ..errors import ScenarioError
 from ..scenario import Scenario
 from ..sim.plants.kinematic_batch import KinematicBatchPlant
-from .checks import check_real
+from .checks import check_action_array, check_real
 from .dmc import _check_reward_config
 from .init import InitConfig, _check_init_config, initial_edges, sample_initial_poses
 from .reward import RewardConfig
@@ -103,6 +103,7 @@ class KinematicVectorEnv(VectorEnv):
         self._track = arr([p.track_m for p in ph])
         self._scale = (np.stack([self.v_max, self.omega_max], axis=1) if action == "unicycle"
                        else np.ones((n, 2)))  # actions * scale = commands (not "wheels")
+        self._no_box = (np.full((n, 2), -np.inf), np.full((n, 2), np.inf))  # clipped before
         lim = sc.command_limits()
         self._limits = None if lim is None else tuple(
             np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
@@ -221,9 +222,13 @@ class KinematicVectorEnv(VectorEnv):
         """One control period of every world (:mod:`rendezvous.env.vector`)."""
         if self._obs is None:
             raise ScenarioError("step", "call reset() first")
-        a = self._check_actions(actions)
-        if self.action_mode == "wheels":
-            a = self._wheel_commands(a)
+        a = check_action_array(actions, (self.num_envs, self.n_agents, 2), "actions")
+        # the step kernel clips the actions to the box, on its threads
+        low, high = (np.ascontiguousarray(x, dtype=float)
+                     for x in (self.action_low, self.action_high))
+        if self.action_mode == "wheels":  # the commands of the clipped actions
+            a = self._wheel_commands(np.clip(a, low, high))
+            low, high = self._no_box
         b_n = (self.num_envs, self.n_agents)
         cmd = np.empty(b_n + (2,))
         new, finite = self.plant.new_state()
@@ -235,7 +240,8 @@ class KinematicVectorEnv(VectorEnv):
         code = np.empty(self.num_envs, dtype=np.int64)
         (queue, qcount), sense = self.sensing.kernel_args()
         lims = (True, *self._limits) if self._limits is not None else (False,) + (self._r,) * 5
-        self._pool.run(batch_env_step, np.ascontiguousarray(a), self._scale, *lims, _LIMIT_TOL,
+        self._pool.run(batch_env_step, np.ascontiguousarray(a), low, high, self._scale, *lims,
+                       _LIMIT_TOL,
                        cmd, np.empty_like(cmd), queue, qcount, np.empty_like(cmd),
                        self.plant.pose_view(), self.control_dt_s, new, finite, self._r,
                        self._track, obs["wheel_speeds"], self._every, *sense, obs["heading"],
