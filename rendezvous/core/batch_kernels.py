@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from .kernels import control_rows, control_scratch, limit_kernel, njit
+from .kernels import control_rows, control_scratch, limit_kernel, njit, wrap_kernel
 
 __all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
            "batch_local_law_kernel", "batch_consensus_kernel", "batch_reward_kernel",
@@ -92,23 +92,6 @@ def _sinc(x):
     if y == 0.0:
         y = _EPS
     return math.sin(y) / y
-
-
-_TWO_PI = 2.0 * math.pi
-
-
-@njit
-def wrap_kernel(a):
-    """``rendezvous.core.kinematics.wrap_angle`` of one angle (rad), bit for bit.
-
-    wrap(a) = pi - mod(pi - a, 2 pi); for |pi - a| < 2 pi the remainder is exact
-    (``fmod`` returns its argument), so it is taken without the call."""
-    x = math.pi - a
-    if 0.0 <= x < _TWO_PI:
-        return math.pi - x
-    if -_TWO_PI < x < 0.0:
-        return math.pi - (x + _TWO_PI)
-    return math.pi - np.mod(x, _TWO_PI)
 
 
 @njit(nogil=True)

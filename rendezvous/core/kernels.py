@@ -24,7 +24,7 @@ import numpy as np
 
 __all__ = ["njit", "typed_list", "typed_list_set", "all_finite", "chassis_poses", "tilt_kernel",
            "driver_tick", "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
-           "control_rows", "control_scratch",
+           "control_rows", "control_scratch", "wrap_kernel",
            "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
@@ -242,9 +242,21 @@ def _sigmoids(z):
     return -(max(-z, 0.0) + math.log1p(ez)), (pos if -z >= 0 else neg), (pos if z >= 0 else neg)
 
 
+_TWO_PI = 2.0 * math.pi
+
+
 @njit
-def _wrap(a):
-    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
+def wrap_kernel(a):
+    """``rendezvous.core.kinematics.wrap_angle`` of one angle (rad), bit for bit.
+
+    wrap(a) = pi - mod(pi - a, 2 pi); for |pi - a| < 2 pi the remainder is exact
+    (``fmod`` returns its argument), so it is taken without the call."""
+    x = math.pi - a
+    if 0.0 <= x < _TWO_PI:
+        return math.pi - x
+    if -_TWO_PI < x < 0.0:
+        return math.pi - (x + _TWO_PI)
+    return math.pi - np.mod(x, _TWO_PI)
 
 
 @njit(inline=True)
@@ -467,7 +479,7 @@ def control_rows(pose, informed, nbr_idx, nbr_mask, col_mask, k_v, k_w, goal_x, 
             td = theta
         else:
             td = math.atan2(-sign * g[1], -sign * g[0])
-        err = _wrap(theta - td)
+        err = wrap_kernel(theta - td)
         cos_e = math.cos(err)
         v = sign * kv * gnorm * cos_e
         a0 = math.sin(td)
