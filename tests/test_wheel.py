@@ -71,8 +71,18 @@ def wheel(tmp_path_factory) -> Path:
                           "--no-build-isolation", "-q", "-w", str(tmp / "dist"), str(src)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
+    (tmp / "build.log").write_text(out.stdout + out.stderr)
     (whl,) = (tmp / "dist").glob("*.whl")
     return whl
+
+
+def test_the_wheel_builds_without_a_packaging_warning(wheel):
+    """A user who builds or installs from the clone sees no setuptools warning: with
+    ``include-package-data`` the data folders (``lab/sweeps``, ``scenario/presets``) were
+    reported as packages "absent from the packages configuration" that "would be
+    ignored", though the wheel carried their files."""
+    log = (wheel.parent.parent / "build.log").read_text()
+    assert "Warning" not in log and "would be ignored" not in log, log[:2000]
 
 
 def test_the_wheel_carries_every_module_and_data_file(wheel):
