@@ -170,3 +170,13 @@ def test_readme_and_docs_name_no_issue_numbers():
     bad = [f"{p.relative_to(ROOT)}: {m.group(0)}" for p in pages
            for m in re.finditer(r"\bissues? \d+|\bissue #\d+|#\d{2,}\b", p.read_text())]
     assert bad == []
+
+
+def test_no_line_of_a_page_is_a_myst_comment():
+    """MyST drops a line that starts with ``%`` as a comment: a paragraph wrapped before a
+    percent sign ("sin 3.1" / "%, atan2 2.9 %") lost the rest of its line on the site."""
+    pages = [p for p in DOCS.rglob("*.md")
+             if not {"_build", "jupyter_execute"} & set(p.relative_to(DOCS).parts)]
+    bad = [f"{p.relative_to(ROOT)}:{k}: {line[:60]}" for p in pages
+           for k, line in enumerate(p.read_text().splitlines(), 1) if line.startswith("%")]
+    assert bad == []
