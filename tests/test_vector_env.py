@@ -471,6 +471,29 @@ def test_kinematic_actions_beyond_the_box_step_as_the_actions_clipped(action):
         env.close()
 
 
+@pytest.mark.parametrize("action", ["unicycle", "command", "wheels"])
+def test_batched_policies_map_their_commands_as_the_env_does(action):
+    """A batched policy's actions (mapped on the env's threads, compiled) are the env's
+    numpy ``commands_to_actions`` of its commands, bit for bit: both policies, in states
+    the random actions reach, and commands three times the limits (clipped to the box)."""
+    for name in ("nf", "consensus"):
+        venv = renv.vector_env("paper", num_envs=300, num_threads=2, action=action)
+        pol = vector_policy(venv, name)
+        obs, _ = venv.reset(seed=2)
+        rng = np.random.default_rng(6)
+        for k in range(8):
+            a = pol(obs)
+            assert a.tobytes() == venv.commands_to_actions(pol.commands(obs)).tobytes()
+            obs, *_ = venv.step(a if k % 2 else venv.sample_actions(rng))
+        cmd = pol.commands(obs) * 3.0
+        out = np.empty_like(cmd)
+        venv._chunk_actions(0, venv.num_envs, cmd, out)
+        want = venv.commands_to_actions(cmd)
+        assert out.tobytes() == want.tobytes()
+        assert (np.abs(want) == venv.action_high).any()  # the box clipped some
+        venv.close()
+
+
 def test_the_kinematic_vector_env_of_a_scenario_as_adapted_and_sized(monkeypatch, tmp_path):
     """KinematicVectorEnv takes the scenario's kinematic adaptation (here a 3 s episode:
     150 steps of 20 ms, not the 120 s of paper), starts every world at the scenario's poses

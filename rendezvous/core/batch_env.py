@@ -17,8 +17,6 @@ theirs bit for bit.
 
 from __future__ import annotations
 
-import math
-
 from .batch_kernels import (
     batch_limit_kernel,
     batch_reward_kernel,
@@ -26,23 +24,13 @@ from .batch_kernels import (
     batch_wheel_kernel,
 )
 from .batch_sensing import batch_delay_kernel, batch_measure_kernel, batch_sense_kernel
-from .kernels import njit
+from .kernels import clip_value, njit
 
 __all__ = ["batch_env_step", "clip_value", "BLOCK"]
 
 BLOCK = 256
 """Worlds a block of :func:`batch_env_step` takes through every stage (about 400 KB of
 state: the caches keep it from one stage to the next)."""
-
-
-@njit(inline=True)
-def clip_value(x, lo, hi):
-    """``np.clip`` of one float64 as numpy clips arrays, bit for bit (its ``_NPY_CLIP``):
-    ``max(x, lo)`` is x when x is NaN or x > lo, else lo; then ``min(., hi)`` keeps it when
-    NaN or < hi, else hi. NaN stays NaN; a value equal to a bound becomes the bound
-    (-0.0 against a bound of 0.0 gives 0.0)."""
-    x = x if (math.isnan(x) or x > lo) else lo
-    return x if (math.isnan(x) or x < hi) else hi
 
 
 @njit(nogil=True)

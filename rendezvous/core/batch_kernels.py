@@ -12,6 +12,7 @@ stays the specification, applied world by world; the tests
 =============================  ==========================================================
 :func:`batch_limit_kernel`     :func:`rendezvous.core.kinematics.limit_commands` (bit for bit)
 :func:`batch_wheel_kernel`     the ideal wheel speeds of a command, (v -+ omega L / 2) / r
+:func:`batch_action_kernel`    ``KinematicVectorEnv.commands_to_actions`` (bit for bit)
 :func:`batch_unicycle_kernel`  :func:`rendezvous.core.kinematics.unicycle_step` (bit for bit
                                here; ``sin`` / ``cos`` come from libm, numpy may use its own
                                SIMD routines: tested to 1 ulp)
@@ -36,11 +37,12 @@ import math
 
 import numpy as np
 
-from .kernels import control_rows, control_scratch, limit_kernel, njit, wrap_kernel
+from .kernels import clip_value, control_rows, control_scratch, limit_kernel, njit, wrap_kernel
 
-__all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_unicycle_kernel",
-           "batch_local_law_kernel", "batch_consensus_kernel", "batch_reward_kernel",
-           "TERMINATION_CODES", "wrap_kernel", "neighbour_row_buffers", "LAW_BLOCK"]
+__all__ = ["batch_limit_kernel", "batch_wheel_kernel", "batch_action_kernel",
+           "batch_unicycle_kernel", "batch_local_law_kernel", "batch_consensus_kernel",
+           "batch_reward_kernel", "TERMINATION_CODES", "ACTION_MODES", "wrap_kernel",
+           "neighbour_row_buffers", "LAW_BLOCK"]
 
 TERMINATION_CODES = ("", "edge", "collision", "time_limit")
 """Termination reason by code (0: none, 1: an initial edge reached R, 2: two bodies overlap
@@ -80,6 +82,40 @@ def batch_wheel_kernel(lo, hi, cmd, r, track, out):
             half = 0.5 * track[i] * cmd[b, i, 1]
             out[b, i, 0] = (cmd[b, i, 0] - half) / r[i]
             out[b, i, 1] = (cmd[b, i, 0] + half) / r[i]
+
+
+ACTION_MODES = ("command", "unicycle", "wheels")
+"""The action modes of :func:`batch_action_kernel` by code (the vector envs' ``action``)."""
+
+
+@njit(nogil=True)
+def batch_action_kernel(lo, hi, cmd, mode, scale, r, track, wheel_max, low, high, out):
+    """The actions of (v, omega) commands, worlds [lo, hi): the kinematic vector env's
+    ``commands_to_actions`` (its numpy, bit for bit), clipped to the box.
+
+    Args:
+      cmd: (B, N, 2) v (m/s), omega (rad/s). mode: 0, 1, 2 (:data:`ACTION_MODES`):
+        ``"command"`` the commands; ``"unicycle"`` the commands / ``scale`` (N, 2)
+        (v_max, omega_max); ``"wheels"`` the ideal wheel speeds (v -+ (omega / 2) L) / r
+        over ``wheel_max`` (N,), rad/s. r, track: (N,) m. low, high: (N, 2) the action
+        box. out: (B, N, 2), written.
+    """
+    for b in range(lo, hi):
+        for i in range(cmd.shape[1]):
+            v = cmd[b, i, 0]
+            w = cmd[b, i, 1]
+            if mode == 1:
+                a0 = v / scale[i, 0]
+                a1 = w / scale[i, 1]
+            elif mode == 2:
+                half = 0.5 * w * track[i]
+                a0 = (v - half) / r[i] / wheel_max[i]
+                a1 = (v + half) / r[i] / wheel_max[i]
+            else:
+                a0 = v
+                a1 = w
+            out[b, i, 0] = clip_value(a0, low[i, 0], high[i, 0])
+            out[b, i, 1] = clip_value(a1, low[i, 1], high[i, 1])
 
 
 _EPS = float(np.finfo(np.float64).eps)

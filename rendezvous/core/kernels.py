@@ -24,7 +24,7 @@ import numpy as np
 
 __all__ = ["njit", "typed_list", "typed_list_set", "all_finite", "chassis_poses", "tilt_kernel",
            "driver_tick", "driver_command", "limit_kernel", "sense_kernel", "control_kernel",
-           "control_rows", "control_scratch", "wrap_kernel",
+           "control_rows", "control_scratch", "wrap_kernel", "clip_value",
            "DRIVER_PARAM_COLUMNS", "DRIVER_STATE_ROWS"]
 
 
@@ -240,6 +240,16 @@ def _sigmoids(z):
     pos = 1.0 / (1.0 + ez)
     neg = ez / (1.0 + ez)
     return -(max(-z, 0.0) + math.log1p(ez)), (pos if -z >= 0 else neg), (pos if z >= 0 else neg)
+
+
+@njit(inline=True)
+def clip_value(x, lo, hi):
+    """``np.clip`` of one float64 as numpy clips arrays, bit for bit (its ``_NPY_CLIP``):
+    ``max(x, lo)`` is x when x is NaN or x > lo, else lo; then ``min(., hi)`` keeps it when
+    NaN or < hi, else hi. NaN stays NaN; a value equal to a bound becomes the bound
+    (-0.0 against a bound of 0.0 gives 0.0)."""
+    x = x if (math.isnan(x) or x > lo) else lo
+    return x if (math.isnan(x) or x < hi) else hi
 
 
 _TWO_PI = 2.0 * math.pi

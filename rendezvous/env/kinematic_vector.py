@@ -42,6 +42,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.batch_env import batch_env_step
+from ..core.batch_kernels import ACTION_MODES, batch_action_kernel
 from ..core.parallel import MIN_CHUNK, WorldPool
 from ..errors import ScenarioError
 from ..scenario import Scenario
@@ -204,6 +205,16 @@ class KinematicVectorEnv(VectorEnv):
         wl, wr = a[..., 0] * self.wheel_max, a[..., 1] * self.wheel_max
         r, track = self._r, self._track
         return np.stack([0.5 * r * (wl + wr), r * (wr - wl) / track], axis=-1)
+
+    def _chunk_actions(self, lo: int, hi: int, cmd: np.ndarray, out: np.ndarray) -> None:
+        """:meth:`commands_to_actions` of worlds [lo, hi) of ``cmd`` into ``out`` (B, N, 2),
+        compiled (the same bits), for a batched policy's chunks on the env's threads."""
+        low, high = (np.ascontiguousarray(x, dtype=float)
+                     for x in (self.action_low, self.action_high))
+        scale = np.ascontiguousarray(np.stack([self.v_max, self.omega_max], axis=1), dtype=float)
+        batch_action_kernel(lo, hi, cmd, ACTION_MODES.index(self.action_mode), scale, self._r,
+                            self._track, np.ascontiguousarray(self.wheel_max, dtype=float), low,
+                            high, out)
 
     def commands_to_actions(self, cmd) -> np.ndarray:
         """(B, N, 2) actions of (B, N, 2) (v, omega) commands, clipped to the box."""

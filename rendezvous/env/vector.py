@@ -151,30 +151,44 @@ class _VectorPolicy:
             for x in (lim.v_max_mps, lim.omega_max_radps, lim.wheel_speed_max_radps,
                       lim.wheel_radius_m, lim.track_m))
 
-    def _run(self, kernel, *args) -> np.ndarray:
-        """``kernel(lo, hi, *args, cmd)`` on the env's chunks, then the limits: (B, N, 2)."""
+    def _law(self, obs: dict):
+        """``law(lo, hi, cmd)``: the policy's (v, omega) of worlds [lo, hi) of ``obs`` into
+        ``cmd`` (B, N, 2), before the limits."""
+        raise NotImplementedError
+
+    def _run(self, law, actions=None) -> np.ndarray:
+        """``law`` on the env's chunks, then the limits, then (``actions(lo, hi, cmd, out)``
+        given) the env's action mapping, each chunk on its thread: (B, N, 2)."""
         cmd = np.empty((self.env.num_envs, self.env.n_agents, 2))
         out = cmd if self._limits is None else np.empty_like(cmd)
+        act = None if actions is None else np.empty_like(cmd)
 
         def chunk(lo, hi):
-            kernel(lo, hi, *args, cmd)
+            law(lo, hi, cmd)
             if self._limits is not None:
                 batch_limit_kernel(lo, hi, cmd, *self._limits, -1.0, out)
+            if actions is not None:
+                actions(lo, hi, out, act)
 
         pool = getattr(self.env, "_pool", None)
         if pool is None:
             chunk(0, self.env.num_envs)
         else:
             pool.run(chunk)
-        return out
+        return out if act is None else act
 
     def commands(self, obs: dict) -> np.ndarray:
         """(B, N, 2) limited (v, omega) of the observation ``obs``."""
         raise NotImplementedError
 
     def __call__(self, obs: dict) -> np.ndarray:
-        """(B, N, 2) actions (the env's action mode) of the observation ``obs``."""
-        return self.env.commands_to_actions(self.commands(obs))
+        """(B, N, 2) actions (the env's action mode) of the observation ``obs``: the env's
+        ``commands_to_actions`` of :meth:`commands` (the kinematic env maps them on its
+        threads, the same bits)."""
+        actions = getattr(self.env, "_chunk_actions", None)
+        if actions is None:
+            return self.env.commands_to_actions(self.commands(obs))
+        return self._run(self._law(obs), actions)
 
 
 def _floats(obs: dict, key: str) -> np.ndarray:
@@ -212,6 +226,9 @@ class VectorNF(_VectorPolicy):
 
     def commands(self, obs: dict) -> np.ndarray:
         """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        return self._run(self._law(obs))
+
+    def _law(self, obs: dict):
         b, n = self.env.num_envs, self.env.n_agents
         heading, rel, goal_rel = (_floats(obs, k) for k in ("heading", "neighbour_rel",
                                                             "goal_rel"))
@@ -230,7 +247,7 @@ class VectorNF(_VectorPolicy):
             batch_local_law_kernel(lo, hi, heading, rel, in_set, col, goal_rel, self._informed,
                                    self.k_v, self.k_w, *self._consts, cmd, phi)
 
-        return self._run(law)
+        return law
 
 
 class VectorConsensus(_VectorPolicy):
@@ -251,11 +268,18 @@ class VectorConsensus(_VectorPolicy):
 
     def commands(self, obs: dict) -> np.ndarray:
         """(B, N, 2) limited (v, omega) of the observation ``obs``."""
+        return self._run(self._law(obs))
+
+    def _law(self, obs: dict):
         c = self.config
-        return self._run(batch_consensus_kernel, _floats(obs, "heading"),
-                         _floats(obs, "neighbour_rel"), _floats(obs, "neighbour_mask"),
-                         _floats(obs, "goal_rel"), self._informed, float(c.k_v), float(c.k_w),
-                         float(c.stop_radius_m))
+        args = (_floats(obs, "heading"), _floats(obs, "neighbour_rel"),
+                _floats(obs, "neighbour_mask"), _floats(obs, "goal_rel"), self._informed,
+                float(c.k_v), float(c.k_w), float(c.stop_radius_m))
+
+        def law(lo, hi, cmd):
+            batch_consensus_kernel(lo, hi, *args, cmd)
+
+        return law
 
 
 VECTOR_POLICIES = {"nf": VectorNF, "consensus": VectorConsensus}
