@@ -206,15 +206,18 @@ class KinematicVectorEnv(VectorEnv):
         r, track = self._r, self._track
         return np.stack([0.5 * r * (wl + wr), r * (wr - wl) / track], axis=-1)
 
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The action box (low, high), (N, 2) contiguous float64, as the compiled kernels
+        take it."""
+        return (np.ascontiguousarray(self.action_low, dtype=float),
+                np.ascontiguousarray(self.action_high, dtype=float))
+
     def _chunk_actions(self, lo: int, hi: int, cmd: np.ndarray, out: np.ndarray) -> None:
         """:meth:`commands_to_actions` of worlds [lo, hi) of ``cmd`` into ``out`` (B, N, 2),
         compiled (the same bits), for a batched policy's chunks on the env's threads."""
-        low, high = (np.ascontiguousarray(x, dtype=float)
-                     for x in (self.action_low, self.action_high))
-        scale = np.ascontiguousarray(np.stack([self.v_max, self.omega_max], axis=1), dtype=float)
-        batch_action_kernel(lo, hi, cmd, ACTION_MODES.index(self.action_mode), scale, self._r,
-                            self._track, np.ascontiguousarray(self.wheel_max, dtype=float), low,
-                            high, out)
+        batch_action_kernel(lo, hi, cmd, ACTION_MODES.index(self.action_mode), self._scale,
+                            self._r, self._track,
+                            np.ascontiguousarray(self.wheel_max, dtype=float), *self._box(), out)
 
     def commands_to_actions(self, cmd) -> np.ndarray:
         """(B, N, 2) actions of (B, N, 2) (v, omega) commands, clipped to the box."""
@@ -234,9 +237,7 @@ class KinematicVectorEnv(VectorEnv):
         if self._obs is None:
             raise ScenarioError("step", "call reset() first")
         a = check_action_array(actions, (self.num_envs, self.n_agents, 2), "actions")
-        # the step kernel clips the actions to the box, on its threads
-        low, high = (np.ascontiguousarray(x, dtype=float)
-                     for x in (self.action_low, self.action_high))
+        low, high = self._box()  # the step kernel clips the actions to it, on its threads
         if self.action_mode == "wheels":  # the commands of the clipped actions
             a = self._wheel_commands(np.clip(a, low, high))
             low, high = self._no_box
@@ -252,8 +253,7 @@ class KinematicVectorEnv(VectorEnv):
         (queue, qcount), sense = self.sensing.kernel_args()
         lims = (True, *self._limits) if self._limits is not None else (False,) + (self._r,) * 5
         self._pool.run(batch_env_step, np.ascontiguousarray(a), low, high, self._scale, *lims,
-                       _LIMIT_TOL,
-                       cmd, np.empty_like(cmd), queue, qcount, np.empty_like(cmd),
+                       _LIMIT_TOL, cmd, np.empty_like(cmd), queue, qcount, np.empty_like(cmd),
                        self.plant.pose_view(), self.control_dt_s, new, finite, self._r,
                        self._track, obs["wheel_speeds"], self._every, *sense, obs["heading"],
                        obs["neighbour_rel"], obs["neighbour_mask"], obs["neighbour_in_set"],
